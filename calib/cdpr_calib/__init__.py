@@ -1,0 +1,1 @@
+"""cdpr_calib: camera and rig model, calibration targets, detection, bundle adjustment, exports."""

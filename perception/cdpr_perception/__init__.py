@@ -1,0 +1,1 @@
+"""cdpr_perception: platform pose (multi-camera PnP + GTSAM) and cable tangents (stereo)."""

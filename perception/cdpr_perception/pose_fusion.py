@@ -1,0 +1,266 @@
+"""Multi-camera fusion of raw target corners in a GTSAM factor graph, with covariance and CRB.
+
+Formulation
+-----------
+GTSAM's ``GenericProjectionFactorCal3DS2(measured, noise, poseKey, pointKey, K, body_P_sensor)``
+projects a *world* landmark through the camera at ``pose * body_P_sensor``. Here the landmarks
+(target corners) are known in the **platform** frame, so the platform frame plays GTSAM's world
+and the pose variable is the **base** seen from the platform, ``Y = T_platform_base``; with
+``body_P_sensor = T_base_cam`` the factor's camera is ``Y @ T_base_cam = T_platform_cam``, exactly
+the camera that images ``p_platform``. Each corner is a landmark variable pinned by a tight prior
+(it is a constant; the prior only makes it a variable GTSAM can eliminate). One factor per
+corner observation, Huber-robust, isotropic pixel noise.
+
+Covariance conversion
+---------------------
+GTSAM perturbs on the right: ``Y_true = Y @ Exp(eta)``, ``eta = (omega, v)`` in the frame of Y's
+body = the base frame. Then ``T_base_platform_true = Y_true^-1 = Exp(-eta) @ T_est``: a left
+(base-frame) perturbation. To first order ``R_true = Exp(-omega) R_est`` and
+``t_true = t_est - v - omega x t_est``, so the measurement's ``xi = (dtheta_base, dt_base)``
+(see :mod:`cdpr_perception.measurement`) is ``xi = -M eta`` with
+``M = [[I, 0], [-[t]x, I]]`` and ``cov_xi = M cov_eta M^T``.
+
+Distortion: ``Cal3DS2`` has ``k1 k2 p1 p2`` only. When a camera's ``k3`` is not zero, its
+corners are first undistorted to ideal pinhole pixels (``cv2.undistortPoints`` with ``P = K``)
+and fused through ``Cal3DS2`` with zero distortion, the noise mapped through the 2x2 Jacobian
+of the undistortion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from cdpr_perception.cameras import PerceptionCamera, cam_dist, cam_K, cam_T_base_cam
+from cdpr_perception.observations import CameraCorners
+
+FloatArray = NDArray[np.float64]
+
+_X = gtsam.symbol("y", 0)
+
+
+def _L(i: int) -> int:
+    return int(gtsam.symbol("l", int(i)))
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """Cross-product matrix [v]x (3, 3)."""
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]], dtype=float)
+
+
+def cov_base_from_gtsam_inverse(T_base_platform: FloatArray, cov_eta: FloatArray) -> FloatArray:
+    """Measurement-convention covariance from the covariance of ``Y = T_platform_base``'s right
+    tangent ``eta`` (see module docstring)."""
+    M = np.eye(6)
+    M[3:, :3] = -skew(T_base_platform[:3, 3])
+    return M @ cov_eta @ M.T
+
+
+def cov_base_from_gtsam_right(T_base_platform: FloatArray, cov_body: FloatArray) -> FloatArray:
+    """Measurement-convention covariance from a right (body-frame) Pose3 tangent covariance of
+    ``T_base_platform`` itself: ``xi = blockdiag(R, R) xi_body``."""
+    A = np.zeros((6, 6))
+    R = T_base_platform[:3, :3]
+    A[:3, :3] = R
+    A[3:, 3:] = R
+    return A @ cov_body @ A.T
+
+
+def cov_gtsam_right_from_base(T_base_platform: FloatArray, cov_base: FloatArray) -> FloatArray:
+    """Inverse of :func:`cov_base_from_gtsam_right`."""
+    A = np.zeros((6, 6))
+    R = T_base_platform[:3, :3]
+    A[:3, :3] = R.T
+    A[3:, 3:] = R.T
+    return A @ cov_base @ A.T
+
+
+def pose_error_base(T_est: FloatArray, T_true: FloatArray) -> FloatArray:
+    """``xi = (dtheta_base, dt_base)`` (6,) with ``R_true = Exp(dtheta) R_est``,
+    ``t_true = t_est + dt`` (measurement.py convention)."""
+    dR = T_true[:3, :3] @ T_est[:3, :3].T
+    dtheta = Rotation.from_matrix(dR).as_rotvec()
+    return np.concatenate([dtheta, T_true[:3, 3] - T_est[:3, 3]])
+
+
+class _Cam:
+    """Per-camera GTSAM calibration and the undistortion mapping when needed."""
+
+    def __init__(self, cam: PerceptionCamera) -> None:
+        self.K = cam_K(cam)
+        self.d = cam_dist(cam)
+        self.T_base_cam = cam_T_base_cam(cam)
+        self.pose_sensor = gtsam.Pose3(self.T_base_cam)
+        self.needs_undistort = bool(np.any(np.abs(self.d[4:]) > 0))
+        k = self.K
+        dd = np.zeros(4) if self.needs_undistort else self.d[:4]
+        self.cal = gtsam.Cal3DS2(k[0, 0], k[1, 1], k[0, 1], k[0, 2], k[1, 2], *dd)
+
+    def measurements(self, uv: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        """Measurements in the model's pixel space (n, 2) and the per-point 2x2 Jacobians of
+        the mapping from raw pixels (n, 2, 2) or None when it is the identity."""
+        if not self.needs_undistort:
+            return uv, None
+
+        def f(p: FloatArray) -> FloatArray:
+            out = cv2.undistortPoints(
+                p.reshape(-1, 1, 2), self.K, self.d, P=self.K,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
+            )
+            return np.asarray(out, float).reshape(-1, 2)
+
+        m = f(uv)
+        h = 0.5
+        J = np.empty((len(uv), 2, 2))
+        for a in range(2):
+            e = np.zeros(2)
+            e[a] = h
+            J[:, :, a] = (f(uv + e) - f(uv - e)) / (2 * h)
+        return m, J
+
+
+@dataclass
+class FusionResult:
+    """Fused pose.
+
+    Attributes
+    ----------
+    T_base_platform : (4, 4).
+    cov_pose : (6, 6) measurement convention (module :mod:`cdpr_perception.measurement`).
+    sigma_px : pixel noise used for the covariance (given, or estimated a posteriori).
+    chi2 : sum of squared whitened residuals at the solution (with the given sigma).
+    n_obs : number of corner observations.
+    rms_px_per_camera : RMS residual per cam_index present, px.
+    iterations : optimiser iterations.
+    """
+
+    T_base_platform: FloatArray
+    cov_pose: FloatArray
+    sigma_px: float
+    chi2: float
+    n_obs: int
+    rms_px_per_camera: dict[int, float]
+    iterations: int
+
+
+class PoseFusion:
+    """GTSAM fusion of the corners of all pose cameras (see module docstring).
+
+    Parameters
+    ----------
+    cams : pose cameras; ``CameraCorners.cam_index`` indexes this list.
+    sigma_px : prior corner noise (1 sigma, px).
+    huber_k : Huber threshold in sigmas.
+    estimate_sigma : scale the covariance by the a-posteriori variance factor
+        (``max(1, chi2/dof)`` when ``'inflate'``, ``chi2/dof`` when ``'always'``, never when
+        ``'never'``).
+    """
+
+    def __init__(self, cams: Sequence[PerceptionCamera], sigma_px: float = 0.05,
+                 huber_k: float = 3.0, estimate_sigma: str = "never",
+                 max_iterations: int = 20) -> None:
+        self.cams = [_Cam(c) for c in cams]
+        self.sigma_px = float(sigma_px)
+        self.huber_k = float(huber_k)
+        if estimate_sigma not in ("never", "inflate", "always"):
+            raise ValueError(f"estimate_sigma must be never|inflate|always, got {estimate_sigma}")
+        self.estimate_sigma = estimate_sigma
+        self.max_iterations = max_iterations
+        self._pin = gtsam.noiseModel.Isotropic.Sigma(3, 1e-7)
+
+    def _noise(self, J: FloatArray | None, robust: bool) -> gtsam.noiseModel.Base:
+        if J is None:
+            base = gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px)
+        else:
+            base = gtsam.noiseModel.Gaussian.Covariance(self.sigma_px**2 * (J @ J.T))
+        if not robust:
+            return base
+        return gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(self.huber_k), base)
+
+    def build_graph(self, obs: list[CameraCorners], robust: bool = True
+                    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]:
+        """Graph with one projection factor per corner observation; values hold the landmarks
+        (the pose value is added by the caller). Returns (graph, values, n_obs)."""
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        n_obs = 0
+        for o in obs:
+            c = self.cams[o.cam_index]
+            meas, J = c.measurements(o.uv)
+            for k in range(o.n):
+                key = _L(int(o.corner_id[k]))
+                if not values.exists(key):
+                    p = o.p_platform[k]
+                    values.insert(key, p)
+                    graph.add(gtsam.PriorFactorPoint3(key, p, self._pin))
+                graph.add(gtsam.GenericProjectionFactorCal3DS2(
+                    meas[k], self._noise(None if J is None else J[k], robust), _X, key, c.cal,
+                    c.pose_sensor))
+                n_obs += 1
+        return graph, values, n_obs
+
+    def fuse(self, obs: list[CameraCorners], T_init: FloatArray) -> FusionResult:
+        """Optimise the pose from ``T_init`` (4, 4) and return it with its marginal covariance.
+
+        Raises ValueError when fewer than 3 corners are given.
+        """
+        graph, values, n_obs = self.build_graph(obs, robust=True)
+        if n_obs < 3:
+            raise ValueError(f"pose fusion needs >= 3 corners, got {n_obs}")
+        values.insert(_X, gtsam.Pose3(np.linalg.inv(T_init)))
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.max_iterations)
+        params.setRelativeErrorTol(1e-10)
+        params.setAbsoluteErrorTol(1e-12)
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        result = opt.optimize()
+        Y = result.atPose3(_X)
+        T = np.linalg.inv(Y.matrix())
+        cov_eta = gtsam.Marginals(graph, result).marginalCovariance(_X)
+        chi2 = 0.0
+        rms: dict[int, float] = {}
+        for o in obs:
+            c = self.cams[o.cam_index]
+            r = self._residuals_px(c, T, o)
+            rms[o.cam_index] = float(np.sqrt(np.mean(r**2)))
+            chi2 += float(np.sum(r**2)) / self.sigma_px**2
+        dof = max(2 * n_obs - 6, 1)
+        factor = chi2 / dof
+        if self.estimate_sigma == "always" or (self.estimate_sigma == "inflate" and factor > 1):
+            cov_eta = cov_eta * factor
+            sigma = self.sigma_px * float(np.sqrt(factor))
+        else:
+            sigma = self.sigma_px
+        cov = cov_base_from_gtsam_inverse(T, cov_eta)
+        return FusionResult(T, cov, sigma, chi2, n_obs, rms, int(opt.iterations()))
+
+    @staticmethod
+    def _residuals_px(c: _Cam, T_base_platform: FloatArray, o: CameraCorners) -> FloatArray:
+        T_cam_platform = np.linalg.inv(c.T_base_cam) @ T_base_platform
+        rvec = cv2.Rodrigues(T_cam_platform[:3, :3])[0]
+        uv, _ = cv2.projectPoints(o.p_platform.reshape(-1, 1, 3), rvec, T_cam_platform[:3, 3],
+                                  c.K, c.d)
+        return uv.reshape(-1, 2) - o.uv
+
+    def crb(self, obs: list[CameraCorners], T_true: FloatArray, sigma_px: float | None = None
+            ) -> FloatArray:
+        """Cramér–Rao bound (6, 6), measurement convention, of the pose from these corners
+        (their ids, cameras and points; the pixel values are not used) at the true pose: the
+        inverse Fisher information of the same (non-robust) graph linearised at ``T_true``."""
+        s = self.sigma_px if sigma_px is None else float(sigma_px)
+        old = self.sigma_px
+        self.sigma_px = s
+        try:
+            graph, values, _ = self.build_graph(obs, robust=False)
+        finally:
+            self.sigma_px = old
+        values.insert(_X, gtsam.Pose3(np.linalg.inv(T_true)))
+        cov_eta = gtsam.Marginals(graph, values).marginalCovariance(_X)
+        return cov_base_from_gtsam_inverse(T_true, cov_eta)

@@ -1,0 +1,140 @@
+"""Synthetic corner observations with known ground truth (tests and Monte-Carlo benches).
+
+A CoGiRo-like scene: pose cameras 8-12 m from a ~1 m platform carrying planar boards on its
+top and side faces. Corners are projected with ``cv2.projectPoints`` and perturbed by white
+Gaussian pixel noise. Nothing here reads images: it isolates the estimation core.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from cdpr_perception.cameras import SimpleCamera, project_base
+from cdpr_perception.observations import CameraCorners
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class SyntheticTarget:
+    """Planar boards on the platform: corners (n, 3) in the platform frame, board index (n,),
+    outward normals (n_boards, 3) in the platform frame."""
+
+    p_platform: FloatArray
+    board: NDArray[np.int64]
+    normals_platform: FloatArray
+
+
+def look_at(eye: FloatArray, target: FloatArray, up: FloatArray | None = None) -> FloatArray:
+    """``T_base_cam`` (4, 4) of a camera at ``eye`` looking at ``target`` (OpenCV axes: z forward,
+    y down)."""
+    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float)
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = eye
+    return T
+
+
+def pose_cameras(
+    n: int = 4,
+    radius_m: float = 9.0,
+    height_m: float = 5.5,
+    look_at_base: tuple[float, float, float] = (0.0, 0.0, 1.5),
+    resolution: tuple[int, int] = (2048, 1536),
+    focal_px: float = 2400.0,
+    dist: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0),
+    rng: np.random.Generator | None = None,
+) -> list[SimpleCamera]:
+    """``n`` pose cameras on a circle of ``radius_m`` around the workspace, ``height_m`` up."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    cams = []
+    w, h = resolution
+    for j in range(n):
+        a = np.deg2rad(45.0 + 360.0 * j / n) + rng.normal(0, 0.05)
+        eye = np.array([radius_m * np.cos(a), 0.75 * radius_m * np.sin(a), height_m])
+        T = look_at(eye, np.asarray(look_at_base) + rng.normal(0, 0.1, 3))
+        K = np.array(
+            [[focal_px, 0, (w - 1) / 2 + rng.normal(0, 5)],
+             [0, focal_px, (h - 1) / 2 + rng.normal(0, 5)],
+             [0, 0, 1]]
+        )
+        cams.append(SimpleCamera(f"cam{j:02d}", K, np.asarray(dist, float), (w, h), T))
+    return cams
+
+
+def platform_target(
+    size_m: float = 1.0, squares: int = 6, square_m: float = 0.12
+) -> SyntheticTarget:
+    """Boards with ``(squares-1)^2`` inner corners centred on the top face and the four sides
+    of a cube of edge ``size_m`` whose bottom-face centre is the platform origin."""
+    g = (np.arange(squares - 1) - (squares - 2) / 2.0) * square_m
+    gx, gy = np.meshgrid(g, g)
+    grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    half = size_m / 2
+    faces = [
+        (np.array([0, 0, 1.0]), np.array([0, 0, size_m])),
+        (np.array([1.0, 0, 0]), np.array([half, 0, half])),
+        (np.array([-1.0, 0, 0]), np.array([-half, 0, half])),
+        (np.array([0, 1.0, 0]), np.array([0, half, half])),
+        (np.array([0, -1.0, 0]), np.array([0, -half, half])),
+    ]
+    pts, board, normals = [], [], []
+    for b, (nrm, centre) in enumerate(faces):
+        # rotation taking board z to the face normal
+        R, _ = Rotation.align_vectors([nrm], [[0, 0, 1.0]])
+        pts.append(grid @ R.as_matrix().T + centre)
+        board.append(np.full(len(grid), b))
+        normals.append(nrm)
+    return SyntheticTarget(np.concatenate(pts), np.concatenate(board), np.array(normals))
+
+
+def random_platform_pose(rng: np.random.Generator, spread_m: float = 1.5,
+                         tilt_deg: float = 10.0) -> FloatArray:
+    """A ``T_base_platform`` (4, 4) near the workspace centre."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rng.normal(0, np.deg2rad(tilt_deg), 3)).as_matrix()
+    T[:3, 3] = np.array([0.0, 0.0, 1.0]) + rng.uniform(-spread_m, spread_m, 3) * [1, 1, 0.3]
+    return T
+
+
+def observe(
+    cams: list[SimpleCamera],
+    target: SyntheticTarget,
+    T_base_platform: FloatArray,
+    sigma_px: float,
+    rng: np.random.Generator,
+    hidden: set[int] | None = None,
+    min_cos: float = 0.15,
+) -> list[CameraCorners]:
+    """Noisy corner observations of every camera not in ``hidden`` (indices) that sees a board
+    front-facing (cosine between the normal and the view ray > ``min_cos``) inside the image."""
+    hidden = set() if hidden is None else hidden
+    R = T_base_platform[:3, :3]
+    p_base = target.p_platform @ R.T + T_base_platform[:3, 3]
+    n_base = target.normals_platform @ R.T
+    out = []
+    ids = np.arange(len(target.p_platform))
+    for j, cam in enumerate(cams):
+        if j in hidden:
+            continue
+        uv, depth = project_base(cam, p_base)
+        view = cam.T_base_cam[:3, 3] - p_base
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        facing = np.einsum("ij,ij->i", view, n_base[target.board]) > min_cos
+        w, h = cam.resolution
+        inside = (uv[:, 0] > 2) & (uv[:, 0] < w - 3) & (uv[:, 1] > 2) & (uv[:, 1] < h - 3)
+        m = facing & inside & (depth > 0)
+        if m.sum() < 4:
+            continue
+        noisy = uv[m] + rng.normal(0, sigma_px, (int(m.sum()), 2))
+        out.append(CameraCorners(j, target.board[m], ids[m], noisy, target.p_platform[m]))
+    return out

@@ -1,0 +1,172 @@
+"""Pose estimation core on synthetic corners with known ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cdpr_perception import pose_fusion as F
+from cdpr_perception import pose_init as P
+from cdpr_perception import synthetic as S
+from cdpr_perception.cameras import project_base
+from cdpr_perception.observations import CameraCorners
+
+SIGMA = 0.05
+
+
+@pytest.fixture(scope="module")
+def scene():
+    cams = S.pose_cameras(dist=(-0.08, 0.03, 0.0005, -0.0005, 0.01))
+    return cams, S.platform_target()
+
+
+def test_generalized_pnp_and_fusion_recover_truth(scene):
+    cams, tgt = scene
+    rng = np.random.default_rng(10)
+    T = S.random_platform_pose(rng)
+    obs = S.observe(cams, tgt, T, SIGMA, rng)
+    assert len(obs) == 4
+    g = P.GeneralizedPnP(cams).estimate(obs)
+    assert g is not None and g.inlier_mask.all()
+    fu = F.PoseFusion(cams, sigma_px=SIGMA)
+    res = fu.fuse(obs, g.T_base_platform)
+    e = F.pose_error_base(res.T_base_platform, T)
+    sd = np.sqrt(np.diag(res.cov_pose))
+    assert np.all(np.abs(e) < 5 * sd)
+    assert np.linalg.norm(e[3:]) < 2e-4 and np.linalg.norm(e[:3]) < np.deg2rad(0.005)
+
+
+def test_outlier_corners_rejected(scene):
+    cams, tgt = scene
+    rng = np.random.default_rng(11)
+    T = S.random_platform_pose(rng)
+    obs = S.observe(cams, tgt, T, SIGMA, rng)
+    clean = [CameraCorners(o.cam_index, o.board, o.corner_id, o.uv.copy(), o.p_platform)
+             for o in obs]
+    for o in obs:  # 10 % gross outliers
+        bad = rng.random(o.n) < 0.1
+        o.uv[bad] += rng.normal(0, 30, (int(bad.sum()), 2))
+    g = P.GeneralizedPnP(cams).estimate(obs)
+    assert g is not None
+    assert not g.inlier_mask.all()
+    fu = F.PoseFusion(cams, sigma_px=SIGMA)
+    inl = P.split_mask(obs, g.inlier_mask)
+    res = fu.fuse(inl, g.T_base_platform)
+    ref = fu.fuse(clean, T)
+    e = F.pose_error_base(res.T_base_platform, T)
+    e_ref = F.pose_error_base(ref.T_base_platform, T)
+    assert np.linalg.norm(e[3:]) < 3 * np.linalg.norm(e_ref[3:]) + 1e-4
+
+
+def _monte_carlo(cams, tgt, n, seed, hidden=None):
+    rng = np.random.default_rng(seed)
+    fu = F.PoseFusion(cams, sigma_px=SIGMA)
+    gp = P.GeneralizedPnP(cams)
+    T = S.random_platform_pose(rng)
+    nees, err, crb = [], [], None
+    for _ in range(n):
+        obs = S.observe(cams, tgt, T, SIGMA, rng, hidden=hidden)
+        g = gp.estimate(obs)
+        res = fu.fuse(obs, g.T_base_platform)
+        e = F.pose_error_base(res.T_base_platform, T)
+        nees.append(e @ np.linalg.solve(res.cov_pose, e) / 6.0)
+        err.append(e)
+        if crb is None:
+            crb = fu.crb(obs, T)
+    return np.array(nees), np.array(err), crb
+
+
+def test_nees_and_crb_efficiency(scene):
+    cams, tgt = scene
+    nees, err, crb = _monte_carlo(cams, tgt, 60, 12)
+    assert 0.5 <= nees.mean() <= 2.0
+    rms_t = np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1)))
+    rms_r = np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1)))
+    assert rms_t <= 1.2 * np.sqrt(np.trace(crb[3:, 3:]))
+    assert rms_r <= 1.2 * np.sqrt(np.trace(crb[:3, :3]))
+    # and the bound is not vacuous: error is not far below it either
+    assert rms_t >= 0.7 * np.sqrt(np.trace(crb[3:, 3:]))
+
+
+def test_covariance_grows_when_cameras_hidden(scene):
+    cams, tgt = scene
+    rng = np.random.default_rng(13)
+    T = S.random_platform_pose(rng)
+    fu = F.PoseFusion(cams, sigma_px=SIGMA)
+    traces = []
+    for hidden in [set(), {0}, {0, 1}, {0, 1, 2}]:
+        obs = S.observe(cams, tgt, T, SIGMA, np.random.default_rng(1), hidden=hidden)
+        g = P.GeneralizedPnP(cams).estimate(obs)
+        assert g is not None, hidden
+        res = fu.fuse(obs, g.T_base_platform)
+        e = F.pose_error_base(res.T_base_platform, T)
+        assert np.all(np.abs(e) < 5 * np.sqrt(np.diag(res.cov_pose)))
+        traces.append(np.trace(res.cov_pose[3:, 3:]))
+    assert all(b > a for a, b in zip(traces, traces[1:], strict=False))
+
+
+def test_covariance_conversion_matches_finite_differences():
+    rng = np.random.default_rng(5)
+    T = S.random_platform_pose(rng)
+    import gtsam
+
+    Y = gtsam.Pose3(np.linalg.inv(T))
+    h = 1e-6
+    J = np.zeros((6, 6))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        Tp = np.linalg.inv(Y.retract(d).matrix())
+        Tm = np.linalg.inv(Y.retract(-d).matrix())
+        J[:, k] = (F.pose_error_base(T, Tp) - F.pose_error_base(T, Tm)) / (2 * h)
+    A = rng.normal(size=(6, 6))
+    cov = A @ A.T
+    np.testing.assert_allclose(J @ cov @ J.T, F.cov_base_from_gtsam_inverse(T, cov),
+                               rtol=1e-5, atol=1e-9)
+    # right-perturbation conversion of T itself
+    X = gtsam.Pose3(T)
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        J[:, k] = (F.pose_error_base(T, X.retract(d).matrix())
+                   - F.pose_error_base(T, X.retract(-d).matrix())) / (2 * h)
+    np.testing.assert_allclose(J @ cov @ J.T, F.cov_base_from_gtsam_right(T, cov),
+                               rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(
+        F.cov_gtsam_right_from_base(T, F.cov_base_from_gtsam_right(T, cov)), cov, atol=1e-9)
+
+
+def test_ippe_flip_resolved_by_other_cameras():
+    """A small board seen frontally by one camera: IPPE's second solution sometimes explains
+    that camera's corners better than the true one; the other cameras must pick the truth."""
+    cams = S.pose_cameras()
+    T_true = np.eye(4)
+    T_true[:3, 3] = [0, 0, 1.0]
+    # small board facing camera 0 (4x4 corners, 10 cm pitch) + the normal target for the others
+    R_face = cams[0].T_base_cam[:3, :3] @ Rotation.from_euler("x", 180, degrees=True).as_matrix()
+    g = (np.arange(4) - 1.5) * 0.1
+    gx, gy = np.meshgrid(g, g)
+    small = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(16)]) @ R_face.T + [0, 0, 1.2]
+    tgt = S.platform_target()
+    flips = 0
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        uv, _ = project_base(cams[0], small + T_true[:3, 3])
+        o0 = CameraCorners(0, np.zeros(16), np.arange(16) + 1000, uv + rng.normal(0, 0.3, uv.shape),
+                           small)
+        cands = P.ippe_candidates(cams[0], o0)
+        assert len(cands) == 2
+        errs = [np.linalg.norm(F.pose_error_base(c.T_base_platform, T_true)[:3]) for c in cands]
+        own_best = min(range(2), key=lambda k: cands[k].rms_px)
+        right = int(np.argmin(errs))
+        if own_best == right or errs[own_best] < 2 * errs[right]:
+            continue
+        flips += 1
+        others = S.observe(cams, tgt, T_true, SIGMA, rng, hidden={0})
+        chosen = P.disambiguate(cams, others + [o0], cands)
+        assert chosen is not None
+        assert chosen is cands[right]
+        if flips >= 3:
+            break
+    assert flips >= 1, "scenario never produced an IPPE flip"

@@ -157,7 +157,7 @@ def tension_distribution(
     floor = float(np.minimum(floor, 0.5 * (t_min + t_max)))
     lo, hi = horizontal_tension_bounds(robot, T, floor, t_max)
     H_p, N = _polytope_parametrisation(W, b)
-    if np.linalg.norm(W @ H_p - b) > 1e-6 * max(1.0, np.linalg.norm(b)):
+    if np.linalg.norm(W @ H_p - b) > 1e-6 * max(1.0, float(np.linalg.norm(b))):
         raise InfeasiblePoseError(
             f"no cable tensions balance the platform at {describe_pose(T)} "
             "(the cable wrenches do not span the required wrench)"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -31,7 +33,7 @@ def test_D_a_matches_central_difference_of_length(preset: str) -> None:
     robot = load_robot(preset)
     rng = np.random.default_rng(11)
     worst = 0.0
-    for T, H in random_feasible_poses(robot, 100, seed=hash(preset) % 1000):
+    for T, H in random_feasible_poses(robot, 100, seed=zlib.crc32(preset.encode())):
         u_A, tA = _measure(robot, T, H)
         D_a, D_s = sagging_jacobian(robot, T, u_A, tA)
         tau = rng.normal(size=6) * np.array([1, 1, 1, 0.3, 0.3, 0.3])

@@ -1,0 +1,151 @@
+"""The paper's measurement noise (§V), as a simulated sensor producing ``Measurement`` objects.
+
+Each sample is drawn independently at every control period from a ``numpy.random.Generator``
+(deterministic from its seed):
+
+- **translation** of ``T_base_platform``: additive, base frame, uniform in a ball of radius
+  ``translation_max_m`` (default 5 cm; ``translation_sampling="ball"``: the paper's "maximal
+  value of 5 cm" read as a bound on the norm; per-axis variance a²/5), or uniform in the cube
+  ``[-a, a]³`` (``"cube"``: each axis up to a; per-axis variance a²/3).
+- **rotation**: ``R_meas = Exp(θ n) R_true`` (base-frame perturbation, as in the ``Measurement``
+  covariance convention) with ``n`` uniform on the unit sphere and ``θ`` uniform in
+  ``[0, rotation_max_rad]`` (default 2°). Per-axis variance of ``θ n``: θ_max²/9.
+- **tangents**: each ``u_A_base`` is rotated about an axis uniform on the circle orthogonal to
+  it (so the deflection equals the angle) by an angle uniform in ``[0, tangent_max_rad]``
+  (default 0.2°). Variance per tangent-plane axis: θ_max²/6.
+- **tensions** (force sensors at A): ``tension_A`` times ``(1 + ε)``, ε ~ N(0, σ_rel²) with
+  ``tension_rel_sigma`` (default 1 %).
+
+The covariances attached to the ``Measurement`` are those of these distributions (they are not
+Gaussian: the estimator treats them as if they were, with the same second moments).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from cdpr_perception.measurement import CableObservation, Measurement, tangent_basis
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Amplitudes of the paper's noise (SI); see the module docstring for the sampling."""
+
+    translation_max_m: float = 0.05
+    translation_sampling: Literal["ball", "cube"] = "ball"
+    rotation_max_rad: float = math.radians(2.0)
+    tangent_max_rad: float = math.radians(0.2)
+    tension_rel_sigma: float = 0.01
+
+    @property
+    def translation_axis_variance_m2(self) -> float:
+        """Per-axis variance of the translation noise, m²."""
+        a = self.translation_max_m
+        return a * a / 5.0 if self.translation_sampling == "ball" else a * a / 3.0
+
+    @property
+    def rotation_axis_variance_rad2(self) -> float:
+        """Per-axis variance of the rotation-vector noise, rad² (θ uniform, axis isotropic)."""
+        return self.rotation_max_rad**2 / 9.0
+
+    @property
+    def tangent_axis_variance_rad2(self) -> float:
+        """Variance per tangent-plane axis of the tangent deflection, rad²."""
+        return self.tangent_max_rad**2 / 6.0
+
+    def pose_covariance(self) -> FloatArray:
+        """6x6 covariance over (dθ_base, dt_base), the ``Measurement`` convention."""
+        return np.diag(
+            [self.rotation_axis_variance_rad2] * 3 + [self.translation_axis_variance_m2] * 3
+        )
+
+    @classmethod
+    def none(cls) -> NoiseModel:
+        """A noise-free sensor."""
+        return cls(0.0, "ball", 0.0, 0.0, 0.0)
+
+
+def unit_vectors(rng: np.random.Generator, n: int) -> FloatArray:
+    """``n`` unit vectors uniform on the sphere, shape (n, 3)."""
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def sample_translation(rng: np.random.Generator, model: NoiseModel) -> FloatArray:
+    """One translation noise sample (3,), m."""
+    a = model.translation_max_m
+    if model.translation_sampling == "cube":
+        return rng.uniform(-a, a, size=3)
+    if model.translation_sampling == "ball":
+        radius = a * rng.uniform() ** (1.0 / 3.0)
+        return radius * unit_vectors(rng, 1)[0]
+    raise ValueError(f"unknown translation_sampling '{model.translation_sampling}'")
+
+
+def sample_rotation_vector(rng: np.random.Generator, max_angle_rad: float) -> FloatArray:
+    """Rotation vector (3,): axis uniform on the sphere, angle uniform in [0, max]."""
+    return rng.uniform(0.0, max_angle_rad) * unit_vectors(rng, 1)[0]
+
+
+def perturb_tangent(rng: np.random.Generator, u: FloatArray, max_angle_rad: float) -> FloatArray:
+    """Rotate unit ``u`` (3,) about a random axis ⊥ u by an angle uniform in [0, max]."""
+    basis = tangent_basis(u)
+    phi = rng.uniform(0.0, 2.0 * math.pi)
+    axis = math.cos(phi) * basis[0] + math.sin(phi) * basis[1]
+    angle = rng.uniform(0.0, max_angle_rad)
+    out = Rotation.from_rotvec(angle * axis).apply(u)
+    return np.asarray(out / np.linalg.norm(out))
+
+
+@dataclass
+class NoisySample:
+    """A simulated sensor reading: the perception ``Measurement`` and the force sensors."""
+
+    measurement: Measurement
+    tension_A_N: FloatArray
+
+
+class NoisySensor:
+    """Draws noisy measurements of a true state, deterministically from ``seed``."""
+
+    def __init__(self, model: NoiseModel, seed: int | np.random.Generator) -> None:
+        self.model = model
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+    def sample(
+        self,
+        timestamp_ns: int,
+        T_base_platform: FloatArray,
+        u_A_base: FloatArray,
+        tension_A_N: FloatArray,
+    ) -> NoisySample:
+        """Noisy copy of the true pose (4, 4), tangents (k, 3) and tensions at A (k,), N."""
+        m = self.model
+        T = np.array(T_base_platform, dtype=float)
+        dt = sample_translation(self.rng, m)
+        dr = sample_rotation_vector(self.rng, m.rotation_max_rad)
+        T_meas = np.eye(4)
+        T_meas[:3, :3] = Rotation.from_rotvec(dr).as_matrix() @ T[:3, :3]
+        T_meas[:3, 3] = T[:3, 3] + dt
+        cov_t = np.eye(2) * m.tangent_axis_variance_rad2
+        cables = [
+            CableObservation(perturb_tangent(self.rng, u, m.tangent_max_rad), cov_t.copy())
+            for u in np.asarray(u_A_base, dtype=float)
+        ]
+        tens = np.asarray(tension_A_N, dtype=float)
+        tens_meas = tens * (1.0 + m.tension_rel_sigma * self.rng.normal(size=tens.shape))
+        meas = Measurement(
+            timestamp_ns=int(timestamp_ns),
+            T_base_platform=T_meas,
+            cov_pose=m.pose_covariance(),
+            cables=cables,
+        )
+        return NoisySample(meas, tens_meas)

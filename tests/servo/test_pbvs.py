@@ -91,12 +91,12 @@ def test_law_gives_exponential_decrease(feature: str) -> None:
     T, Ts = _random_pose(rng), _random_pose(rng)
     opts = PBVSOptions(
         gain=0.7,
-        feature=feature,
-        max_linear_speed_m_per_s=None,  # type: ignore[arg-type]
+        feature=cast(Feature, feature),
+        max_linear_speed_m_per_s=None,
         max_angular_speed_rad_per_s=None,
     )
     cmd = servo_twist(T, Ts, np.eye(4), opts)
-    L = interaction_matrix(cmd.s, T, Ts, feature)  # type: ignore[arg-type]
+    L = interaction_matrix(cmd.s, T, Ts, cast(Feature, feature))
     np.testing.assert_allclose(L @ cmd.twist_m, -0.7 * cmd.s, atol=1e-10)
 
 
@@ -105,8 +105,8 @@ def _path(feature: str) -> np.ndarray:
     Ts = pose_matrix(np.array([2.0, 1.0, 1.0]), np.array([0.0, 0.6, 0.9]))
     opts = PBVSOptions(
         gain=1.0,
-        feature=feature,
-        max_linear_speed_m_per_s=None,  # type: ignore[arg-type]
+        feature=cast(Feature, feature),
+        max_linear_speed_m_per_s=None,
         max_angular_speed_rad_per_s=None,
     )
     pts = []

@@ -1,0 +1,476 @@
+"""Bundle adjustment of camera extrinsics, intrinsics and target poses (GTSAM).
+
+Unknowns: ``T_base_cam`` (Pose3) and the 9 intrinsics ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)``
+of every camera, and the pose ``T_base_body`` (Pose3) of every moving body (a hand-carried
+board in a frame, the platform in a frame). The base body (fixed surveyed boards) is a
+constant: it fixes the gauge, so the cameras come out in the robot's base frame.
+
+Each factor is one detection (one camera, one body, one frame): a GTSAM ``CustomFactor``
+whose error is the stacked pixel residuals of its corners and whose Jacobians are the
+analytic ones of :mod:`cdpr_calib.projection`. GTSAM's Levenberg–Marquardt with its sparse
+elimination solves the problem; ``gtsam.Marginals`` gives the covariances.
+
+Robustness: iteratively reweighted least squares around the GTSAM solve. Each round estimates
+the corner noise ``sigma`` robustly (median of the 2D residual norms, Rayleigh-scaled), gives
+every corner the Huber weight ``min(1, k sigma / |r|)`` (as per-corner sigmas of the factor's
+diagonal noise model) and rejects corners whose residual exceeds ``reject * sigma`` (they may
+come back in a later round). The covariances are those of the final weighted problem, scaled
+by the a-posteriori variance factor.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label
+from .projection import N_INTRINSICS, observation_jacobians, transform_points
+
+RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))  # median of |r| / sigma for 2D Gaussian r
+
+
+class BundleAdjustmentError(RuntimeError):
+    """The problem cannot be solved as posed (no gauge, unconstrained variables...)."""
+
+
+@dataclass
+class ObservationGroup:
+    """Corners of one body seen by one camera in one frame.
+
+    Attributes
+    ----------
+    camera : str
+    body : tuple
+        Body key (see :mod:`cdpr_calib.observations`).
+    frame_id : int
+    board : str
+    corner_ids : (n,) int
+    p_body : (n, 3)
+        Corners in the body frame [m].
+    pixels : (n, 2)
+        Measured corners [px], OpenCV convention.
+    """
+
+    camera: str
+    body: BodyKey
+    frame_id: int
+    board: str
+    corner_ids: IntArray
+    p_body: FloatArray
+    pixels: FloatArray
+
+
+@dataclass
+class BAProblem:
+    """A bundle adjustment problem with its initial values.
+
+    Attributes
+    ----------
+    cameras : list[str]
+    intrinsics : dict[str, (9,)]
+        Initial (or fixed) intrinsics per camera.
+    T_base_cam : dict[str, (4, 4)]
+        Initial extrinsics.
+    body_poses : dict[body, (4, 4)]
+        Initial ``T_base_body`` of every moving body that appears in ``groups``.
+    groups : list[ObservationGroup]
+    fixed_intrinsics : set[str]
+        Cameras whose intrinsics stay constant.
+    intrinsics_prior_sigma : dict[str, (9,)]
+        Optional Gaussian prior (around the initial intrinsics) per camera.
+    """
+
+    cameras: list[str]
+    intrinsics: dict[str, FloatArray]
+    T_base_cam: dict[str, FloatArray]
+    body_poses: dict[BodyKey, FloatArray]
+    groups: list[ObservationGroup]
+    fixed_intrinsics: set[str] = field(default_factory=set)
+    intrinsics_prior_sigma: dict[str, FloatArray] = field(default_factory=dict)
+
+
+@dataclass
+class BAOptions:
+    """Solver settings.
+
+    Attributes
+    ----------
+    sigma_px_init : float
+        Corner noise assumed in the first round [px].
+    huber_k : float
+        Huber threshold in units of the estimated sigma.
+    reject_k : float
+        Corners with a residual above ``reject_k * sigma`` are rejected.
+    reject_min_px : float
+        Never reject below this residual [px].
+    max_rounds : int
+        IRLS rounds at most.
+    max_iterations : int
+        Levenberg–Marquardt iterations per round.
+    compute_covariance : bool
+    """
+
+    sigma_px_init: float = 1.0
+    huber_k: float = 2.5
+    reject_k: float = 6.0
+    reject_min_px: float = 0.5
+    max_rounds: int = 8
+    max_iterations: int = 100
+    compute_covariance: bool = True
+
+
+@dataclass
+class BAResult:
+    """Outcome of :func:`bundle_adjust`.
+
+    Attributes
+    ----------
+    T_base_cam : dict[str, (4, 4)]
+    intrinsics : dict[str, (9,)]
+    body_poses : dict[body, (4, 4)]
+    cov_T_base_cam : dict[str, (6, 6)]
+        Covariance in GTSAM's right-perturbation chart of ``T_base_cam``: ``(omega, v)`` in
+        the camera frame [rad, m].
+    cov_intrinsics : dict[str, (9, 9)]
+        Covariance of the intrinsics (zero for fixed intrinsics).
+    sigma_px : float
+        Estimated corner noise (robust) [px].
+    variance_factor : float
+        A-posteriori variance factor of the final weighted problem.
+    residuals : list[(n, 2)]
+        Final residuals (predicted - measured) [px] per group, same order as ``groups``.
+    inliers : list[(n,) bool]
+    rounds, iterations : int
+    runtime_s : float
+    """
+
+    T_base_cam: dict[str, FloatArray]
+    intrinsics: dict[str, FloatArray]
+    body_poses: dict[BodyKey, FloatArray]
+    cov_T_base_cam: dict[str, FloatArray]
+    cov_intrinsics: dict[str, FloatArray]
+    sigma_px: float
+    variance_factor: float
+    residuals: list[FloatArray]
+    inliers: list[NDArray[np.bool_]]
+    groups: list[ObservationGroup]
+    rounds: int
+    iterations: int
+    runtime_s: float
+
+    def camera_stats(self) -> dict[str, dict[str, float]]:
+        """Per camera: frames used, corners used (inliers), rejected corners, RMS [px]."""
+        out: dict[str, dict[str, float]] = {}
+        acc: dict[str, dict[str, Any]] = {}
+        for g, r, m in zip(self.groups, self.residuals, self.inliers, strict=True):
+            a = acc.setdefault(g.camera, {"frames": set(), "sq": 0.0, "n": 0, "rej": 0})
+            if m.any():
+                a["frames"].add(g.frame_id)
+            a["sq"] += float(np.sum(r[m] ** 2))
+            a["n"] += int(m.sum())
+            a["rej"] += int((~m).sum())
+        for cam, a in acc.items():
+            n = max(a["n"], 1)
+            out[cam] = {
+                "frames": float(len(a["frames"])),
+                "corners": float(a["n"]),
+                "rejected": float(a["rej"]),
+                "rms_px": float(np.sqrt(a["sq"] / n)),
+            }
+        return out
+
+
+def _pose3(T: FloatArray) -> gtsam.Pose3:
+    return gtsam.Pose3(np.asarray(T, dtype=float))
+
+
+class _Keys:
+    """GTSAM keys of the variables."""
+
+    def __init__(self, cameras: list[str], bodies: list[BodyKey]) -> None:
+        self.cam = {c: gtsam.symbol("c", i) for i, c in enumerate(cameras)}
+        self.intr = {c: gtsam.symbol("k", i) for i, c in enumerate(cameras)}
+        self.body = {b: gtsam.symbol("b", i) for i, b in enumerate(bodies)}
+
+
+def _make_error(
+    group: ObservationGroup,
+    mask: NDArray[np.bool_],
+    keys: list[int],
+    body_const: FloatArray | None,
+    intr_const: FloatArray | None,
+) -> Callable[[Any, gtsam.Values, Any], FloatArray]:
+    """Error function of one group's CustomFactor (closure over the group's data)."""
+    p_body = np.ascontiguousarray(group.p_body[mask])
+    meas = group.pixels[mask].reshape(-1)
+    k_cam = keys[0]
+    k_body = keys[1] if body_const is None else None
+    k_intr = keys[-1] if intr_const is None else None
+
+    def error(this: Any, values: gtsam.Values, jacobians: Any) -> FloatArray:
+        T_c = values.atPose3(k_cam).matrix()
+        T_b = values.atPose3(k_body).matrix() if k_body is not None else body_const
+        intr = values.atVector(k_intr) if k_intr is not None else intr_const
+        assert T_b is not None and intr is not None
+        uv, J_c, J_b, J_i = observation_jacobians(T_c, T_b, p_body, intr)
+        if jacobians is not None:
+            i = 0
+            jacobians[i] = J_c.reshape(-1, 6)
+            i += 1
+            if k_body is not None:
+                jacobians[i] = J_b.reshape(-1, 6)
+                i += 1
+            if k_intr is not None:
+                jacobians[i] = J_i.reshape(-1, N_INTRINSICS)
+        return uv.reshape(-1) - meas
+
+    return error
+
+
+def _residuals(
+    problem: BAProblem,
+    T_base_cam: dict[str, FloatArray],
+    intr: dict[str, FloatArray],
+    bodies: dict[BodyKey, FloatArray],
+) -> list[FloatArray]:
+    out = []
+    for g in problem.groups:
+        T_b = np.eye(4) if g.body == BASE_BODY else bodies[g.body]
+        uv, _, _, _ = observation_jacobians(T_base_cam[g.camera], T_b, g.p_body, intr[g.camera])
+        out.append(uv - g.pixels)
+    return out
+
+
+def check_problem(problem: BAProblem) -> None:
+    """Raise :class:`BundleAdjustmentError` when the problem has no gauge or a camera has no
+    observations."""
+    if not any(g.body == BASE_BODY for g in problem.groups):
+        raise BundleAdjustmentError(
+            "no camera sees a fixed surveyed board: the base frame (gauge) is undetermined"
+        )
+    seen = {g.camera for g in problem.groups}
+    missing = [c for c in problem.cameras if c not in seen]
+    if missing:
+        raise BundleAdjustmentError(f"cameras without any observation: {', '.join(missing)}")
+    for g in problem.groups:
+        if g.body != BASE_BODY and g.body not in problem.body_poses:
+            raise BundleAdjustmentError(f"no initial pose for body {body_label(g.body)}")
+
+
+def _solve_round(
+    problem: BAProblem,
+    weights: list[FloatArray],
+    masks: list[NDArray[np.bool_]],
+    sigma: float,
+    values0: gtsam.Values,
+    keys: _Keys,
+    options: BAOptions,
+) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]:
+    graph = gtsam.NonlinearFactorGraph()
+    for g, w, m in zip(problem.groups, weights, masks, strict=True):
+        if m.sum() < 1:
+            continue
+        fkeys = [keys.cam[g.camera]]
+        body_const = None
+        if g.body == BASE_BODY:
+            body_const = np.eye(4)
+        else:
+            fkeys.append(keys.body[g.body])
+        intr_const = None
+        if g.camera in problem.fixed_intrinsics:
+            intr_const = problem.intrinsics[g.camera]
+        else:
+            fkeys.append(keys.intr[g.camera])
+        sig = np.repeat(sigma / np.sqrt(np.maximum(w[m], 1e-12)), 2)
+        noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
+        graph.add(
+            gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const))
+        )
+    for cam, s in problem.intrinsics_prior_sigma.items():
+        if cam in problem.fixed_intrinsics:
+            continue
+        graph.add(
+            gtsam.PriorFactorVector(
+                keys.intr[cam], problem.intrinsics[cam], gtsam.noiseModel.Diagonal.Sigmas(s)
+            )
+        )
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(options.max_iterations)
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setlambdaUpperBound(1e12)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values0, params)
+    result = opt.optimize()
+    return graph, result, int(opt.iterations())
+
+
+def _unpack(
+    problem: BAProblem, values: gtsam.Values, keys: _Keys
+) -> tuple[dict[str, FloatArray], dict[str, FloatArray], dict[BodyKey, FloatArray]]:
+    T_base_cam = {c: values.atPose3(keys.cam[c]).matrix() for c in problem.cameras}
+    intr = {
+        c: (
+            problem.intrinsics[c].copy()
+            if c in problem.fixed_intrinsics
+            else np.asarray(values.atVector(keys.intr[c]), dtype=float).copy()
+        )
+        for c in problem.cameras
+    }
+    bodies = {b: values.atPose3(k).matrix() for b, k in keys.body.items()}
+    return T_base_cam, intr, bodies
+
+
+def bundle_adjust(
+    problem: BAProblem,
+    options: BAOptions | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> BAResult:
+    """Solve the bundle adjustment with robust reweighting and outlier rejection.
+
+    Parameters
+    ----------
+    problem : BAProblem
+        Observations and initial values.
+    options : BAOptions, optional
+    progress : callable, optional
+        Called with a short status line after every round.
+
+    Returns
+    -------
+    BAResult
+
+    Raises
+    ------
+    BundleAdjustmentError
+        No gauge, missing initial values, or a singular final problem (names the camera).
+    """
+    t0 = time.perf_counter()
+    opts = options or BAOptions()
+    check_problem(problem)
+    bodies_used = sorted({g.body for g in problem.groups if g.body != BASE_BODY})
+    keys = _Keys(problem.cameras, bodies_used)
+    values = gtsam.Values()
+    for c in problem.cameras:
+        values.insert(keys.cam[c], _pose3(problem.T_base_cam[c]))
+        if c not in problem.fixed_intrinsics:
+            values.insert(keys.intr[c], np.asarray(problem.intrinsics[c], dtype=float))
+    for b in bodies_used:
+        values.insert(keys.body[b], _pose3(problem.body_poses[b]))
+
+    masks = [np.ones(len(g.pixels), dtype=bool) for g in problem.groups]
+    weights = [np.ones(len(g.pixels)) for g in problem.groups]
+    sigma = opts.sigma_px_init
+    total_iter = 0
+    graph: gtsam.NonlinearFactorGraph | None = None
+    rounds = 0
+    residuals: list[FloatArray] = []
+    for rounds in range(1, opts.max_rounds + 1):  # noqa: B007
+        graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts)
+        total_iter += it
+        T_c, intr, bodies = _unpack(problem, values, keys)
+        residuals = _residuals(problem, T_c, intr, bodies)
+        norms = [np.linalg.norm(r, axis=1) for r in residuals]
+        inl = np.concatenate([n[m] for n, m in zip(norms, masks, strict=True)])
+        new_sigma = float(np.median(inl) / RAYLEIGH_MEDIAN) if inl.size else sigma
+        new_sigma = max(new_sigma, 1e-6)
+        thr = max(opts.reject_k * new_sigma, opts.reject_min_px)
+        new_masks = [n <= thr for n in norms]
+        new_weights = [
+            np.minimum(1.0, opts.huber_k * new_sigma / np.maximum(n, 1e-12)) for n in norms
+        ]
+        changed = sum(int((a != b).sum()) for a, b in zip(masks, new_masks, strict=True))
+        sigma_change = abs(new_sigma - sigma) / sigma
+        wchange = max(
+            (
+                float(np.max(np.abs(a - b)))
+                for a, b in zip(weights, new_weights, strict=True)
+                if a.size
+            ),
+            default=0.0,
+        )
+        if progress is not None:
+            n_rej = sum(int((~m).sum()) for m in new_masks)
+            progress(
+                f"round {rounds}: sigma {new_sigma:.4f} px, rejected {n_rej}, LM iterations {it}"
+            )
+        masks, weights, sigma = new_masks, new_weights, new_sigma
+        if changed == 0 and sigma_change < 1e-3 and wchange < 1e-3 and rounds > 1:
+            break
+    # Final solve with the converged weights so that the covariance belongs to this problem.
+    graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts)
+    total_iter += it
+    T_c, intr, bodies = _unpack(problem, values, keys)
+    residuals = _residuals(problem, T_c, intr, bodies)
+    n_obs = 2 * sum(int(m.sum()) for m in masks)
+    n_par = 6 * len(problem.cameras) + 6 * len(bodies_used)
+    n_par += N_INTRINSICS * len([c for c in problem.cameras if c not in problem.fixed_intrinsics])
+    chi2 = 2.0 * graph.error(values)
+    dof = max(n_obs - n_par, 1)
+    variance_factor = float(chi2 / dof)
+
+    cov_cam: dict[str, FloatArray] = {}
+    cov_intr: dict[str, FloatArray] = {}
+    if opts.compute_covariance:
+        try:
+            marg = gtsam.Marginals(graph, values)
+        except RuntimeError as exc:
+            raise BundleAdjustmentError(
+                f"the final problem is singular (a camera or board pose is not constrained): {exc}"
+            ) from exc
+        for c in problem.cameras:
+            try:
+                cov_cam[c] = variance_factor * marg.marginalCovariance(keys.cam[c])
+                if c in problem.fixed_intrinsics:
+                    cov_intr[c] = np.zeros((N_INTRINSICS, N_INTRINSICS))
+                else:
+                    cov_intr[c] = variance_factor * marg.marginalCovariance(keys.intr[c])
+            except RuntimeError as exc:
+                raise BundleAdjustmentError(f"{c}: covariance unavailable ({exc})") from exc
+    return BAResult(
+        T_base_cam=T_c,
+        intrinsics=intr,
+        body_poses=bodies,
+        cov_T_base_cam=cov_cam,
+        cov_intrinsics=cov_intr,
+        sigma_px=sigma,
+        variance_factor=variance_factor,
+        residuals=residuals,
+        inliers=masks,
+        groups=problem.groups,
+        rounds=rounds,
+        iterations=total_iter,
+        runtime_s=time.perf_counter() - t0,
+    )
+
+
+def pose_error(T_est: FloatArray, T_true: FloatArray) -> FloatArray:
+    """Error ``xi = Log(T_est^-1 T_true)`` (6,) in GTSAM's chart ``(omega, v)``, matching the
+    covariance of :attr:`BAResult.cov_T_base_cam`."""
+    return np.asarray(_pose3(T_est).localCoordinates(_pose3(T_true)), dtype=float)
+
+
+def rotation_translation_error(T_est: FloatArray, T_true: FloatArray) -> tuple[float, float]:
+    """Rotation error [rad] and translation error of the camera centre [m]."""
+    ang = float(Rotation.from_matrix(T_est[:3, :3].T @ T_true[:3, :3]).magnitude())
+    return ang, float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
+
+
+__all__ = [
+    "BAOptions",
+    "BAProblem",
+    "BAResult",
+    "BundleAdjustmentError",
+    "ObservationGroup",
+    "bundle_adjust",
+    "check_problem",
+    "pose_error",
+    "rotation_translation_error",
+    "transform_points",
+]

@@ -1,0 +1,174 @@
+"""Per-camera intrinsics initialisation (``cv2.calibrateCamera``) and single-view board poses
+(PnP), both on the detections of one camera."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .observations import BoardDetection, FloatArray, TargetLayout
+from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
+
+COVERAGE_GRID = (8, 6)
+
+
+class IntrinsicsInitError(ValueError):
+    """A camera has too few views, or too little coverage, to estimate its intrinsics."""
+
+
+@dataclass
+class IntrinsicsInitOptions:
+    """Requirements for estimating one camera's intrinsics from its board views.
+
+    Attributes
+    ----------
+    min_views : int
+        Views (one board in one frame) with at least ``min_corners_per_view`` corners.
+    min_corners_per_view : int
+    min_coverage : float
+        Fraction of the cells of a ``COVERAGE_GRID`` over the image that hold a corner.
+    max_views : int
+        At most this many views go to ``calibrateCamera`` (spread over the set).
+    """
+
+    min_views: int = 4
+    min_corners_per_view: int = 8
+    min_coverage: float = 0.25
+    max_views: int = 40
+
+
+def coverage_fraction(pixels: FloatArray, resolution: tuple[int, int]) -> float:
+    """Fraction of the ``COVERAGE_GRID`` cells of the image that contain a corner."""
+    w, h = resolution
+    gx, gy = COVERAGE_GRID
+    if len(pixels) == 0:
+        return 0.0
+    ix = np.clip((pixels[:, 0] / w * gx).astype(int), 0, gx - 1)
+    iy = np.clip((pixels[:, 1] / h * gy).astype(int), 0, gy - 1)
+    return float(len(set(zip(ix.tolist(), iy.tolist(), strict=True)))) / (gx * gy)
+
+
+def calibrate_intrinsics(
+    camera: str,
+    detections: list[BoardDetection],
+    layout: TargetLayout,
+    resolution: tuple[int, int],
+    options: IntrinsicsInitOptions | None = None,
+) -> tuple[FloatArray, float]:
+    """Intrinsics of one camera by ``cv2.calibrateCamera`` from its board views.
+
+    Parameters
+    ----------
+    camera : str
+    detections : list[BoardDetection]
+        This camera's detections (any board).
+    layout : TargetLayout
+    resolution : (w, h)
+    options : IntrinsicsInitOptions, optional
+
+    Returns
+    -------
+    intrinsics : (9,)
+    rms_px : float
+        RMS reprojection error of OpenCV's fit.
+
+    Raises
+    ------
+    IntrinsicsInitError
+        Too few views or too little image coverage (names the camera and the numbers).
+    """
+    opts = options or IntrinsicsInitOptions()
+    views = [d for d in detections if len(d.corner_ids) >= opts.min_corners_per_view]
+    if len(views) < opts.min_views:
+        raise IntrinsicsInitError(
+            f"{camera}: {len(views)} usable board views (>= {opts.min_corners_per_view} corners), "
+            f"at least {opts.min_views} needed to estimate its intrinsics "
+            "(add views, or give --init with known intrinsics)"
+        )
+    allpix = np.concatenate([d.pixels for d in views])
+    cov = coverage_fraction(allpix, resolution)
+    if cov < opts.min_coverage:
+        raise IntrinsicsInitError(
+            f"{camera}: board corners cover {cov:.0%} of the image "
+            f"(at least {opts.min_coverage:.0%} needed to estimate its intrinsics)"
+        )
+    if len(views) > opts.max_views:
+        # keep the views with most corners among an even spread over the sequence
+        idx = np.linspace(0, len(views) - 1, opts.max_views).round().astype(int)
+        views = [views[i] for i in sorted(set(idx.tolist()))]
+    obj = [layout.board_points[d.board][d.corner_ids].astype(np.float32) for d in views]
+    img = [d.pixels.astype(np.float32) for d in views]
+    w, h = resolution
+    f0 = 0.8 * max(w, h)
+    K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1]])
+    flags = cv2.CALIB_USE_INTRINSIC_GUESS
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    try:
+        rms, K, dist, _, _ = cv2.calibrateCamera(
+            obj, img, (w, h), K0, np.zeros(5), flags=flags, criteria=crit
+        )
+    except cv2.error as exc:
+        raise IntrinsicsInitError(f"{camera}: calibrateCamera failed ({exc.msg})") from exc
+    intr = K_dist_to_intrinsics(np.asarray(K, dtype=float), np.asarray(dist, dtype=float))
+    if not np.all(np.isfinite(intr)) or intr[0] <= 0 or intr[1] <= 0:
+        raise IntrinsicsInitError(f"{camera}: calibrateCamera gave invalid intrinsics {intr}")
+    return intr, float(rms)
+
+
+def solve_pnp(
+    p_obj: FloatArray, pixels: FloatArray, intr: FloatArray
+) -> tuple[FloatArray, float, float] | None:
+    """Pose ``T_cam_obj`` (4, 4) of a rigid point set from its pixels.
+
+    Planar point sets use IPPE (both solutions are kept and the one with the lower
+    reprojection error wins; the ratio of the two errors tells how ambiguous it was), others
+    SQPnP; then Levenberg–Marquardt refinement.
+
+    Returns
+    -------
+    (T_cam_obj, rms_px, ambiguity) or None
+        ``ambiguity`` = best error / second error (near 1: ambiguous). None when PnP fails.
+    """
+    K, dist = intrinsics_to_K_dist(intr)
+    obj = np.ascontiguousarray(p_obj, dtype=float).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(pixels, dtype=float).reshape(-1, 1, 2)
+    if len(obj) < 4:
+        return None
+    centered = p_obj - p_obj.mean(axis=0)
+    sv = np.linalg.svd(centered, compute_uv=False)
+    planar = sv[2] < 1e-6 * max(sv[0], 1e-12)
+    try:
+        # IPPE accepts any coplanar points (not only z = 0) and returns both solutions
+        flag = cv2.SOLVEPNP_IPPE if planar else cv2.SOLVEPNP_SQPNP
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, img, K, dist, flags=flag)
+    except cv2.error:
+        return None
+    if n == 0:
+        return None
+    errs_a = np.asarray(errs, dtype=float).ravel()
+    order = np.argsort(errs_a)
+    best = int(order[0])
+    ambiguity = float(errs_a[best] / errs_a[order[1]]) if n > 1 and errs_a[order[1]] > 0 else 0.0
+    rvec = np.asarray(rvecs[best], dtype=float).reshape(3, 1)
+    tvec = np.asarray(tvecs[best], dtype=float).reshape(3, 1)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
+    T_cam_obj = np.eye(4)
+    T_cam_obj[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T_cam_obj[:3, 3] = np.asarray(tvec).ravel()
+    uv, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    rms = float(np.sqrt(np.mean(np.sum((uv.reshape(-1, 2) - pixels) ** 2, axis=1))))
+    if not np.all(np.isfinite(T_cam_obj)):
+        return None
+    return T_cam_obj, rms, ambiguity
+
+
+__all__ = [
+    "IntrinsicsInitError",
+    "IntrinsicsInitOptions",
+    "calibrate_intrinsics",
+    "coverage_fraction",
+    "solve_pnp",
+    "intrinsics_to_K_dist",
+]

@@ -1,0 +1,93 @@
+"""Corner observations and the rigid bodies that carry the boards, as the solver sees them.
+
+A *detection* is what one camera saw of one board in one frame: corner ids and their pixels
+(OpenCV convention). The boards are carried by *bodies*:
+
+- the base itself (fixed surveyed boards, ``T_base_board`` known: they fix the gauge),
+- the platform in a given frame (boards at known ``T_platform_board``; pose unknown per frame),
+- a free hand-carried board in a given frame (pose unknown per frame).
+
+:class:`TargetLayout` is the solver-side view of ``targets.yaml`` (corner coordinates of every
+board in its own frame, plus where fixed and platform boards sit), so the solver does not
+depend on how the targets file is parsed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+BASE_BODY: tuple[str, ...] = ("base",)
+BodyKey = tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class BoardDetection:
+    """Corners of one board seen by one camera in one frame.
+
+    Attributes
+    ----------
+    camera : str
+        Camera name (``cam00`` ...).
+    frame_id : int
+        Frame the image belongs to.
+    board : str
+        Board name as in ``targets.yaml``.
+    corner_ids : (n,) int
+        Indices into the board's corner list (OpenCV's ChArUco corner ids).
+    pixels : (n, 2) float
+        Corner positions [px], OpenCV convention.
+    """
+
+    camera: str
+    frame_id: int
+    board: str
+    corner_ids: IntArray
+    pixels: FloatArray
+
+
+@dataclass
+class TargetLayout:
+    """Board geometry needed by the solver.
+
+    Attributes
+    ----------
+    board_points : dict[str, (m, 3)]
+        Corner coordinates of each board in its own frame [m], row = corner id.
+    fixed : dict[str, (4, 4)]
+        ``T_base_board`` of the surveyed fixed boards.
+    platform : dict[str, (4, 4)]
+        ``T_platform_board`` of the boards mounted on the platform.
+    """
+
+    board_points: dict[str, FloatArray]
+    fixed: dict[str, FloatArray] = field(default_factory=dict)
+    platform: dict[str, FloatArray] = field(default_factory=dict)
+
+    def body_of(self, board: str, frame_id: int) -> tuple[BodyKey, FloatArray]:
+        """Return the body carrying ``board`` in ``frame_id`` and ``T_body_board`` (4, 4)."""
+        if board in self.fixed:
+            return BASE_BODY, self.fixed[board]
+        if board in self.platform:
+            return ("platform", str(frame_id)), self.platform[board]
+        return ("board", board, str(frame_id)), np.eye(4)
+
+    def points_body(self, det: BoardDetection) -> tuple[BodyKey, FloatArray]:
+        """Body of a detection and its corners in the body frame (n, 3) [m]."""
+        pts = self.board_points[det.board][det.corner_ids]
+        body, T_body_board = self.body_of(det.board, det.frame_id)
+        return body, pts @ T_body_board[:3, :3].T + T_body_board[:3, 3]
+
+
+def body_label(body: BodyKey) -> str:
+    """Human-readable name of a body (``base``, ``platform@12``, ``board3@12``)."""
+    if body == BASE_BODY:
+        return "base"
+    if body[0] == "platform":
+        return f"platform@{body[1]}"
+    return f"{body[1]}@{body[2]}"

@@ -1,0 +1,157 @@
+"""Synthetic corner observations with known truth (cv2.projectPoints + Gaussian pixel noise)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cdpr_calib.observations import BoardDetection, BodyKey, TargetLayout
+from cdpr_calib.projection import intrinsics_to_K_dist
+
+
+def grid_points(nx: int = 9, ny: int = 7, square: float = 0.1) -> np.ndarray:
+    """Inner corners of an nx x ny-square board, OpenCV ChArUco order (x fastest), z = 0."""
+    xs, ys = np.meshgrid(np.arange(1, nx) * square, np.arange(1, ny) * square)
+    return np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+
+
+def look_at(center: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """T_base_cam of a camera at ``center`` looking at ``target`` (z forward, y down-ish)."""
+    z = target - center
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([1.0, 0.0, 0.0])
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = center
+    return T
+
+
+def board_facing(origin: np.ndarray, toward: np.ndarray, tilt_rad: float, rng) -> np.ndarray:
+    """T_base_board of a board whose visible side (-z of the board) faces ``toward``."""
+    n = toward - origin
+    n = n / np.linalg.norm(n)
+    axis = np.cross(n, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    n = Rotation.from_rotvec(axis * tilt_rad).apply(n)
+    z = -n
+    x = np.cross(z, rng.normal(size=3))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = origin
+    return T
+
+
+@dataclass
+class SynthScene:
+    cameras: list[str]
+    resolution: tuple[int, int]
+    layout: TargetLayout
+    detections: list[BoardDetection]
+    T_base_cam: dict[str, np.ndarray]
+    intrinsics: dict[str, np.ndarray]
+    body_poses: dict[BodyKey, np.ndarray] = field(default_factory=dict)
+    sigma_px: float = 0.1
+
+
+def project(T_base_cam, intr, p_base):
+    K, dist = intrinsics_to_K_dist(intr)
+    T_cam_base = np.linalg.inv(T_base_cam)
+    rvec, _ = cv2.Rodrigues(T_cam_base[:3, :3])
+    uv, _ = cv2.projectPoints(p_base.reshape(-1, 1, 3), rvec, T_cam_base[:3, 3], K, dist)
+    p_cam = p_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+    return uv.reshape(-1, 2), p_cam
+
+
+def make_scene(
+    n_cams: int = 4,
+    n_frames: int = 30,
+    sigma_px: float = 0.1,
+    seed: int = 0,
+    resolution: tuple[int, int] = (640, 480),
+    isolate: tuple[int, ...] = (),
+    min_corners: int = 8,
+    fixed_facing: int = 0,
+) -> SynthScene:
+    """Cameras on a circle (radius 3 m, height 3.5 m) looking at the centre; one fixed board
+    facing camera ``fixed_facing``; a free board per frame facing a random camera.
+
+    Cameras in ``isolate`` only see boards that no other camera sees (disconnected graph).
+    """
+    rng = np.random.default_rng(seed)
+    w, h = resolution
+    cams = [f"cam{i:02d}" for i in range(n_cams)]
+    T_base_cam: dict[str, np.ndarray] = {}
+    intr: dict[str, np.ndarray] = {}
+    for i, c in enumerate(cams):
+        a = 2 * np.pi * i / n_cams + rng.normal(0, 0.05)
+        center = np.array([3.0 * np.cos(a), 3.0 * np.sin(a), 3.5 + rng.normal(0, 0.1)])
+        T_base_cam[c] = look_at(center, np.array([0.0, 0.0, 1.0]) + rng.normal(0, 0.1, 3))
+        f = 520.0 * (1 + rng.normal(0, 0.03))
+        intr[c] = np.array(
+            [
+                f,
+                f * (1 + rng.normal(0, 0.002)),
+                w / 2 + rng.normal(0, 5),
+                h / 2 + rng.normal(0, 5),
+                -0.12,
+                0.06,
+                2e-4,
+                -3e-4,
+                -0.01,
+            ]
+        )
+    pts = grid_points()
+    fixed_T = board_facing(
+        np.array([-0.4, -0.3, 0.8]), T_base_cam[cams[fixed_facing]][:3, 3], 0.2, rng
+    )
+    layout = TargetLayout(
+        board_points={"fixed0": pts, "wand": pts}, fixed={"fixed0": fixed_T}, platform={}
+    )
+    dets: list[BoardDetection] = []
+    bodies: dict[BodyKey, np.ndarray] = {}
+
+    def observe(cam_i: int, frame: int, board: str, T_base_board: np.ndarray) -> None:
+        c = cams[cam_i]
+        p_base = pts @ T_base_board[:3, :3].T + T_base_board[:3, 3]
+        uv, p_cam = project(T_base_cam[c], intr[c], p_base)
+        # visible side: camera centre on the -z side of the board
+        to_cam = T_base_cam[c][:3, 3] - T_base_board[:3, 3]
+        cosang = -float(to_cam @ T_base_board[:3, 2]) / np.linalg.norm(to_cam)
+        if cosang < np.cos(np.radians(75)):
+            return
+        ok = (p_cam[:, 2] > 0.1) & (uv[:, 0] > 2) & (uv[:, 0] < w - 3) & (uv[:, 1] > 2)
+        ok &= uv[:, 1] < h - 3
+        if ok.sum() < min_corners:
+            return
+        ids = np.nonzero(ok)[0].astype(np.int64)
+        noisy = uv[ok] + rng.normal(0, sigma_px, size=(len(ids), 2))
+        dets.append(BoardDetection(c, frame, board, ids, noisy))
+
+    for f in range(n_frames):
+        target_cam = int(rng.integers(n_cams))
+        cam_c = T_base_cam[cams[target_cam]][:3, 3]
+        # board position: between workspace centre and that camera
+        origin = np.array([0.0, 0.0, 1.0]) + rng.uniform(-0.6, 0.6, 3)
+        origin = origin + rng.uniform(0.0, 0.5) * (cam_c - origin)
+        toward = cam_c if f % 2 else np.array([0.0, 0.0, 6.0]) + rng.uniform(-1, 1, 3)
+        T_bb = board_facing(origin, toward, np.radians(rng.uniform(0, 35)), rng)
+        T_bb[:3, 3] -= T_bb[:3, :3] @ np.array([0.45, 0.35, 0.0])  # centre the board on origin
+        bodies[("board", "wand", str(f))] = T_bb
+        for i in range(n_cams):
+            if isolate and (
+                (i in isolate) != (target_cam in isolate) or (i in isolate and i != target_cam)
+            ):
+                continue
+            observe(i, f, "wand", T_bb)
+            if i not in isolate:
+                observe(i, f, "fixed0", fixed_T)
+    return SynthScene(cams, resolution, layout, dets, T_base_cam, intr, bodies, sigma_px)

@@ -1,0 +1,139 @@
+"""Bundle adjustment and initialisation on synthetic corners with known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cdpr_calib.ba_problem import (
+    BAProblem,
+    BAResult,
+    BundleAdjustmentError,
+    bundle_adjust,
+    pose_error,
+    rotation_translation_error,
+)
+from cdpr_calib.camera_graph import (
+    CameraGraphError,
+    bodies_from_cameras,
+    build_groups,
+    initialise_extrinsics,
+    pnp_edges,
+)
+from cdpr_calib.intrinsics_init import calibrate_intrinsics
+from cdpr_calib.observations import BoardDetection
+
+from .calib_synth import SynthScene, make_scene
+
+
+def initialised_problem(s: SynthScene) -> BAProblem:
+    groups = build_groups(s.detections, s.layout)
+    intr = {
+        c: calibrate_intrinsics(
+            c, [d for d in s.detections if d.camera == c], s.layout, s.resolution
+        )[0]
+        for c in s.cameras
+    }
+    edges = pnp_edges(groups, intr)
+    T_c, T_b, unreached = initialise_extrinsics(s.cameras, edges)
+    return BAProblem(s.cameras, intr, T_c, T_b, [g for g in groups if g.body not in unreached])
+
+
+def truth_problem(s: SynthScene) -> BAProblem:
+    groups = build_groups(s.detections, s.layout)
+    return BAProblem(
+        s.cameras,
+        {c: v.copy() for c, v in s.intrinsics.items()},
+        {c: v.copy() for c, v in s.T_base_cam.items()},
+        {b: v.copy() for b, v in s.body_poses.items()},
+        groups,
+    )
+
+
+def nees(res: BAResult, s: SynthScene) -> list[float]:
+    out = []
+    for c in s.cameras:
+        xi = pose_error(res.T_base_cam[c], s.T_base_cam[c])
+        out.append(float(xi @ np.linalg.solve(res.cov_T_base_cam[c], xi)) / 6.0)
+    return out
+
+
+def test_recovers_truth_consistently_with_covariance() -> None:
+    values = []
+    for seed in range(3):
+        s = make_scene(n_frames=24, sigma_px=0.15, seed=seed)
+        res = bundle_adjust(initialised_problem(s))
+        assert res.sigma_px == pytest.approx(0.15, rel=0.1)
+        assert res.variance_factor == pytest.approx(1.0, abs=0.15)
+        for c in s.cameras:
+            sig = np.sqrt(np.diag(res.cov_T_base_cam[c]))
+            err = np.abs(pose_error(res.T_base_cam[c], s.T_base_cam[c]))
+            assert np.all(err < 5 * sig), (c, err, sig)
+            f_sig = np.sqrt(res.cov_intrinsics[c][0, 0])
+            assert abs(res.intrinsics[c][0] - s.intrinsics[c][0]) < 5 * f_sig
+        values += nees(res, s)
+    # 12 cameras x 6 dof: the mean normalised NEES is ~1 with sd ~0.2
+    assert 0.5 < np.mean(values) < 1.8
+
+
+def test_same_optimum_from_truth_and_from_perturbed_start() -> None:
+    s = make_scene(n_frames=24, sigma_px=0.15, seed=5)
+    res_truth = bundle_adjust(truth_problem(s))
+    rng = np.random.default_rng(1)
+    p = truth_problem(s)
+    for c in s.cameras:
+        dR = Rotation.from_rotvec(np.radians(5.0) * rng.normal(size=3) / np.sqrt(3)).as_matrix()
+        T = p.T_base_cam[c].copy()
+        T[:3, :3] = dR @ T[:3, :3]
+        T[:3, 3] += 0.3 * rng.normal(size=3) / np.sqrt(3)
+        p.T_base_cam[c] = T
+        p.intrinsics[c][:2] *= 1.05
+    # bodies re-located from the perturbed cameras, as the pipeline does with an initial guess
+    p.body_poses = bodies_from_cameras(p.T_base_cam, pnp_edges(p.groups, p.intrinsics))
+    res_pert = bundle_adjust(p)
+    for c in s.cameras:
+        d = pose_error(res_pert.T_base_cam[c], res_truth.T_base_cam[c])
+        sig = np.sqrt(np.diag(res_truth.cov_T_base_cam[c]))
+        assert np.all(np.abs(d) < 1e-3 * sig + 1e-9), (c, d / sig)
+        assert res_pert.intrinsics[c] == pytest.approx(res_truth.intrinsics[c], rel=1e-6, abs=1e-8)
+
+
+def test_outliers_are_rejected_and_do_not_bias() -> None:
+    s = make_scene(n_frames=24, sigma_px=0.15, seed=7)
+    clean = bundle_adjust(initialised_problem(s))
+    rng = np.random.default_rng(3)
+    dets = []
+    n_bad = 0
+    for d in s.detections:
+        px = d.pixels.copy()
+        if d.board == "wand" and rng.random() < 0.3:
+            k = rng.choice(len(px), size=2, replace=False)
+            px[k] += rng.uniform(5, 30, size=(2, 2)) * rng.choice([-1, 1], size=(2, 2))
+            n_bad += 2
+        dets.append(BoardDetection(d.camera, d.frame_id, d.board, d.corner_ids, px))
+    s.detections = dets
+    res = bundle_adjust(initialised_problem(s))
+    n_rej = sum(int((~m).sum()) for m in res.inliers)
+    assert n_bad <= n_rej <= n_bad + 10
+    assert res.sigma_px == pytest.approx(0.15, rel=0.15)
+    for c in s.cameras:
+        r_err, t_err = rotation_translation_error(res.T_base_cam[c], clean.T_base_cam[c])
+        sig_t = np.sqrt(np.trace(clean.cov_T_base_cam[c][3:, 3:]))
+        assert t_err < 0.5 * sig_t + 1e-4
+
+
+def test_disconnected_camera_graph_names_the_cut_off_cameras() -> None:
+    s = make_scene(n_cams=4, n_frames=60, sigma_px=0.15, seed=2, isolate=(3,))
+    with pytest.raises(CameraGraphError) as exc:
+        initialised_problem(s)
+    assert exc.value.cameras == ["cam03"]
+    assert "cam03" in str(exc.value) and "cam02" not in str(exc.value)
+
+
+def test_no_fixed_board_means_no_gauge() -> None:
+    s = make_scene(n_frames=10, seed=1)
+    p = truth_problem(s)
+    p.groups = [g for g in p.groups if g.board != "fixed0"]
+    with pytest.raises(BundleAdjustmentError, match="gauge"):
+        bundle_adjust(p)

@@ -79,7 +79,7 @@ def project_base(cam: PerceptionCamera, p_base: FloatArray) -> tuple[FloatArray,
     uv, _ = cv2.projectPoints(
         p_base.reshape(-1, 1, 3), rvec, T_cam_base[:3, 3].reshape(3, 1), cam_K(cam), cam_dist(cam)
     )
-    return uv.reshape(-1, 2), p_cam[:, 2]
+    return np.asarray(uv, dtype=np.float64).reshape(-1, 2), np.asarray(p_cam[:, 2], np.float64)
 
 
 def undistort_to_normalized(cam: PerceptionCamera, uv: FloatArray) -> FloatArray:

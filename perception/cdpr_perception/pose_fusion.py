@@ -176,7 +176,7 @@ class PoseFusion:
 
     def _noise(self, J: FloatArray | None, robust: bool) -> gtsam.noiseModel.Base:
         if J is None:
-            base = gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px)
+            base: gtsam.noiseModel.Base = gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px)
         else:
             base = gtsam.noiseModel.Gaussian.Covariance(self.sigma_px**2 * (J @ J.T))
         if not robust:
@@ -222,7 +222,7 @@ class PoseFusion:
         opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         result = opt.optimize()
         Y = result.atPose3(_X)
-        T = np.linalg.inv(Y.matrix())
+        T = np.asarray(np.linalg.inv(Y.matrix()), dtype=np.float64)
         cov_eta = gtsam.Marginals(graph, result).marginalCovariance(_X)
         chi2 = 0.0
         rms: dict[int, float] = {}

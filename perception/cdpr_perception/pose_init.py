@@ -51,7 +51,8 @@ def _T_from_rt(rvec: FloatArray, tvec: FloatArray) -> FloatArray:
 
 
 def _rt_from_T(T: FloatArray) -> tuple[FloatArray, FloatArray]:
-    return cv2.Rodrigues(T[:3, :3])[0].reshape(3), T[:3, 3].copy()
+    rvec = np.asarray(cv2.Rodrigues(T[:3, :3])[0], dtype=np.float64).reshape(3)
+    return rvec, np.asarray(T[:3, 3], dtype=np.float64).copy()
 
 
 def reprojection_residuals(
@@ -92,7 +93,8 @@ def ippe_candidates(cam: PerceptionCamera, obs: CameraCorners) -> list[PoseCandi
             continue
         errs = np.asarray(errs, float).ravel() if errs is not None else np.full(n, np.nan)
         for k in range(n):
-            T = T_base_cam @ _T_from_rt(rvecs[k], tvecs[k])
+            T = T_base_cam @ _T_from_rt(np.asarray(rvecs[k], np.float64),
+                                        np.asarray(tvecs[k], np.float64))
             out.append(PoseCandidate(T, f"ippe:cam{obs.cam_index}:board{int(b)}:sol{k}",
                                      float(errs[k]), int(m.sum())))
     return out
@@ -117,11 +119,11 @@ def refine_single_camera(
     """Levenberg-Marquardt PnP refinement (OpenCV) over all of one camera's corners."""
     T_base_cam = cam_T_base_cam(cam)
     rvec, tvec = _rt_from_T(np.linalg.inv(T_base_cam) @ T_init)
-    rvec, tvec = cv2.solvePnPRefineLM(
+    rvec_r, tvec_r = cv2.solvePnPRefineLM(
         obs.p_platform.reshape(-1, 1, 3), obs.uv.reshape(-1, 1, 2), cam_K(cam), cam_dist(cam),
         rvec.reshape(3, 1).copy(), tvec.reshape(3, 1).copy(),
     )
-    return T_base_cam @ _T_from_rt(rvec, tvec)
+    return T_base_cam @ _T_from_rt(np.asarray(rvec_r, np.float64), np.asarray(tvec_r, np.float64))
 
 
 def single_camera_pnp(
@@ -160,7 +162,7 @@ def colmap_camera(cam: PerceptionCamera) -> pycolmap.Camera:
     return pycolmap.Camera(model="FULL_OPENCV", width=w, height=h, params=params)
 
 
-def _rigid3d(T: FloatArray) -> pycolmap.Rigid3d:
+def _rigid3d(T: NDArray[np.floating]) -> pycolmap.Rigid3d:
     return pycolmap.Rigid3d(np.asarray(T, float)[:3, :4])
 
 

@@ -97,6 +97,7 @@ class PoseSmoother:
             guess = np.asarray(T_meas, float)
         if have_between:
             assert increment is not None and self._last_T is not None
+            assert self._last is not None
             cov_inc = np.eye(6) * 1e-6 if cov_increment is None else np.asarray(cov_increment)
             graph.add(gtsam.BetweenFactorPose3(
                 _X(self._last), key, gtsam.Pose3(increment),

@@ -138,3 +138,60 @@ def observe(
         noisy = uv[m] + rng.normal(0, sigma_px, (int(m.sum()), 2))
         out.append(CameraCorners(j, target.board[m], ids[m], noisy, target.p_platform[m]))
     return out
+
+
+def stereo_pair_looking_at(
+    A_base: FloatArray, direction: FloatArray, distance_m: float = 3.0,
+    resolution: tuple[int, int] = (1280, 960), focal_px: float = 1400.0,
+    along_m: float = 1.0,
+) -> list[SimpleCamera]:
+    """Two cameras ~``distance_m`` from the point ``along_m`` down the cable from A, with a
+    baseline across the cable (not parallel to it)."""
+    d = np.asarray(direction, float)
+    d /= np.linalg.norm(d)
+    target = np.asarray(A_base, float) + along_m * d
+    side = np.cross(d, [0, 0, 1.0])
+    side /= np.linalg.norm(side)
+    up = np.cross(side, d)
+    cams = []
+    w, h = resolution
+    K = np.array([[focal_px, 0, (w - 1) / 2], [0, focal_px, (h - 1) / 2], [0, 0, 1]])
+    for k, s in enumerate((-1.0, 1.0)):
+        eye = target + distance_m * (0.8 * side * s - 0.6 * up) * 1.0
+        cam = SimpleCamera(f"st{k}", K, np.array([-0.03, 0.005, 0, 0, 0]), (w, h),
+                           look_at(eye, target), role="stereo")
+        cams.append(cam)
+    return cams
+
+
+def render_cable(
+    cam: SimpleCamera, points_base: FloatArray, width_px: float = 3.0,
+    background: float = 200.0, contrast: float = 120.0, noise_grey: float = 2.0,
+    rng: np.random.Generator | None = None,
+) -> NDArray[np.uint8]:
+    """Grey image of a dark cable (Gaussian cross-profile of ``width_px`` FWHM-ish) through the
+    projections of densely sampled centreline points (n, 3), plus Gaussian grey noise."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0) if rng is None else rng
+    uv, depth = project_base(cam, points_base)
+    uv = uv[depth > 0]
+    w, h = cam.resolution
+    img = np.full((h, w), background, float)
+    if len(uv) >= 2:
+        # resample the polyline at 0.05 px
+        seg = np.linalg.norm(np.diff(uv, axis=0), axis=1)
+        s = np.concatenate([[0], np.cumsum(seg)])
+        ss = np.arange(0, s[-1], 0.05)
+        dense = np.column_stack([np.interp(ss, s, uv[:, 0]), np.interp(ss, s, uv[:, 1])])
+        tree = cKDTree(dense)
+        lo = np.clip(np.floor(dense.min(0) - 4 * width_px), 0, [w - 1, h - 1]).astype(int)
+        hi = np.clip(np.ceil(dense.max(0) + 4 * width_px), 0, [w - 1, h - 1]).astype(int)
+        ys, xs = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
+        dist, _ = tree.query(np.column_stack([xs.ravel(), ys.ravel()]),
+                             distance_upper_bound=4 * width_px)
+        sig = width_px / 2.355
+        prof = np.where(np.isfinite(dist), np.exp(-0.5 * (dist / sig) ** 2), 0.0)
+        img[ys.ravel(), xs.ravel()] -= contrast * prof
+    img += rng.normal(0, noise_grey, img.shape)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)

@@ -1,0 +1,459 @@
+"""Cable tangent at the drawing point from stereo images: ridge detection and 3D curve fit.
+
+Pipeline for cable i seen by the cameras of its stereo pair:
+
+1. **ROI**: the cable predicted from the robot model and the last pose (a parabola in the
+   vertical plane through A_i, :class:`CableCurve`) is projected into each image over the first
+   ``fit_length_m`` of horizontal span; the ROI is a band of ``half_width_px`` around it.
+2. **Ridge** (Steger): Gaussian derivatives of the image (scale ``sigma_px``), the normal is the
+   Hessian eigenvector of largest |eigenvalue|, the sub-pixel centre is the zero of the first
+   derivative along it, ``t = -(g . n) / (n^T H n)``, kept when within half a pixel of the pixel
+   centre and when the curvature has the cable's polarity (dark on bright or bright on dark).
+3. **3D fit**: the sagging cable in its vertical plane through the known A_i:
+   ``P(x) = A + x h(gamma) + (a x + c x^2) z`` (x horizontal span from A, the paper's parabola
+   eq. 2 with ``a = tan(alpha)``, ``c = r / (2 B_x)``), parameters ``(gamma, a, c)`` fitted by
+   robust least squares to the normal distances of the ridge points of every camera from the
+   projected curve. The tangent at A is ``t_A = normalize(h + a z)`` and, as DESIGN §5.1
+   defines it (the force of the cable at A points away from B, ``-H t_A``), ``u_A = -t_A``.
+4. **Covariance**: ``sigma^2 (J^T J)^-1`` of the fit (sigma from the residuals, inflated by the
+   correlation length of the smoothed ridge), mapped to ``tangent_basis(u_A)``.
+
+The straight-line baseline fits a 2D line to each image's ridge points over the first
+``baseline_length_m``, back-projects it to a plane through the camera centre, and intersects
+the planes of the pair.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.spatial import cKDTree
+
+from cdpr_perception.cameras import (
+    PerceptionCamera,
+    cam_resolution,
+    cam_T_base_cam,
+    project_base,
+    undistort_to_normalized,
+)
+from cdpr_perception.measurement import CableObservation, tangent_basis
+
+FloatArray = NDArray[np.float64]
+Z_UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class CableCurve:
+    """A sagging cable near its drawing point: ``P(x) = A + x h(gamma) + (a x + c x^2) z``.
+
+    Attributes
+    ----------
+    A_base : (3,) drawing point, base frame, m.
+    gamma : azimuth of the cable plane (rad), ``h = (cos, sin, 0)`` points from A toward B.
+    a : slope ``dz/dx`` at A (= tan alpha).
+    c : curvature coefficient (1/m), ``r / (2 B_x)`` for the parabola.
+    """
+
+    A_base: FloatArray
+    gamma: float
+    a: float
+    c: float
+
+    @classmethod
+    def from_state(cls, state: object, i: int) -> CableCurve:
+        """From a ``cdpr_servo.cable_parabolic.CableState`` (cable index i, 0-based)."""
+        st = state
+        Bx = float(st.B_cable[i, 0])  # type: ignore[attr-defined]
+        return cls(
+            np.asarray(st.A_base[i], np.float64),  # type: ignore[attr-defined]
+            float(st.gamma_rad[i]),  # type: ignore[attr-defined]
+            float(np.tan(st.alpha_rad[i])),  # type: ignore[attr-defined]
+            float(st.r[i] / (2 * Bx)),  # type: ignore[attr-defined]
+        )
+
+    def points(self, x: FloatArray) -> FloatArray:
+        """Points (n, 3), base frame, at horizontal spans x (n,) m."""
+        x = np.asarray(x, float)
+        h = np.array([np.cos(self.gamma), np.sin(self.gamma), 0.0])
+        return self.A_base + np.outer(x, h) + np.outer(self.a * x + self.c * x**2, Z_UP)
+
+    def tangent_A(self) -> FloatArray:
+        """Unit tangent (3,) at A pointing toward B."""
+        t = np.array([np.cos(self.gamma), np.sin(self.gamma), self.a])
+        return t / np.linalg.norm(t)
+
+    def u_A(self) -> FloatArray:
+        """Unit direction of the cable force at A (DESIGN §5.1): ``-tangent_A``."""
+        return -self.tangent_A()
+
+
+def u_A_from_params(gamma: float, a: float) -> FloatArray:
+    """``u_A`` (3,) of the curve parameters."""
+    t = np.array([np.cos(gamma), np.sin(gamma), a])
+    return -t / np.linalg.norm(t)
+
+
+# --------------------------------------------------------------------------- ridge detection
+
+
+def _gauss_kernels(sigma: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r = int(np.ceil(4 * sigma))
+    x = np.arange(-r, r + 1, dtype=float)
+    g = np.exp(-0.5 * (x / sigma) ** 2)
+    g /= g.sum()
+    g1 = -x / sigma**2 * g
+    g2 = (x**2 / sigma**4 - 1 / sigma**2) * g
+    # exact moments: g1 has sum(x g1) = 1, g2 has sum(x^2 g2)/2 = 1
+    g1 /= -np.sum(x * g1)
+    g2 /= np.sum(x**2 * g2) / 2
+    return g, -g1, g2  # correlation kernels (cv2.sepFilter2D correlates)
+
+
+@dataclass
+class RidgePoints:
+    """Sub-pixel ridge points in one image: ``uv`` (n, 2), unit normals (n, 2), strength (n,)
+    (|second derivative across the ridge|, grey levels / px^2)."""
+
+    uv: FloatArray
+    normal: FloatArray
+    strength: FloatArray
+
+    @property
+    def n(self) -> int:
+        """Number of points."""
+        return len(self.uv)
+
+
+def detect_ridge(
+    image: NDArray[np.uint8],
+    roi_uv: FloatArray,
+    half_width_px: float,
+    sigma_px: float,
+    polarity: str = "auto",
+    min_strength_frac: float = 0.25,
+    min_strength: float = 1.0,
+) -> RidgePoints:
+    """Steger ridge points inside a band of ``half_width_px`` around the polyline ``roi_uv``.
+
+    Parameters
+    ----------
+    image : grey image (h, w) uint8 (colour is converted).
+    roi_uv : (m, 2) polyline of the predicted cable, px.
+    sigma_px : Gaussian scale (about the cable's half width / sqrt(3), >= 0.8).
+    polarity : ``'dark'`` (dark cable on bright background), ``'bright'`` or ``'auto'``.
+    min_strength_frac : keep points with strength >= this fraction of the band's 95th percentile.
+    min_strength : and >= this absolute curvature (grey levels / px^2): a blank ROI has none.
+    """
+    img = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    h, w = img.shape
+    pad = half_width_px + 4 * sigma_px + 2
+    lo = np.floor(np.min(roi_uv, axis=0) - pad).astype(int)
+    hi = np.ceil(np.max(roi_uv, axis=0) + pad).astype(int)
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    x1, y1 = min(hi[0], w - 1), min(hi[1], h - 1)
+    empty = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return empty
+    crop = img[y0 : y1 + 1, x0 : x1 + 1].astype(np.float32)
+    g0, g1, g2 = (k.astype(np.float32) for k in _gauss_kernels(sigma_px))
+    rx = cv2.sepFilter2D(crop, cv2.CV_32F, g1, g0, borderType=cv2.BORDER_REPLICATE)
+    ry = cv2.sepFilter2D(crop, cv2.CV_32F, g0, g1, borderType=cv2.BORDER_REPLICATE)
+    rxx = cv2.sepFilter2D(crop, cv2.CV_32F, g2, g0, borderType=cv2.BORDER_REPLICATE)
+    ryy = cv2.sepFilter2D(crop, cv2.CV_32F, g0, g2, borderType=cv2.BORDER_REPLICATE)
+    rxy = cv2.sepFilter2D(crop, cv2.CV_32F, g1, g1, borderType=cv2.BORDER_REPLICATE)
+    mask = np.zeros(crop.shape, np.uint8)
+    pts = np.round((roi_uv - [x0, y0]) * 16).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(mask, [pts], False, 255, thickness=max(1, int(round(2 * half_width_px))),
+                  shift=4)
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return empty
+    a, b, c = rxx[ys, xs], rxy[ys, xs], ryy[ys, xs]
+    gx, gy = rx[ys, xs], ry[ys, xs]
+    # eigen-decomposition of [[a, b], [b, c]]
+    tr, dif = (a + c) / 2, np.sqrt(((a - c) / 2) ** 2 + b**2)
+    l1, l2 = tr + dif, tr - dif
+    lam = np.where(np.abs(l1) >= np.abs(l2), l1, l2)
+    nx, ny = b, lam - a
+    alt = np.hypot(nx, ny) < 1e-12
+    nx = np.where(alt, lam - c, nx)
+    ny = np.where(alt, b, ny)
+    nn = np.hypot(nx, ny)
+    nn[nn == 0] = 1
+    nx, ny = nx / nn, ny / nn
+    strength = np.abs(lam)
+    strong = strength >= max(min_strength, float(np.percentile(strength, 80)))
+    if not strong.any():
+        return empty
+    if polarity == "auto":
+        polarity = "dark" if np.median(lam[strong]) > 0 else "bright"
+    sign_ok = lam > 0 if polarity == "dark" else lam < 0
+    denom = a * nx**2 + 2 * b * nx * ny + c * ny**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -(gx * nx + gy * ny) / denom
+    ok = sign_ok & np.isfinite(t) & (np.abs(t * nx) <= 0.5) & (np.abs(t * ny) <= 0.5)
+    ok &= strength >= min_strength
+    if not ok.any():
+        return empty
+    thr = min_strength_frac * np.percentile(strength[ok], 95)
+    ok &= strength >= thr
+    uv = np.column_stack([xs[ok] + t[ok] * nx[ok] + x0, ys[ok] + t[ok] * ny[ok] + y0])
+    return RidgePoints(uv.astype(float), np.column_stack([nx[ok], ny[ok]]).astype(float),
+                       strength[ok].astype(float))
+
+
+# --------------------------------------------------------------------------- 3D fit
+
+
+@dataclass
+class CableFit:
+    """Result of fitting one cable."""
+
+    curve: CableCurve
+    cov_params: FloatArray
+    u_A_base: FloatArray
+    cov_tangent: FloatArray
+    rms_px: float
+    n_points: int
+    n_cameras: int
+
+
+def _assign_x(cam: PerceptionCamera, curve: CableCurve, uv: FloatArray, x_lo: float,
+              x_hi: float, n: int = 300) -> tuple[FloatArray, FloatArray]:
+    """Span x (k,) of each ridge point's nearest sample of the projected curve, and the pixel
+    distance (k,) to that sample."""
+    xs = np.linspace(x_lo, x_hi, n)
+    proj, _ = project_base(cam, curve.points(xs))
+    dist, j = cKDTree(proj).query(uv)
+    j = np.asarray(j)
+    # refine x by projecting onto the local segment
+    j0 = np.clip(j, 0, n - 2)
+    seg = proj[j0 + 1] - proj[j0]
+    lam = np.einsum("ij,ij->i", uv - proj[j0], seg) / np.maximum(np.sum(seg**2, 1), 1e-12)
+    lam = np.clip(lam, -1.0, 2.0)
+    x = xs[j0] + lam * (xs[1] - xs[0])
+    return x, np.asarray(dist, float)
+
+
+def fit_cable_curve(
+    cams: Sequence[PerceptionCamera],
+    ridges: Sequence[RidgePoints],
+    prior: CableCurve,
+    x_range_m: tuple[float, float],
+    gate_px: float = 6.0,
+    fit_curvature: bool = True,
+    corr_px: float = 1.0,
+    max_points_per_camera: int = 400,
+) -> CableFit | None:
+    """Fit ``(gamma, a, c)`` (or ``(gamma, a)``) to the ridge points of several cameras.
+
+    Parameters
+    ----------
+    cams, ridges : one ridge point set per camera.
+    prior : initial curve (from the robot model and the last pose).
+    x_range_m : span interval (m) of the cable used.
+    gate_px : ridge points further than this from the prior's projection are ignored.
+    corr_px : correlation length of neighbouring ridge points (px); the covariance is inflated
+        by it (the points are not independent after Gaussian smoothing).
+    max_points_per_camera : ridge points are thinned uniformly along the cable beyond this
+        (the covariance accounts for the points actually used).
+
+    Returns None when fewer than 10 points are usable.
+    """
+    A = prior.A_base
+    data = []
+    strides = []
+    for cam, rp in zip(cams, ridges, strict=True):
+        if rp.n == 0:
+            continue
+        x, d = _assign_x(cam, prior, rp.uv, *x_range_m)
+        m = (d < gate_px) & (x >= x_range_m[0]) & (x <= x_range_m[1])
+        idx = np.flatnonzero(m)
+        stride = 1
+        if len(idx) > max_points_per_camera:  # uniform thinning along the ridge
+            stride = int(np.ceil(len(idx) / max_points_per_camera))
+            idx = idx[np.argsort(x[idx])][::stride]
+        strides.append(stride)
+        if len(idx) >= 5:
+            data.append((cam, rp.uv[idx], rp.normal[idx], x[idx]))
+    n_pts = sum(len(d[1]) for d in data)
+    if n_pts < 10:
+        return None
+
+    def curve_of(p: FloatArray) -> CableCurve:
+        return CableCurve(A, float(p[0]), float(p[1]), float(p[2]) if fit_curvature else prior.c)
+
+    def residuals(p: FloatArray, data_: list = data) -> FloatArray:
+        cur = curve_of(p)
+        out = []
+        for cam, uv, nrm, x in data_:
+            proj, _ = project_base(cam, cur.points(x))
+            out.append(np.einsum("ij,ij->i", uv - proj, nrm))
+        return np.concatenate(out)
+
+    p0 = np.array([prior.gamma, prior.a, prior.c] if fit_curvature else [prior.gamma, prior.a])
+    sol = least_squares(residuals, p0, method="trf", loss="huber", f_scale=0.5,
+                        x_scale=np.array([1e-3, 1e-3, 1e-4])[: len(p0)], diff_step=1e-7)
+    # re-assign spans on the fitted curve and refit once (the points slide along the curve)
+    cur = curve_of(sol.x)
+    data = [(cam, uv, nrm, _assign_x(cam, cur, uv, *x_range_m)[0]) for cam, uv, nrm, _ in data]
+    sol = least_squares(residuals, sol.x, method="trf", loss="huber", f_scale=0.5,
+                        x_scale=np.array([1e-3, 1e-3, 1e-4])[: len(p0)], diff_step=1e-7,
+                        kwargs={"data_": data})
+    r = residuals(sol.x, data)
+    inl = np.abs(r) < max(3 * 1.4826 * np.median(np.abs(r)), 1e-6)
+    dof = max(int(inl.sum()) - len(p0), 1)
+    s2 = float(np.sum(r[inl] ** 2) / dof) * max(1.0, corr_px / max(min(strides), 1))
+    J = sol.jac[inl]
+    try:
+        cov_p = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return None
+    cur = curve_of(sol.x)
+    u = cur.u_A()
+    # Jacobian of u_A wrt (gamma, a) by central differences, into the tangent basis
+    E = tangent_basis(u)
+    Ju = np.zeros((3, len(p0)))
+    for k in range(2):
+        d = np.zeros(2)
+        d[k] = 1e-7
+        Ju[:, k] = (u_A_from_params(sol.x[0] + d[0], sol.x[1] + d[1])
+                    - u_A_from_params(sol.x[0] - d[0], sol.x[1] - d[1])) / 2e-7
+    cov_t = E @ Ju @ cov_p @ Ju.T @ E.T
+    rms = float(np.sqrt(np.mean(r[inl] ** 2)))
+    cov_full = np.zeros((3, 3))
+    cov_full[: len(p0), : len(p0)] = cov_p
+    return CableFit(cur, cov_full, u, cov_t, rms, int(inl.sum()), len(data))
+
+
+def straight_line_tangent(
+    cams: Sequence[PerceptionCamera],
+    ridges: Sequence[RidgePoints],
+    prior: CableCurve,
+    length_m: float = 0.5,
+    x_start_m: float = 0.0,
+    gate_px: float = 6.0,
+) -> FloatArray | None:
+    """Baseline: 2D line per image over the first ``length_m`` of span, back-projected planes
+    intersected. Returns ``u_A`` (3,) oriented as DESIGN §5.1, or None."""
+    normals = []
+    for cam, rp in zip(cams, ridges, strict=True):
+        if rp.n == 0:
+            continue
+        x, d = _assign_x(cam, prior, rp.uv, x_start_m, x_start_m + length_m)
+        m = (d < gate_px) & (x >= x_start_m) & (x <= x_start_m + length_m)
+        if m.sum() < 5:
+            continue
+        xy = undistort_to_normalized(cam, rp.uv[m])
+        c = xy.mean(axis=0)
+        _, _, vt = np.linalg.svd(xy - c)
+        nrm2 = vt[1]  # line normal in normalised coordinates
+        line = np.array([nrm2[0], nrm2[1], -nrm2 @ c])  # l . (x, y, 1) = 0
+        n_cam = line / np.linalg.norm(line)
+        normals.append(cam_T_base_cam(cam)[:3, :3] @ n_cam)
+    if len(normals) < 2:
+        return None
+    d = np.cross(normals[0], normals[1])
+    if np.linalg.norm(d) < 1e-9:
+        return None
+    d /= np.linalg.norm(d)
+    if d @ prior.tangent_A() < 0:
+        d = -d
+    return -d
+
+
+# --------------------------------------------------------------------------- per cable
+
+
+@dataclass
+class TangentConfig:
+    """Tuning of the cable tangent measurement."""
+
+    fit_length_m: float = 2.0
+    x_start_m: float = 0.05
+    half_width_px: float = 6.0
+    sigma_px: float = 1.5
+    polarity: str = "auto"
+    baseline_length_m: float = 0.5
+    min_points: int = 30
+
+
+@dataclass
+class CableResult:
+    """Measurement of one cable plus the baseline and diagnostics."""
+
+    observation: CableObservation
+    baseline_u_A_base: FloatArray | None
+    fit: CableFit | None
+    n_ridge: list[int]
+
+
+def roi_polyline(cam: PerceptionCamera, prior: CableCurve, x_lo: float, x_hi: float,
+                 n: int = 40) -> FloatArray | None:
+    """Projected prior over ``[x_lo, x_hi]`` clipped to the image (k, 2), or None when fewer
+    than 2 samples fall inside the image in front of the camera."""
+    uv, depth = project_base(cam, prior.points(np.linspace(x_lo, x_hi, n)))
+    w, h = cam_resolution(cam)
+    m = (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & \
+        (uv[:, 1] <= h - 1)
+    if m.sum() < 2:
+        return None
+    return uv[m]
+
+
+def measure_cable(
+    cams: Sequence[PerceptionCamera],
+    images: Sequence[NDArray[np.uint8] | None],
+    prior: CableCurve,
+    cfg: TangentConfig | None = None,
+) -> CableResult:
+    """Measure one cable's ``u_A`` from the images of its stereo pair (None entries: missing).
+
+    Returns a :class:`CableResult` whose observation has ``u_A_base=None`` and a reason when
+    the cable is not seen well enough.
+    """
+    cfg = cfg or TangentConfig()
+    x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
+    ridges: list[RidgePoints] = []
+    reasons = []
+    counts = []
+    for cam, img in zip(cams, images, strict=True):
+        empty = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+        if img is None:
+            reasons.append(f"{cam.name}: no image")
+            ridges.append(empty)
+            counts.append(0)
+            continue
+        roi = roi_polyline(cam, prior, x_lo, x_hi)
+        if roi is None:
+            reasons.append(f"{cam.name}: predicted cable outside the image")
+            ridges.append(empty)
+            counts.append(0)
+            continue
+        rp = detect_ridge(img, roi, cfg.half_width_px, cfg.sigma_px, cfg.polarity)
+        ridges.append(rp)
+        counts.append(rp.n)
+        if rp.n < cfg.min_points:
+            reasons.append(f"{cam.name}: {rp.n} ridge points in the ROI")
+    base = straight_line_tangent(cams, ridges, prior, cfg.baseline_length_m, 0.0)
+    good = [k for k, rp in enumerate(ridges) if rp.n >= cfg.min_points]
+    if len(good) < 2:
+        return CableResult(CableObservation(None, None, "; ".join(reasons) or "not seen"),
+                           base, None, counts)
+    fit = fit_cable_curve([cams[k] for k in good], [ridges[k] for k in good], prior,
+                          (x_lo, x_hi), gate_px=cfg.half_width_px + 2,
+                          corr_px=2.0 * cfg.sigma_px)
+    if fit is None or fit.n_points < cfg.min_points:
+        return CableResult(CableObservation(None, None, "curve fit failed: too few points"),
+                           base, fit, counts)
+    ang = np.degrees(np.arccos(np.clip(fit.u_A_base @ prior.u_A(), -1, 1)))
+    if ang > 5.0:
+        return CableResult(CableObservation(
+            None, None, f"fitted tangent {ang:.1f} deg from the prediction: rejected"),
+            base, fit, counts)
+    return CableResult(CableObservation(fit.u_A_base, fit.cov_tangent, ""), base, fit, counts)

@@ -199,6 +199,12 @@ def load_rig(path: str | Path) -> Rig:
     return rig_from_dict(data, str(path))
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_yaml_atomic(data: Any, path: str | Path) -> None:
     """Write ``data`` as YAML to ``path`` atomically (temp file in the same folder, then rename)."""
     path = Path(path)
@@ -209,6 +215,7 @@ def write_yaml_atomic(data: Any, path: str | Path) -> None:
             yaml.safe_dump(data, fh, sort_keys=False, default_flow_style=None, width=120)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -1,0 +1,55 @@
+"""Elastic-catenary plant: equilibrium, rest, and agreement with the parabolic plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdpr_servo.cable_parabolic import cable_state
+from cdpr_servo.kinematics import sagging_jacobian
+from cdpr_servo.plant import ModelPlant
+from cdpr_servo.plant_catenary import CatenaryPlant
+from cdpr_servo.robot import RobotModel
+from cdpr_servo.statics import tension_distribution
+
+
+def _start(robot: RobotModel):
+    T = robot.task_pose([0.5, 0.3, 0.2], [0.0, 0.05, 0.1])
+    return T, tension_distribution(robot, T)
+
+
+def test_settles_close_to_the_parabolic_equilibrium(cogiro: RobotModel) -> None:
+    T, H = _start(cogiro)
+    plant = CatenaryPlant(cogiro, T, H)
+    assert np.linalg.norm(plant.T[:3, 3] - T[:3, 3]) < 2e-3  # m: elastic stretch + model error
+    np.testing.assert_allclose(plant.state.theta_bx_N, H, rtol=0.05)
+    # at rest with zero winch rates, the pose does not move
+    T_before = plant.T.copy()
+    info = plant.step(np.zeros(8), 0.1)
+    np.testing.assert_allclose(plant.T, T_before, atol=1e-9)
+    assert info.projection_residual_N < 1e-3
+
+
+def test_rigid_light_limit_matches_the_parabolic_plant(cogiro: RobotModel) -> None:
+    """EA → ∞: the same winch commands move both plants alike (the parabola is shallow-sag)."""
+    robot = cogiro.with_cable(EA_N=1e9)  # strain ~3e-7: practically inextensible
+    T, H = _start(robot)
+    cat = CatenaryPlant(robot, T, H)
+    par = ModelPlant(robot, cat.T, cable_state(robot, cat.T, cat.state.theta_bx_N).theta_bx_N,
+                     check_limits=False)
+    st = cat.state
+    D_a, _ = sagging_jacobian(robot, cat.T, st.u_A_base, st.tension_A_N)
+    tau = np.array([0.05, -0.03, 0.02, 0.0, 0.01, 0.02])
+    qdot = D_a @ tau / robot.drum_radius_m
+    for _ in range(2):
+        cat.step(qdot, 0.5)
+        par.step(qdot, 0.5)
+    moved = np.linalg.norm(par.T[:3, 3] - T[:3, 3])
+    assert moved > 0.05
+    assert np.linalg.norm(cat.T[:3, 3] - par.T[:3, 3]) < 0.02 * moved
+
+
+def test_needs_a_heavy_cable(cogiro: RobotModel) -> None:
+    T, H = _start(cogiro)
+    with pytest.raises(ValueError, match="rho0"):
+        CatenaryPlant(cogiro.with_cable(rho0_kg_per_m=0.0), T, H)

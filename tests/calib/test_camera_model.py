@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
+
 from cdpr_calib.camera_model import (
     CameraModel,
     CameraModelError,
     distort_jacobian,
     distort_normalized,
 )
-from scipy.spatial.transform import Rotation
 
 
 def _camera(dist: tuple[float, ...] = (-0.12, 0.025, 0.0008, -0.0005, -0.002)) -> CameraModel:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig, RigFileError, load_rig, save_rig
 from cdpr_calib.targets import (

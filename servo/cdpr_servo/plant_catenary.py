@@ -5,7 +5,8 @@ with heavy, elastic cables does. The winches set each cable's *unstretched* leng
 ``L0_i`` (``L̇0 = r_c q̇``). At every step the pose is the static equilibrium of the platform
 hanging on eight elastic catenaries (:mod:`cdpr_servo.cable_catenary`): for a trial pose each
 cable's end forces (H_i, V_i) follow from its span and L0_i, and the pose solves the wrench
-balance (eq. 20) with ``scipy.optimize.root`` started from the previous pose.
+balance (eq. 20) by chord-Newton iterations from the previous pose (one finite-difference
+Jacobian per step), falling back on ``scipy.optimize.root``.
 
 The public interface matches :class:`cdpr_servo.plant.ModelPlant` (``T``, ``state``,
 ``time_s``, ``tension_min_N``, ``tension_max_N``, ``step``), so the closed loop can use either.
@@ -14,6 +15,8 @@ forces, tensions and tangents are the catenary's; ``length_m`` is the stretched 
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,8 +36,11 @@ from cdpr_servo.statics import gravity_wrench
 
 FloatArray = NDArray[np.float64]
 
-WRENCH_TOL_N = 1e-6
-"""Equilibrium tolerance on the wrench residual, N and N m."""
+WRENCH_TOL_N = 1e-4
+"""Equilibrium tolerance on the wrench residual, N and N m (1e-7 of CoGiRo's weight)."""
+
+CHORD_NEWTON_ITER = 20
+"""Chord-Newton iterations before falling back on ``scipy.optimize.root``."""
 
 
 def _pose_increment(T: FloatArray, x: FloatArray) -> FloatArray:
@@ -167,6 +173,36 @@ class CatenaryPlant:
                     f"beyond the limit {lim:.0f} N at t = {self.time_s:.2f} s (catenary plant)"
                 )
 
+    def _chord_newton(self, fun: Callable[[FloatArray], FloatArray]) -> FloatArray | None:
+        """Damped Newton iterations with one forward-difference Jacobian (the start is close).
+
+        A step that overshoots (a trial pose where a cable cannot reach, or a larger residual)
+        is halved; returns None when the iterations do not converge.
+        """
+        F = fun(np.zeros(6))
+        if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N:
+            return np.zeros(6)
+        h = 1e-5  # m, rad: well above the catenary solves' round-off
+        J = np.column_stack([(fun(h * e) - fun(-h * e)) / (2 * h) for e in np.eye(6)])
+        x = np.zeros(6)
+        for _ in range(CHORD_NEWTON_ITER):
+            dx = np.linalg.solve(J, F)
+            for _halving in range(12):
+                try:
+                    F_new = fun(x - dx)
+                except (CatenaryError, CableModelError):
+                    dx = dx / 2
+                    continue
+                if np.linalg.norm(F_new) < np.linalg.norm(F):
+                    break
+                dx = dx / 2
+            else:
+                return None
+            x, F = x - dx, F_new
+            if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N:
+                return x
+        return None
+
     def equilibrate(self) -> float:
         """Solve the equilibrium at the current unstretched lengths; return the residual (N)."""
         T0 = self.T
@@ -175,18 +211,20 @@ class CatenaryPlant:
             return self._wrench(_pose_increment(T0, x)) / 1000.0
 
         try:
-            sol = root(fun, np.zeros(6), method="hybr", options={"xtol": 1e-13})
+            x = self._chord_newton(fun)
+            if x is None:  # fall back on scipy's hybrid Powell method
+                x = root(fun, np.zeros(6), method="hybr", options={"xtol": 1e-13}).x
+            res = float(np.max(np.abs(fun(x)))) * 1000.0
         except (CatenaryError, CableModelError) as exc:
             raise PlantLimitError(
                 f"catenary plant: no equilibrium at t = {self.time_s:.2f} s: {exc}"
             ) from None
-        res = float(np.max(np.abs(fun(sol.x)))) * 1000.0
-        if not np.isfinite(res) or res > 1e3 * WRENCH_TOL_N:
+        if not np.isfinite(res) or res > 10 * WRENCH_TOL_N:
             raise PlantLimitError(
                 f"catenary plant: equilibrium not found at t = {self.time_s:.2f} s "
                 f"(residual {res:.3g} N)"
             )
-        self.T = _pose_increment(T0, sol.x)
+        self.T = _pose_increment(T0, x)
         self.state = self._cable_state(self.T)
         return res
 

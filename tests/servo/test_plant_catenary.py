@@ -30,9 +30,9 @@ def test_settles_close_to_the_parabolic_equilibrium(cogiro: RobotModel) -> None:
     assert info.projection_residual_N < 1e-3
 
 
-def test_rigid_light_limit_matches_the_parabolic_plant(cogiro: RobotModel) -> None:
-    """EA → ∞: the same winch commands move both plants alike (the parabola is shallow-sag)."""
-    robot = cogiro.with_cable(EA_N=1e9)  # strain ~3e-7: practically inextensible
+def test_catenary_and_parabolic_plants_move_alike(cogiro: RobotModel) -> None:
+    """The same winch commands move both plants alike: the pose follows the 8 lengths."""
+    robot = cogiro
     T, H = _start(robot)
     cat = CatenaryPlant(robot, T, H)
     par = ModelPlant(robot, cat.T, cable_state(robot, cat.T, cat.state.theta_bx_N).theta_bx_N,
@@ -41,9 +41,9 @@ def test_rigid_light_limit_matches_the_parabolic_plant(cogiro: RobotModel) -> No
     D_a, _ = sagging_jacobian(robot, cat.T, st.u_A_base, st.tension_A_N)
     tau = np.array([0.05, -0.03, 0.02, 0.0, 0.01, 0.02])
     qdot = D_a @ tau / robot.drum_radius_m
-    for _ in range(2):
-        cat.step(qdot, 0.5)
-        par.step(qdot, 0.5)
+    for _ in range(5):
+        cat.step(qdot, 0.2)
+        par.step(qdot, 0.2)
     moved = np.linalg.norm(par.T[:3, 3] - T[:3, 3])
     assert moved > 0.05
     assert np.linalg.norm(cat.T[:3, 3] - par.T[:3, 3]) < 0.02 * moved

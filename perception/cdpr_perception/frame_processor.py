@@ -1,0 +1,253 @@
+"""One frame set (all cameras) -> :class:`~cdpr_perception.measurement.Measurement`.
+
+Per frame: check every image (missing, wrong size), detect the platform target in each pose
+camera (tracking ROI from the previous pose, full-image fallback), estimate the pose
+(generalized PnP with RANSAC over all corners, IPPE candidates disambiguated across cameras as
+fallback), fuse the inlier corners in the GTSAM graph (pose + covariance), then measure every
+cable's tangent at its drawing point in the stereo cameras that see its predicted ROI. The
+pose is ``None`` when no camera sees the target: never the previous value passed as new.
+
+Optionally the two pose baselines (best single-camera PnP, generalized PnP alone) and the
+straight-line tangent baseline are computed on the same detections for the benchmark.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cdpr_calib.targets import Targets
+from cdpr_perception.cable_tangent import (
+    CableCurve,
+    TangentConfig,
+    measure_cable,
+    roi_polyline,
+)
+from cdpr_perception.cameras import PerceptionCamera, cam_resolution
+from cdpr_perception.measurement import CableObservation, CameraDiagnostics, Measurement
+from cdpr_perception.observations import CameraCorners
+from cdpr_perception.pose_fusion import PoseFusion
+from cdpr_perception.pose_init import (
+    GeneralizedPnP,
+    disambiguate,
+    ippe_candidates,
+    single_camera_pnp,
+    split_mask,
+)
+from cdpr_perception.target_detection import PlatformTarget, PlatformTargetDetector
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class ProcessorConfig:
+    """Tuning of the frame processor.
+
+    Attributes
+    ----------
+    sigma_px : corner noise (1 sigma, px) assumed by the graph.
+    estimate_sigma : a-posteriori covariance scaling, see :class:`PoseFusion`.
+    tracking : use the previous pose to crop the detection ROI.
+    baselines : also compute the benchmark baselines.
+    cables : measure cable tangents.
+    tangent : cable tangent tuning.
+    """
+
+    sigma_px: float = 0.05
+    estimate_sigma: str = "inflate"
+    tracking: bool = True
+    baselines: bool = False
+    cables: bool = True
+    tangent: TangentConfig = field(default_factory=TangentConfig)
+
+
+@dataclass
+class FrameExtras:
+    """What the benchmark needs besides the measurement."""
+
+    single_camera: dict[str, FloatArray] = field(default_factory=dict)
+    generalized_pnp: FloatArray | None = None
+    baseline_u_A: list[FloatArray | None] = field(default_factory=list)
+    timing_s: dict[str, float] = field(default_factory=dict)
+    detection_modes: dict[str, str] = field(default_factory=dict)
+
+
+class FrameProcessor:
+    """Stateful per-sequence processor (the previous pose drives tracking and cable ROIs).
+
+    Parameters
+    ----------
+    cameras : all cameras of the rig (roles ``pose`` and ``stereo``).
+    targets : the set's targets (its ``platform`` list is the platform target).
+    robot : ``cdpr_servo.robot.RobotModel`` (drawing points, cable weight); None disables
+        cable measurement.
+    """
+
+    def __init__(self, cameras: Sequence[PerceptionCamera], targets: Targets,
+                 robot: Any | None, config: ProcessorConfig | None = None) -> None:
+        self.cfg = config or ProcessorConfig()
+        self.pose_cams = [c for c in cameras if c.role == "pose"]
+        self.stereo_cams = [c for c in cameras if c.role == "stereo"]
+        if not self.pose_cams:
+            raise ValueError("the rig has no camera with role 'pose'")
+        self.target = PlatformTarget.from_targets(targets)
+        self.detector = PlatformTargetDetector(self.target)
+        self.gpnp = GeneralizedPnP(self.pose_cams)
+        self.fusion = PoseFusion(self.pose_cams, sigma_px=self.cfg.sigma_px,
+                                 estimate_sigma=self.cfg.estimate_sigma)
+        self.robot = robot
+        self.last_pose: FloatArray | None = None
+        self._H_cache: tuple[FloatArray, FloatArray] | None = None
+
+    def reset(self) -> None:
+        """Forget the previous pose (next frame is a cold start)."""
+        self.last_pose = None
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _check_image(cam: PerceptionCamera, img: Any) -> tuple[NDArray[np.uint8] | None, str]:
+        if img is None:
+            return None, "no image"
+        arr = np.asarray(img)
+        if arr.ndim == 3:
+            arr = arr.mean(axis=2).astype(np.uint8)
+        if arr.ndim != 2 or arr.size == 0:
+            return None, f"unusable image of shape {arr.shape}"
+        w, h = cam_resolution(cam)
+        if arr.shape != (h, w):
+            return None, (f"image is {arr.shape[1]}x{arr.shape[0]} px, the rig says {w}x{h}: "
+                          "skipped")
+        if arr.dtype != np.uint8:
+            arr = np.clip(arr, 0, 255).astype(np.uint8)
+        return arr, ""
+
+    def _theta_bx(self, T: FloatArray) -> FloatArray:
+        from cdpr_servo.statics import tension_distribution
+
+        if self._H_cache is not None and np.allclose(self._H_cache[0], T, atol=1e-3):
+            return self._H_cache[1]
+        assert self.robot is not None
+        H = np.asarray(tension_distribution(self.robot, T), dtype=np.float64)
+        self._H_cache = (np.array(T), H)
+        return H
+
+    # ------------------------------------------------------------------ main
+    def process(self, images: Mapping[str, Any], timestamp_ns: int = 0
+                ) -> tuple[Measurement, FrameExtras]:
+        """Measure one frame set; ``images`` maps camera name -> grey image (h, w) or None."""
+        extras = FrameExtras()
+        t_all = time.perf_counter()
+        diags: list[CameraDiagnostics] = []
+        # ---- detection
+        t0 = time.perf_counter()
+        obs: list[CameraCorners] = []
+        for j, cam in enumerate(self.pose_cams):
+            td = time.perf_counter()
+            img, msg = self._check_image(cam, images.get(cam.name))
+            d = CameraDiagnostics(cam.name, message=msg)
+            if img is not None:
+                roi = None
+                if self.cfg.tracking and self.last_pose is not None:
+                    roi = self.detector.predict_roi(cam, self.last_pose)
+                res = self.detector.detect(img, j, roi)
+                extras.detection_modes[cam.name] = res.mode
+                if res.corners is not None:
+                    obs.append(res.corners)
+                    d.n_corners = res.corners.n
+                else:
+                    d.message = res.message
+            d.time_s = time.perf_counter() - td
+            diags.append(d)
+        extras.timing_s["detection"] = time.perf_counter() - t0
+        # ---- pose
+        t0 = time.perf_counter()
+        T_est: FloatArray | None = None
+        cov: FloatArray | None = None
+        init = self.gpnp.estimate(obs) if obs else None
+        T0: FloatArray | None
+        if init is not None:
+            extras.generalized_pnp = init.T_base_platform
+            inliers = split_mask(obs, init.inlier_mask)
+            T0 = init.T_base_platform
+        else:
+            inliers = obs
+            cands = [c for o in obs for c in ippe_candidates(self.pose_cams[o.cam_index], o)]
+            best = disambiguate(self.pose_cams, obs, cands)
+            T0 = None if best is None else best.T_base_platform
+        if self.cfg.baselines:
+            for o in obs:
+                sc = single_camera_pnp(self.pose_cams[o.cam_index], o)
+                if sc is not None:
+                    extras.single_camera[self.pose_cams[o.cam_index].name] = sc.T_base_platform
+        extras.timing_s["pnp"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if T0 is not None and sum(o.n for o in inliers) >= 4:
+            try:
+                fr = self.fusion.fuse(inliers, T0)
+                T_est, cov = fr.T_base_platform, fr.cov_pose
+                for d, j in ((d, j) for j, d in enumerate(diags)):
+                    if j in fr.rms_px_per_camera:
+                        d.rms_px = fr.rms_px_per_camera[j]
+            except (ValueError, RuntimeError) as exc:
+                for d in diags:
+                    d.message = (d.message + "; " if d.message else "") + f"fusion failed: {exc}"
+        extras.timing_s["graph"] = time.perf_counter() - t0
+        self.last_pose = T_est
+        # ---- cables
+        t0 = time.perf_counter()
+        cables: list[CableObservation] = []
+        if self.cfg.cables and self.robot is not None:
+            cables = self._cables(images, T_est, extras, diags)
+        extras.timing_s["cables"] = time.perf_counter() - t0
+        extras.timing_s["total"] = time.perf_counter() - t_all
+        return Measurement(int(timestamp_ns), T_est, cov, cables, diags), extras
+
+    def _cameras_for(self, prior: CableCurve) -> list[PerceptionCamera]:
+        """Stereo cameras where the predicted cable is long enough in the image (>= 100 px and
+        >= 30 % of the best camera's projected length)."""
+        tc = self.cfg.tangent
+        lengths = []
+        for c in self.stereo_cams:
+            roi = roi_polyline(c, prior, tc.x_start_m, tc.x_start_m + tc.fit_length_m)
+            lengths.append(0.0 if roi is None else
+                           float(np.sum(np.linalg.norm(np.diff(roi, axis=0), axis=1))))
+        best = max(lengths, default=0.0)
+        return [c for c, n in zip(self.stereo_cams, lengths, strict=True)
+                if n >= max(100.0, 0.3 * best)]
+
+    def _cables(self, images: Mapping[str, Any], T: FloatArray | None, extras: FrameExtras,
+                diags: list[CameraDiagnostics]) -> list[CableObservation]:
+        from cdpr_servo.cable_parabolic import cable_state
+
+        assert self.robot is not None
+        k = int(self.robot.n_cables)
+        extras.baseline_u_A = [None] * k
+        if T is None:
+            return [CableObservation(None, None, "no platform pose: cable ROI unknown")] * k
+        try:
+            state = cable_state(self.robot, T, self._theta_bx(T))
+        except Exception as exc:  # infeasible pose, slack cable: report, do not crash
+            return [CableObservation(None, None, f"cable model failed at this pose: {exc}")] * k
+        imgs: dict[str, NDArray[np.uint8] | None] = {}
+        for cam in self.stereo_cams:
+            img, msg = self._check_image(cam, images.get(cam.name))
+            imgs[cam.name] = img
+            diags.append(CameraDiagnostics(cam.name, message=msg))
+        tc = self.cfg.tangent
+        out = []
+        for i in range(k):
+            prior = CableCurve.from_state(state, i)
+            cams = self._cameras_for(prior)
+            if not cams:
+                out.append(CableObservation(None, None, "no stereo camera sees the predicted "
+                                                        "cable"))
+                continue
+            res = measure_cable(cams, [imgs[c.name] for c in cams], prior, tc)
+            extras.baseline_u_A[i] = res.baseline_u_A_base
+            out.append(res.observation)
+        return out

@@ -1,0 +1,218 @@
+"""Detection of the platform target's ChArUco boards in a pose camera, with ROI tracking.
+
+Full search runs ``cv2.aruco.ArucoDetector`` on the whole image; tracking mode crops the
+region where the target is predicted from the previous pose (projection of its corners plus a
+margin) and falls back to a full search when too few corners are found there. ChArUco corners
+are interpolated and refined by ``cv2.aruco.CharucoDetector.detectBoard``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cdpr_calib.targets import BoardSpec, Targets, corner_points_board, cv_board
+from cdpr_perception.cameras import PerceptionCamera, cam_resolution, project_base
+from cdpr_perception.observations import CameraCorners
+
+FloatArray = NDArray[np.float64]
+
+
+def sub_dictionary(name: str, n: int) -> cv2.aruco.Dictionary:
+    """The first ``n`` markers of OpenCV's predefined dictionary ``name`` (same ids).
+
+    Identification cost grows with the dictionary size (DICT_5X5_1000 takes ~13x longer than
+    DICT_5X5_50 on a small ROI with OpenCV 5); the platform target uses only its own ids.
+    """
+    full = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+    if n >= full.bytesList.shape[0]:
+        return full
+    return cv2.aruco.Dictionary(full.bytesList[:n].copy(), full.markerSize, full.maxCorrectionBits)
+
+
+@dataclass
+class PlatformTarget:
+    """The platform target: boards, their corners in the platform frame and global ids.
+
+    Attributes
+    ----------
+    specs : the boards.
+    T_platform_board : (4, 4) per board.
+    p_platform : per board, (n_b, 3) ChArUco corners in the platform frame (row = ChArUco id).
+    id_offset : per board, global corner id of its ChArUco corner 0.
+    """
+
+    specs: list[BoardSpec]
+    T_platform_board: list[FloatArray]
+    p_platform: list[FloatArray]
+    id_offset: list[int]
+
+    @classmethod
+    def from_targets(cls, targets: Targets) -> PlatformTarget:
+        """From ``targets.yaml``'s ``platform`` list. Raises ValueError when it is empty."""
+        if not targets.platform:
+            raise ValueError("targets.yaml has no platform target ('platform' list is empty)")
+        specs, Ts, pts, offs = [], [], [], []
+        off = 0
+        for pb in targets.platform:
+            spec = targets.board(pb.board)
+            T = np.asarray(pb.T_platform_board, float)
+            p = corner_points_board(spec)
+            specs.append(spec)
+            Ts.append(T)
+            pts.append(p @ T[:3, :3].T + T[:3, 3])
+            offs.append(off)
+            off += len(p)
+        return cls(specs, Ts, pts, offs)
+
+    def all_points(self) -> FloatArray:
+        """All corners (N, 3), platform frame, in global id order."""
+        return np.concatenate(self.p_platform)
+
+    def normals_platform(self) -> FloatArray:
+        """Board normals (n_boards, 3) pointing out of the printed face, platform frame.
+
+        OpenCV's board z axis points into the board, so the visible side faces -z.
+        """
+        return np.array([-T[:3, 2] for T in self.T_platform_board])
+
+
+@dataclass
+class DetectionResult:
+    """Corners found in one image and how they were found."""
+
+    corners: CameraCorners | None
+    mode: str
+    message: str = ""
+
+
+class PlatformTargetDetector:
+    """Detect the platform target in pose-camera images (see module docstring).
+
+    Parameters
+    ----------
+    target : the platform target.
+    min_corners : fewer corners on a board => the board is dropped.
+    roi_margin_px : margin added around the predicted target box in tracking mode.
+    coarse_min_px : full searches on images at least this large first look for the markers at
+        half resolution, then detect at full resolution in the box around them.
+    """
+
+    def __init__(self, target: PlatformTarget, min_corners: int = 4,
+                 roi_margin_px: float = 40.0, coarse_min_px: int = 2500) -> None:
+        self.target = target
+        self.coarse_min_px = coarse_min_px
+        self.min_corners = min_corners
+        self.roi_margin_px = roi_margin_px
+        dparams = cv2.aruco.DetectorParameters()
+        dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        self._aruco: dict[str, cv2.aruco.ArucoDetector] = {}
+        for name in {s.dictionary for s in target.specs}:
+            top = max(s.first_marker_id + s.n_markers for s in target.specs
+                      if s.dictionary == name)
+            self._aruco[name] = cv2.aruco.ArucoDetector(sub_dictionary(name, top), dparams)
+        cparams = cv2.aruco.CharucoParameters()
+        cparams.minMarkers = 1
+        self._charuco = [cv2.aruco.CharucoDetector(cv_board(s), cparams, dparams)
+                         for s in target.specs]
+
+    def predict_roi(self, cam: PerceptionCamera, T_base_platform: FloatArray
+                    ) -> tuple[int, int, int, int] | None:
+        """Box ``(x0, y0, x1, y1)`` (inclusive pixels) around the target's corners predicted at
+        ``T_base_platform``, with margin; None when the target projects outside the image."""
+        p = self.target.all_points()
+        p_base = p @ T_base_platform[:3, :3].T + T_base_platform[:3, 3]
+        uv, depth = project_base(cam, p_base)
+        w, h = cam_resolution(cam)
+        ok = depth > 0
+        if ok.sum() < 4:
+            return None
+        lo = uv[ok].min(axis=0) - self.roi_margin_px
+        hi = uv[ok].max(axis=0) + self.roi_margin_px
+        x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+        x1, y1 = int(min(hi[0], w - 1)), int(min(hi[1], h - 1))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        return x0, y0, x1, y1
+
+    def _detect_in(self, gray: NDArray[np.uint8], cam_index: int,
+                   offset: tuple[int, int]) -> CameraCorners | None:
+        boards, ids_all, uvs, pts = [], [], [], []
+        markers: dict[str, tuple[Sequence[Any], NDArray[Any]]] = {}
+        for dic_name, det in self._aruco.items():
+            corners, ids, _ = det.detectMarkers(gray)
+            if ids is not None and len(ids):
+                markers[dic_name] = (corners, ids.ravel())
+        for b, spec in enumerate(self.target.specs):
+            if spec.dictionary not in markers:
+                continue
+            corners, ids = markers[spec.dictionary]
+            lo, hi = spec.first_marker_id, spec.first_marker_id + spec.n_markers
+            sel = np.flatnonzero((ids >= lo) & (ids < hi))
+            if len(sel) == 0:
+                continue
+            mc = tuple(corners[int(i)] for i in sel)
+            mi = ids[sel].reshape(-1, 1).astype(np.int32)
+            ch_c, ch_i, _, _ = self._charuco[b].detectBoard(gray, markerCorners=mc,
+                                                            markerIds=mi)
+            if ch_i is None or len(ch_i) < self.min_corners:
+                continue
+            cid = np.asarray(ch_i, np.int64).ravel()
+            boards.append(np.full(len(cid), b))
+            ids_all.append(cid + self.target.id_offset[b])
+            uvs.append(np.asarray(ch_c, float).reshape(-1, 2) + np.asarray(offset, float))
+            pts.append(self.target.p_platform[b][cid])
+        if not boards:
+            return None
+        return CameraCorners(cam_index, np.concatenate(boards), np.concatenate(ids_all),
+                             np.concatenate(uvs), np.concatenate(pts))
+
+    def _coarse_roi(self, gray: NDArray[np.uint8]) -> tuple[int, int, int, int] | None:
+        """Box around the target's markers found on a half-resolution copy of a large image
+        (None for images below ``coarse_min_px`` or when no marker is found there)."""
+        h, w = gray.shape
+        if max(h, w) < self.coarse_min_px:
+            return None
+        small = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        pts = []
+        for det in self._aruco.values():
+            corners, ids, _ = det.detectMarkers(small)
+            if ids is not None and len(ids):
+                pts.append(np.concatenate([np.asarray(c).reshape(-1, 2) for c in corners]))
+        if not pts:
+            return None
+        p = np.concatenate(pts) * 2.0
+        span = float(np.max(p.max(0) - p.min(0)))
+        m = self.roi_margin_px + 0.5 * span
+        lo, hi = p.min(0) - m, p.max(0) + m
+        return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], w - 1)),
+                int(min(hi[1], h - 1)))
+
+    def detect(self, gray: NDArray[np.uint8], cam_index: int,
+               roi: tuple[int, int, int, int] | None = None,
+               min_total: int = 4) -> DetectionResult:
+        """Corners of the target in one grey image; ``roi`` enables tracking mode."""
+        if roi is not None:
+            x0, y0, x1, y1 = roi
+            found = self._detect_in(np.ascontiguousarray(gray[y0 : y1 + 1, x0 : x1 + 1]),
+                                    cam_index, (x0, y0))
+            if found is not None and found.n >= min_total:
+                return DetectionResult(found, "roi")
+        mode = "full" if roi is None else "roi->full"
+        coarse = self._coarse_roi(gray)
+        if coarse is not None:
+            x0, y0, x1, y1 = coarse
+            found = self._detect_in(np.ascontiguousarray(gray[y0 : y1 + 1, x0 : x1 + 1]),
+                                    cam_index, (x0, y0))
+            if found is not None and found.n >= min_total:
+                return DetectionResult(found, mode + "(coarse)")
+        found = self._detect_in(gray, cam_index, (0, 0))
+        if found is None or found.n < min_total:
+            n = 0 if found is None else found.n
+            return DetectionResult(None, mode, f"target not found ({n} corners)")
+        return DetectionResult(found, mode)

@@ -401,7 +401,7 @@ def bundle_adjust(
                 f"round {rounds}: sigma {new_sigma:.4f} px, rejected {n_rej}, LM iterations {it}"
             )
         masks, weights, sigma = new_masks, new_weights, new_sigma
-        if changed == 0 and sigma_change < 1e-3 and wchange < 1e-3 and rounds > 1:
+        if changed == 0 and sigma_change < 1e-2 and wchange < 2e-2 and rounds > 1:
             break
     # Final solve with the converged weights so that the covariance belongs to this problem.
     graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts)

@@ -1,10 +1,136 @@
-"""Command group registration (filled in by its owner)."""
+"""``cdpr calibrate``, ``cdpr rig-export`` and ``cdpr bench calib``."""
 
 from __future__ import annotations
 
+import argparse
+import json
+import sys
+from pathlib import Path
 from typing import Any
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from cdpr_calib.export import export_all
+    from cdpr_calib.pipeline import CalibrationError, calibrate_set, summary_table
+    from cdpr_calib.rig_io import load_rig
+    from cdpr_cli.main import CliError
+
+    if args.jobs < 1:
+        raise CliError("--jobs must be >= 1")
+    for p, what in ((args.set, "image set"), (args.targets, "targets file")):
+        if not Path(p).exists():
+            raise CliError(f"{what} {p} does not exist")
+    if args.init is not None and not Path(args.init).is_file():
+        raise CliError(f"--init {args.init} does not exist")
+    if args.fix_intrinsics and args.init is None:
+        raise CliError(
+            "--fix-intrinsics needs --init (a camchain.yaml or rig.yaml with the "
+            "intrinsics to keep)"
+        )
+
+    def log(msg: str) -> None:
+        if not args.json:
+            print(msg, file=sys.stderr)
+
+    try:
+        summary = calibrate_set(
+            args.set,
+            args.targets,
+            args.out,
+            report_dir=args.report,
+            jobs=args.jobs,
+            init=args.init,
+            fix_intrinsics=args.fix_intrinsics,
+            progress=not args.json,
+            log=log,
+        )
+    except CalibrationError as exc:
+        raise CliError(str(exc)) from None
+    if args.report:
+        summary["exports"] = export_all(load_rig(args.out), Path(args.report) / "exports")
+    for w in summary["warnings"][:50]:
+        print(f"warning: {w}", file=sys.stderr)
+    if len(summary["warnings"]) > 50:
+        print(f"warning: ... {len(summary['warnings']) - 50} more", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(summary_table(summary))
+        print(f"wrote {args.out}" + (f", report {args.report}/index.html" if args.report else ""))
+    return 0
+
+
+def _rig_export(args: argparse.Namespace) -> int:
+    from cdpr_calib.export import export_all
+    from cdpr_calib.rig_io import RigFileError, load_rig
+    from cdpr_cli.main import CliError
+
+    try:
+        rig = load_rig(args.rig)
+    except RigFileError as exc:
+        raise CliError(str(exc)) from None
+    paths = export_all(rig, args.out)
+    print(json.dumps(paths))
+    return 0
+
+
+def _bench_calib(args: argparse.Namespace) -> int:
+    from cdpr_calib.bench import bench_calib
+    from cdpr_calib.pipeline import CalibrationError
+    from cdpr_cli.main import CliError
+
+    try:
+        report = bench_calib(
+            args.set,
+            args.targets,
+            jobs=args.jobs,
+            peer=not args.no_peer,
+            seed=args.seed,
+            progress=True,
+            cache_dir=args.cache,
+        )
+    except CalibrationError as exc:
+        raise CliError(str(exc)) from None
+    if not args.per_camera:
+        report["ours"].pop("per_camera", None)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(json.dumps(report, indent=2))
+    return 0
 
 
 def register(commands: Any, bench: Any) -> None:
     """Register this group's commands on the top-level and ``bench`` sub-parsers."""
-    del commands, bench
+    p = commands.add_parser(
+        "calibrate", help="calibrate the camera rig from an image set (writes rig.yaml)"
+    )
+    p.add_argument("set", help="image set folder (DESIGN 4.4 layout)")
+    p.add_argument("--targets", required=True, help="targets.yaml (boards, fixed boards)")
+    p.add_argument("--out", required=True, help="rig.yaml to write (replaced only on success)")
+    p.add_argument("--report", default=None, help="report folder (index.html, PNGs, exports)")
+    p.add_argument("--init", default=None, help="initial guess: Kalibr camchain.yaml or rig.yaml")
+    p.add_argument(
+        "--fix-intrinsics", action="store_true", help="keep the intrinsics of --init fixed"
+    )
+    p.add_argument("--jobs", type=int, default=1, help="detection worker processes")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_calibrate)
+
+    e = commands.add_parser(
+        "rig-export", help="export a rig.yaml to Kalibr, COLMAP and OpenCV formats"
+    )
+    e.add_argument("rig", help="rig.yaml")
+    e.add_argument("--out", required=True, help="output folder")
+    e.set_defaults(func=_rig_export)
+
+    b = bench.add_parser("calib", help="calibration accuracy against a synthetic set's truth")
+    b.add_argument("set", help="synthetic calibration set (with ground truth rig.yaml)")
+    b.add_argument("--targets", default=None, help="targets.yaml (default: the set's)")
+    b.add_argument("--jobs", type=int, default=2)
+    b.add_argument("--seed", type=int, default=0, help="seed of the perturbed start")
+    b.add_argument("--no-peer", action="store_true", help="skip cv2.calibrateMultiview")
+    b.add_argument("--cache", default=None, help="detection cache folder (default: temporary)")
+    b.add_argument("--per-camera", action="store_true", help="include per-camera figures")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=_bench_calib)

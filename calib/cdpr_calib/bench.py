@@ -1,0 +1,358 @@
+"""``cdpr bench calib``: calibration accuracy against a synthetic set's ground truth.
+
+Figures per camera and summarised (median / max over cameras):
+
+- ``rot_err_deg``: angle of ``R_est^T R_true``; ``trans_err_mm``: distance of camera centres,
+- ``focal_err_rel``: ``max(|fx/fx_true - 1|, |fy/fy_true - 1|)``,
+- ``rms_px``: RMS reprojection of the inliers, ``nees``: ``xi^T Sigma^-1 xi / 6`` with
+  ``xi = Log(T_est^-1 T_true)`` and the extrinsic covariance of the final problem,
+
+for: our pipeline (``ours``), the same bundle adjustment started at the ground truth
+(``ba_from_truth``; ratio of the extrinsic errors), the bundle adjustment started from the
+truth perturbed by 5 deg / 0.3 m / 5 % focal (``perturbed``: difference to ours), and OpenCV 5's
+``cv2.calibrateMultiview`` on the same detections (``opencv``) after per-camera
+``calibrateCamera`` as its tutorial does. The peer gives poses relative to its first camera,
+so both it and ours are compared after the rigid alignment to the truth that is best for each
+(``*_aligned`` keys); ours is also compared in the base frame directly (no alignment).
+
+Only the ground truth files of the set are read here, never by the calibration itself.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .ba_problem import BAProblem, BAResult, bundle_adjust, pose_error, rotation_translation_error
+from .observations import BASE_BODY, BodyKey, FloatArray
+from .pipeline import CalibrationOutput, run_calibration
+from .projection import K_dist_to_intrinsics
+
+
+def _stats(vals: list[float]) -> tuple[float, float]:
+    a = np.asarray(vals, dtype=float)
+    return float(np.median(a)), float(np.max(a))
+
+
+def camera_errors(
+    T_est: dict[str, FloatArray],
+    intr_est: dict[str, FloatArray],
+    T_true: dict[str, FloatArray],
+    intr_true: dict[str, FloatArray],
+    cov: dict[str, FloatArray] | None = None,
+) -> dict[str, dict[str, float]]:
+    """Per-camera errors against the truth (see module doc)."""
+    out = {}
+    for c in T_true:
+        r, t = rotation_translation_error(T_est[c], T_true[c])
+        f = max(
+            abs(intr_est[c][0] / intr_true[c][0] - 1), abs(intr_est[c][1] / intr_true[c][1] - 1)
+        )
+        d = {
+            "rot_err_deg": float(np.degrees(r)),
+            "trans_err_mm": 1e3 * t,
+            "focal_err_rel": float(f),
+        }
+        if cov is not None and c in cov:
+            xi = pose_error(T_est[c], T_true[c])
+            d["nees"] = float(xi @ np.linalg.solve(cov[c], xi)) / 6.0
+        out[c] = d
+    return out
+
+
+def summarise(per_cam: dict[str, dict[str, float]]) -> dict[str, float]:
+    """Median and max over cameras of every figure (nees: mean)."""
+    keys = next(iter(per_cam.values())).keys()
+    s: dict[str, float] = {}
+    for k in keys:
+        vals = [v[k] for v in per_cam.values()]
+        if k == "nees":
+            s["nees_mean"] = float(np.mean(vals))
+            continue
+        s[f"{k}_median"], s[f"{k}_max"] = _stats(vals)
+    return s
+
+
+def align_to_truth(
+    T_est: dict[str, FloatArray], T_true: dict[str, FloatArray]
+) -> dict[str, FloatArray]:
+    """Best rigid transform ``T_a`` (rotation mean, then least-squares translation of the
+    camera centres) applied to every estimated pose: ``T_a @ T_est``."""
+    cams = list(T_true)
+    R_a = (
+        Rotation.from_matrix(np.stack([T_true[c][:3, :3] @ T_est[c][:3, :3].T for c in cams]))
+        .mean()
+        .as_matrix()
+    )
+    t_a = np.mean([T_true[c][:3, 3] - R_a @ T_est[c][:3, 3] for c in cams], axis=0)
+    T_a = np.eye(4)
+    T_a[:3, :3] = R_a
+    T_a[:3, 3] = t_a
+    return {c: T_a @ T_est[c] for c in cams}
+
+
+def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60) -> dict[str, Any]:
+    """OpenCV 5 ``calibrateMultiview`` on our complete detections of the most-seen moving board.
+
+    Returns ``{"T_cam0_cam": {...}, "intrinsics": {...}, "runtime_s", "rms_px"}`` or
+    ``{"error": msg}``.
+    """
+    t0 = time.perf_counter()
+    moving = [
+        d
+        for d in out.board_detections
+        if d.board not in out.layout.fixed and d.board not in out.layout.platform
+    ]
+    if not moving:
+        return {"error": "no moving board detections for calibrateMultiview"}
+    board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
+    pts = out.layout.board_points[board].astype(np.float32)
+    n = len(pts)
+    # calibrateMultiview takes one pattern per frame; partial views (missing corners as -1, as
+    # its sample does for ChArUco) made it diverge in our tests, so only complete views are used
+    dets = [d for d in moving if d.board == board and len(d.corner_ids) == n]
+    frames = sorted({d.frame_id for d in dets})
+    fidx = {f: i for i, f in enumerate(frames)}
+    cams = out.cameras
+    nC, nF = len(cams), len(frames)
+    img = np.full((nC, nF, n, 2), -1.0, dtype=np.float32)
+    mask = np.zeros((nC, nF), dtype=np.uint8)
+    for d in dets:
+        ci, fi = cams.index(d.camera), fidx[d.frame_id]
+        img[ci, fi, d.corner_ids] = d.pixels
+        mask[ci, fi] = 1
+    Ks, dists = [], []
+    try:
+        for ci, c in enumerate(cams):
+            views = [fi for fi in range(nF) if mask[ci, fi]]
+            if len(views) < 3:
+                return {"error": f"{c}: fewer than 3 views of board {board}"}
+            if len(views) > max_views_intrinsics:
+                views = [
+                    views[i]
+                    for i in np.linspace(0, len(views) - 1, max_views_intrinsics)
+                    .round()
+                    .astype(int)
+                ]
+            obj_v, img_v = [], []
+            for fi in views:
+                ok = img[ci, fi, :, 0] >= 0
+                obj_v.append(pts[ok])
+                img_v.append(img[ci, fi, ok])
+            _, K, dist, _, _ = cv2.calibrateCamera(obj_v, img_v, out.resolution[c], None, None)
+            Ks.append(K)
+            dists.append(dist.reshape(1, -1)[:, :5])
+        ret = cv2.calibrateMultiview(  # type: ignore[call-overload]
+            objPoints=[pts] * nF,
+            imagePoints=[[img[ci, fi] for fi in range(nF)] for ci in range(nC)],
+            imageSize=[tuple(out.resolution[c]) for c in cams],
+            detectionMask=mask,
+            models=np.zeros(nC, dtype=np.uint8),
+            Ks=Ks,
+            distortions=dists,
+            Rs=None,
+            Ts=None,
+            flagsForIntrinsics=np.zeros(nC, dtype=int),
+            flags=cv2.CALIB_USE_INTRINSIC_GUESS,
+        )
+    except cv2.error as exc:
+        return {"error": f"calibrateMultiview failed: {exc.msg.strip()}"}
+    rms, Ks_o, dists_o, Rs, Ts = ret[:5]
+    T_cam0_cam: dict[str, FloatArray] = {}
+    intr: dict[str, FloatArray] = {}
+    for ci, c in enumerate(cams):
+        R = np.asarray(Rs[ci], dtype=float)
+        if R.shape != (3, 3):
+            R = np.asarray(cv2.Rodrigues(R.reshape(3))[0], dtype=float)
+        T_c_c0 = np.eye(4)  # maps camera-0 coordinates to camera ci
+        T_c_c0[:3, :3] = R
+        T_c_c0[:3, 3] = np.asarray(Ts[ci], dtype=float).ravel()
+        T_cam0_cam[c] = np.asarray(np.linalg.inv(T_c_c0), dtype=float)
+        intr[c] = K_dist_to_intrinsics(np.asarray(Ks_o[ci], float), np.asarray(dists_o[ci], float))
+    return {
+        "T_cam0_cam": T_cam0_cam,
+        "intrinsics": intr,
+        "rms_px": float(rms),
+        "runtime_s": time.perf_counter() - t0,
+        "board": board,
+        "frames": nF,
+    }
+
+
+def _truth_bodies(reader: Any, out: CalibrationOutput) -> dict[BodyKey, FloatArray]:
+    """True poses of the moving bodies of the problem (boards.csv, platform.csv)."""
+    bodies: dict[BodyKey, FloatArray] = {}
+    boards = reader.groundtruth_boards() if reader.has("groundtruth/boards.csv") else {}
+    plat = reader.groundtruth_platform() if reader.has("groundtruth/platform.csv") else {}
+    for g in out.result.groups:
+        b = g.body
+        if b == BASE_BODY or b in bodies:
+            continue
+        if b[0] == "platform" and int(b[1]) in plat:
+            bodies[b] = plat[int(b[1])]
+        elif b[0] == "board" and int(b[2]) in boards and b[1] in boards[int(b[2])]:
+            bodies[b] = boards[int(b[2])][b[1]]
+    return bodies
+
+
+def _rerun_ba(
+    out: CalibrationOutput,
+    intr: dict[str, FloatArray],
+    T: dict[str, FloatArray],
+    bodies: dict[BodyKey, FloatArray],
+) -> BAResult:
+    from .camera_graph import bodies_from_cameras, pnp_edges
+
+    groups = out.result.groups
+    missing = {g.body for g in groups if g.body != BASE_BODY and g.body not in bodies}
+    if missing:
+        extra = bodies_from_cameras(T, pnp_edges(groups, intr))
+        bodies = {**bodies, **{b: extra[b] for b in missing if b in extra}}
+    groups = [g for g in groups if g.body == BASE_BODY or g.body in bodies]
+    return bundle_adjust(BAProblem(out.cameras, intr, T, bodies, groups))
+
+
+def bench_calib(
+    set_dir: str | Path,
+    targets: str | Path | None = None,
+    jobs: int = 1,
+    peer: bool = True,
+    seed: int = 0,
+    progress: bool = False,
+    cache_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark; returns the JSON-ready dict."""
+    from cdpr_datasets.dataset_io import DatasetReader
+
+    set_dir = Path(set_dir)
+    targets_path = Path(targets) if targets else set_dir / "targets.yaml"
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="cdpr_bench_calib_") as tmp:
+        out = run_calibration(
+            set_dir,
+            targets_path,
+            jobs=jobs,
+            cache_dir=Path(cache_dir) if cache_dir else Path(tmp) / "cache",
+            progress=progress,
+        )
+    runtime = time.perf_counter() - t0
+    reader = DatasetReader(set_dir, check_files=False)
+    gt = reader.rig()
+    T_true = {c.name: c.T_base_cam for c in gt.cameras if c.name in out.cameras}
+    intr_true = {
+        c.name: K_dist_to_intrinsics(c.K, c.dist) for c in gt.cameras if c.name in out.cameras
+    }
+    res = out.result
+    ours = camera_errors(res.T_base_cam, res.intrinsics, T_true, intr_true, res.cov_T_base_cam)
+    stats = res.camera_stats()
+    for c in ours:
+        ours[c]["rms_px"] = stats[c]["rms_px"]
+        ours[c]["frames"] = stats[c]["frames"]
+    report: dict[str, Any] = {
+        "set": str(set_dir),
+        "n_cameras": len(out.cameras),
+        "n_images": out.summary["n_images"],
+        "sigma_px": res.sigma_px,
+        "variance_factor": res.variance_factor,
+    }
+    report["ours"] = {
+        **summarise(ours),
+        "runtime_s": runtime,
+        "detect_s": out.timings_s.get("detect_s", 0.0),
+        "ba_s": out.timings_s.get("ba_s", 0.0),
+        "per_camera": ours,
+    }
+
+    # BA started at the ground truth
+    bodies_true = _truth_bodies(reader, out)
+    res_gt = _rerun_ba(
+        out,
+        {c: v.copy() for c, v in intr_true.items()},
+        {c: v.copy() for c, v in T_true.items()},
+        bodies_true,
+    )
+    gt_err = camera_errors(
+        res_gt.T_base_cam, res_gt.intrinsics, T_true, intr_true, res_gt.cov_T_base_cam
+    )
+    s_gt = summarise(gt_err)
+    report["ba_from_truth"] = {
+        **s_gt,
+        "rot_err_ratio_median": report["ours"]["rot_err_deg_median"]
+        / max(s_gt["rot_err_deg_median"], 1e-12),
+        "trans_err_ratio_median": report["ours"]["trans_err_mm_median"]
+        / max(s_gt["trans_err_mm_median"], 1e-12),
+        "same_optimum_rot_diff_deg_max": max(
+            float(
+                np.degrees(rotation_translation_error(res.T_base_cam[c], res_gt.T_base_cam[c])[0])
+            )
+            for c in out.cameras
+        ),
+        "same_optimum_trans_diff_mm_max": max(
+            1e3 * rotation_translation_error(res.T_base_cam[c], res_gt.T_base_cam[c])[1]
+            for c in out.cameras
+        ),
+    }
+
+    # BA started from a perturbed truth
+    rng = np.random.default_rng(seed)
+    T_p, intr_p = {}, {}
+    for c in out.cameras:
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        T = T_true[c].copy()
+        T[:3, :3] = Rotation.from_rotvec(np.radians(5.0) * axis).as_matrix() @ T[:3, :3]
+        T[:3, 3] += 0.3 * d
+        T_p[c] = T
+        k = intr_true[c].copy()
+        k[:2] *= 1.05
+        intr_p[c] = k
+    res_p = _rerun_ba(out, intr_p, T_p, {})
+    report["perturbed"] = {
+        "rot_diff_deg_max": max(
+            float(np.degrees(rotation_translation_error(res_p.T_base_cam[c], res.T_base_cam[c])[0]))
+            for c in out.cameras
+        ),
+        "trans_diff_mm_max": max(
+            1e3 * rotation_translation_error(res_p.T_base_cam[c], res.T_base_cam[c])[1]
+            for c in out.cameras
+        ),
+        "focal_diff_rel_max": max(
+            float(abs(res_p.intrinsics[c][0] / res.intrinsics[c][0] - 1)) for c in out.cameras
+        ),
+    }
+
+    # OpenCV peer, both compared after their best rigid alignment to the truth
+    ours_al = camera_errors(
+        align_to_truth(res.T_base_cam, T_true), res.intrinsics, T_true, intr_true
+    )
+    report["ours_aligned"] = summarise(ours_al)
+    if peer:
+        pr = run_opencv_multiview(out)
+        if "error" in pr:
+            report["opencv"] = {"error": pr["error"]}
+        else:
+            peer_al = camera_errors(
+                align_to_truth(pr["T_cam0_cam"], T_true), pr["intrinsics"], T_true, intr_true
+            )
+            sp = summarise(peer_al)
+            ratios = {
+                f"{k}_ratio_opencv_over_ours": sp[k] / max(report["ours_aligned"][k], 1e-15)
+                for k in sp
+            }
+            report["opencv"] = {
+                **sp,
+                "rms_px": pr["rms_px"],
+                "runtime_s": pr["runtime_s"],
+                "board": pr["board"],
+                "frames": pr["frames"],
+                **ratios,
+            }
+    return report

@@ -1,0 +1,289 @@
+"""ChArUco corner detection over an image set, parallel and cached on disk.
+
+Per image: ArUco markers are detected once per dictionary used by the targets
+(``cv2.aruco.ArucoDetector``, sub-pixel marker corners), then each board's markers go to its
+``cv2.aruco.CharucoDetector.detectBoard``, which interpolates the chessboard (saddle) corners
+and refines them with ``cornerSubPix``. Corners are in OpenCV's pixel convention.
+
+Cache: one JSON file per image in ``<cache_dir>``, named by the SHA-1 of the image file's bytes
+and of the detector parameters plus the board definitions, so a rerun with other solver options
+reuses them, and a changed image, board or parameter is detected again. The cache is data
+(JSON), never code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import tempfile
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .observations import BoardDetection
+from .targets import BoardSpec, Targets, board_to_dict, cv_board
+
+DETECTOR_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Detection settings (all part of the cache key).
+
+    Attributes
+    ----------
+    min_corners : int
+        A board detection with fewer ChArUco corners is dropped.
+    min_markers : int
+        Markers adjacent to a corner needed to interpolate it (CharucoParameters.minMarkers).
+    marker_refine : bool
+        Sub-pixel refinement of the marker corners (CORNER_REFINE_SUBPIX).
+    """
+
+    min_corners: int = 6
+    min_markers: int = 2
+    marker_refine: bool = True
+
+
+@dataclass
+class ImageDetections:
+    """Detections in one image.
+
+    Attributes
+    ----------
+    camera, frame_id, path :
+    size : (w, h) or None when the image could not be read.
+    boards : dict[str, (ids (n,), corners (n, 2))]
+    unknown_marker_ids : list[int]
+        Marker ids of the targets' dictionaries that belong to no board.
+    error : str or None
+        Why the image could not be used.
+    """
+
+    camera: str
+    frame_id: int
+    path: str
+    size: tuple[int, int] | None
+    boards: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    unknown_marker_ids: list[int] = field(default_factory=list)
+    error: str | None = None
+    cached: bool = False
+
+
+def params_key(params: DetectorParams, targets: Targets) -> str:
+    """Hash of the detector parameters and the board definitions."""
+    blob = json.dumps(
+        {
+            "v": DETECTOR_VERSION,
+            "cv": cv2.__version__,
+            "params": asdict(params),
+            "boards": [board_to_dict(b) for b in targets.boards],
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+class _BoardDetector:
+    """Marker detectors per dictionary and one CharucoDetector per board."""
+
+    def __init__(self, boards: list[BoardSpec], params: DetectorParams) -> None:
+        self.specs = boards
+        dparams = cv2.aruco.DetectorParameters()
+        if params.marker_refine:
+            dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        self.marker_detectors: dict[str, cv2.aruco.ArucoDetector] = {}
+        for b in boards:
+            if b.dictionary not in self.marker_detectors:
+                dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, b.dictionary))
+                self.marker_detectors[b.dictionary] = cv2.aruco.ArucoDetector(dic, dparams)
+        cparams = cv2.aruco.CharucoParameters()
+        cparams.minMarkers = int(params.min_markers)
+        self.charuco = {
+            b.name: cv2.aruco.CharucoDetector(cv_board(b), cparams, dparams) for b in boards
+        }
+        self.min_corners = params.min_corners
+
+    def detect(
+        self, gray: np.ndarray
+    ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int]]:
+        out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        unknown: set[int] = set()
+        for dic_name, det in self.marker_detectors.items():
+            corners, ids, _ = det.detectMarkers(gray)
+            if ids is None or len(ids) == 0:
+                continue
+            ids = ids.ravel()
+            claimed = np.zeros(len(ids), dtype=bool)
+            for spec in self.specs:
+                if spec.dictionary != dic_name:
+                    continue
+                lo, hi = spec.first_marker_id, spec.first_marker_id + spec.n_markers
+                sel = (ids >= lo) & (ids < hi)
+                claimed |= sel
+                if sel.sum() < 1:
+                    continue
+                mc = tuple(corners[int(i)] for i in np.nonzero(sel)[0])
+                mi = ids[sel].reshape(-1, 1).astype(np.int32)
+                ch_c, ch_i, _, _ = self.charuco[spec.name].detectBoard(
+                    gray, markerCorners=mc, markerIds=mi
+                )
+                if ch_i is None or len(ch_i) < self.min_corners:
+                    continue
+                out[spec.name] = (
+                    np.asarray(ch_i, dtype=np.int64).ravel(),
+                    np.asarray(ch_c, dtype=float).reshape(-1, 2),
+                )
+            unknown.update(int(i) for i in ids[~claimed])
+        return out, sorted(unknown)
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(boards: list[dict[str, Any]], params: dict[str, Any]) -> None:
+    from .targets import targets_from_dict
+
+    t = targets_from_dict({"boards": boards, "platform": [], "fixed": []})
+    _WORKER["det"] = _BoardDetector(t.boards, DetectorParams(**params))
+
+
+def _to_json(d: ImageDetections) -> dict[str, Any]:
+    return {
+        "size": list(d.size) if d.size else None,
+        "boards": {
+            k: {"ids": v[0].tolist(), "corners": v[1].tolist()} for k, v in d.boards.items()
+        },
+        "unknown_marker_ids": d.unknown_marker_ids,
+        "error": d.error,
+    }
+
+
+def _from_json(data: dict[str, Any], camera: str, frame_id: int, path: str) -> ImageDetections:
+    boards = {
+        k: (
+            np.asarray(v["ids"], dtype=np.int64),
+            np.asarray(v["corners"], dtype=float).reshape(-1, 2),
+        )
+        for k, v in data.get("boards", {}).items()
+    }
+    size = tuple(data["size"]) if data.get("size") else None
+    return ImageDetections(
+        camera,
+        frame_id,
+        path,
+        size,  # type: ignore[arg-type]
+        boards,
+        [int(i) for i in data.get("unknown_marker_ids", [])],
+        data.get("error"),
+        cached=True,
+    )
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _detect_one(task: tuple[str, int, str, str | None, str]) -> ImageDetections:
+    camera, frame_id, path, cache_dir, pkey = task
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        return ImageDetections(camera, frame_id, path, None, error=f"cannot read: {exc}")
+    digest = hashlib.sha1(raw).hexdigest()
+    cache_file = Path(cache_dir) / f"{digest}_{pkey}.json" if cache_dir else None
+    if cache_file is not None and cache_file.is_file():
+        try:
+            return _from_json(json.loads(cache_file.read_text()), camera, frame_id, path)
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # a damaged cache entry is recomputed
+    gray = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        res = ImageDetections(camera, frame_id, path, None, error="cannot decode the image")
+    else:
+        boards, unknown = _WORKER["det"].detect(gray)
+        res = ImageDetections(
+            camera, frame_id, path, (int(gray.shape[1]), int(gray.shape[0])), boards, unknown
+        )
+    if cache_file is not None:
+        try:
+            _write_json_atomic(cache_file, _to_json(res))
+        except OSError:
+            pass  # caching is an optimisation only
+    return res
+
+
+def detect_images(
+    images: Iterable[tuple[str, int, Path]],
+    targets: Targets,
+    params: DetectorParams | None = None,
+    cache_dir: Path | None = None,
+    jobs: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> list[ImageDetections]:
+    """Detect every target board in every image.
+
+    Parameters
+    ----------
+    images : iterable of (camera, frame_id, path)
+    targets : Targets
+        Board definitions (only ``boards`` are used here).
+    params : DetectorParams, optional
+    cache_dir : Path, optional
+        Folder of the detection cache (created if needed); None: no cache.
+    jobs : int
+        Worker processes (1: in this process).
+    progress : callable, optional
+        Called with 1 after every image.
+
+    Returns
+    -------
+    list[ImageDetections], in the order of ``images``.
+    """
+    p = params or DetectorParams()
+    tasks_in = list(images)
+    pkey = params_key(p, targets)
+    cdir = None
+    if cache_dir is not None:
+        Path(cache_dir).mkdir(parents=True, exist_ok=True)
+        cdir = str(cache_dir)
+    tasks = [(c, int(f), str(path), cdir, pkey) for c, f, path in tasks_in]
+    boards = [board_to_dict(b) for b in targets.boards]
+    out: list[ImageDetections] = []
+    if jobs <= 1 or len(tasks) < 2:
+        _init_worker(boards, asdict(p))
+        for t in tasks:
+            out.append(_detect_one(t))
+            if progress:
+                progress(1)
+        return out
+    ctx = multiprocessing.get_context("spawn" if os.name == "nt" else "fork")
+    with ctx.Pool(jobs, initializer=_init_worker, initargs=(boards, asdict(p))) as pool:
+        for r in pool.imap(_detect_one, tasks, chunksize=4):
+            out.append(r)
+            if progress:
+                progress(1)
+    return out
+
+
+def to_board_detections(dets: list[ImageDetections]) -> list[BoardDetection]:
+    """Flatten image detections to the solver's :class:`BoardDetection` list."""
+    out = []
+    for d in dets:
+        for name, (ids, corners) in d.boards.items():
+            out.append(BoardDetection(d.camera, d.frame_id, name, ids, corners))
+    return out

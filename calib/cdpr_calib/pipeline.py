@@ -1,0 +1,557 @@
+"""The on-site calibration pipeline: image set -> detections -> initialisation -> bundle
+adjustment -> ``rig.yaml`` (+ report).
+
+Stages (each with a progress bar on stderr when ``progress`` is on):
+
+1. detection of every board of ``targets.yaml`` in every image (parallel, cached),
+2. per-camera intrinsics (``cv2.calibrateCamera``, or an initial guess file),
+3. extrinsics from the camera graph (PnP + chaining from the fixed surveyed boards),
+4. one bundle adjustment of board/platform poses, extrinsics and intrinsics with robust
+   reweighting and outlier rejection; covariances from the final problem,
+5. trust checks, then ``rig.yaml`` written atomically (an existing file is replaced only then).
+
+The set's own ``rig.yaml`` (ground truth of synthetic sets) is never read.
+"""
+
+from __future__ import annotations
+
+import datetime
+import sys
+import time
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .ba_problem import (
+    BAOptions,
+    BAProblem,
+    BAResult,
+    BundleAdjustmentError,
+    bundle_adjust,
+)
+from .camera_graph import (
+    CameraGraphError,
+    bodies_from_cameras,
+    build_groups,
+    initialise_extrinsics,
+    pnp_edges,
+)
+from .camera_model import CameraModel
+from .detect import DetectorParams, ImageDetections, detect_images, to_board_detections
+from .intrinsics_init import IntrinsicsInitError, calibrate_intrinsics
+from .observations import BoardDetection, FloatArray, TargetLayout
+from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
+from .rig_io import Rig, RigFileError, load_rig, save_rig
+from .targets import TargetFileError, Targets, corner_points_board, load_targets
+
+TOOL_VERSION = "cdpr-calib 0.1"
+
+
+class CalibrationError(RuntimeError):
+    """The calibration cannot be done or is not trustworthy; the message says why."""
+
+
+@dataclass
+class TrustLimits:
+    """Limits beyond which a calibration is reported as not trustworthy.
+
+    Attributes
+    ----------
+    max_rms_px : float
+        Per-camera RMS reprojection error of the inliers.
+    max_rot_sigma_deg, max_trans_sigma_mm : float
+        Per-camera extrinsic 1-sigma (largest axis).
+    min_frames : int
+        Frames in which a camera saw a board.
+    max_rejected_fraction : float
+    """
+
+    max_rms_px: float = 2.0
+    max_rot_sigma_deg: float = 0.5
+    max_trans_sigma_mm: float = 50.0
+    min_frames: int = 3
+    max_rejected_fraction: float = 0.2
+
+
+@dataclass
+class InitialGuess:
+    """Initial (or fixed) camera parameters from ``--init``."""
+
+    intrinsics: dict[str, FloatArray] = field(default_factory=dict)
+    resolution: dict[str, tuple[int, int]] = field(default_factory=dict)
+    T_base_cam: dict[str, FloatArray] = field(default_factory=dict)
+    roles: dict[str, tuple[str, dict[str, Any] | None]] = field(default_factory=dict)
+
+
+@dataclass
+class CalibrationOutput:
+    """Everything a report or a benchmark needs."""
+
+    cameras: list[str]
+    resolution: dict[str, tuple[int, int]]
+    detections: list[ImageDetections]
+    board_detections: list[BoardDetection]
+    layout: TargetLayout
+    result: BAResult
+    rig: Rig
+    summary: dict[str, Any]
+    warnings: list[str]
+    timings_s: dict[str, float]
+
+
+def load_initial_guess(path: str | Path) -> InitialGuess:
+    """Read ``--init``: a Kalibr ``camchain.yaml`` or a ``rig.yaml`` (nominal or earlier
+    calibration). Raises :class:`CalibrationError` naming the file."""
+    import yaml
+
+    from .export import CamchainError, read_camchain
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise CalibrationError(f"cannot read initial guess {p}: {exc}") from None
+    guess = InitialGuess()
+    if isinstance(data, dict) and "cameras" in data:
+        try:
+            rig = load_rig(p)
+        except RigFileError as exc:
+            raise CalibrationError(str(exc)) from None
+        for c in rig.cameras:
+            guess.intrinsics[c.name] = K_dist_to_intrinsics(c.K, c.dist)
+            guess.resolution[c.name] = c.resolution
+            guess.T_base_cam[c.name] = c.T_base_cam.copy()
+            guess.roles[c.name] = (c.role, c.pair)
+        return guess
+    try:
+        chain = read_camchain(p)
+    except CamchainError as exc:
+        raise CalibrationError(str(exc)) from None
+    for cc in chain:
+        guess.intrinsics[cc.name] = K_dist_to_intrinsics(cc.K, cc.dist)
+        guess.resolution[cc.name] = cc.resolution
+        if cc.T_base_cam is not None:
+            guess.T_base_cam[cc.name] = cc.T_base_cam
+        if cc.role is not None:
+            guess.roles[cc.name] = (cc.role, cc.pair)
+    return guess
+
+
+def layout_from_targets(targets: Targets) -> TargetLayout:
+    """The solver's view of ``targets.yaml``."""
+    return TargetLayout(
+        board_points={b.name: corner_points_board(b) for b in targets.boards},
+        fixed={f.board: f.T_base_board for f in targets.fixed},
+        platform={p.board: p.T_platform_board for p in targets.platform},
+    )
+
+
+def _open_set(set_dir: Path) -> Any:
+    from cdpr_datasets.dataset_io import DatasetError, DatasetReader
+
+    try:
+        return DatasetReader(set_dir, check_files=False)
+    except DatasetError as exc:
+        raise CalibrationError(str(exc)) from None
+
+
+def _camera_resolutions(
+    dets: list[ImageDetections], guess: InitialGuess, warnings: list[str]
+) -> dict[str, tuple[int, int]]:
+    sizes: dict[str, Counter[tuple[int, int]]] = defaultdict(Counter)
+    for d in dets:
+        if d.size is not None:
+            sizes[d.camera][d.size] += 1
+    res: dict[str, tuple[int, int]] = {}
+    for cam, cnt in sizes.items():
+        if cam in guess.resolution:
+            res[cam] = tuple(guess.resolution[cam])  # type: ignore[assignment]
+        else:
+            res[cam] = cnt.most_common(1)[0][0]
+    for d in dets:
+        if d.size is not None and d.camera in res and d.size != res[d.camera]:
+            warnings.append(
+                f"{d.path}: image is {d.size[0]}x{d.size[1]} px, camera {d.camera} is "
+                f"{res[d.camera][0]}x{res[d.camera][1]}: image skipped"
+            )
+            d.boards = {}
+            d.error = "wrong image size"
+    return res
+
+
+def _tqdm(total: int, desc: str, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, disable=not enabled, leave=False)
+
+
+def _cov_base(T_base_cam: FloatArray, cov_right: FloatArray) -> FloatArray:
+    """Right-perturbation covariance (camera frame) -> base-frame left perturbation
+    ``(dtheta, dt)`` of :class:`CameraModel`: ``dtheta = R omega``, ``dt = R v``."""
+    R = T_base_cam[:3, :3]
+    J = np.zeros((6, 6))
+    J[:3, :3] = R
+    J[3:, 3:] = R
+    return J @ cov_right @ J.T
+
+
+def camera_sigmas(res: BAResult, cam: str) -> tuple[float, float]:
+    """Largest 1-sigma of a camera's extrinsics: rotation [deg], translation [mm]."""
+    C = _cov_base(res.T_base_cam[cam], res.cov_T_base_cam[cam])
+    rot = float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(C[:3, :3])))))
+    tr = float(1e3 * np.sqrt(np.max(np.linalg.eigvalsh(C[3:, 3:]))))
+    return rot, tr
+
+
+def run_calibration(
+    set_dir: str | Path,
+    targets_path: str | Path,
+    *,
+    init: str | Path | None = None,
+    fix_intrinsics: bool = False,
+    jobs: int = 1,
+    cache_dir: str | Path | None = None,
+    detector: DetectorParams | None = None,
+    ba_options: BAOptions | None = None,
+    limits: TrustLimits | None = None,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+    initial_override: dict[str, Any] | None = None,
+) -> CalibrationOutput:
+    """Calibrate the rig of an image set (no file is written except the detection cache).
+
+    Parameters
+    ----------
+    set_dir : path
+        Image set in the layout of DESIGN §4.4.
+    targets_path : path
+        ``targets.yaml``.
+    init : path, optional
+        Kalibr camchain or rig.yaml used as initial guess (intrinsics; extrinsics if given).
+    fix_intrinsics : bool
+        Keep the intrinsics at their initial values (from ``init`` if given).
+    jobs : int
+        Detection worker processes.
+    cache_dir : path, optional
+        Detection cache folder.
+    initial_override : dict, optional
+        For benchmarks: ``{"intrinsics": {...}, "T_base_cam": {...}, "body_poses": {...}}``
+        replacing the computed initial values.
+
+    Raises
+    ------
+    CalibrationError
+    """
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
+    warnings: list[str] = []
+    say = log or (lambda _m: None)
+    set_dir = Path(set_dir)
+    try:
+        targets = load_targets(targets_path)
+    except TargetFileError as exc:
+        raise CalibrationError(str(exc)) from None
+    if not targets.fixed:
+        raise CalibrationError(
+            f"{targets_path}: no fixed surveyed board ('fixed'): the base frame cannot be set"
+        )
+    reader = _open_set(set_dir)
+    guess = load_initial_guess(init) if init is not None else InitialGuess()
+    cameras = list(reader.cameras)
+
+    # 1. detection
+    t0 = time.perf_counter()
+    images = [(c, f, reader.entry(c, f).path) for c in cameras for f in reader.camera_frames(c)]
+    if not images:
+        raise CalibrationError(f"{set_dir}: the set lists no image")
+    bar = _tqdm(len(images), "detect", progress)
+    dets = detect_images(
+        images,
+        targets,
+        detector,
+        Path(cache_dir) if cache_dir else None,
+        jobs,
+        progress=bar.update,
+    )
+    bar.close()
+    timings["detect_s"] = time.perf_counter() - t0
+    for d in dets:
+        if d.error is not None:
+            warnings.append(f"{d.path}: {d.error}: image skipped")
+    resolution = _camera_resolutions(dets, guess, warnings)
+    unknown = sorted({i for d in dets for i in d.unknown_marker_ids})
+    board_dets = to_board_detections(dets)
+    if unknown:
+        warnings.append(
+            f"markers with ids {unknown[:10]}{'...' if len(unknown) > 10 else ''} of the targets' "
+            f"dictionaries belong to no board of {targets_path}"
+        )
+    if not board_dets:
+        hint = f" (markers seen with ids not on any board: {unknown[:10]})" if unknown else ""
+        raise CalibrationError(
+            f"no board of {targets_path} was detected in any image of {set_dir}: check the "
+            f"targets file (dictionary, squares, first_marker_id, legacy){hint}"
+        )
+    n_det = Counter(d.camera for d in board_dets)
+    say(
+        f"detected {len(board_dets)} board views, {sum(len(d.corner_ids) for d in board_dets)} "
+        f"corners in {len(images)} images"
+    )
+    missing = [c for c in cameras if n_det[c] == 0]
+    if missing:
+        raise CalibrationError(
+            f"no board detected in any image of {', '.join(missing)}: these cameras cannot be "
+            "calibrated (the camera graph does not reach them)"
+        )
+    layout = layout_from_targets(targets)
+
+    # 2. intrinsics
+    t0 = time.perf_counter()
+    intr: dict[str, FloatArray] = {}
+    failures = []
+    for c in cameras:
+        if c in guess.intrinsics:
+            intr[c] = guess.intrinsics[c].copy()
+            continue
+        try:
+            intr[c], _ = calibrate_intrinsics(
+                c, [d for d in board_dets if d.camera == c], layout, resolution[c]
+            )
+        except IntrinsicsInitError as exc:
+            failures.append(str(exc))
+    if failures:
+        raise CalibrationError("; ".join(failures))
+    timings["intrinsics_s"] = time.perf_counter() - t0
+
+    # 3. extrinsics from the camera graph
+    t0 = time.perf_counter()
+    groups = build_groups(board_dets, layout)
+    edges = pnp_edges(groups, intr)
+    if guess.T_base_cam and all(c in guess.T_base_cam for c in cameras):
+        T_base_cam = {c: guess.T_base_cam[c].copy() for c in cameras}
+        body_poses = bodies_from_cameras(T_base_cam, edges)
+        unreached = [g.body for g in groups if g.body[0] != "base" and g.body not in body_poses]
+    else:
+        try:
+            T_base_cam, body_poses, unreached = initialise_extrinsics(cameras, edges)
+        except CameraGraphError as exc:
+            raise CalibrationError(str(exc)) from None
+    if initial_override:
+        intr = {
+            c: np.asarray(v, float).copy()
+            for c, v in initial_override.get("intrinsics", intr).items()
+        }
+        T_base_cam = {
+            c: np.asarray(v, float).copy()
+            for c, v in initial_override.get("T_base_cam", T_base_cam).items()
+        }
+        if "body_poses" in initial_override:
+            body_poses = dict(initial_override["body_poses"])
+        else:
+            body_poses = bodies_from_cameras(T_base_cam, pnp_edges(groups, intr))
+    unreached_set = set(unreached)
+    used = [
+        g
+        for g in groups
+        if g.body[0] == "base" or (g.body in body_poses and g.body not in unreached_set)
+    ]
+    if len(used) < len(groups):
+        warnings.append(
+            f"{len(groups) - len(used)} board views not connected to the base frame were left out"
+        )
+    timings["init_s"] = time.perf_counter() - t0
+
+    # 4. bundle adjustment
+    t0 = time.perf_counter()
+    problem = BAProblem(
+        cameras,
+        intr,
+        T_base_cam,
+        body_poses,
+        used,
+        fixed_intrinsics=set(cameras) if fix_intrinsics else set(),
+    )
+    try:
+        res = bundle_adjust(problem, ba_options, progress=say)
+    except BundleAdjustmentError as exc:
+        raise CalibrationError(str(exc)) from None
+    timings["ba_s"] = time.perf_counter() - t0
+
+    # 5. summary, trust checks, rig
+    stats = res.camera_stats()
+    lim = limits or TrustLimits()
+    problems = []
+    per_cam: dict[str, dict[str, float]] = {}
+    for c in cameras:
+        s = stats.get(c, {"frames": 0.0, "corners": 0.0, "rejected": 0.0, "rms_px": float("nan")})
+        rot_s, tr_s = camera_sigmas(res, c)
+        per_cam[c] = {
+            **s,
+            "rot_sigma_deg": rot_s,
+            "trans_sigma_mm": tr_s,
+            "fx_px": float(res.intrinsics[c][0]),
+            "fy_px": float(res.intrinsics[c][1]),
+        }
+        if s["frames"] < lim.min_frames:
+            problems.append(f"{c}: board seen in {int(s['frames'])} frames (< {lim.min_frames})")
+        if not s["rms_px"] <= lim.max_rms_px:
+            problems.append(f"{c}: RMS reprojection {s['rms_px']:.2f} px > {lim.max_rms_px}")
+        if rot_s > lim.max_rot_sigma_deg or tr_s > lim.max_trans_sigma_mm:
+            problems.append(
+                f"{c}: extrinsic 1-sigma {rot_s:.3f} deg / {tr_s:.1f} mm exceeds "
+                f"{lim.max_rot_sigma_deg} deg / {lim.max_trans_sigma_mm} mm "
+                "(add views that link this camera to the others)"
+            )
+        tot = s["corners"] + s["rejected"]
+        if tot > 0 and s["rejected"] / tot > lim.max_rejected_fraction:
+            problems.append(f"{c}: {s['rejected'] / tot:.0%} of its corners rejected as outliers")
+    rig = build_rig(cameras, resolution, res, guess, per_cam)
+    timings["total_s"] = time.perf_counter() - t_start
+    summary = {
+        "cameras": per_cam,
+        "sigma_px": res.sigma_px,
+        "variance_factor": res.variance_factor,
+        "rounds": res.rounds,
+        "iterations": res.iterations,
+        "n_images": len(images),
+        "n_board_views": len(board_dets),
+        "n_corners": int(sum(len(g.pixels) for g in used)),
+        "n_rejected": int(sum(int((~m).sum()) for m in res.inliers)),
+        "warnings": warnings,
+        "problems": problems,
+        "trustworthy": not problems,
+        **{k: v for k, v in timings.items()},
+    }
+    return CalibrationOutput(
+        cameras, resolution, dets, board_dets, layout, res, rig, summary, warnings, timings
+    )
+
+
+def build_rig(
+    cameras: list[str],
+    resolution: dict[str, tuple[int, int]],
+    res: BAResult,
+    guess: InitialGuess,
+    per_cam: dict[str, dict[str, float]],
+) -> Rig:
+    """The calibrated rig with covariances (base-frame convention of :class:`CameraModel`)."""
+    models = []
+    for c in cameras:
+        K, dist = intrinsics_to_K_dist(res.intrinsics[c])
+        role, pair = guess.roles.get(c, ("pose", None))
+        models.append(
+            CameraModel(
+                name=c,
+                role=role,
+                pair=pair,
+                model="opencv",
+                resolution=resolution[c],
+                K=K,
+                dist=dist,
+                T_base_cam=res.T_base_cam[c],
+                cov_T_base_cam=_cov_base(res.T_base_cam[c], res.cov_T_base_cam[c]),
+                cov_intrinsics=res.cov_intrinsics[c],
+            )
+        )
+    meta = {
+        "rms_px": {c: per_cam[c]["rms_px"] for c in cameras},
+        "frames_used": {c: int(per_cam[c]["frames"]) for c in cameras},
+        "corners_used": {c: int(per_cam[c]["corners"]) for c in cameras},
+        "corners_rejected": {c: int(per_cam[c]["rejected"]) for c in cameras},
+        "sigma_px": res.sigma_px,
+        "variance_factor": res.variance_factor,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "tool_version": TOOL_VERSION,
+        "method": "ChArUco + calibrateCamera + camera-graph PnP chaining + GTSAM BA (IRLS Huber)",
+        "cov_T_base_cam_convention": "base-frame left perturbation (dtheta rad, dt m)",
+    }
+    return Rig(models, meta)
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """The per-camera table printed at the end of ``cdpr calibrate``."""
+    lines = [
+        f"{'camera':8s} {'frames':>6s} {'corners':>8s} {'rejected':>8s} {'RMS px':>7s} "
+        f"{'1s deg':>8s} {'1s mm':>7s} {'fx px':>9s}"
+    ]
+    for c, s in summary["cameras"].items():
+        lines.append(
+            f"{c:8s} {int(s['frames']):6d} {int(s['corners']):8d} {int(s['rejected']):8d} "
+            f"{s['rms_px']:7.3f} {s['rot_sigma_deg']:8.4f} {s['trans_sigma_mm']:7.2f} "
+            f"{s['fx_px']:9.2f}"
+        )
+    lines.append(
+        f"corner noise {summary['sigma_px']:.3f} px, variance factor "
+        f"{summary['variance_factor']:.3f}, {summary['n_rejected']} corners rejected, "
+        f"{summary['total_s']:.1f} s"
+    )
+    return "\n".join(lines)
+
+
+def calibrate_set(
+    set_dir: str | Path,
+    targets_path: str | Path,
+    out_rig: str | Path,
+    report_dir: str | Path | None = None,
+    jobs: int = 1,
+    *,
+    init: str | Path | None = None,
+    fix_intrinsics: bool = False,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+    allow_untrustworthy: bool = False,
+) -> dict[str, Any]:
+    """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
+
+    The detection cache lives in ``<report_dir>/cache`` (or ``<out_rig>.cache/`` without a
+    report). ``out_rig`` is written only when the calibration is complete and trustworthy
+    (or ``allow_untrustworthy``); the report is written in every case where a solution exists.
+
+    Returns
+    -------
+    dict
+        The summary (per camera: frames, corners, rejected, rms_px, rot_sigma_deg,
+        trans_sigma_mm, fx_px, fy_px; sigma_px, variance_factor, timings, warnings, problems,
+        trustworthy, out_rig, report_dir).
+
+    Raises
+    ------
+    CalibrationError
+        Bad input, or an untrustworthy calibration (after writing the report).
+    """
+    out_rig = Path(out_rig)
+    if out_rig.exists() and out_rig.is_dir():
+        raise CalibrationError(f"--out {out_rig} is a folder, not a file")
+    if out_rig.resolve() == (Path(set_dir) / "rig.yaml").resolve():
+        raise CalibrationError(f"--out {out_rig} would overwrite the set's own rig.yaml")
+    cache = Path(report_dir) / "cache" if report_dir else out_rig.with_name(out_rig.name + ".cache")
+    out = run_calibration(
+        set_dir,
+        targets_path,
+        init=init,
+        fix_intrinsics=fix_intrinsics,
+        jobs=jobs,
+        cache_dir=cache,
+        progress=progress,
+        log=log,
+    )
+    summary = out.summary
+    if report_dir is not None:
+        from .report import write_report
+
+        write_report(out, Path(report_dir))
+        summary["report_dir"] = str(report_dir)
+    if summary["problems"] and not allow_untrustworthy:
+        raise CalibrationError(
+            "calibration not trustworthy, "
+            + str(out_rig)
+            + " not written: "
+            + "; ".join(summary["problems"])
+        )
+    save_rig(out.rig, out_rig)
+    summary["out_rig"] = str(out_rig)
+    return summary

@@ -1,0 +1,197 @@
+"""Calibration report: ``index.html`` plus PNGs (matplotlib, Agg backend).
+
+- ``cam_<name>.png`` per camera: residual scatter (inliers / rejected), histogram of residual
+  norms, and the coverage of the image by detected corners (a grid of counts: empty cells are
+  the image regions without views),
+- ``camera_graph.png``: cameras and the base linked by the number of frames in which they saw
+  a common body,
+- ``rig3d.png``: the cameras (centre and optical axis) in the robot's base frame with the
+  fixed boards,
+- a table of the per-camera figures in ``index.html``; ``rig.ply`` (camera centres and axes)
+  for a 3D viewer.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+from collections import defaultdict
+from itertools import combinations
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import matplotlib
+import numpy as np
+
+from .observations import BASE_BODY
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+if TYPE_CHECKING:
+    from .pipeline import CalibrationOutput
+
+
+def _camera_figure(out: CalibrationOutput, cam: str, path: Path) -> None:
+    res = out.result
+    r_in, r_out, pix = [], [], []
+    for g, r, m in zip(res.groups, res.residuals, res.inliers, strict=True):
+        if g.camera != cam:
+            continue
+        r_in.append(r[m])
+        r_out.append(r[~m])
+        pix.append(g.pixels)
+    rin = np.concatenate(r_in) if r_in else np.zeros((0, 2))
+    rout = np.concatenate(r_out) if r_out else np.zeros((0, 2))
+    px = np.concatenate(pix) if pix else np.zeros((0, 2))
+    w, h = out.resolution[cam]
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))
+    ax[0].scatter(rin[:, 0], rin[:, 1], s=2, alpha=0.4, label=f"inliers ({len(rin)})")
+    if len(rout):
+        ax[0].scatter(rout[:, 0], rout[:, 1], s=6, c="r", label=f"rejected ({len(rout)})")
+    lim = max(5 * res.sigma_px, float(np.percentile(np.abs(rin), 99.5)) if len(rin) else 1.0)
+    ax[0].set_xlim(-lim, lim)
+    ax[0].set_ylim(-lim, lim)
+    ax[0].set_aspect("equal")
+    ax[0].set_xlabel("residual u [px]")
+    ax[0].set_ylabel("residual v [px]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[0].set_title(f"{cam}: reprojection residuals")
+    norms = np.linalg.norm(rin, axis=1) if len(rin) else np.zeros(1)
+    ax[1].hist(norms, bins=50, color="C0")
+    ax[1].set_xlabel("|residual| [px]")
+    ax[1].set_ylabel("corners")
+    ax[1].set_title(f"RMS {np.sqrt(np.mean(norms**2)):.3f} px")
+    gx, gy = 16, 12
+    H, _, _ = np.histogram2d(px[:, 0], px[:, 1], bins=[gx, gy], range=[[0, w], [0, h]])
+    im = ax[2].imshow(H.T, extent=(0, w, h, 0), cmap="viridis", interpolation="nearest")
+    ax[2].scatter(px[:, 0], px[:, 1], s=0.3, c="w", alpha=0.3)
+    empty = float(np.mean(H == 0))
+    ax[2].set_title(f"coverage: {empty:.0%} of cells without corners")
+    ax[2].set_xlim(0, w)
+    ax[2].set_ylim(h, 0)
+    fig.colorbar(im, ax=ax[2], label="corners per cell")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def _graph_figure(out: CalibrationOutput, path: Path) -> None:
+    seen: dict[tuple[str, ...], set[str]] = defaultdict(set)
+    for g in out.result.groups:
+        seen[g.body].add(g.camera)
+    edges: dict[tuple[str, str], int] = defaultdict(int)
+    for body, cams in seen.items():
+        if body == BASE_BODY:
+            for c in cams:
+                edges[("base", c)] += 1
+        for a, b in combinations(sorted(cams), 2):
+            edges[(a, b)] += 1
+    nodes = ["base", *out.cameras]
+    ang = np.linspace(0, 2 * np.pi, len(nodes) - 1, endpoint=False)
+    pos = {"base": np.zeros(2)}
+    pos.update({c: np.array([np.cos(a), np.sin(a)]) for c, a in zip(out.cameras, ang, strict=True)})
+    fig, ax = plt.subplots(figsize=(7, 7))
+    wmax = max(edges.values(), default=1)
+    for (a, b), count in edges.items():
+        p, q = pos[a], pos[b]
+        ax.plot([p[0], q[0]], [p[1], q[1]], "-", color="C0", lw=0.5 + 4 * count / wmax, alpha=0.6)
+        m = (p + q) / 2
+        ax.text(float(m[0]), float(m[1]), str(count), fontsize=7, color="C3")
+    for name, p in pos.items():
+        ax.scatter([p[0]], [p[1]], s=600, c="C1" if name == "base" else "C2", zorder=3)
+        ax.text(float(p[0]), float(p[1]), name, ha="center", va="center", fontsize=8, zorder=4)
+    ax.set_title("camera graph (edge: frames with a common body; base: fixed boards)")
+    ax.set_axis_off()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def _rig_figure(out: CalibrationOutput, path: Path) -> None:
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(111, projection="3d")
+    centres = np.array([out.result.T_base_cam[c][:3, 3] for c in out.cameras])
+    span = float(np.ptp(centres, axis=0).max()) if len(centres) > 1 else 1.0
+    L = 0.08 * max(span, 1e-3)
+    for c in out.cameras:
+        T = out.result.T_base_cam[c]
+        p = T[:3, 3]
+        z = T[:3, 2] * 2 * L
+        ax.scatter(*p, c="C2")
+        ax.plot([p[0], p[0] + z[0]], [p[1], p[1] + z[1]], [p[2], p[2] + z[2]], "C2-")
+        ax.text(p[0], p[1], p[2], c, fontsize=7)
+    for i, col in enumerate(("r", "g", "b")):
+        e = np.zeros(3)
+        e[i] = 3 * L
+        ax.plot([0, e[0]], [0, e[1]], [0, e[2]], col + "-", lw=2)
+    for name, T in out.layout.fixed.items():
+        pts = out.layout.board_points[name] @ T[:3, :3].T + T[:3, 3]
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1, c="k")
+        ax.text(*pts.mean(axis=0), name, fontsize=7)
+    ax.set_xlabel("x base [m]")
+    ax.set_ylabel("y base [m]")
+    ax.set_zlabel("z base [m]")
+    ax.set_title("rig in the robot base frame (axes: base x y z; green: optical axes)")
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def _write_ply(out: CalibrationOutput, path: Path) -> None:
+    pts = []
+    for c in out.cameras:
+        T = out.result.T_base_cam[c]
+        for s in np.linspace(0, 0.3, 16):
+            pts.append(T[:3, 3] + s * T[:3, 2])
+    lines = [
+        "ply",
+        "format ascii 1.0",
+        f"element vertex {len(pts)}",
+        "property float x",
+        "property float y",
+        "property float z",
+        "end_header",
+    ]
+    lines += [f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f}" for p in pts]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_report(out: CalibrationOutput, folder: Path) -> Path:
+    """Write the report into ``folder``; returns the path of ``index.html``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for c in out.cameras:
+        _camera_figure(out, c, folder / f"cam_{c}.png")
+    _graph_figure(out, folder / "camera_graph.png")
+    _rig_figure(out, folder / "rig3d.png")
+    _write_ply(out, folder / "rig.ply")
+    s = out.summary
+    rows = []
+    for c, v in s["cameras"].items():
+        rows.append(
+            f"<tr><td>{c}</td><td>{int(v['frames'])}</td><td>{int(v['corners'])}</td>"
+            f"<td>{int(v['rejected'])}</td><td>{v['rms_px']:.3f}</td>"
+            f"<td>{v['rot_sigma_deg']:.4f}</td><td>{v['trans_sigma_mm']:.2f}</td>"
+            f"<td>{v['fx_px']:.2f}</td></tr>"
+        )
+    warn = "".join(f"<li>{html.escape(w)}</li>" for w in s["warnings"][:200])
+    prob = "".join(f"<li>{html.escape(p)}</li>" for p in s["problems"])
+    cams = "".join(f'<h3>{c}</h3><img src="cam_{c}.png">' for c in out.cameras)
+    verdict = "trustworthy" if s["trustworthy"] else "NOT trustworthy"
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>rig calibration</title>
+<style>body{{font-family:sans-serif}} td,th{{padding:2px 8px;text-align:right}}</style></head>
+<body><h1>Rig calibration: {verdict}</h1>
+<p>corner noise {s["sigma_px"]:.3f} px, variance factor {s["variance_factor"]:.3f},
+{s["n_corners"]} corners, {s["n_rejected"]} rejected, {s["total_s"]:.1f} s.</p>
+<table><tr><th>camera</th><th>frames</th><th>corners</th><th>rejected</th><th>RMS px</th>
+<th>1&sigma; rot deg</th><th>1&sigma; trans mm</th><th>fx px</th></tr>{"".join(rows)}</table>
+<h2>Problems</h2><ul>{prob or "<li>none</li>"}</ul>
+<h2>Warnings</h2><ul>{warn or "<li>none</li>"}</ul>
+<h2>Camera graph</h2><img src="camera_graph.png">
+<h2>Rig</h2><img src="rig3d.png"><p>3D: <a href="rig.ply">rig.ply</a></p>
+<h2>Per camera: residuals, histogram, coverage</h2>{cams}
+</body></html>
+"""
+    index = folder / "index.html"
+    tmp = folder / ".index.html.tmp"
+    tmp.write_text(page)
+    os.replace(tmp, index)
+    return index

@@ -1,0 +1,150 @@
+"""End-to-end calibration of small rendered sets, the CLI, and bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from cdpr_calib.ba_problem import rotation_translation_error
+from cdpr_calib.pipeline import CalibrationError, calibrate_set, run_calibration
+from cdpr_calib.rig_io import load_rig
+from cdpr_cli.main import main
+
+from .calib_images import make_image_set
+
+
+@pytest.fixture(scope="module")
+def image_set(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    root = tmp_path_factory.mktemp("calibset") / "set"
+    truth = make_image_set(root, n_cams=3, n_frames=12, seed=0)
+    return root, truth
+
+
+def tree_hash(root: Path) -> str:
+    h = hashlib.sha1()
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def copy_set(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_calibrate_set_end_to_end_with_report_and_cache(image_set, tmp_path) -> None:
+    root, truth = image_set
+    before = tree_hash(root)
+    out = tmp_path / "rig.yaml"
+    rep = tmp_path / "report"
+    summary = calibrate_set(root, root / "targets.yaml", out, report_dir=rep, jobs=2)
+    assert tree_hash(root) == before  # inputs untouched
+    rig = load_rig(out)
+    assert rig.names == ["cam00", "cam01", "cam02"]
+    for m in truth["models"]:
+        est = rig[m.name]
+        rot, tr = rotation_translation_error(est.T_base_cam, m.T_base_cam)
+        assert np.degrees(rot) < 1.0 and tr < 0.03, (m.name, np.degrees(rot), tr)
+        assert abs(est.K[0, 0] / m.K[0, 0] - 1) < 0.01
+        assert est.cov_T_base_cam is not None and np.all(np.linalg.eigvalsh(est.cov_T_base_cam) > 0)
+    assert summary["trustworthy"] and summary["sigma_px"] < 0.5
+    assert set(summary["cameras"]["cam00"]) >= {
+        "frames",
+        "corners",
+        "rms_px",
+        "rot_sigma_deg",
+        "trans_sigma_mm",
+    }
+    for name in ("index.html", "cam_cam00.png", "camera_graph.png", "rig3d.png"):
+        assert (rep / name).is_file()
+    # a rerun reads every detection from the cache
+    again = run_calibration(root, root / "targets.yaml", cache_dir=rep / "cache")
+    assert all(d.cached for d in again.detections)
+    assert again.summary["sigma_px"] == pytest.approx(summary["sigma_px"], rel=1e-9)
+
+
+def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path, capsys) -> None:
+    root, _ = image_set
+    out = tmp_path / "rig.yaml"
+    out.write_text("sentinel")
+    bad_targets = tmp_path / "targets.yaml"
+    t = yaml.safe_load((root / "targets.yaml").read_text())
+    for b in t["boards"]:
+        b["dictionary"] = "DICT_6X6_1000"
+    bad_targets.write_text(yaml.safe_dump(t))
+    # targets file that does not match the boards in the images
+    rc = main(["calibrate", str(root), "--targets", str(bad_targets), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no board of" in err and "Traceback" not in err
+    assert out.read_text() == "sentinel"
+    rc = main(
+        [
+            "calibrate",
+            str(root),
+            "--targets",
+            str(root / "targets.yaml"),
+            "--out",
+            str(out),
+            "--json",
+            "--jobs",
+            "1",
+        ]
+    )
+    captured = capsys.readouterr()
+    assert rc == 0
+    summary = json.loads(captured.out)
+    assert summary["out_rig"] == str(out)
+    assert load_rig(out).names == ["cam00", "cam01", "cam02"]
+
+
+def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(image_set, tmp_path) -> None:
+    root = copy_set(image_set[0], tmp_path / "set")
+    (root / "cam01" / "data" / "000003.png").write_bytes(b"not a png at all")
+    cv2.imwrite(str(root / "cam02" / "data" / "000004.png"), np.zeros((100, 120), np.uint8))
+    (root / "cam00" / "data" / "000005.png").unlink()  # listed in data.csv, file missing
+    # missing frames for a camera: drop two rows of its data.csv
+    csv = root / "cam00" / "data.csv"
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join(lines[:2] + lines[4:]) + "\n")
+    before = tree_hash(root)
+    out = run_calibration(root, root / "targets.yaml", cache_dir=tmp_path / "cache")
+    assert tree_hash(root) == before
+    w = "\n".join(out.warnings)
+    assert "cam01/data/000003.png" in w and "cannot decode" in w
+    assert "cam02/data/000004.png" in w and "120x100" in w
+    assert "cam00/data/000005.png" in w and "cannot read" in w
+    assert out.summary["cameras"]["cam00"]["frames"] <= 9
+
+
+def test_too_few_views_names_the_camera(image_set, tmp_path) -> None:
+    root = copy_set(image_set[0], tmp_path / "set")
+    csv = root / "cam02" / "data.csv"
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join(lines[:3]) + "\n")  # two frames left
+    with pytest.raises(CalibrationError, match="cam02") as exc:
+        calibrate_set(root, root / "targets.yaml", tmp_path / "rig.yaml")
+    assert "views" in str(exc.value) or "frames" in str(exc.value)
+    assert not (tmp_path / "rig.yaml").exists()
+
+
+def test_targets_without_fixed_board_and_bad_init_are_clear_errors(image_set, tmp_path) -> None:
+    root, _ = image_set
+    t = yaml.safe_load((root / "targets.yaml").read_text())
+    t["fixed"] = []
+    p = tmp_path / "targets.yaml"
+    p.write_text(yaml.safe_dump(t))
+    with pytest.raises(CalibrationError, match="fixed surveyed board"):
+        calibrate_set(root, p, tmp_path / "rig.yaml")
+    bad = tmp_path / "init.yaml"
+    bad.write_text("cam0: {camera_model: pinhole}\n")
+    with pytest.raises(CalibrationError, match="intrinsics"):
+        calibrate_set(root, root / "targets.yaml", tmp_path / "rig.yaml", init=bad)

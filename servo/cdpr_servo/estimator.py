@@ -8,9 +8,10 @@ One state ``X(k) = T_base_platform`` per control period. Factors:
 - ``BetweenFactorPose3(X(k-1), X(k), ΔT, Σ_proc)`` from the twist **actually sent** during the
   period (the commanded twist of E in the base frame, integrated over the period as a constant
   twist: ``p' = p + v T``, ``R' = Exp(ω T) R``), expressed as a body-frame relative pose with
-  the current estimate of ``R``. Its noise is ``σ_floor + σ_rel · |increment|`` per component:
-  the plant does not realise the commanded twist exactly when D̂_a is computed from noisy
-  measurements, with an error proportional to the motion.
+  the current estimate of ``R``. Its noise is ``σ_floor + σ_rel · |increment|`` per component
+  (rotation and translation increments coupled through a lever length): the plant does not
+  realise the commanded twist exactly when D̂_a is computed from noisy measurements, with an
+  error proportional to the motion.
 
 ``gtsam.IncrementalFixedLagSmoother`` (iSAM2 inside) keeps ``lag_s`` seconds of states and
 marginalises older ones into a linear prior, so information keeps accumulating while the
@@ -41,6 +42,9 @@ class SmootherOptions:
     lag_s : smoother window, s.
     process_rot_floor_rad, process_trans_floor_m : per-period process noise floor (1σ).
     process_rel : relative 1σ error of the realised increment w.r.t. the commanded one.
+    process_lever_m : length coupling rotation and translation errors of the realised
+        increment (a wrong D̂_a turns a translation command partly into a rotation): the
+        rotation σ grows with ``|v| T / lever`` and the translation σ with ``lever |ω| T``.
     min_meas_sigma : floor on measurement sigmas (rad or m) so a noise-free sensor still
         gives a well-posed factor.
     """
@@ -49,6 +53,7 @@ class SmootherOptions:
     process_rot_floor_rad: float = 1e-6
     process_trans_floor_m: float = 1e-6
     process_rel: float = 0.02
+    process_lever_m: float = 1.0
     min_meas_sigma: float = 1e-6
 
 
@@ -138,8 +143,11 @@ class PoseSmoother:
             predicted = integrate_twist(self.estimate, tw, dt_s)
             delta = to_pose3(self.estimate).between(to_pose3(predicted))
             o = self.options
-            rot_sig = o.process_rot_floor_rad + o.process_rel * np.linalg.norm(tw[3:]) * dt_s
-            tr_sig = o.process_trans_floor_m + o.process_rel * np.linalg.norm(tw[:3]) * dt_s
+            dv = float(np.linalg.norm(tw[:3])) * dt_s
+            dw = float(np.linalg.norm(tw[3:])) * dt_s
+            lever = o.process_lever_m
+            rot_sig = o.process_rot_floor_rad + o.process_rel * (dw + dv / lever)
+            tr_sig = o.process_trans_floor_m + o.process_rel * (dv + lever * dw)
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([rot_sig] * 3 + [tr_sig] * 3))
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), delta, noise))
             initial = predicted

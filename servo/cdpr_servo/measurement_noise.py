@@ -15,6 +15,8 @@ Each sample is drawn independently at every control period from a ``numpy.random
   (default 0.2°). Variance per tangent-plane axis: θ_max²/6.
 - **tensions** (force sensors at A): ``tension_A`` times ``(1 + ε)``, ε ~ N(0, σ_rel²) with
   ``tension_rel_sigma`` (default 1 %).
+- **target lost**: with probability ``lost_probability`` (default 0) the pose is missing
+  (``T_base_platform = None``), as when perception loses the platform target.
 
 The covariances attached to the ``Measurement`` are those of these distributions (they are not
 Gaussian: the estimator treats them as if they were, with the same second moments).
@@ -44,6 +46,7 @@ class NoiseModel:
     rotation_max_rad: float = math.radians(2.0)
     tangent_max_rad: float = math.radians(0.2)
     tension_rel_sigma: float = 0.01
+    lost_probability: float = 0.0
 
     @property
     def translation_axis_variance_m2(self) -> float:
@@ -70,7 +73,7 @@ class NoiseModel:
     @classmethod
     def none(cls) -> NoiseModel:
         """A noise-free sensor."""
-        return cls(0.0, "ball", 0.0, 0.0, 0.0)
+        return cls(0.0, "ball", 0.0, 0.0, 0.0, 0.0)
 
 
 def unit_vectors(rng: np.random.Generator, n: int) -> FloatArray:
@@ -105,6 +108,22 @@ def perturb_tangent(rng: np.random.Generator, u: FloatArray, max_angle_rad: floa
     return np.asarray(out / np.linalg.norm(out))
 
 
+def perturb_tangents(rng: np.random.Generator, u: FloatArray, max_angle_rad: float) -> FloatArray:
+    """Vectorised :func:`perturb_tangent` for unit rows ``u`` (k, 3) (same distribution)."""
+    u = np.asarray(u, dtype=float)
+    k = u.shape[0]
+    ref = np.zeros((k, 3))
+    ref[np.arange(k), np.argmin(np.abs(u), axis=1)] = 1.0
+    e1 = ref - u * np.sum(u * ref, axis=1, keepdims=True)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(u, e1)
+    phi = np.asarray(rng.uniform(0.0, 2.0 * math.pi, size=k))
+    axis = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+    angle = np.asarray(rng.uniform(0.0, max_angle_rad, size=k))
+    out = Rotation.from_rotvec(angle[:, None] * axis).apply(u)
+    return np.asarray(out / np.linalg.norm(out, axis=1, keepdims=True))
+
+
 @dataclass
 class NoisySample:
     """A simulated sensor reading: the perception ``Measurement`` and the force sensors."""
@@ -136,16 +155,15 @@ class NoisySensor:
         T_meas[:3, :3] = Rotation.from_rotvec(dr).as_matrix() @ T[:3, :3]
         T_meas[:3, 3] = T[:3, 3] + dt
         cov_t = np.eye(2) * m.tangent_axis_variance_rad2
-        cables = [
-            CableObservation(perturb_tangent(self.rng, u, m.tangent_max_rad), cov_t.copy())
-            for u in np.asarray(u_A_base, dtype=float)
-        ]
+        u_meas = perturb_tangents(self.rng, np.asarray(u_A_base, dtype=float), m.tangent_max_rad)
+        cables = [CableObservation(u, cov_t.copy()) for u in u_meas]
         tens = np.asarray(tension_A_N, dtype=float)
         tens_meas = tens * (1.0 + m.tension_rel_sigma * self.rng.normal(size=tens.shape))
+        lost = m.lost_probability > 0 and self.rng.uniform() < m.lost_probability
         meas = Measurement(
             timestamp_ns=int(timestamp_ns),
-            T_base_platform=T_meas,
-            cov_pose=m.pose_covariance(),
+            T_base_platform=None if lost else T_meas,
+            cov_pose=None if lost else m.pose_covariance(),
             cables=cables,
         )
         return NoisySample(meas, tens_meas)

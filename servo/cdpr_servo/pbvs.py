@@ -249,17 +249,25 @@ def servo_twist(
 
 
 def winch_rates(
-    cmd: ServoCommand, D_a: FloatArray, drum_radius_m: float, opts: PBVSOptions
+    cmd: ServoCommand,
+    D_a: FloatArray,
+    drum_radius_m: float,
+    opts: PBVSOptions,
+    ldot_extra_m_per_s: FloatArray | None = None,
 ) -> ServoCommand:
     """Complete ``cmd`` with ``q̇ = (1/r_c) D_a ^fτ_e`` (rad/s), applying winch saturation.
 
-    When the winch saturation scales ``q̇``, the twists in ``cmd`` are scaled by the same
-    factor, so they stay the motion actually sent.
+    ``ldot_extra_m_per_s`` (k,) adds length rates that do not move the platform (e.g. an
+    internal-force loop, see ``closed_loop``). When the winch saturation scales ``q̇``, the
+    twists in ``cmd`` are scaled by the same factor, so they stay the motion actually sent.
     """
     D_a = np.asarray(D_a, dtype=float)
     if D_a.ndim != 2 or D_a.shape[1] != 6 or not np.all(np.isfinite(D_a)):
         raise ServoInputError(f"D_a must be a finite (k, 6) matrix, got shape {D_a.shape}")
-    qdot = D_a @ cmd.twist_f / drum_radius_m
+    ldot = D_a @ cmd.twist_f
+    if ldot_extra_m_per_s is not None:
+        ldot = ldot + np.asarray(ldot_extra_m_per_s, dtype=float)
+    qdot = ldot / drum_radius_m
     ratio = 1.0
     if opts.max_winch_rate_rad_per_s is not None and qdot.size:
         ratio = max(1.0, float(np.max(np.abs(qdot))) / opts.max_winch_rate_rad_per_s)

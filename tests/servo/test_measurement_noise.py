@@ -12,6 +12,7 @@ from cdpr_servo.measurement_noise import (
     NoiseModel,
     NoisySensor,
     perturb_tangent,
+    perturb_tangents,
     sample_rotation_vector,
     sample_translation,
 )
@@ -96,3 +97,14 @@ def test_noise_free_sensor_returns_truth() -> None:
     np.testing.assert_allclose(s.measurement.T_base_platform, T)
     np.testing.assert_allclose(s.measurement.u_A_base_array(), u)
     np.testing.assert_allclose(s.tension_A_N, 500.0)
+
+
+def test_vectorised_tangent_noise_has_the_same_distribution() -> None:
+    rng = np.random.default_rng(3)
+    m = math.radians(0.2)
+    u = np.tile(np.array([0.6, -0.3, 0.74]) / np.linalg.norm([0.6, -0.3, 0.74]), (4000, 1))
+    out = perturb_tangents(rng, u, m)
+    ang = np.arccos(np.clip(np.sum(out * u, axis=1), -1, 1))
+    assert np.max(ang) <= m * (1 + 1e-6)
+    assert np.mean(ang) == pytest.approx(m / 2, rel=0.03)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-12)

@@ -81,6 +81,13 @@ def calibrate_intrinsics(
     """
     opts = options or IntrinsicsInitOptions()
     views = [d for d in detections if len(d.corner_ids) >= opts.min_corners_per_view]
+    # a static camera sees a fixed board the same way in every frame: one view of it is enough
+    best_fixed: dict[str, BoardDetection] = {}
+    for d in views:
+        if d.board in layout.fixed:
+            if d.board not in best_fixed or len(d.corner_ids) > len(best_fixed[d.board].corner_ids):
+                best_fixed[d.board] = d
+    views = [d for d in views if d.board not in layout.fixed] + list(best_fixed.values())
     if len(views) < opts.min_views:
         raise IntrinsicsInitError(
             f"{camera}: {len(views)} usable board views (>= {opts.min_corners_per_view} corners), "

@@ -334,10 +334,9 @@ def run_calibration(
     if guess.T_base_cam and all(c in guess.T_base_cam for c in cameras):
         T_base_cam = {c: guess.T_base_cam[c].copy() for c in cameras}
         body_poses = bodies_from_cameras(T_base_cam, edges)
-        unreached = [g.body for g in groups if g.body[0] != "base" and g.body not in body_poses]
     else:
         try:
-            T_base_cam, body_poses, unreached = initialise_extrinsics(cameras, edges)
+            T_base_cam, body_poses, _ = initialise_extrinsics(cameras, edges)
         except CameraGraphError as exc:
             raise CalibrationError(str(exc)) from None
     if initial_override:
@@ -353,12 +352,8 @@ def run_calibration(
             body_poses = dict(initial_override["body_poses"])
         else:
             body_poses = bodies_from_cameras(T_base_cam, pnp_edges(groups, intr))
-    unreached_set = set(unreached)
-    used = [
-        g
-        for g in groups
-        if g.body[0] == "base" or (g.body in body_poses and g.body not in unreached_set)
-    ]
+    # bodies without an initial pose (PnP failed, or not connected to the base) are left out
+    used = [g for g in groups if g.body[0] == "base" or g.body in body_poses]
     if len(used) < len(groups):
         warnings.append(
             f"{len(groups) - len(used)} board views not connected to the base frame were left out"

@@ -22,7 +22,7 @@ from cdpr_calib.camera_graph import (
     pnp_edges,
 )
 from cdpr_calib.intrinsics_init import calibrate_intrinsics
-from cdpr_calib.observations import BoardDetection
+from cdpr_calib.observations import BASE_BODY, BoardDetection
 
 from .calib_synth import SynthScene, make_scene
 
@@ -36,8 +36,9 @@ def initialised_problem(s: SynthScene) -> BAProblem:
         for c in s.cameras
     }
     edges = pnp_edges(groups, intr)
-    T_c, T_b, unreached = initialise_extrinsics(s.cameras, edges)
-    return BAProblem(s.cameras, intr, T_c, T_b, [g for g in groups if g.body not in unreached])
+    T_c, T_b, _ = initialise_extrinsics(s.cameras, edges)
+    used = [g for g in groups if g.body == BASE_BODY or g.body in T_b]
+    return BAProblem(s.cameras, intr, T_c, T_b, used)
 
 
 def truth_problem(s: SynthScene) -> BAProblem:

@@ -351,8 +351,8 @@ def straight_line_tangent(
             continue
         xy = undistort_to_normalized(cam, rp.uv[m])
         c = xy.mean(axis=0)
-        _, _, vt = np.linalg.svd(xy - c)
-        nrm2 = vt[1]  # line normal in normalised coordinates
+        _, vecs = np.linalg.eigh(np.cov((xy - c).T))
+        nrm2 = vecs[:, 0]  # line normal in normalised coordinates (smallest eigenvalue)
         line = np.array([nrm2[0], nrm2[1], -nrm2 @ c])  # l . (x, y, 1) = 0
         n_cam = line / np.linalg.norm(line)
         normals.append(cam_T_base_cam(cam)[:3, :3] @ n_cam)
@@ -411,11 +411,12 @@ def measure_cable(
     images: Sequence[NDArray[np.uint8] | None],
     prior: CableCurve,
     cfg: TangentConfig | None = None,
+    baseline: bool = True,
 ) -> CableResult:
     """Measure one cable's ``u_A`` from the images of its stereo pair (None entries: missing).
 
     Returns a :class:`CableResult` whose observation has ``u_A_base=None`` and a reason when
-    the cable is not seen well enough.
+    the cable is not seen well enough; ``baseline`` also runs the straight-line fit.
     """
     cfg = cfg or TangentConfig()
     x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
@@ -440,7 +441,8 @@ def measure_cable(
         counts.append(rp.n)
         if rp.n < cfg.min_points:
             reasons.append(f"{cam.name}: {rp.n} ridge points in the ROI")
-    base = straight_line_tangent(cams, ridges, prior, cfg.baseline_length_m, 0.0)
+    base = (straight_line_tangent(cams, ridges, prior, cfg.baseline_length_m, 0.0)
+            if baseline else None)
     good = [k for k, rp in enumerate(ridges) if rp.n >= cfg.min_points]
     if len(good) < 2:
         return CableResult(CableObservation(None, None, "; ".join(reasons) or "not seen"),

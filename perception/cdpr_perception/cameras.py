@@ -70,15 +70,24 @@ def cam_resolution(cam: PerceptionCamera) -> tuple[int, int]:
     return w, h
 
 
+_PROJ_CACHE: dict[tuple[int, bytes], tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
 def project_base(cam: PerceptionCamera, p_base: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Project base-frame points (n, 3) to pixels (n, 2); also return depths (n,) in m."""
     p_base = np.asarray(p_base, dtype=float).reshape(-1, 3)
-    T_cam_base = np.linalg.inv(cam_T_base_cam(cam))
+    T_base_cam = cam_T_base_cam(cam)
+    key = (id(cam), T_base_cam.tobytes())
+    cached = _PROJ_CACHE.get(key)
+    if cached is None:
+        T_inv = np.asarray(np.linalg.inv(T_base_cam), dtype=np.float64)
+        if len(_PROJ_CACHE) > 256:
+            _PROJ_CACHE.clear()
+        cached = (T_inv, cam_K(cam), cam_dist(cam))
+        _PROJ_CACHE[key] = cached
+    T_cam_base, K, dist = cached
     p_cam = p_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
-    rvec, _ = cv2.Rodrigues(T_cam_base[:3, :3])
-    uv, _ = cv2.projectPoints(
-        p_base.reshape(-1, 1, 3), rvec, T_cam_base[:3, 3].reshape(3, 1), cam_K(cam), cam_dist(cam)
-    )
+    uv, _ = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
     return np.asarray(uv, dtype=np.float64).reshape(-1, 2), np.asarray(p_cam[:, 2], np.float64)
 
 

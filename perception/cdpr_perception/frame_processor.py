@@ -75,6 +75,8 @@ class FrameExtras:
     baseline_u_A: list[FloatArray | None] = field(default_factory=list)
     timing_s: dict[str, float] = field(default_factory=dict)
     detection_modes: dict[str, str] = field(default_factory=dict)
+    fused_corners: list[CameraCorners] = field(default_factory=list)
+    sigma_px: float = float("nan")
 
 
 class FrameProcessor:
@@ -190,6 +192,7 @@ class FrameProcessor:
             try:
                 fr = self.fusion.fuse(inliers, T0)
                 T_est, cov = fr.T_base_platform, fr.cov_pose
+                extras.fused_corners, extras.sigma_px = inliers, fr.sigma_px
                 for d, j in ((d, j) for j, d in enumerate(diags)):
                     if j in fr.rms_px_per_camera:
                         d.rms_px = fr.rms_px_per_camera[j]
@@ -247,7 +250,8 @@ class FrameProcessor:
                 out.append(CableObservation(None, None, "no stereo camera sees the predicted "
                                                         "cable"))
                 continue
-            res = measure_cable(cams, [imgs[c.name] for c in cams], prior, tc)
+            res = measure_cable(cams, [imgs[c.name] for c in cams], prior, tc,
+                                baseline=self.cfg.baselines)
             extras.baseline_u_A[i] = res.baseline_u_A_base
             out.append(res.observation)
         return out

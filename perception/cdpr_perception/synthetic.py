@@ -166,18 +166,20 @@ def stereo_pair_looking_at(
 
 
 def render_cable(
-    cam: SimpleCamera, points_base: FloatArray, width_px: float = 3.0,
+    cam: Any, points_base: FloatArray, width_px: float = 3.0,
     background: float = 200.0, contrast: float = 120.0, noise_grey: float = 2.0,
     rng: np.random.Generator | None = None,
 ) -> NDArray[np.uint8]:
     """Grey image of a dark cable (Gaussian cross-profile of ``width_px`` FWHM-ish) through the
     projections of densely sampled centreline points (n, 3), plus Gaussian grey noise."""
+    import cv2
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0) if rng is None else rng
     uv, depth = project_base(cam, points_base)
-    uv = uv[depth > 0]
     w, h = cam.resolution
+    keep = (depth > 0.1) & (np.abs(uv[:, 0] - w / 2) < w) & (np.abs(uv[:, 1] - h / 2) < h)
+    uv = uv[keep]
     img = np.full((h, w), background, float)
     if len(uv) >= 2:
         # resample the polyline at 0.05 px
@@ -186,14 +188,15 @@ def render_cable(
         ss = np.arange(0, s[-1], 0.05)
         dense = np.column_stack([np.interp(ss, s, uv[:, 0]), np.interp(ss, s, uv[:, 1])])
         tree = cKDTree(dense)
-        lo = np.clip(np.floor(dense.min(0) - 4 * width_px), 0, [w - 1, h - 1]).astype(int)
-        hi = np.clip(np.ceil(dense.max(0) + 4 * width_px), 0, [w - 1, h - 1]).astype(int)
-        ys, xs = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
-        dist, _ = tree.query(np.column_stack([xs.ravel(), ys.ravel()]),
-                             distance_upper_bound=4 * width_px)
+        band = np.zeros((h, w), np.uint8)
+        pts = np.round(dense[::20] * 16).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(band, [pts], False, 255, thickness=int(np.ceil(8 * width_px)) + 2,
+                      shift=4)
+        ys, xs = np.nonzero(band)
+        dist, _ = tree.query(np.column_stack([xs, ys]), distance_upper_bound=4 * width_px)
         sig = width_px / 2.355
         prof = np.where(np.isfinite(dist), np.exp(-0.5 * (dist / sig) ** 2), 0.0)
-        img[ys.ravel(), xs.ravel()] -= contrast * prof
+        img[ys, xs] -= contrast * prof
     img += rng.normal(0, noise_grey, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
@@ -238,3 +241,63 @@ def render_platform_boards(
         img = img * (1 - mask) + warped
     img += rng.normal(0, noise_grey, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def write_sequence_set(
+    out: Any, n_frames: int = 3, seed: int = 0, stereo_scale: float = 0.5,
+    pose_scale: float = 1.0,
+    step_m: float = 0.02, cable_width_px: float = 3.0, overwrite: bool = False,
+) -> Any:
+    """Write a small sequence set of the cogiro-12 site with the test renderers of this module
+    (distortion-free cameras, pose cameras scaled by ``pose_scale``, stereo cameras by
+    ``stereo_scale``; dark cables on a uniform background), with ground truth. Returns the
+    set's path. A stand-in for the dataset renderer in perception tests."""
+    import dataclasses
+    from importlib import resources
+
+    import yaml
+
+    from cdpr_calib.rig_io import Rig
+    from cdpr_datasets.dataset_io import DatasetWriter
+    from cdpr_datasets.site_presets import load_site_preset
+    from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
+    from cdpr_servo.robot import load_robot
+    from cdpr_servo.statics import tension_distribution
+
+    rig, targets, _ = load_site_preset()
+    cams = []
+    for c in rig.cameras:
+        c = dataclasses.replace(c, dist=np.zeros(5))
+        cams.append(c.scaled(stereo_scale if c.role == "stereo" else pose_scale))
+    rig = Rig(cams, dict(rig.metadata))
+    robot = load_robot("cogiro")
+    robot_text = (resources.files("cdpr_servo") / "presets" / "cogiro.yaml").read_text()
+    rng = np.random.default_rng(seed)
+    with DatasetWriter(out, "sequence", rig.names, overwrite=overwrite) as w:
+        w.write_rig(rig)
+        w.write_targets(targets)
+        w.write_yaml("robot.yaml", yaml.safe_load(robot_text))
+        T = robot.home_T_base_platform.copy()
+        for f in range(n_frames):
+            ts = int(f * 50_000_000)
+            T = T.copy()
+            T[:3, 3] += rng.normal(0, step_m, 3)
+            H = tension_distribution(robot, T)
+            st = cable_state(robot, T, H)
+            w.add_platform(f, T)
+            w.add_cables(f, st.u_A_base, st.tension_A_N, st.tension_B_N, st.length_m)
+            pts = [cable_profile_base(st, i, np.linspace(0, min(1.0, 3.0 / st.B_cable[i, 0]),
+                                                           1500))
+                   for i in range(robot.n_cables)]
+            for c in cams:
+                if c.role == "pose":
+                    img = render_platform_boards(c, targets, T, rng=rng)
+                else:
+                    img = np.full((c.resolution[1], c.resolution[0]), 200, np.uint8)
+                    for p in pts:
+                        img = np.minimum(img, render_cable(c, p, cable_width_px,
+                                                           noise_grey=0.0, rng=rng))
+                    img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+                w.add_image(c.name, f, ts, img)
+        w.set_manifest(generator="cdpr_perception.synthetic.write_sequence_set", seed=seed)
+    return out

@@ -1,0 +1,151 @@
+"""``cdpr bench perception``: accuracy against a set's ground truth, efficiency, timing.
+
+All frames are processed in order by one tracking processor (images loaded before the timer
+starts: the latency is that of a frame set already in memory). Figures (JSON keys carry units):
+
+- ``pose_trans_err_mm_*``, ``pose_rot_err_deg_*``: fused pose vs ``groundtruth/platform.csv``;
+  the same for the two baselines, ``single_cam_*`` (the best camera's own PnP, the camera with
+  the lowest mean translation error over the set) and ``gpnp_*`` (pycolmap generalized PnP
+  without the graph);
+- ``pose_nees_mean``: mean of ``xi^T P^-1 xi / 6`` (1 for a consistent covariance);
+- ``pose_crb_ratio_trans`` / ``_rot``: RMS error / sqrt(trace CRB), the CRB computed from the
+  same graph (the fused corners) at the true pose with the fitted pixel sigma;
+- ``tangent_err_deg_*`` vs ``groundtruth/cables.csv``, ``line_tangent_err_deg_*`` for the
+  straight-line stereo baseline over the first 0.5 m;
+- ``pose_detect_rate``, ``tangent_detect_rate``, ``latency_ms_{mean,p95}`` (tracking frames),
+  ``cold_latency_ms`` (first frame, no prior pose) and ``time_<stage>_ms_mean``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
+from cdpr_perception.perceive import PerceptionError, load_frame, open_set
+from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
+
+
+def _stats(prefix: str, values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {f"{prefix}_mean": None, f"{prefix}_median": None, f"{prefix}_p95": None}
+    a = np.asarray(values, float)
+    return {f"{prefix}_mean": float(a.mean()), f"{prefix}_median": float(np.median(a)),
+            f"{prefix}_p95": float(np.percentile(a, 95))}
+
+
+def _pose_errs(T_est: Any, T_true: Any) -> tuple[float, float]:
+    e = pose_error_base(T_est, T_true)
+    return float(np.linalg.norm(e[3:]) * 1e3), float(np.degrees(np.linalg.norm(e[:3])))
+
+
+def _angle_deg(u: Any, v: Any) -> float:
+    return float(np.degrees(np.arccos(np.clip(np.dot(u, v), -1.0, 1.0))))
+
+
+def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None,
+                         max_frames: int | None = None,
+                         config: ProcessorConfig | None = None) -> dict[str, Any]:
+    """Benchmark perception on a sequence set (see module docstring); returns the JSON dict.
+
+    Raises PerceptionError when the set has no platform ground truth.
+    """
+    from cdpr_datasets.dataset_io import DatasetError
+
+    reader, cams, targets, robot, warnings = open_set(set_dir, rig_path)
+    try:
+        gt_pose = reader.groundtruth_platform()
+    except DatasetError as exc:
+        raise PerceptionError(f"benchmark needs ground truth: {exc}") from None
+    gt_cab: dict[int, Any] = {}
+    if robot is not None and reader.has("groundtruth/cables.csv"):
+        gt_cab = reader.groundtruth_cables()
+    cfg = config or ProcessorConfig(baselines=True)
+    cfg.baselines = True
+    fp = FrameProcessor(cams, targets, robot, cfg)
+    fusion = PoseFusion(fp.pose_cams)
+    frames = reader.frames()[: max_frames or None]
+    tr, rot, nees, lat = [], [], [], []
+    g_tr, g_rot = [], []
+    single: dict[str, list[tuple[float, float]]] = {c.name: [] for c in fp.pose_cams}
+    tan, line_tan = [], []
+    n_pose = n_tan = n_tan_total = 0
+    sq_t, sq_r, crb_t, crb_r = [], [], [], []
+    stage: dict[str, list[float]] = {}
+    cold_ms = float("nan")
+    for k, fid in enumerate(frames):
+        imgs, ts, _ = load_frame(reader, cams, fid)
+        t0 = time.perf_counter()
+        m, ex = fp.process(imgs, ts)
+        dt_ms = (time.perf_counter() - t0) * 1e3
+        if k == 0:
+            cold_ms = dt_ms
+        else:
+            lat.append(dt_ms)
+            for key, v in ex.timing_s.items():
+                stage.setdefault(key, []).append(v * 1e3)
+        T_true = gt_pose.get(fid)
+        if T_true is None:
+            continue
+        if m.pose_valid and m.T_base_platform is not None and m.cov_pose is not None:
+            n_pose += 1
+            a, b = _pose_errs(m.T_base_platform, T_true)
+            tr.append(a)
+            rot.append(b)
+            e = pose_error_base(m.T_base_platform, T_true)
+            nees.append(float(e @ np.linalg.solve(m.cov_pose, e)) / 6.0)
+            sq_t.append(float(e[3:] @ e[3:]))
+            sq_r.append(float(e[:3] @ e[:3]))
+            if ex.fused_corners:
+                crb = fusion.crb(ex.fused_corners, T_true, ex.sigma_px)
+                crb_t.append(float(np.trace(crb[3:, 3:])))
+                crb_r.append(float(np.trace(crb[:3, :3])))
+        if ex.generalized_pnp is not None:
+            a, b = _pose_errs(ex.generalized_pnp, T_true)
+            g_tr.append(a)
+            g_rot.append(b)
+        for name, Ts in ex.single_camera.items():
+            single[name].append(_pose_errs(Ts, T_true))
+        truth = gt_cab.get(fid)
+        if truth is not None and m.cables:
+            for i, c in enumerate(m.cables):
+                n_tan_total += 1
+                if c.u_A_base is not None:
+                    n_tan += 1
+                    tan.append(_angle_deg(c.u_A_base, truth.u_A_base[i]))
+                if i < len(ex.baseline_u_A) and ex.baseline_u_A[i] is not None:
+                    line_tan.append(_angle_deg(ex.baseline_u_A[i], truth.u_A_base[i]))
+    n = max(sum(1 for f in frames if f in gt_pose), 1)
+    out: dict[str, Any] = {"set": str(set_dir), "rig": "set" if rig_path is None else str(rig_path),
+                           "frames": len(frames)}
+    out.update(_stats("pose_trans_err_mm", tr))
+    out.update(_stats("pose_rot_err_deg", rot))
+    out.update(_stats("tangent_err_deg", tan))
+    out["pose_detect_rate"] = n_pose / n
+    out["tangent_detect_rate"] = (n_tan / n_tan_total) if n_tan_total else None
+    out["latency_ms_mean"] = float(np.mean(lat)) if lat else None
+    out["latency_ms_p95"] = float(np.percentile(lat, 95)) if lat else None
+    out["cold_latency_ms"] = cold_ms
+    out["frame_sets_per_s"] = 1e3 / float(np.mean(lat)) if lat else None
+    out["pose_nees_mean"] = float(np.mean(nees)) if nees else None
+    out["pose_crb_ratio_trans"] = (float(np.sqrt(np.mean(sq_t) / np.mean(crb_t)))
+                                   if crb_t else None)
+    out["pose_crb_ratio_rot"] = (float(np.sqrt(np.mean(sq_r) / np.mean(crb_r)))
+                                 if crb_r else None)
+    best = min((nm for nm in single if single[nm]),
+               key=lambda nm: float(np.mean([e[0] for e in single[nm]])), default=None)
+    out["single_cam_best"] = best
+    out.update(_stats("single_cam_pose_trans_err_mm", [e[0] for e in single.get(best, [])]
+                      if best else []))
+    out.update(_stats("single_cam_pose_rot_err_deg", [e[1] for e in single.get(best, [])]
+                      if best else []))
+    out.update(_stats("gpnp_pose_trans_err_mm", g_tr))
+    out.update(_stats("gpnp_pose_rot_err_deg", g_rot))
+    out.update(_stats("line_tangent_err_deg", line_tan))
+    for key, vals in stage.items():
+        out[f"time_{key}_ms_mean"] = float(np.mean(vals))
+    out["warnings"] = warnings
+    return out

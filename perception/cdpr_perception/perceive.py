@@ -1,0 +1,250 @@
+"""Offline perception of a whole image set: ``measurements.csv`` (``cdpr perceive``).
+
+CSV layout (one row per frame, empty fields where not measured; cables numbered from 0 as in
+the dataset's ``groundtruth/cables.csv``):
+
+- ``frame_id,timestamp_ns,x,y,z,qw,qx,qy,qz``: ``T_base_platform`` (m, unit quaternion);
+- ``cov_r_c`` for ``0 <= r <= c < 6``: the upper triangle of the 6x6 pose covariance over
+  ``(dtheta_base (rad), dt_base (m))`` (convention of :mod:`cdpr_perception.measurement`);
+- per cable i: ``u{i}x,u{i}y,u{i}z`` (``u_A_base``), ``u{i}_cov00,u{i}_cov01,u{i}_cov11`` (rad²,
+  in ``tangent_basis(u)``) and ``u{i}_reason`` (why it is missing);
+- ``pose_message``: per-camera diagnostics of frames without a pose.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from cdpr_perception.frame_processor import FrameExtras, FrameProcessor, ProcessorConfig
+from cdpr_perception.measurement import CableObservation, Measurement
+
+FloatArray = NDArray[np.float64]
+COV_INDEX = [(r, c) for r in range(6) for c in range(r, 6)]
+
+
+class PerceptionError(ValueError):
+    """A set, rig or targets file that perception cannot use; the message says why."""
+
+
+def csv_header(n_cables: int) -> list[str]:
+    """Column names of ``measurements.csv``."""
+    h = ["frame_id", "timestamp_ns", "x", "y", "z", "qw", "qx", "qy", "qz"]
+    h += [f"cov_{r}_{c}" for r, c in COV_INDEX]
+    for i in range(n_cables):
+        h += [f"u{i}x", f"u{i}y", f"u{i}z", f"u{i}_cov00", f"u{i}_cov01", f"u{i}_cov11",
+              f"u{i}_reason"]
+    h.append("pose_message")
+    return h
+
+
+def _g(v: float) -> str:
+    return repr(float(v))
+
+
+def measurement_row(frame_id: int, m: Measurement, n_cables: int) -> list[str]:
+    """One CSV row (see module docstring)."""
+    row = [str(frame_id), str(m.timestamp_ns)]
+    if m.pose_valid and m.T_base_platform is not None and m.cov_pose is not None:
+        T = m.T_base_platform
+        q = Rotation.from_matrix(T[:3, :3]).as_quat()  # x y z w
+        row += [_g(v) for v in T[:3, 3]] + [_g(q[3]), _g(q[0]), _g(q[1]), _g(q[2])]
+        row += [_g(m.cov_pose[r, c]) for r, c in COV_INDEX]
+    else:
+        row += [""] * (7 + len(COV_INDEX))
+    cables = list(m.cables) + [CableObservation(None, None, "not measured")] * (
+        n_cables - len(m.cables))
+    for c in cables[:n_cables]:
+        if c.u_A_base is not None and c.cov_tangent is not None:
+            row += [_g(v) for v in c.u_A_base]
+            row += [_g(c.cov_tangent[0, 0]), _g(c.cov_tangent[0, 1]), _g(c.cov_tangent[1, 1]),
+                    ""]
+        else:
+            row += [""] * 6 + [c.reason]
+    msgs = "; ".join(f"{d.camera}: {d.message}" for d in m.cameras if d.message)
+    row.append("" if m.pose_valid else msgs)
+    return row
+
+
+def read_measurements_csv(path: str | Path) -> dict[int, Measurement]:
+    """Read ``measurements.csv`` back: ``frame_id -> Measurement`` (no camera diagnostics)."""
+    out: dict[int, Measurement] = {}
+    with open(path, newline="") as f:
+        rd = csv.DictReader(f)
+        if rd.fieldnames is None or rd.fieldnames[:9] != csv_header(0)[:9]:
+            raise PerceptionError(f"{path}: not a measurements.csv (header {rd.fieldnames})")
+        k = sum(1 for n in rd.fieldnames if n.endswith("_reason"))
+        for line, r in enumerate(rd, start=2):
+            try:
+                fid = int(r["frame_id"])
+                T = cov = None
+                if r["x"]:
+                    T = np.eye(4)
+                    q = [float(r[n]) for n in ("qx", "qy", "qz", "qw")]
+                    T[:3, :3] = Rotation.from_quat(q).as_matrix()
+                    T[:3, 3] = [float(r[n]) for n in ("x", "y", "z")]
+                    cov = np.zeros((6, 6))
+                    for a, b in COV_INDEX:
+                        cov[a, b] = cov[b, a] = float(r[f"cov_{a}_{b}"])
+                cables = []
+                for i in range(k):
+                    if r[f"u{i}x"]:
+                        u = np.array([float(r[f"u{i}{a}"]) for a in "xyz"])
+                        c00, c01, c11 = (float(r[f"u{i}_cov{s}"]) for s in ("00", "01", "11"))
+                        cables.append(CableObservation(u, np.array([[c00, c01], [c01, c11]])))
+                    else:
+                        cables.append(CableObservation(None, None, r[f"u{i}_reason"]))
+            except (KeyError, ValueError) as exc:
+                raise PerceptionError(f"{path} line {line}: {exc}") from None
+            out[fid] = Measurement(int(r["timestamp_ns"]), T, cov, cables)
+    return out
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# --------------------------------------------------------------------------- set access
+
+
+def open_set(set_dir: str | Path, rig_path: str | Path | None) -> tuple[Any, Any, Any, Any,
+                                                                          list[str]]:
+    """Reader, rig cameras present in the set, targets, robot (or None) and warnings.
+
+    Raises PerceptionError when the set cannot be read, or when the rig and the set share no
+    pose camera.
+    """
+    from cdpr_calib.rig_io import RigFileError, load_rig
+    from cdpr_datasets.dataset_io import DatasetError, DatasetReader
+
+    warnings: list[str] = []
+    try:
+        reader = DatasetReader(set_dir)
+        rig = reader.rig() if rig_path is None else load_rig(rig_path)
+        targets = reader.targets()
+    except (DatasetError, RigFileError) as exc:
+        raise PerceptionError(str(exc)) from None
+    rig_name = "the set's rig.yaml" if rig_path is None else str(rig_path)
+    missing = [n for n in rig.names if n not in reader.cameras]
+    extra = [n for n in reader.cameras if n not in rig.names]
+    for n in missing:
+        warnings.append(f"camera {n} of {rig_name} has no images in {set_dir}: ignored")
+    for n in extra:
+        warnings.append(f"camera {n} of {set_dir} is not in {rig_name}: ignored")
+    cams = [c for c in rig.cameras if c.name in reader.cameras]
+    if not any(c.role == "pose" for c in cams):
+        raise PerceptionError(
+            f"{rig_name} does not match {set_dir}: no pose camera in common (rig: {rig.names}, "
+            f"set: {reader.cameras})")
+    robot = None
+    if reader.has("robot.yaml"):
+        try:
+            robot = reader.robot()
+        except DatasetError as exc:
+            warnings.append(f"{exc}: cable tangents disabled")
+    else:
+        warnings.append(f"{set_dir} has no robot.yaml: cable tangents disabled")
+    return reader, cams, targets, robot, warnings
+
+
+def load_frame(reader: Any, cams: list[Any], frame_id: int
+               ) -> tuple[dict[str, NDArray[np.uint8] | None], int, dict[str, str]]:
+    """Images of one frame (None where missing or unreadable), timestamp (ns) and per-camera
+    load errors."""
+    from cdpr_datasets.dataset_io import DatasetError
+
+    imgs: dict[str, NDArray[np.uint8] | None] = {}
+    errors: dict[str, str] = {}
+    ts = 0
+    for c in cams:
+        if not reader.has_image(c.name, frame_id):
+            imgs[c.name] = None
+            errors[c.name] = "missing image"
+            continue
+        try:
+            imgs[c.name] = reader.image(c.name, frame_id)
+            ts = ts or reader.timestamp_ns(c.name, frame_id)
+        except DatasetError as exc:
+            imgs[c.name] = None
+            errors[c.name] = str(exc)
+    return imgs, ts, errors
+
+
+def iter_measurements(
+    set_dir: str | Path, rig_path: str | Path | None, frames: list[int] | None = None,
+    config: ProcessorConfig | None = None,
+) -> Iterator[tuple[int, Measurement, FrameExtras]]:
+    """Process frames in order with one tracking processor; yields (frame_id, meas, extras)."""
+    reader, cams, targets, robot, _ = open_set(set_dir, rig_path)
+    fp = FrameProcessor(cams, targets, robot, config)
+    for fid in reader.frames() if frames is None else frames:
+        imgs, ts, errors = load_frame(reader, cams, fid)
+        m, ex = fp.process(imgs, ts)
+        for d in m.cameras:
+            if d.camera in errors:
+                d.message = errors[d.camera]
+        yield fid, m, ex
+
+
+def _chunk_rows(args: tuple[str, str | None, list[int]]) -> list[list[str]]:
+    set_dir, rig_path, frames = args
+    _, _, _, robot, _ = open_set(set_dir, rig_path)
+    k = 0 if robot is None else int(robot.n_cables)
+    return [measurement_row(fid, m, k) for fid, m, _ in
+            iter_measurements(set_dir, rig_path, frames)]
+
+
+def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
+                 jobs: int = 1, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Measure every frame of a set and write ``out_csv`` atomically.
+
+    ``jobs > 1`` splits the frames into contiguous chunks processed in parallel (each chunk
+    starts cold). Returns a summary (frames, poses, cables measured, warnings).
+    """
+    log = log or (lambda s: print(s, file=sys.stderr))
+    reader, _, _, robot, warnings = open_set(set_dir, rig_path)
+    for w in warnings:
+        log(f"warning: {w}")
+    k = 0 if robot is None else int(robot.n_cables)
+    frames = reader.frames()
+    rig_s = None if rig_path is None else str(rig_path)
+    if jobs <= 1 or len(frames) < 2:
+        rows = _chunk_rows((str(set_dir), rig_s, frames))
+    else:
+        n = min(jobs, len(frames))
+        chunks = [list(c) for c in np.array_split(np.array(frames), n)]
+        with ProcessPoolExecutor(max_workers=n) as ex:
+            parts = list(ex.map(_chunk_rows, [(str(set_dir), rig_s, [int(f) for f in c])
+                                              for c in chunks]))
+        rows = [r for p in parts for r in p]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(csv_header(k))
+    writer.writerows(rows)
+    write_text_atomic(out_csv, buf.getvalue())
+    n_pose = sum(1 for r in rows if r[2])
+    n_cab = sum(1 for r in rows for i in range(k) if r[2 + 7 + len(COV_INDEX) + 7 * i])
+    return {"frames": len(rows), "poses": n_pose, "cable_tangents": n_cab,
+            "cables": k, "warnings": warnings, "out": str(out_csv)}

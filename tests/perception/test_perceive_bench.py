@@ -1,0 +1,110 @@
+"""perceive_set / measurements.csv / run_perception_bench / CLI on a small rendered set."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from cdpr_cli.main import main as cdpr_main
+from cdpr_perception import synthetic as S
+from cdpr_perception.bench import run_perception_bench
+from cdpr_perception.perceive import (
+    PerceptionError,
+    csv_header,
+    perceive_set,
+    read_measurements_csv,
+)
+from cdpr_perception.pose_fusion import pose_error_base
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory):
+    out = tmp_path_factory.mktemp("perc") / "seq"
+    S.write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.75, stereo_scale=0.5)
+    return out
+
+
+def test_perceive_set_writes_readable_csv(seq, tmp_path):
+    out = tmp_path / "m.csv"
+    summary = perceive_set(seq, None, out, log=lambda s: None)
+    assert summary["frames"] == 2 and summary["poses"] == 2
+    assert summary["cable_tangents"] >= 12
+    with open(out) as f:
+        header = next(csv.reader(f))
+    assert header == csv_header(8)
+    meas = read_measurements_csv(out)
+    from cdpr_datasets.dataset_io import DatasetReader
+
+    gt = DatasetReader(seq).groundtruth_platform()
+    gtc = DatasetReader(seq).groundtruth_cables()
+    for fid, m in meas.items():
+        e = pose_error_base(m.T_base_platform, gt[fid])
+        assert np.linalg.norm(e[3:]) < 5e-3
+        assert np.all(np.linalg.eigvalsh(m.cov_pose) > 0)
+        for i, c in enumerate(m.cables):
+            if c.u_A_base is not None:
+                ang = np.degrees(np.arccos(np.clip(c.u_A_base @ gtc[fid].u_A_base[i], -1, 1)))
+                assert ang < 0.05, (fid, i)
+
+
+def test_bench_keys_and_baselines(seq):
+    r = run_perception_bench(seq)
+    for k in ["pose_trans_err_mm_mean", "pose_trans_err_mm_median", "pose_trans_err_mm_p95",
+              "pose_rot_err_deg_mean", "tangent_err_deg_mean", "tangent_err_deg_p95",
+              "pose_detect_rate", "tangent_detect_rate", "latency_ms_mean", "latency_ms_p95",
+              "cold_latency_ms", "pose_nees_mean", "single_cam_pose_trans_err_mm_mean",
+              "gpnp_pose_trans_err_mm_mean", "line_tangent_err_deg_mean",
+              "time_detection_ms_mean", "time_cables_ms_mean"]:
+        assert r[k] is not None, k
+    assert r["pose_detect_rate"] == 1.0
+    assert r["pose_trans_err_mm_mean"] < r["single_cam_pose_trans_err_mm_mean"]
+    assert r["tangent_err_deg_mean"] * 2 < r["line_tangent_err_deg_mean"]
+
+
+def test_cli_perceive_and_bench(seq, tmp_path, capsys):
+    out = tmp_path / "cli.csv"
+    assert cdpr_main(["perceive", str(seq), "--rig", str(seq / "rig.yaml"), "--out", str(out),
+                      "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["frames"] == 2 and out.is_file()
+    assert cdpr_main(["bench", "perception", str(seq), "--json", "--max-frames", "1"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["frames"] == 1 and "pose_trans_err_mm_mean" in got
+
+
+def test_rig_not_matching_set(seq, tmp_path, capsys):
+    rig = yaml.safe_load((seq / "rig.yaml").read_text())
+    for c in rig["cameras"]:
+        c["name"] = "x" + c["name"]
+    bad = tmp_path / "bad_rig.yaml"
+    bad.write_text(yaml.safe_dump(rig))
+    with pytest.raises(PerceptionError, match="no pose camera in common"):
+        perceive_set(seq, bad, tmp_path / "m.csv", log=lambda s: None)
+    assert cdpr_main(["perceive", str(seq), "--rig", str(bad), "--out",
+                      str(tmp_path / "m.csv")]) == 2
+    assert "does not match" in capsys.readouterr().err
+    assert not (tmp_path / "m.csv").exists()
+
+
+def test_missing_and_corrupt_images(seq, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(seq, broken)
+    (broken / "cam00" / "data" / "000000.png").write_bytes(b"not a png")
+    rows = (broken / "cam01" / "data.csv").read_text().splitlines()
+    (broken / "cam01" / "data.csv").write_text("\n".join(rows[:-1]) + "\n")  # drop frame 1
+    (broken / "cam01" / "data" / "000001.png").unlink()
+    msgs = []
+    perceive_set(broken, None, tmp_path / "m.csv", log=msgs.append)
+    meas = read_measurements_csv(tmp_path / "m.csv")
+    assert meas[0].pose_valid and meas[1].pose_valid
+    from cdpr_perception.perceive import iter_measurements
+
+    diags = {fid: {d.camera: d.message for d in m.cameras}
+             for fid, m, _ in iter_measurements(broken, None)}
+    assert "cannot decode" in diags[0]["cam00"]
+    assert diags[1]["cam01"] == "missing image"

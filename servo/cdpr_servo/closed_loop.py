@@ -62,8 +62,12 @@ TABLE3_GAIN = 0.22
 TABLE3_PERIOD_S = 0.1
 """Control period of the Table III settings, s (10 Hz camera rate)."""
 
-TABLE3_DURATION_S = 250.0
+TABLE3_DURATION_S = 400.0
 """Run length of the Table III settings, s: ~30 s to converge, then holding at the goal."""
+
+TABLE3_TENSION_GAIN = 1.0
+"""Gain of the internal-force loop in the Table III settings, 1/s (0 = the paper's law alone,
+whose tensions drift to slack under the paper's noise: see docs/servo.md)."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,7 @@ class SimConfig:
     pbvs: PBVSOptions = field(default_factory=lambda: PBVSOptions(gain=TABLE3_GAIN))
     smoother: SmootherOptions = field(default_factory=SmootherOptions)
     max_lost_measurements: int = 0
-    tension_gain_per_s: float = 0.0
+    tension_gain_per_s: float = TABLE3_TENSION_GAIN
     tension_ref_period_s: float = 1.0
 
 
@@ -335,6 +339,25 @@ def internal_force_rates(blocks: KinematicBlocks, H_ref: FloatArray, gain: float
     N = Vt[rank:].T
     dH = N @ (N.T @ (np.asarray(H_ref, dtype=float) - blocks.theta_bx_N))
     return np.asarray(blocks.N4 * gain * dH)
+
+
+def nominal_convergence_time_s(
+    cfg: SimConfig, tol_m: float = 1e-3, max_duration_s: float = 150.0
+) -> float:
+    """Time (s) the noise-free run of ``cfg`` needs to stay within ``tol_m`` of the goal.
+
+    The noise-free run lasts ``min(cfg.duration_s, max_duration_s)``; ``inf`` when it does
+    not get there.
+    """
+    dur = min(cfg.duration_s, max_duration_s)
+    res = run(replace(cfg, noise=NoiseModel.none(), estimator="none", duration_s=dur))
+    e = res.history["err_t_true_m"]
+    outside = np.flatnonzero(e >= tol_m)
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] + 1 >= e.size:
+        return float("inf")
+    return float(res.history["t_s"][outside[-1] + 1])
 
 
 def _within_noise(e_t: float, e_r: float, cfg: SimConfig) -> bool:

@@ -26,7 +26,7 @@ FAST = SimConfig(
 
 def test_paper_law_alone_converges_noise_free(cogiro: RobotModel) -> None:
     """The paper's law without the internal-force loop, Table III gain and period."""
-    res = run(SimConfig(duration_s=60.0, noise=NoiseModel.none()), cogiro)
+    res = run(SimConfig(duration_s=60.0, noise=NoiseModel.none(), tension_gain_per_s=0.0), cogiro)
     assert res.summary["status"] == "completed"
     assert res.summary["final_translation_error_m"] < 1e-4
     assert res.summary["final_rotation_error_rad"] < 1e-5

@@ -82,15 +82,16 @@ def summarise(per_cam: dict[str, dict[str, float]]) -> dict[str, float]:
 def align_to_truth(
     T_est: dict[str, FloatArray], T_true: dict[str, FloatArray]
 ) -> dict[str, FloatArray]:
-    """Best rigid transform ``T_a`` (rotation mean, then least-squares translation of the
-    camera centres) applied to every estimated pose: ``T_a @ T_est``."""
+    """Rigid transform ``T_a`` that best aligns the estimated camera centres to the true ones
+    (least squares on the centred centres: ``Rotation.align_vectors``, i.e. Kabsch), applied
+    to every estimated pose: ``T_a @ T_est``."""
     cams = list(T_true)
-    R_a = (
-        Rotation.from_matrix(np.stack([T_true[c][:3, :3] @ T_est[c][:3, :3].T for c in cams]))
-        .mean()
-        .as_matrix()
-    )
-    t_a = np.mean([T_true[c][:3, 3] - R_a @ T_est[c][:3, 3] for c in cams], axis=0)
+    c_true = np.stack([T_true[c][:3, 3] for c in cams])
+    c_est = np.stack([T_est[c][:3, 3] for c in cams])
+    m_true, m_est = c_true.mean(axis=0), c_est.mean(axis=0)
+    rot, _ = Rotation.align_vectors(c_true - m_true, c_est - m_est)
+    R_a = rot.as_matrix()
+    t_a = m_true - R_a @ m_est
     T_a = np.eye(4)
     T_a[:3, :3] = R_a
     T_a[:3, 3] = t_a

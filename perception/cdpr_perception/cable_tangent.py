@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -36,6 +37,8 @@ from scipy.spatial import cKDTree
 
 from cdpr_perception.cameras import (
     PerceptionCamera,
+    cam_dist,
+    cam_K,
     cam_resolution,
     cam_T_base_cam,
     project_base,
@@ -240,6 +243,52 @@ def _assign_x(cam: PerceptionCamera, curve: CableCurve, uv: FloatArray, x_lo: fl
     return x, np.asarray(dist, float)
 
 
+CurveData = list[tuple[PerceptionCamera, FloatArray, FloatArray, FloatArray]]
+"""Per camera: (camera, ridge pixels (n, 2), unit normals (n, 2), spans x (n,) m)."""
+
+
+def _curve_params(p: FloatArray, c_fixed: float | None) -> tuple[float, float, float]:
+    return float(p[0]), float(p[1]), float(p[2]) if c_fixed is None else float(c_fixed)
+
+
+def curve_residuals(p: FloatArray, data: CurveData, A_base: FloatArray,
+                    c_fixed: float | None = None) -> FloatArray:
+    """Normal distances (m,) px of the ridge points from the projected curve
+    ``(gamma, a, c) = p`` (or ``(gamma, a)`` with ``c = c_fixed``)."""
+    cur = CableCurve(A_base, *_curve_params(p, c_fixed))
+    out = []
+    for cam, uv, nrm, x in data:
+        proj, _ = project_base(cam, cur.points(x))
+        out.append(np.einsum("ij,ij->i", uv - proj, nrm))
+    return np.concatenate(out)
+
+
+def curve_jacobian(p: FloatArray, data: CurveData, A_base: FloatArray,
+                   c_fixed: float | None = None) -> FloatArray:
+    """Analytic Jacobian (m, len(p)) of :func:`curve_residuals`: ``-n^T J_proj R dP/dp`` with
+    ``J_proj`` the derivative of the projection wrt the camera-frame point (OpenCV's
+    ``projectPoints`` Jacobian wrt the translation, at zero pose)."""
+    g, a, c = _curve_params(p, c_fixed)
+    cur = CableCurve(A_base, g, a, c)
+    rows = []
+    for cam, _uv, nrm, x in data:
+        T_cb = np.linalg.inv(cam_T_base_cam(cam))
+        P = cur.points(x)
+        p_cam = P @ T_cb[:3, :3].T + T_cb[:3, 3]
+        _, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                   cam_K(cam), cam_dist(cam))
+        Jt = np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)  # d uv / d p_cam
+        dP = np.zeros((len(x), 3, 3))
+        dP[:, 0, 0] = -np.sin(g) * x
+        dP[:, 1, 0] = np.cos(g) * x
+        dP[:, 2, 1] = x
+        dP[:, 2, 2] = x**2
+        duv = np.einsum("nij,jk,nkl->nil", Jt, T_cb[:3, :3], dP)  # (n, 2, 3)
+        rows.append(-np.einsum("ni,nil->nl", nrm, duv))
+    J = np.concatenate(rows)
+    return J[:, : len(p)]
+
+
 def fit_cable_curve(
     cams: Sequence[PerceptionCamera],
     ridges: Sequence[RidgePoints],
@@ -285,31 +334,26 @@ def fit_cable_curve(
     if n_pts < 10:
         return None
 
+    c_fixed = None if fit_curvature else prior.c
+
     def curve_of(p: FloatArray) -> CableCurve:
         return CableCurve(A, float(p[0]), float(p[1]), float(p[2]) if fit_curvature else prior.c)
 
-    def residuals(p: FloatArray, data_: list = data) -> FloatArray:
-        cur = curve_of(p)
-        out = []
-        for cam, uv, nrm, x in data_:
-            proj, _ = project_base(cam, cur.points(x))
-            out.append(np.einsum("ij,ij->i", uv - proj, nrm))
-        return np.concatenate(out)
-
     p0 = np.array([prior.gamma, prior.a, prior.c] if fit_curvature else [prior.gamma, prior.a])
-    sol = least_squares(residuals, p0, method="trf", loss="huber", f_scale=0.5,
-                        x_scale=np.array([1e-3, 1e-3, 1e-4])[: len(p0)], diff_step=1e-7)
+    opts: dict[str, Any] = dict(method="trf", loss="huber", f_scale=0.5,
+                                x_scale=np.array([1e-3, 1e-3, 1e-4])[: len(p0)])
+    sol = least_squares(curve_residuals, p0, jac=curve_jacobian, args=(data, A, c_fixed),
+                        ftol=1e-6, xtol=1e-6, max_nfev=20, **opts)
     # re-assign spans on the fitted curve and refit once (the points slide along the curve)
     cur = curve_of(sol.x)
     data = [(cam, uv, nrm, _assign_x(cam, cur, uv, *x_range_m)[0]) for cam, uv, nrm, _ in data]
-    sol = least_squares(residuals, sol.x, method="trf", loss="huber", f_scale=0.5,
-                        x_scale=np.array([1e-3, 1e-3, 1e-4])[: len(p0)], diff_step=1e-7,
-                        kwargs={"data_": data})
-    r = residuals(sol.x, data)
+    sol = least_squares(curve_residuals, sol.x, jac=curve_jacobian, args=(data, A, c_fixed),
+                        max_nfev=10, **opts)
+    r = curve_residuals(sol.x, data, A, c_fixed)
     inl = np.abs(r) < max(3 * 1.4826 * np.median(np.abs(r)), 1e-6)
     dof = max(int(inl.sum()) - len(p0), 1)
     s2 = float(np.sum(r[inl] ** 2) / dof) * max(1.0, corr_px / max(min(strides), 1))
-    J = sol.jac[inl]
+    J = curve_jacobian(sol.x, data, A, c_fixed)[inl]
     try:
         cov_p = s2 * np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:

@@ -118,3 +118,22 @@ def test_cable_hidden_or_outside_roi_gives_reason(cams):
     img = S.render_cable(cams[0], truth.points(np.linspace(0, 3, 3000)), 3.0)
     res = C.measure_cable(cams, [img, None], truth)
     assert res.observation.u_A_base is None and "st1: no image" in res.observation.reason
+
+
+def test_curve_jacobian_matches_central_differences(cams):
+    truth = _truth()
+    rng = np.random.default_rng(4)
+    ridges = _sample_ridges(cams, truth, 0.2, rng)
+    data = [(c, r.uv[::10], r.normal[::10], np.linspace(0.05, 2.05, 400)[::10])
+            for c, r in zip(cams, ridges, strict=True)]
+    p = np.array([truth.gamma + 1e-3, truth.a - 2e-3, truth.c * 1.2])
+    J = C.curve_jacobian(p, data, A)
+    Jn = np.zeros_like(J)
+    for k, h in enumerate([1e-6, 1e-6, 1e-7]):
+        d = np.zeros(3)
+        d[k] = h
+        Jn[:, k] = (C.curve_residuals(p + d, data, A) - C.curve_residuals(p - d, data, A)) / (2 * h)
+    np.testing.assert_allclose(J, Jn, rtol=1e-5, atol=1e-4 * np.abs(Jn).max())
+    # two-parameter form (curvature held)
+    J2 = C.curve_jacobian(p[:2], data, A, c_fixed=p[2])
+    np.testing.assert_allclose(J2, J[:, :2])

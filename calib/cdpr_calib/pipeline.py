@@ -499,11 +499,12 @@ def calibrate_set(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
     allow_untrustworthy: bool = False,
+    cache_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
 
-    The detection cache lives in ``<report_dir>/cache`` (or ``<out_rig>.cache/`` without a
-    report). ``out_rig`` is written only when the calibration is complete and trustworthy
+    The detection cache lives in ``cache_dir`` if given, else ``<report_dir>/cache`` (or
+    ``<out_rig>.cache/`` without a report). ``out_rig`` is written only when the calibration is complete and trustworthy
     (or ``allow_untrustworthy``); the report is written in every case where a solution exists.
 
     Returns
@@ -523,7 +524,12 @@ def calibrate_set(
         raise CalibrationError(f"--out {out_rig} is a folder, not a file")
     if out_rig.resolve() == (Path(set_dir) / "rig.yaml").resolve():
         raise CalibrationError(f"--out {out_rig} would overwrite the set's own rig.yaml")
-    cache = Path(report_dir) / "cache" if report_dir else out_rig.with_name(out_rig.name + ".cache")
+    if cache_dir is not None:
+        cache = Path(cache_dir)
+    elif report_dir is not None:
+        cache = Path(report_dir) / "cache"
+    else:
+        cache = out_rig.with_name(out_rig.name + ".cache")
     out = run_calibration(
         set_dir,
         targets_path,

@@ -11,10 +11,11 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from scipy.spatial.transform import Rotation
 
 from cdpr_calib.ba_problem import rotation_translation_error
 from cdpr_calib.pipeline import CalibrationError, calibrate_set, run_calibration
-from cdpr_calib.rig_io import load_rig
+from cdpr_calib.rig_io import load_rig, save_rig
 from cdpr_cli.main import main
 
 from .calib_images import make_image_set
@@ -25,6 +26,12 @@ def image_set(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     root = tmp_path_factory.mktemp("calibset") / "set"
     truth = make_image_set(root, n_cams=3, n_frames=12, seed=0)
     return root, truth
+
+
+@pytest.fixture(scope="module")
+def shared_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Detection cache shared by the tests (copied images hash the same: detected once)."""
+    return tmp_path_factory.mktemp("detcache")
 
 
 def tree_hash(root: Path) -> str:
@@ -41,12 +48,14 @@ def copy_set(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_calibrate_set_end_to_end_with_report_and_cache(image_set, tmp_path) -> None:
+def test_calibrate_set_end_to_end_with_report_and_cache(image_set, tmp_path, shared_cache) -> None:
     root, truth = image_set
     before = tree_hash(root)
     out = tmp_path / "rig.yaml"
     rep = tmp_path / "report"
-    summary = calibrate_set(root, root / "targets.yaml", out, report_dir=rep, jobs=2)
+    summary = calibrate_set(
+        root, root / "targets.yaml", out, report_dir=rep, jobs=2, cache_dir=shared_cache
+    )
     assert tree_hash(root) == before  # inputs untouched
     rig = load_rig(out)
     assert rig.names == ["cam00", "cam01", "cam02"]
@@ -67,9 +76,27 @@ def test_calibrate_set_end_to_end_with_report_and_cache(image_set, tmp_path) -> 
     for name in ("index.html", "cam_cam00.png", "camera_graph.png", "rig3d.png"):
         assert (rep / name).is_file()
     # a rerun reads every detection from the cache
-    again = run_calibration(root, root / "targets.yaml", cache_dir=rep / "cache")
+    again = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache)
     assert all(d.cached for d in again.detections)
     assert again.summary["sigma_px"] == pytest.approx(summary["sigma_px"], rel=1e-9)
+    # the same optimum from an initial rig perturbed by 5 deg / 0.3 m and 5 % focal
+    rng = np.random.default_rng(4)
+    for cam in rig.cameras:
+        R = Rotation.from_rotvec(
+            np.radians(5) * Rotation.random(random_state=rng).as_rotvec() / np.pi
+        ).as_matrix()
+        cam.T_base_cam[:3, :3] = R @ cam.T_base_cam[:3, :3]
+        cam.T_base_cam[:3, 3] += 0.3 * rng.normal(size=3) / np.sqrt(3)
+        cam.K[:2, :2] *= 1.05
+    init = tmp_path / "init_rig.yaml"
+    save_rig(rig, init)
+    pert = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache, init=init)
+    for c in again.cameras:
+        r, t = rotation_translation_error(pert.result.T_base_cam[c], again.result.T_base_cam[c])
+        assert np.degrees(r) < 1e-5 and t < 1e-6
+        assert pert.result.intrinsics[c][0] == pytest.approx(
+            again.result.intrinsics[c][0], rel=1e-7
+        )
 
 
 def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path, capsys) -> None:
@@ -106,7 +133,9 @@ def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path
     assert load_rig(out).names == ["cam00", "cam01", "cam02"]
 
 
-def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(image_set, tmp_path) -> None:
+def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(
+    image_set, tmp_path, shared_cache
+) -> None:
     root = copy_set(image_set[0], tmp_path / "set")
     (root / "cam01" / "data" / "000003.png").write_bytes(b"not a png at all")
     cv2.imwrite(str(root / "cam02" / "data" / "000004.png"), np.zeros((100, 120), np.uint8))
@@ -116,7 +145,7 @@ def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(image_set,
     lines = csv.read_text().splitlines()
     csv.write_text("\n".join(lines[:2] + lines[4:]) + "\n")
     before = tree_hash(root)
-    out = run_calibration(root, root / "targets.yaml", cache_dir=tmp_path / "cache")
+    out = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache)
     assert tree_hash(root) == before
     w = "\n".join(out.warnings)
     assert "cam01/data/000003.png" in w and "cannot decode" in w
@@ -125,18 +154,20 @@ def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(image_set,
     assert out.summary["cameras"]["cam00"]["frames"] <= 9
 
 
-def test_too_few_views_names_the_camera(image_set, tmp_path) -> None:
+def test_too_few_views_names_the_camera(image_set, tmp_path, shared_cache) -> None:
     root = copy_set(image_set[0], tmp_path / "set")
     csv = root / "cam02" / "data.csv"
     lines = csv.read_text().splitlines()
     csv.write_text("\n".join(lines[:3]) + "\n")  # two frames left
     with pytest.raises(CalibrationError, match="cam02") as exc:
-        calibrate_set(root, root / "targets.yaml", tmp_path / "rig.yaml")
+        calibrate_set(root, root / "targets.yaml", tmp_path / "rig.yaml", cache_dir=shared_cache)
     assert "views" in str(exc.value) or "frames" in str(exc.value)
     assert not (tmp_path / "rig.yaml").exists()
 
 
-def test_targets_without_fixed_board_and_bad_init_are_clear_errors(image_set, tmp_path) -> None:
+def test_targets_without_fixed_board_and_bad_init_are_clear_errors(
+    image_set, tmp_path, shared_cache
+) -> None:
     root, _ = image_set
     t = yaml.safe_load((root / "targets.yaml").read_text())
     t["fixed"] = []
@@ -147,4 +178,6 @@ def test_targets_without_fixed_board_and_bad_init_are_clear_errors(image_set, tm
     bad = tmp_path / "init.yaml"
     bad.write_text("cam0: {camera_model: pinhole}\n")
     with pytest.raises(CalibrationError, match="intrinsics"):
-        calibrate_set(root, root / "targets.yaml", tmp_path / "rig.yaml", init=bad)
+        calibrate_set(
+            root, root / "targets.yaml", tmp_path / "rig.yaml", init=bad, cache_dir=shared_cache
+        )

@@ -504,8 +504,9 @@ def calibrate_set(
     """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
 
     The detection cache lives in ``cache_dir`` if given, else ``<report_dir>/cache`` (or
-    ``<out_rig>.cache/`` without a report). ``out_rig`` is written only when the calibration is complete and trustworthy
-    (or ``allow_untrustworthy``); the report is written in every case where a solution exists.
+    ``<out_rig>.cache/`` without a report). ``out_rig`` is written only when the calibration
+    is complete and trustworthy (or ``allow_untrustworthy``); the report is written in every
+    case where a solution exists.
 
     Returns
     -------

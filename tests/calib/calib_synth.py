@@ -155,3 +155,65 @@ def make_scene(
             if i not in isolate:
                 observe(i, f, "fixed0", fixed_T)
     return SynthScene(cams, resolution, layout, dets, T_base_cam, intr, bodies, sigma_px)
+
+
+def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0) -> SynthScene:
+    """Corner observations on the ``cogiro-12`` preset rig (projection only): the carried
+    board placed in front of each camera in turn (1.5-7 m for pose cameras, 0.8-2.5 m for the
+    stereo pairs, tilted up to 50 deg), seen by every camera that sees it; the fixed boards
+    every 10th frame."""
+    from cdpr_calib.projection import K_dist_to_intrinsics
+    from cdpr_calib.rig_io import load_rig
+    from cdpr_calib.targets import corner_points_board, load_targets
+    from cdpr_datasets.site_presets import preset_dir
+
+    rig = load_rig(preset_dir() / "rig.yaml")
+    targ = load_targets(preset_dir() / "targets.yaml")
+    layout = TargetLayout(
+        board_points={b.name: corner_points_board(b) for b in targ.boards},
+        fixed={f.board: f.T_base_board for f in targ.fixed},
+        platform={p.board: p.T_platform_board for p in targ.platform},
+    )
+    rng = np.random.default_rng(seed)
+    cams = rig.names
+    intr = {c.name: K_dist_to_intrinsics(c.K, c.dist) for c in rig.cameras}
+    T = {c.name: c.T_base_cam for c in rig.cameras}
+    res = {c.name: c.resolution for c in rig.cameras}
+    dets: list[BoardDetection] = []
+    bodies: dict[BodyKey, np.ndarray] = {}
+
+    def observe(c: str, f: int, board: str, Tbb: np.ndarray) -> None:
+        pts = layout.board_points[board]
+        uv, pc = project(T[c], intr[c], pts @ Tbb[:3, :3].T + Tbb[:3, 3])
+        to = T[c][:3, 3] - Tbb[:3, 3]
+        if -(to @ Tbb[:3, 2]) / np.linalg.norm(to) < np.cos(np.radians(75)):
+            return
+        w, h = res[c]
+        ok = (pc[:, 2] > 0.2) & (uv[:, 0] > 2) & (uv[:, 0] < w - 3) & (uv[:, 1] > 2)
+        ok &= uv[:, 1] < h - 3
+        if ok.sum() < 8:
+            return
+        ids = np.nonzero(ok)[0].astype(np.int64)
+        dets.append(
+            BoardDetection(c, f, board, ids, uv[ok] + rng.normal(0, sigma_px, (len(ids), 2)))
+        )
+
+    wp = layout.board_points["wand"]
+    for f in range(n_frames):
+        c = cams[f % len(cams)]
+        Tc = T[c]
+        is_pose = rig[c].role == "pose"
+        d = rng.uniform(1.5, 7.0) if is_pose else rng.uniform(0.8, 2.5)
+        w, h = res[c]
+        u, v = rng.uniform(0.15, 0.85) * w, rng.uniform(0.15, 0.85) * h
+        ray = np.array([(u - intr[c][2]) / intr[c][0], (v - intr[c][3]) / intr[c][1], 1.0])
+        origin = Tc[:3, :3] @ (ray / np.linalg.norm(ray) * d) + Tc[:3, 3]
+        Tbb = board_facing(origin, Tc[:3, 3], np.radians(rng.uniform(0, 50)), rng)
+        Tbb[:3, 3] -= Tbb[:3, :3] @ wp.mean(axis=0)
+        bodies[("board", "wand", str(f))] = Tbb
+        for cc in cams:
+            observe(cc, f, "wand", Tbb)
+            if f % 10 == 0:
+                for b, Tf in layout.fixed.items():
+                    observe(cc, f, b, Tf)
+    return SynthScene(cams, (0, 0), layout, dets, T, intr, bodies, sigma_px)

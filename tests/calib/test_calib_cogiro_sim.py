@@ -1,0 +1,54 @@
+"""The issue's accuracy figures on the cogiro-12 rig, projection-only (no rendering).
+
+Corner noise 0.04 px (the ChArUco saddle precision of DESIGN §6); intrinsics from
+calibrateCamera, extrinsics from the camera graph, then the robust BA.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cdpr_calib.ba_problem import BAProblem, bundle_adjust, pose_error, rotation_translation_error
+from cdpr_calib.camera_graph import build_groups, initialise_extrinsics, pnp_edges
+from cdpr_calib.intrinsics_init import calibrate_intrinsics
+from cdpr_calib.observations import BASE_BODY
+
+from .calib_synth import cogiro_scene
+
+
+def calibrate(s):
+    rig_res = {}
+    from cdpr_calib.rig_io import load_rig
+    from cdpr_datasets.site_presets import preset_dir
+
+    for c in load_rig(preset_dir() / "rig.yaml").cameras:
+        rig_res[c.name] = c.resolution
+    intr = {
+        c: calibrate_intrinsics(
+            c, [d for d in s.detections if d.camera == c], s.layout, rig_res[c]
+        )[0]
+        for c in s.cameras
+    }
+    groups = build_groups(s.detections, s.layout)
+    T_c, T_b, _ = initialise_extrinsics(s.cameras, pnp_edges(groups, intr))
+    used = [g for g in groups if g.body == BASE_BODY or g.body in T_b]
+    return bundle_adjust(BAProblem(s.cameras, intr, T_c, T_b, used))
+
+
+@pytest.mark.slow
+def test_cogiro_rig_figures_projection_only() -> None:
+    s = cogiro_scene(n_frames=300, sigma_px=0.04, seed=0)
+    res = calibrate(s)
+    rot, tr, nees, foc = [], [], [], []
+    for c in s.cameras:
+        r, t = rotation_translation_error(res.T_base_cam[c], s.T_base_cam[c])
+        rot.append(np.degrees(r))
+        tr.append(1e3 * t)
+        xi = pose_error(res.T_base_cam[c], s.T_base_cam[c])
+        nees.append(float(xi @ np.linalg.solve(res.cov_T_base_cam[c], xi)) / 6)
+        foc.append(abs(res.intrinsics[c][0] / s.intrinsics[c][0] - 1))
+    assert np.median(rot) <= 0.003 and max(rot) <= 0.009
+    assert np.median(tr) <= 0.3 and max(tr) <= 0.9
+    assert max(foc) <= 2e-4
+    assert 0.5 <= np.mean(nees) <= 2.0

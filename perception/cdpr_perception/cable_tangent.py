@@ -283,8 +283,8 @@ def curve_jacobian(p: FloatArray, data: CurveData, A_base: FloatArray,
         dP[:, 1, 0] = np.cos(g) * x
         dP[:, 2, 1] = x
         dP[:, 2, 2] = x**2
-        duv = np.einsum("nij,jk,nkl->nil", Jt, T_cb[:3, :3], dP)  # (n, 2, 3)
-        rows.append(-np.einsum("ni,nil->nl", nrm, duv))
+        nJ = np.einsum("ni,nij->nj", nrm, Jt) @ T_cb[:3, :3]  # (n, 3): n^T J_proj R
+        rows.append(-np.einsum("nj,njl->nl", nJ, dP))
     J = np.concatenate(rows)
     return J[:, : len(p)]
 
@@ -456,11 +456,15 @@ def measure_cable(
     prior: CableCurve,
     cfg: TangentConfig | None = None,
     baseline: bool = True,
+    diameter_m: float | None = None,
 ) -> CableResult:
     """Measure one cable's ``u_A`` from the images of its stereo pair (None entries: missing).
 
     Returns a :class:`CableResult` whose observation has ``u_A_base=None`` and a reason when
-    the cable is not seen well enough; ``baseline`` also runs the straight-line fit.
+    the cable is not seen well enough; ``baseline`` also runs the straight-line fit. With the
+    cable ``diameter_m``, each camera's ridge scale and band follow the cable's imaged half
+    width ``hw = f d / (2 Z)``: ``sigma = max(cfg.sigma_px, hw / sqrt(3))`` (Steger's condition
+    for a bar profile) and ``half_width = max(cfg.half_width_px, 2 hw + 3)``.
     """
     cfg = cfg or TangentConfig()
     x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
@@ -480,7 +484,13 @@ def measure_cable(
             ridges.append(empty)
             counts.append(0)
             continue
-        rp = detect_ridge(img, roi, cfg.half_width_px, cfg.sigma_px, cfg.polarity)
+        sigma, half = cfg.sigma_px, cfg.half_width_px
+        if diameter_m is not None:
+            _, z = project_base(cam, prior.points(np.array([0.5 * (x_lo + x_hi)])))
+            f = float(np.mean(np.diag(cam_K(cam))[:2]))
+            hw = 0.5 * f * diameter_m / max(float(z[0]), 0.1)
+            sigma, half = max(sigma, hw / np.sqrt(3.0)), max(half, 2 * hw + 3)
+        rp = detect_ridge(img, roi, half, sigma, cfg.polarity)
         ridges.append(rp)
         counts.append(rp.n)
         if rp.n < cfg.min_points:

@@ -251,7 +251,8 @@ class FrameProcessor:
                                                         "cable"))
                 continue
             res = measure_cable(cams, [imgs[c.name] for c in cams], prior, tc,
-                                baseline=self.cfg.baselines)
+                                baseline=self.cfg.baselines,
+                                diameter_m=float(self.robot.cable.diameter_m))
             extras.baseline_u_A[i] = res.baseline_u_A_base
             out.append(res.observation)
         return out

@@ -149,3 +149,50 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
         out[f"time_{key}_ms_mean"] = float(np.mean(vals))
     out["warnings"] = warnings
     return out
+
+
+def pose_monte_carlo(cams: list[Any], targets: Any, T_center: Any, sigma_px: float = 0.05,
+                     n: int = 200, spread_m: tuple[float, float, float] = (2.0, 2.0, 0.5),
+                     seed: int = 0) -> dict[str, float]:
+    """Pose estimation core on synthetic corners of a real rig and target (no images):
+    random poses around ``T_center``, white corner noise ``sigma_px``. Returns RMS errors,
+    NEES (ξᵀP⁻¹ξ/6), CRB ratios (RMS / sqrt(mean trace CRB)) and the mean error of the
+    single-camera PnP baseline."""
+    from cdpr_perception import synthetic as S
+    from cdpr_perception.pose_init import GeneralizedPnP, single_camera_pnp
+    from cdpr_perception.target_detection import PlatformTarget
+
+    pose_cams = [c for c in cams if c.role == "pose"]
+    tgt = S.target_from_platform(PlatformTarget.from_targets(targets))
+    fu = PoseFusion(pose_cams, sigma_px=sigma_px)
+    gp = GeneralizedPnP(pose_cams)
+    rng = np.random.default_rng(seed)
+    nees, et, er, ct, cr, single = [], [], [], [], [], []
+    for _ in range(n):
+        T = np.array(T_center, float)
+        T[:3, 3] += rng.uniform(-1, 1, 3) * np.asarray(spread_m)
+        obs = S.observe(pose_cams, tgt, T, sigma_px, rng)
+        g = gp.estimate(obs)
+        if g is None:
+            continue
+        f = fu.fuse(obs, g.T_base_platform)
+        e = pose_error_base(f.T_base_platform, T)
+        nees.append(float(e @ np.linalg.solve(f.cov_pose, e)) / 6)
+        et.append(float(e[3:] @ e[3:]))
+        er.append(float(e[:3] @ e[:3]))
+        C = fu.crb(obs, T)
+        ct.append(float(np.trace(C[3:, 3:])))
+        cr.append(float(np.trace(C[:3, :3])))
+        for o in obs:
+            sc = single_camera_pnp(pose_cams[o.cam_index], o)
+            if sc is not None:
+                single.append(_pose_errs(sc.T_base_platform, T)[0])
+    return {
+        "sigma_px": sigma_px, "trials": len(nees),
+        "pose_trans_err_mm_rms": float(np.sqrt(np.mean(et)) * 1e3),
+        "pose_rot_err_deg_rms": float(np.degrees(np.sqrt(np.mean(er)))),
+        "pose_nees_mean": float(np.mean(nees)),
+        "pose_crb_ratio_trans": float(np.sqrt(np.mean(et) / np.mean(ct))),
+        "pose_crb_ratio_rot": float(np.sqrt(np.mean(er) / np.mean(cr))),
+        "single_cam_pose_trans_err_mm_mean": float(np.mean(single)),
+    }

@@ -301,3 +301,10 @@ def write_sequence_set(
                 w.add_image(c.name, f, ts, img)
         w.set_manifest(generator="cdpr_perception.synthetic.write_sequence_set", seed=seed)
     return out
+
+
+def target_from_platform(pt: Any) -> SyntheticTarget:
+    """A :class:`SyntheticTarget` from a ``target_detection.PlatformTarget`` (the boards of a
+    ``targets.yaml``), corner order = global corner ids."""
+    board = np.concatenate([np.full(len(p), b) for b, p in enumerate(pt.p_platform)])
+    return SyntheticTarget(pt.all_points(), board, pt.normals_platform())

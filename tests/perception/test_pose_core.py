@@ -170,3 +170,16 @@ def test_ippe_flip_resolved_by_other_cameras():
         if flips >= 3:
             break
     assert flips >= 1, "scenario never produced an IPPE flip"
+
+
+def test_site_geometry_efficiency():
+    """cogiro-12 rig and platform target, 100 random poses at 0.05 px corner noise."""
+    from cdpr_datasets.site_presets import load_site_preset
+    from cdpr_perception.bench import pose_monte_carlo
+    from cdpr_servo.robot import load_robot
+
+    rig, targets, _ = load_site_preset()
+    r = pose_monte_carlo(rig.cameras, targets, load_robot("cogiro").home_T_base_platform, n=100)
+    assert 0.5 <= r["pose_nees_mean"] <= 2.0
+    assert r["pose_crb_ratio_trans"] <= 1.2 and r["pose_crb_ratio_rot"] <= 1.2
+    assert r["pose_trans_err_mm_rms"] * 5 < r["single_cam_pose_trans_err_mm_mean"]

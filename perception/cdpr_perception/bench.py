@@ -25,8 +25,10 @@ from typing import Any
 import numpy as np
 
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
-from cdpr_perception.perceive import PerceptionError, load_frame, open_set
+from cdpr_perception.perceive import PerceptionError, load_frame, open_set, perceive_set
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
+
+__all__ = ["perceive_set", "pose_monte_carlo", "run_perception_bench"]
 
 
 def _stats(prefix: str, values: list[float]) -> dict[str, float | None]:

@@ -44,11 +44,16 @@ class DetectorParams:
         Markers adjacent to a corner needed to interpolate it (CharucoParameters.minMarkers).
     marker_refine : bool
         Sub-pixel refinement of the marker corners (CORNER_REFINE_SUBPIX).
+    marker_downscale_above_px : int
+        Images whose larger side exceeds this are searched for markers at half resolution
+        (the marker corners only seed the ChArUco interpolation; the chessboard corners are
+        refined on the full-resolution image). 0: never.
     """
 
-    min_corners: int = 6
+    min_corners: int = 4
     min_markers: int = 2
     marker_refine: bool = True
+    marker_downscale_above_px: int = 2600
 
 
 @dataclass
@@ -109,14 +114,25 @@ class _BoardDetector:
             b.name: cv2.aruco.CharucoDetector(cv_board(b), cparams, dparams) for b in boards
         }
         self.min_corners = params.min_corners
+        self.downscale_above = params.marker_downscale_above_px
 
     def detect(
         self, gray: np.ndarray
     ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int]]:
         out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         unknown: set[int] = set()
+        half = None
+        if self.downscale_above and max(gray.shape) > self.downscale_above:
+            half = cv2.resize(
+                gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA
+            )
         for dic_name, det in self.marker_detectors.items():
-            corners, ids, _ = det.detectMarkers(gray)
+            if half is not None:
+                corners, ids, _ = det.detectMarkers(half)
+                # centre of half-resolution pixel i is full-resolution coordinate 2 i + 0.5
+                corners = tuple(np.asarray(c, dtype=np.float32) * 2.0 + 0.5 for c in corners)
+            else:
+                corners, ids, _ = det.detectMarkers(gray)
             if ids is None or len(ids) == 0:
                 continue
             ids = ids.ravel()

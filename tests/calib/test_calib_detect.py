@@ -1,0 +1,51 @@
+"""ChArUco detection: accuracy against the projected truth, cache, parallel = serial."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from cdpr_calib.detect import DetectorParams, detect_images
+from cdpr_datasets.dataset_io import DatasetReader
+
+from .calib_images import make_image_set
+
+
+def test_detection_accuracy_cache_and_parallel(tmp_path) -> None:
+    root = tmp_path / "set"
+    truth = make_image_set(root, n_cams=2, n_frames=3, seed=3)
+    r = DatasetReader(root)
+    images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
+    cache = tmp_path / "cache"
+    serial = detect_images(images, r.targets(), cache_dir=cache, jobs=1)
+    models = {m.name: m for m in truth["models"]}
+    errs = []
+    for d in serial:
+        assert d.error is None and not d.cached
+        for board, (ids, px) in d.boards.items():
+            T = (
+                r.targets().fixed[0].T_base_board
+                if board == "fixed0"
+                else truth["wand"][d.frame_id]
+            )
+            p = truth["points"][board][ids] @ T[:3, :3].T + T[:3, 3]
+            errs.append(np.linalg.norm(models[d.camera].project(p) - px, axis=1))
+    e = np.concatenate(errs)
+    assert len(e) > 100 and np.median(e) < 0.2
+    files = list(cache.glob("*.json"))
+    assert len(files) == len(images)
+    json.loads(files[0].read_text())  # data, not pickle
+    again = detect_images(images, r.targets(), cache_dir=cache, jobs=2)
+    assert all(d.cached for d in again)
+    for a, b in zip(serial, again, strict=True):
+        assert a.boards.keys() == b.boards.keys()
+        for k in a.boards:
+            assert np.array_equal(a.boards[k][0], b.boards[k][0])
+            assert np.array_equal(a.boards[k][1], b.boards[k][1])
+    # other detector parameters: detected again (parallel), same result
+    other = detect_images(images, r.targets(), DetectorParams(min_corners=5), cache, jobs=2)
+    assert not any(d.cached for d in other)
+    for a, b in zip(serial, other, strict=True):
+        for k in b.boards:
+            assert np.allclose(a.boards[k][1], b.boards[k][1])

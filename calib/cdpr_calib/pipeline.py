@@ -101,6 +101,7 @@ class CalibrationOutput:
     summary: dict[str, Any]
     warnings: list[str]
     timings_s: dict[str, float]
+    robot_A_base: FloatArray | None = None
 
 
 def load_initial_guess(path: str | Path) -> InitialGuess:
@@ -221,6 +222,7 @@ def run_calibration(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
     initial_override: dict[str, Any] | None = None,
+    roles_from: str | Path | None = None,
 ) -> CalibrationOutput:
     """Calibrate the rig of an image set (no file is written except the detection cache).
 
@@ -238,6 +240,8 @@ def run_calibration(
         Detection worker processes.
     cache_dir : path, optional
         Detection cache folder.
+    roles_from : path, optional
+        A rig.yaml whose camera roles and stereo pairs are copied (nothing else is used).
     initial_override : dict, optional
         For benchmarks: ``{"intrinsics": {...}, "T_base_cam": {...}, "body_poses": {...}}``
         replacing the computed initial values.
@@ -261,6 +265,18 @@ def run_calibration(
         )
     reader = _open_set(set_dir)
     guess = load_initial_guess(init) if init is not None else InitialGuess()
+    if roles_from is not None:
+        try:
+            for cam in load_rig(roles_from).cameras:
+                guess.roles[cam.name] = (cam.role, cam.pair)
+        except RigFileError as exc:
+            raise CalibrationError(str(exc)) from None
+    robot_A_base = None
+    if reader.has("robot.yaml"):
+        try:
+            robot_A_base = np.asarray(reader.robot().A_base, dtype=float)
+        except Exception:  # noqa: BLE001 - the robot only decorates the report
+            robot_A_base = None
     cameras = list(reader.cameras)
 
     # 1. detection
@@ -422,7 +438,17 @@ def run_calibration(
         **{k: v for k, v in timings.items()},
     }
     return CalibrationOutput(
-        cameras, resolution, dets, board_dets, layout, res, rig, summary, warnings, timings
+        cameras,
+        resolution,
+        dets,
+        board_dets,
+        layout,
+        res,
+        rig,
+        summary,
+        warnings,
+        timings,
+        robot_A_base,
     )
 
 
@@ -500,6 +526,7 @@ def calibrate_set(
     log: Callable[[str], None] | None = None,
     allow_untrustworthy: bool = False,
     cache_dir: str | Path | None = None,
+    roles_from: str | Path | None = None,
 ) -> dict[str, Any]:
     """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
 
@@ -538,6 +565,7 @@ def calibrate_set(
         fix_intrinsics=fix_intrinsics,
         jobs=jobs,
         cache_dir=cache,
+        roles_from=roles_from,
         progress=progress,
         log=log,
     )

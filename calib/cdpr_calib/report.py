@@ -124,6 +124,12 @@ def _rig_figure(out: CalibrationOutput, path: Path) -> None:
         e = np.zeros(3)
         e[i] = 3 * L
         ax.plot([0, e[0]], [0, e[1]], [0, e[2]], col + "-", lw=2)
+    if out.robot_A_base is not None:
+        A = out.robot_A_base
+        ax.scatter(A[:, 0], A[:, 1], A[:, 2], c="C3", marker="^", label="drawing points A_i")
+        for a in A:
+            ax.plot([a[0], a[0]], [a[1], a[1]], [0.0, a[2]], "C3:", lw=0.8)
+        ax.legend(loc="upper left", fontsize=7)
     for name, T in out.layout.fixed.items():
         pts = out.layout.board_points[name] @ T[:3, :3].T + T[:3, 3]
         ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1, c="k")

@@ -41,6 +41,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             init=args.init,
             fix_intrinsics=args.fix_intrinsics,
+            roles_from=args.roles,
             progress=not args.json,
             log=log,
         )
@@ -112,6 +113,11 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--init", default=None, help="initial guess: Kalibr camchain.yaml or rig.yaml")
     p.add_argument(
         "--fix-intrinsics", action="store_true", help="keep the intrinsics of --init fixed"
+    )
+    p.add_argument(
+        "--roles",
+        default=None,
+        help="rig.yaml whose camera roles / stereo pairs are copied (nothing else)",
     )
     p.add_argument("--jobs", type=int, default=1, help="detection worker processes")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

@@ -14,8 +14,9 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.ba_problem import rotation_translation_error
+from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.pipeline import CalibrationError, calibrate_set, run_calibration
-from cdpr_calib.rig_io import load_rig, save_rig
+from cdpr_calib.rig_io import Rig, load_rig, save_rig
 from cdpr_cli.main import main
 
 from .calib_images import make_image_set
@@ -100,7 +101,23 @@ def test_calibrate_set_end_to_end_with_report_and_cache(image_set, tmp_path, sha
 
 
 def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path, capsys) -> None:
-    root, _ = image_set
+    root, truth = image_set
+    roles = Rig(
+        [
+            CameraModel(
+                m.name,
+                "stereo",
+                {"index": 0, "side": s},
+                "opencv",
+                m.resolution,
+                np.eye(3),
+                np.zeros(5),
+                np.eye(4),
+            )
+            for m, s in zip(truth["models"][1:], ("left", "right"), strict=True)
+        ]
+    )
+    save_rig(roles, tmp_path / "roles.yaml")
     out = tmp_path / "rig.yaml"
     out.write_text("sentinel")
     bad_targets = tmp_path / "targets.yaml"
@@ -124,13 +141,18 @@ def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path
             "--json",
             "--jobs",
             "1",
+            "--roles",
+            str(tmp_path / "roles.yaml"),
         ]
     )
     captured = capsys.readouterr()
     assert rc == 0
     summary = json.loads(captured.out)
     assert summary["out_rig"] == str(out)
-    assert load_rig(out).names == ["cam00", "cam01", "cam02"]
+    rig = load_rig(out)
+    assert rig.names == ["cam00", "cam01", "cam02"]
+    assert rig["cam00"].role == "pose" and rig["cam02"].pair == {"index": 0, "side": "right"}
+    assert rig["cam01"].K[0, 0] > 100  # only the roles were copied
 
 
 def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(

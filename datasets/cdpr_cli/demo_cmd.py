@@ -26,6 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from cdpr_calib.atomic_io import write_text_atomic
 from cdpr_cli.demo_report import Figure, StageReport, write_report
 
 
@@ -196,9 +197,7 @@ def run(args: argparse.Namespace) -> int:
         _stage("2. rig calibration", stages, calibrate)
         _stage("3. perception", stages, perceive)
     _stage("4. closed-loop servo", stages, servo)
-    tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, out / "summary.json")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
     index, _ = write_report(out, stages, "cdpr-vision demo: synthetic CoGiRo site")
     failed = [s.title for s in stages if not s.ok]
     print(f"cdpr demo: report {index}", file=sys.stderr)

@@ -12,6 +12,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cdpr_calib.atomic_io import write_text_atomic
+
 
 @dataclass
 class Figure:
@@ -45,12 +47,6 @@ def _fmt(v: float | str | None) -> str:
     if a != 0 and (a < 1e-3 or a >= 1e5):
         return f"{v:.3g}"
     return f"{v:.4g}"
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_report(out_dir: Path, stages: list[StageReport], title: str) -> tuple[Path, Path]:
@@ -99,6 +95,6 @@ def write_report(out_dir: Path, stages: list[StageReport], title: str) -> tuple[
             md += [f"![{img.stem}]({rel(img)})", ""]
     h.append("</body></html>")
     index, report = out_dir / "index.html", out_dir / "report.md"
-    _atomic_write(index, "\n".join(h))
-    _atomic_write(report, "\n".join(md))
+    write_text_atomic(index, "\n".join(h))
+    write_text_atomic(report, "\n".join(md))
     return index, report

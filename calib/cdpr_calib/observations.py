@@ -91,3 +91,37 @@ def body_label(body: BodyKey) -> str:
     if body[0] == "platform":
         return f"platform@{body[1]}"
     return f"{body[1]}@{body[2]}"
+
+
+def merge_static_detections(
+    detections: list[BoardDetection], layout: TargetLayout
+) -> list[BoardDetection]:
+    """Merge the repeated views of a fixed board by a static camera into one detection.
+
+    A fixed camera sees a fixed board identically in every frame: the frames differ only by
+    image noise, while whatever bias the detector has on that view repeats. Counting every
+    frame as an independent measurement would make the base anchoring look ``sqrt(n)`` times
+    more certain than it is. The merged detection holds, per corner, the median pixel over the
+    frames that saw it (robust to a frame's outlier) and counts as one view. It keeps the
+    first frame id.
+    """
+    merged: dict[tuple[str, str], list[BoardDetection]] = {}
+    out: list[BoardDetection] = []
+    for d in detections:
+        if d.board in layout.fixed:
+            merged.setdefault((d.camera, d.board), []).append(d)
+        else:
+            out.append(d)
+    for (cam, board), ds in merged.items():
+        if len(ds) == 1:
+            out.append(ds[0])
+            continue
+        ids = np.unique(np.concatenate([d.corner_ids for d in ds]))
+        px = np.empty((len(ids), 2))
+        for k, cid in enumerate(ids):
+            sel = [d.pixels[d.corner_ids == cid][0] for d in ds if np.any(d.corner_ids == cid)]
+            px[k] = np.median(np.asarray(sel), axis=0)
+        out.append(
+            BoardDetection(cam, min(d.frame_id for d in ds), board, ids.astype(np.int64), px)
+        )
+    return out

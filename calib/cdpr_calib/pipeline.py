@@ -43,7 +43,7 @@ from .camera_graph import (
 from .camera_model import CameraModel
 from .detect import DetectorParams, ImageDetections, detect_images, to_board_detections
 from .intrinsics_init import IntrinsicsInitError, calibrate_intrinsics
-from .observations import BoardDetection, FloatArray, TargetLayout
+from .observations import BoardDetection, FloatArray, TargetLayout, merge_static_detections
 from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
 from .rig_io import Rig, RigFileError, load_rig, save_rig
 from .targets import TargetFileError, Targets, corner_points_board, load_targets
@@ -223,6 +223,7 @@ def run_calibration(
     log: Callable[[str], None] | None = None,
     initial_override: dict[str, Any] | None = None,
     roles_from: str | Path | None = None,
+    merge_static: bool = True,
 ) -> CalibrationOutput:
     """Calibrate the rig of an image set (no file is written except the detection cache).
 
@@ -242,6 +243,9 @@ def run_calibration(
         Detection cache folder.
     roles_from : path, optional
         A rig.yaml whose camera roles and stereo pairs are copied (nothing else is used).
+    merge_static : bool
+        Merge each camera's repeated views of a fixed board into one
+        (:func:`cdpr_calib.observations.merge_static_detections`).
     initial_override : dict, optional
         For benchmarks: ``{"intrinsics": {...}, "T_base_cam": {...}, "body_poses": {...}}``
         replacing the computed initial values.
@@ -324,6 +328,8 @@ def run_calibration(
             "calibrated (the camera graph does not reach them)"
         )
     layout = layout_from_targets(targets)
+    if merge_static:
+        board_dets = merge_static_detections(board_dets, layout)
 
     # 2. intrinsics
     t0 = time.perf_counter()

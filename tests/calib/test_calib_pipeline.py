@@ -79,7 +79,8 @@ def test_calibrate_set_end_to_end_with_report_and_cache(image_set, tmp_path, sha
     # a rerun reads every detection from the cache
     again = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache)
     assert all(d.cached for d in again.detections)
-    assert again.summary["sigma_px"] == pytest.approx(summary["sigma_px"], rel=1e-9)
+    # (GTSAM elimination is multithreaded: equal up to rounding)
+    assert again.summary["sigma_px"] == pytest.approx(summary["sigma_px"], rel=1e-6)
     # the same optimum from an initial rig perturbed by 5 deg / 0.3 m and 5 % focal
     rng = np.random.default_rng(4)
     for cam in rig.cameras:

@@ -305,7 +305,7 @@ def cogiro_site(
         next_id += spec.n_markers
         boards.append(spec)
         half = 0.5 * (bmax - bmin)
-        c = centre + n_out * (half @ np.abs(n_out) + 0.002)
+        c = centre + n_out * (half @ np.abs(n_out))
         platform.append(PlatformBoard(name, _board_pose_facing(c, n_out, x_dir, spec.size_m)))
     # floor boards around the workspace centre
     T_task = robot.T_base_task_matrix

@@ -1,0 +1,935 @@
+"""Physically exact renderer of the synthetic site (issue 3 §2).
+
+Geometry
+--------
+Every pixel's viewing ray goes through the full camera model (distortion included): the
+undistorted normalised coordinates of the pixel grid (a *ray map*, computed once per camera
+with :meth:`CameraModel.undistort_normalized`, cached) give the ray ``C + s R (x, y, 1)``
+where ``s`` is the depth along the camera ``z`` axis. Rays are intersected with
+
+- the hall box seen from inside (textured floor, walls, ceiling),
+- planar quads: post faces, fixed boards, platform faces, platform boards, carried boards
+  (board textures are evaluated exactly from OpenCV's ChArUco definition, see
+  :mod:`cdpr_datasets.textures`),
+- cables: tubes of their real diameter along the given centreline polylines (the true sagging
+  shape), with analytic pixel coverage from the exact ray-to-axis distance.
+
+Supersampling: quads are rendered with ``supersample**2`` rays per pixel (box filter) in the
+tiles they touch; the static scene is rendered once per camera and cached, so a frame only
+re-renders the tiles of the moving parts and the pixels along the cables.
+
+Sensor (:class:`SensorParams`, presets :data:`NOISE_PRESETS`)
+-------------------------------------------------------------
+Radiance (albedo x shading, 1 = white paper in full light) -> electrons
+``e = full_well * white_level * radiance * vignetting(u, v)`` -> lens PSF (Gaussian,
+``psf_sigma_px``) -> shot noise (Gaussian approximation of Poisson, variance ``e``) + read noise
+(``read_noise_e``) -> quantisation to ``bits`` with ``full_well`` at the top code. Optional
+motion blur (average of sub-exposure states) and random occluders (harsh preset).
+
+Pixel convention: OpenCV (centre of the top-left pixel at (0, 0)).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cdpr_calib.camera_model import CameraModel, distort_normalized
+from cdpr_calib.rig_io import Rig, camera_to_dict
+from cdpr_datasets.scene import (
+    AMBIENT,
+    CABLE_ALBEDO,
+    BoxPrim,
+    FrameState,
+    Quad,
+    StaticScene,
+    dynamic_quads,
+    platform_box,
+)
+
+F32 = NDArray[np.float32]
+FloatArray = NDArray[np.float64]
+RENDER_VERSION = "1"
+NEAR_M = 0.02
+BACK_ALBEDO = 0.35
+"""Albedo of the unprinted back of a board plate."""
+
+Roi = tuple[int, int, int, int]
+"""A pixel rectangle ``(x0, y0, x1, y1)``, ends exclusive."""
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Image formation parameters (defaults: the ``nominal`` preset).
+
+    Attributes
+    ----------
+    supersample : rays per pixel along each axis for quads (box anti-aliasing filter).
+    psf_sigma_px : Gaussian lens PSF sigma, px (0 disables).
+    full_well_e : full-well capacity, electrons; the top 8-bit code.
+    white_level : fraction of the full well that a white surface in full light reaches
+        (exposure; mid-grey ~ 0.4).
+    read_noise_e : read noise sigma, electrons.
+    shot_noise : photon shot noise on/off.
+    bits : output quantisation (8).
+    vignetting : relative fall-off at the image corner, ``V = 1 - vignetting (r / r_corner)^2``.
+    motion_blur_samples : sub-exposure states averaged when a frame gives several.
+    occluders : random occluding blobs drawn over the moving targets per image.
+    """
+
+    supersample: int = 3
+    psf_sigma_px: float = 0.8
+    full_well_e: float = 10000.0
+    white_level: float = 0.8
+    read_noise_e: float = 3.0
+    shot_noise: bool = True
+    bits: int = 8
+    vignetting: float = 0.15
+    motion_blur_samples: int = 1
+    occluders: int = 0
+
+    def __post_init__(self) -> None:
+        if self.supersample < 1 or self.supersample > 8:
+            raise ValueError("supersample must be in 1..8")
+        if self.psf_sigma_px < 0 or self.read_noise_e < 0 or self.full_well_e <= 0:
+            raise ValueError("psf_sigma_px and read_noise_e must be >= 0, full_well_e > 0")
+        if not 0 < self.white_level <= 1.5:
+            raise ValueError("white_level must be in (0, 1.5]")
+        if not 0 <= self.vignetting < 1:
+            raise ValueError("vignetting must be in [0, 1)")
+        if self.bits not in (8,):
+            raise ValueError("only 8-bit output is supported")
+        if self.motion_blur_samples < 1 or self.occluders < 0:
+            raise ValueError("motion_blur_samples >= 1 and occluders >= 0 required")
+
+
+NOISE_PRESETS: dict[str, SensorParams] = {
+    "clean": SensorParams(read_noise_e=0.0, shot_noise=False, vignetting=0.0),
+    "nominal": SensorParams(),
+    "harsh": SensorParams(
+        psf_sigma_px=1.8,
+        white_level=0.2,
+        read_noise_e=6.0,
+        vignetting=0.35,
+        motion_blur_samples=4,
+        occluders=2,
+    ),  # fmt: skip
+}
+"""``clean``: no noise, no vignetting (lens PSF 0.8 px and 8-bit quantisation only).
+``nominal``: a global-shutter industrial camera, PSF 0.8 px, 10 ke- full well, white at 80 %
+(mid-grey ~ 40 %), 3 e- read noise, 15 % vignetting. ``harsh``: defocus (PSF 1.8 px), low
+light (white at 20 %), 6 e- read noise, 35 % vignetting, motion blur over 4 sub-exposures,
+2 random occluders over the moving targets."""
+
+
+def sensor_preset(name: str) -> SensorParams:
+    """The sensor parameters of a noise preset (ValueError naming the known presets)."""
+    if name not in NOISE_PRESETS:
+        raise ValueError(f"unknown noise preset '{name}'; known: {sorted(NOISE_PRESETS)}")
+    return NOISE_PRESETS[name]
+
+
+def sample_offsets(ss: int) -> tuple[FloatArray, FloatArray]:
+    """Sub-pixel offsets of the ``ss * ss`` samples of a pixel (sheared grid, "n-rooks").
+
+    A regular ``ss x ss`` grid is sheared so that all ``ss**2`` samples have distinct ``x``
+    and distinct ``y`` offsets: a straight edge near either axis is then resolved in
+    ``1 / ss**2`` px steps instead of ``1 / ss``. Offsets are in (-0.5, 0.5) px.
+    """
+    n = ss * ss
+    k = np.arange(n)
+    i, j = k % ss, k // ss
+    a = (i * ss + j + 0.5) / n - 0.5
+    b = (j * ss + i + 0.5) / n - 0.5
+    return a, b
+
+
+def _f32(a: Any) -> F32:
+    return np.asarray(a, dtype=np.float32)
+
+
+# ---- ray map ----------------------------------------------------------------------------
+def _camera_key(cam: CameraModel, extra: str = "") -> str:
+    d = camera_to_dict(cam)
+    d.pop("name", None)
+    text = json.dumps(d, sort_keys=True, default=str) + extra + RENDER_VERSION
+    return hashlib.sha1(text.encode()).hexdigest()[:20]
+
+
+def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
+    """Undistorted normalised coordinates of the pixel grid with a 1-px border.
+
+    Returns
+    -------
+    (h + 2, w + 2, 2) float32: entry ``[v + 1, u + 1]`` holds ``(x, y)`` of pixel ``(u, v)``
+    for ``u in [-1, w]``, ``v in [-1, h]``.
+    """
+    w, h = cam.resolution
+    path = None
+    if cache_dir is not None:
+        intr = {"K": cam.K.tolist(), "dist": cam.dist.tolist(), "res": list(cam.resolution)}
+        key = hashlib.sha1((json.dumps(intr) + RENDER_VERSION).encode()).hexdigest()[:20]
+        path = Path(cache_dir) / f"raymap-{key}.npy"
+        if path.is_file():
+            arr = np.load(path, allow_pickle=False)
+            if arr.shape == (h + 2, w + 2, 2) and arr.dtype == np.float32:
+                return np.asarray(arr)
+    out = np.empty((h + 2, w + 2, 2), dtype=np.float32)
+    us = np.arange(-1, w + 1, dtype=float)
+    rows_per_chunk = max(1, 400_000 // (w + 2))
+    for v0 in range(-1, h + 1, rows_per_chunk):
+        vs = np.arange(v0, min(v0 + rows_per_chunk, h + 1), dtype=float)
+        uu, vv = np.meshgrid(us, vs)
+        xy = cam.undistort_normalized(np.stack([uu.ravel(), vv.ravel()], axis=1))
+        out[v0 + 1 : v0 + 1 + len(vs)] = xy.reshape(len(vs), w + 2, 2)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npy")
+        os.close(fd)
+        np.save(tmp, out, allow_pickle=False)
+        os.replace(tmp, path)
+    return out
+
+
+# ---- the per-camera renderer ----------------------------------------------------------
+@dataclass
+class _Prepared:
+    quad: Quad
+    facing: bool
+    tiles: NDArray[np.bool_]  # (nty, ntx)
+    n: FloatArray
+    cull_back: bool
+
+
+@dataclass
+class RenderStats:
+    """Counters of the last frame (for benchmarks)."""
+
+    dirty_tiles: int = 0
+    cable_pixels: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class CameraRenderer:
+    """Renders one camera of the site. Build once, render many frames.
+
+    Parameters
+    ----------
+    cam : the (ground-truth) camera.
+    scene : the static scene.
+    sensor : image formation parameters.
+    tile : tile size in pixels for culling and supersampling.
+    cache_dir : folder for the ray map cache (``None``: no disk cache).
+    """
+
+    def __init__(
+        self, cam: CameraModel, scene: StaticScene, sensor: SensorParams, *, tile: int = 32,
+        cache_dir: Path | None = None,
+    ) -> None:  # fmt: skip
+        self.cam = cam
+        self.scene = scene
+        self.sensor = sensor
+        self.tile = int(tile)
+        self.w, self.h = cam.resolution
+        self.R = np.asarray(cam.T_base_cam[:3, :3], dtype=float)
+        self.C = cam.center_base
+        self.rays = ray_map(cam, cache_dir)
+        T = self.tile
+        self.nty = -(-self.h // T)
+        self.ntx = -(-self.w // T)
+        self._tile_bounds()
+        self.gain = self._gain_map()
+        self.stats = RenderStats()
+        self._static_quads = [
+            self._prepare(q, cull_back=q.name.startswith("post")) for q in scene.quads
+        ]
+        self.static_rad, self.static_depth = self._render_static()
+        self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
+        self._static_e: F32 | None = None
+        self._static_sd: F32 | None = None
+
+    # -- set-up
+    def _tile_bounds(self) -> None:
+        T = self.tile
+        xb = np.full((self.nty, self.ntx, 4), np.nan, dtype=np.float64)
+        pitch = np.zeros((self.nty, self.ntx), dtype=np.float64)
+        for ty in range(self.nty):
+            v0, v1 = ty * T, min((ty + 1) * T, self.h)
+            for tx in range(self.ntx):
+                u0, u1 = tx * T, min((tx + 1) * T, self.w)
+                blk = self.rays[v0 : v1 + 2, u0 : u1 + 2]
+                xb[ty, tx] = (blk[..., 0].min(), blk[..., 0].max(), blk[..., 1].min(),
+                              blk[..., 1].max())  # fmt: skip
+                c = self.rays[(v0 + v1) // 2 + 1, (u0 + u1) // 2 + 1].astype(float)
+                du = self.rays[(v0 + v1) // 2 + 1, (u0 + u1) // 2 + 2].astype(float) - c
+                dv = self.rays[(v0 + v1) // 2 + 2, (u0 + u1) // 2 + 1].astype(float) - c
+                r2 = float(c @ c)
+                pitch[ty, tx] = np.sqrt(np.linalg.norm(du) * np.linalg.norm(dv)) / (1 + r2) ** 0.75
+        self.tile_xy = xb
+        self.tile_pitch = pitch
+        corners = self.rays[[0, 0, -1, -1], [0, -1, 0, -1]].astype(float)
+        self.r_valid = float(np.max(np.linalg.norm(corners, axis=1))) * 1.05
+
+    def _gain_map(self) -> F32:
+        s = self.sensor
+        u = (np.arange(self.w, dtype=np.float32) - (self.w - 1) / 2) / ((self.w - 1) / 2)
+        v = (np.arange(self.h, dtype=np.float32) - (self.h - 1) / 2) / ((self.h - 1) / 2)
+        r2 = (u[None, :] ** 2 + v[:, None] ** 2) / 2.0
+        V = 1.0 - s.vignetting * r2
+        return np.asarray(s.full_well_e * s.white_level * V, dtype=np.float32)
+
+    def _norm_bbox(self, pts_base: FloatArray) -> tuple[float, float, float, float] | None:
+        """Bounding box in normalised coordinates of a convex planar polygon (clipped)."""
+        p = (np.asarray(pts_base, float) - self.C) @ self.R
+        z = p[:, 2]
+        if np.all(z <= NEAR_M):
+            return None
+        if np.any(z <= NEAR_M):
+            clipped = []
+            n = len(p)
+            for i in range(n):
+                a, b = p[i], p[(i + 1) % n]
+                if a[2] > NEAR_M:
+                    clipped.append(a)
+                if (a[2] > NEAR_M) != (b[2] > NEAR_M):
+                    t = (NEAR_M - a[2]) / (b[2] - a[2])
+                    clipped.append(a + t * (b - a))
+            p = np.array(clipped)
+        xy = p[:, :2] / p[:, 2:3]
+        return (float(xy[:, 0].min()), float(xy[:, 0].max()), float(xy[:, 1].min()),
+                float(xy[:, 1].max()))  # fmt: skip
+
+    def _tiles_of_bbox(self, bb: tuple[float, float, float, float] | None, margin_px: float
+                       ) -> NDArray[np.bool_]:  # fmt: skip
+        if bb is None:
+            return np.zeros((self.nty, self.ntx), dtype=bool)
+        m = margin_px * self.tile_pitch * 1.5
+        tb = self.tile_xy
+        return np.asarray(
+            (tb[..., 1] + m >= bb[0]) & (tb[..., 0] - m <= bb[1])
+            & (tb[..., 3] + m >= bb[2]) & (tb[..., 2] - m <= bb[3])
+        )  # fmt: skip
+
+    def _prepare(self, q: Quad, cull_back: bool, margin_px: float = 1.0) -> _Prepared:
+        n = np.cross(q.ex, q.ey)
+        facing = bool(np.dot(self.C - q.origin, q.normal) > 0)
+        if cull_back and not facing:
+            tiles = np.zeros((self.nty, self.ntx), dtype=bool)
+        else:
+            tiles = self._tiles_of_bbox(self._norm_bbox(q.corners()), margin_px)
+        return _Prepared(q, facing, tiles, n, cull_back)
+
+    # -- ray casting
+    def _samples(self, tiles: NDArray[np.intp], ss: int, roi_mask: NDArray[np.bool_] | None = None
+                 ) -> tuple[F32, NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:  # fmt: skip
+        """Sample rays of the listed tiles: normalised xy (N, 2), tile index, pixel u, v.
+
+        Sample order: pixel-major with ``ss*ss`` consecutive samples per pixel.
+        """
+        T = self.tile
+        ty = tiles // self.ntx
+        tx = tiles % self.ntx
+        lu, lv = np.meshgrid(np.arange(T), np.arange(T))
+        u = (tx[:, None] * T + lu.ravel()[None, :]).ravel()
+        v = (ty[:, None] * T + lv.ravel()[None, :]).ravel()
+        tid = np.repeat(np.arange(len(tiles)), T * T)
+        ok = (u < self.w) & (v < self.h)
+        if roi_mask is not None:
+            ok &= roi_mask[np.minimum(v, self.h - 1), np.minimum(u, self.w - 1)]
+        u, v, tid = u[ok], v[ok], tid[ok]
+        oa, ob = sample_offsets(ss)
+        n = len(u)
+        xy = np.empty((n * ss * ss, 2), dtype=np.float32)
+        for k in range(ss * ss):
+            xy[k :: ss * ss] = self._interp(u, v, float(oa[k]), float(ob[k]))
+        return xy, np.repeat(tid, ss * ss), u, v
+
+    def _interp(self, u: NDArray[np.intp], v: NDArray[np.intp], a: float, b: float) -> F32:
+        """Ray-map coordinates at ``(u + a, v + b)`` for |a|, |b| < 1 (bilinear)."""
+        ia = int(np.floor(a))
+        ib = int(np.floor(b))
+        fa = np.float32(a - ia)
+        fb = np.float32(b - ib)
+        r = self.rays
+        cu = u + 1 + ia
+        cv = v + 1 + ib
+        if fa == 0 and fb == 0:
+            return np.asarray(r[cv, cu])
+        top = r[cv, cu] * (1 - fa) + r[cv, cu + 1] * fa
+        bot = r[cv + 1, cu] * (1 - fa) + r[cv + 1, cu + 1] * fa
+        return np.asarray(top * (1 - fb) + bot * fb, dtype=np.float32)
+
+    def _trace(self, xy: F32, tid: NDArray[np.intp], tiles: NDArray[np.intp],
+               quads: Sequence[_Prepared],
+               boxes: Sequence[tuple[BoxPrim, NDArray[np.bool_]]] = ()
+               ) -> tuple[F32, F32]:  # fmt: skip
+        """Radiance and camera depth of sample rays (normalised ``xy``, tile ids).
+
+        Rays are ``C + s D`` with ``D = R (x, y, 1)`` (base frame), so ``s`` is the camera
+        depth. Columns are kept as separate 1-D arrays (fast in numpy).
+        """
+        R = self.R.astype(np.float32)
+        x = xy[:, 0]
+        y = xy[:, 1]
+        D = [x * R[k, 0] + y * R[k, 1] + R[k, 2] for k in range(3)]
+        C = self.C
+        N = len(x)
+        hall = self.scene.hall
+        s_best = np.full(N, np.inf, dtype=np.float32)
+        face = np.zeros(N, dtype=np.int8)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for k in range(3):
+                dk = D[k]
+                tk = np.where(dk > 0, np.float32(hall.hi[k] - C[k]) / dk,
+                              np.float32(hall.lo[k] - C[k]) / dk)  # fmt: skip
+                tk[~(np.abs(dk) > 0)] = np.inf
+                better = tk < s_best
+                s_best[better] = tk[better]
+                face[better] = 2 * k + (dk[better] > 0)
+        hit = np.full(N, -1, dtype=np.int64)
+        box_face = np.zeros(N, dtype=np.int8)
+        for bi, (box, btiles) in enumerate(boxes):
+            sel = np.flatnonzero(btiles.ravel()[tiles][tid])
+            if len(sel) == 0:
+                continue
+            Rb = box.T_base_box[:3, :3].astype(np.float32)
+            Cb = (box.T_base_box[:3, :3].T @ (C - box.T_base_box[:3, 3])).astype(np.float32)
+            Ds = [D[0][sel], D[1][sel], D[2][sel]]
+            Db = [Ds[0] * Rb[0, k] + Ds[1] * Rb[1, k] + Ds[2] * Rb[2, k] for k in range(3)]
+            t_in = np.full(len(sel), -np.inf, dtype=np.float32)
+            t_out = np.full(len(sel), np.inf, dtype=np.float32)
+            ax = np.zeros(len(sel), dtype=np.int8)
+            neg = np.zeros(len(sel), dtype=bool)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                for k in range(3):
+                    t1 = (np.float32(box.lo[k]) - Cb[k]) / Db[k]
+                    t2 = (np.float32(box.hi[k]) - Cb[k]) / Db[k]
+                    lo_t = np.fmin(t1, t2)
+                    hi_t = np.fmax(t1, t2)
+                    par = ~(np.abs(Db[k]) > 0)
+                    if np.any(par):
+                        inside_k = (Cb[k] >= box.lo[k]) & (Cb[k] <= box.hi[k])
+                        lo_t[par] = -np.inf if inside_k else np.inf
+                        hi_t[par] = np.inf if inside_k else -np.inf
+                    upd = lo_t > t_in
+                    t_in[upd] = lo_t[upd]
+                    ax[upd] = k
+                    neg[upd] = Db[k][upd] < 0
+                    np.minimum(t_out, hi_t, out=t_out)
+            good = (t_in <= t_out) & (t_in > NEAR_M) & (t_in < s_best[sel])
+            sel = sel[good]
+            s_best[sel] = t_in[good]
+            hit[sel] = -2 - bi
+            box_face[sel] = 2 * ax[good] + neg[good]
+        for qi, pq in enumerate(quads):
+            on = pq.tiles.ravel()[tiles]
+            if not np.any(on):
+                continue
+            sel = np.flatnonzero(on[tid])
+            if len(sel) == 0:
+                continue
+            q = pq.quad
+            n = pq.n.astype(np.float32)
+            Ds = [D[0][sel], D[1][sel], D[2][sel]]
+            denom = Ds[0] * n[0] + Ds[1] * n[1] + Ds[2] * n[2]
+            num = np.float32((q.origin - C) @ pq.n)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = num / denom
+            good = (s > NEAR_M) & (s < s_best[sel])
+            if not np.any(good):
+                continue
+            sel = sel[good]
+            s = s[good]
+            lx, ly = self._quad_local(q, [d[good] for d in Ds], s)
+            inside = (lx >= 0) & (ly >= 0) & (lx < q.size[0]) & (ly < q.size[1])
+            sel = sel[inside]
+            s_best[sel] = s[inside]
+            hit[sel] = qi
+        rad = np.empty(N, dtype=np.float32)
+        # hall
+        env = np.flatnonzero(hit == -1)
+        if len(env):
+            s = s_best[env]
+            P = [np.float32(C[k]) + s * D[k][env] for k in range(3)]
+            f = face[env]
+            vals = np.empty(len(env), dtype=np.float32)
+            for fc in range(6):
+                m = f == fc
+                if not np.any(m):
+                    continue
+                k, pos = fc // 2, bool(fc % 2)
+                normal = np.zeros(3)
+                normal[k] = -1.0 if pos else 1.0
+                if k == 2:
+                    tex = hall.ceiling if pos else hall.floor
+                    a, b = P[0][m], P[1][m]
+                else:
+                    tex = hall.wall
+                    a, b = (P[1][m] if k == 0 else P[0][m]), P[2][m]
+                shade = AMBIENT + (1 - AMBIENT) * max(0.0, float(normal @ hall.light_dir))
+                vals[m] = tex.albedo(a, b) * np.float32(shade)
+            rad[env] = vals
+        for bi, (box, _) in enumerate(boxes):
+            sel = np.flatnonzero(hit == -2 - bi)
+            if len(sel) == 0:
+                continue
+            Rb = box.T_base_box[:3, :3].astype(np.float32)
+            Cb = (box.T_base_box[:3, :3].T @ (C - box.T_base_box[:3, 3])).astype(np.float32)
+            s = s_best[sel]
+            Ds = [D[0][sel], D[1][sel], D[2][sel]]
+            Pb = np.stack(
+                [Cb[k] + s * (Ds[0] * Rb[0, k] + Ds[1] * Rb[1, k] + Ds[2] * Rb[2, k])
+                 for k in range(3)], axis=1,
+            )  # fmt: skip
+            fsel = box_face[sel]
+            vals = np.full(len(sel), np.float32(box.albedo), dtype=np.float32)
+            for fc in np.unique(fsel):
+                m = fsel == fc
+                if int(fc) in box.face_boards:
+                    tex, T_bb = box.face_boards[int(fc)]
+                    rel = Pb[m] - T_bb[:3, 3].astype(np.float32)
+                    lx = rel @ T_bb[:3, 0].astype(np.float32) + np.float32(tex.margin)
+                    ly = rel @ T_bb[:3, 1].astype(np.float32) + np.float32(tex.margin)
+                    pw, ph = tex.plate_size
+                    inside = (lx >= 0) & (ly >= 0) & (lx < pw) & (ly < ph)
+                    sub = vals[m]
+                    sub[inside] = tex.albedo(lx[inside], ly[inside])
+                    vals[m] = sub
+                vals[m] *= np.float32(box.face_shade(int(fc)))
+            rad[sel] = vals
+        for qi, pq in enumerate(quads):
+            sel = np.flatnonzero(hit == qi)
+            if len(sel) == 0:
+                continue
+            q = pq.quad
+            if not pq.facing:
+                rad[sel] = np.float32(BACK_ALBEDO * AMBIENT)
+                continue
+            lx, ly = self._quad_local(q, [D[0][sel], D[1][sel], D[2][sel]], s_best[sel])
+            rad[sel] = q.texture.albedo(lx, ly) * np.float32(q.shade)
+        return rad, s_best
+
+    def _quad_local(self, q: Quad, Ds: list[F32], s: F32) -> tuple[F32, F32]:
+        """Local quad coordinates of the points ``C + s D``."""
+        co = (self.C - q.origin).astype(np.float32)
+        ex = q.ex.astype(np.float32)
+        ey = q.ey.astype(np.float32)
+        dex = Ds[0] * ex[0] + Ds[1] * ex[1] + Ds[2] * ex[2]
+        dey = Ds[0] * ey[0] + Ds[1] * ey[1] + Ds[2] * ey[2]
+        return co @ ex + s * dex, co @ ey + s * dey
+
+    def _render_tiles(self, tiles: NDArray[np.intp], quads: Sequence[_Prepared], ss: int,
+                      roi_mask: NDArray[np.bool_] | None = None,
+                      boxes: Sequence[tuple[BoxPrim, NDArray[np.bool_]]] = (),
+                      chunk: int = 2_000_000) -> tuple[F32, F32, NDArray[np.intp],
+                                                        NDArray[np.intp]]:  # fmt: skip
+        """Render listed tiles with ``ss x ss`` supersampling: per-pixel radiance and depth."""
+        T = self.tile
+        per_tile = T * T * ss * ss
+        step = max(1, chunk // per_tile)
+        rads, deps, us, vs = [], [], [], []
+        for i in range(0, len(tiles), step):
+            tl = tiles[i : i + step]
+            xy, tid, u, v = self._samples(tl, ss, roi_mask)
+            if len(u) == 0:
+                continue
+            r, d = self._trace(xy, tid, tl, quads, boxes)
+            k = ss * ss
+            rads.append(r.reshape(-1, k).mean(axis=1, dtype=np.float32))
+            deps.append(d.reshape(-1, k).min(axis=1))
+            us.append(u)
+            vs.append(v)
+        if not us:
+            e = np.zeros(0, dtype=np.float32)
+            z = np.zeros(0, dtype=np.intp)
+            return e, e, z, z
+        return (np.concatenate(rads), np.concatenate(deps), np.concatenate(us),
+                np.concatenate(vs))  # fmt: skip
+
+    def _render_static(self) -> tuple[F32, F32]:
+        rad = np.empty((self.h, self.w), dtype=np.float32)
+        depth = np.empty((self.h, self.w), dtype=np.float32)
+        all_tiles = np.arange(self.nty * self.ntx)
+        r, d, u, v = self._render_tiles(all_tiles, self._static_quads, 1)
+        rad[v, u] = r
+        depth[v, u] = d
+        ss = self.sensor.supersample
+        if ss > 1:
+            any_q = np.zeros((self.nty, self.ntx), dtype=bool)
+            for pq in self._static_quads:
+                any_q |= pq.tiles
+            tl = np.flatnonzero(any_q.ravel())
+            if len(tl):
+                r, d, u, v = self._render_tiles(tl, self._static_quads, ss)
+                rad[v, u] = r
+                depth[v, u] = d
+        return rad, depth
+
+    # -- frames
+    def _roi_mask(self, rois: Sequence[Roi] | None) -> NDArray[np.bool_] | None:
+        if rois is None:
+            return None
+        m = np.zeros((self.h, self.w), dtype=bool)
+        for x0, y0, x1, y1 in rois:
+            m[max(0, y0) : max(0, y1), max(0, x0) : max(0, x1)] = True
+        return m
+
+    def radiance(self, state: FrameState, rois: Sequence[Roi] | None = None) -> tuple[F32, F32]:
+        """Noise-free radiance image (h, w) and depth (camera z, m) of one state."""
+        rad = self.static_rad.copy()
+        depth = self.static_depth.copy()
+        roi_mask = self._roi_mask(rois)
+        dyn, boxes, dirty = self._dynamic(state)
+        if roi_mask is not None:
+            dirty &= self._tiles_of_mask(roi_mask)
+        tl = np.flatnonzero(dirty.ravel())
+        self.stats = RenderStats(dirty_tiles=len(tl))
+        self.touched = dirty.copy()
+        if len(tl):
+            quads = [*self._static_quads, *dyn]
+            r, d, u, v = self._render_tiles(tl, quads, self.sensor.supersample, roi_mask, boxes)
+            rad[v, u] = r
+            depth[v, u] = d
+        for poly in state.cables:
+            fl = self._draw_cable(rad, depth, np.asarray(poly, float),
+                                  0.5 * state.cable_diameter_m, roi_mask)  # fmt: skip
+            if len(fl):
+                T = self.tile
+                self.touched.ravel()[np.unique((fl // self.w // T) * self.ntx
+                                               + (fl % self.w) // T)] = True  # fmt: skip
+        return rad, depth
+
+    def _dynamic(self, state: FrameState) -> tuple[list[_Prepared],
+                                                   list[tuple[BoxPrim, NDArray[np.bool_]]],
+                                                   NDArray[np.bool_]]:  # fmt: skip
+        """Prepared moving quads, the platform box with its tiles, and the dirty tiles."""
+        dyn = [self._prepare(q, cull_back=False) for q in dynamic_quads(self.scene, state)]
+        dirty = np.zeros((self.nty, self.ntx), dtype=bool)
+        for pq in dyn:
+            dirty |= pq.tiles
+        boxes = []
+        box = platform_box(self.scene, state)
+        if box is not None:
+            corners = box.corners()
+            z = (corners - self.C) @ self.R[:, 2]
+            if np.all(z > NEAR_M):
+                p = (corners - self.C) @ self.R
+                xy = p[:, :2] / p[:, 2:3]
+                bb = (float(xy[:, 0].min()), float(xy[:, 0].max()), float(xy[:, 1].min()),
+                      float(xy[:, 1].max()))  # fmt: skip
+                bt = self._tiles_of_bbox(bb, 1.0)
+            elif np.any(z > NEAR_M):
+                bt = np.ones((self.nty, self.ntx), dtype=bool)
+            else:
+                bt = np.zeros((self.nty, self.ntx), dtype=bool)
+            boxes.append((box, bt))
+            dirty |= bt
+        return dyn, boxes, dirty
+
+    def _tiles_of_mask(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        T = self.tile
+        pad = np.zeros((self.nty * T, self.ntx * T), dtype=bool)
+        pad[: self.h, : self.w] = mask
+        return np.asarray(pad.reshape(self.nty, T, self.ntx, T).any(axis=(1, 3)))
+
+    def _draw_cable(self, rad: F32, depth: F32, poly_base: FloatArray, radius: float,
+                    roi_mask: NDArray[np.bool_] | None) -> NDArray[np.int64]:  # fmt: skip
+        """Composite one cable tube over ``rad`` where it is in front of ``depth``.
+
+        Returns the flat indices of the pixels changed.
+        """
+        none = np.zeros(0, dtype=np.int64)
+        p = (poly_base - self.C) @ self.R  # camera frame
+        a, b = p[:-1], p[1:]
+        za, zb = a[:, 2], b[:, 2]
+        keep = (za > NEAR_M) & (zb > NEAR_M)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ra = np.linalg.norm(a[:, :2] / za[:, None], axis=1)
+            rb = np.linalg.norm(b[:, :2] / zb[:, None], axis=1)
+        keep &= (ra < self.r_valid) & (rb < self.r_valid)
+        a, b = a[keep], b[keep]
+        if len(a) == 0:
+            return none
+        K = self.cam.K
+        f = 0.5 * (K[0, 0] + K[1, 1])
+
+        def px(q: FloatArray) -> FloatArray:
+            xy = distort_normalized(q[:, :2] / q[:, 2:3], self.cam.dist)
+            return np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2],
+                             K[1, 1] * xy[:, 1] + K[1, 2]], axis=1)  # fmt: skip
+
+        pa, pb = px(a), px(b)
+        zmin = np.minimum(a[:, 2], b[:, 2])
+        half_px = radius * f / zmin
+        m = half_px + 2.5
+        x0 = np.floor(np.minimum(pa[:, 0], pb[:, 0]) - m).astype(np.int64)
+        x1 = np.ceil(np.maximum(pa[:, 0], pb[:, 0]) + m).astype(np.int64)
+        y0 = np.floor(np.minimum(pa[:, 1], pb[:, 1]) - m).astype(np.int64)
+        y1 = np.ceil(np.maximum(pa[:, 1], pb[:, 1]) + m).astype(np.int64)
+        x0 = np.clip(x0, 0, self.w)
+        x1 = np.clip(x1, 0, self.w)
+        y0 = np.clip(y0, 0, self.h)
+        y1 = np.clip(y1, 0, self.h)
+        bw = np.maximum(x1 - x0, 0)
+        bh = np.maximum(y1 - y0, 0)
+        npx = bw * bh
+        live = npx > 0
+        if not np.any(live):
+            return none
+        a, b, x0, y0, bw, npx = a[live], b[live], x0[live], y0[live], bw[live], npx[live]
+        total = int(npx.sum())
+        seg = np.repeat(np.arange(len(a)), npx)
+        start = np.cumsum(npx) - npx
+        local = np.arange(total) - np.repeat(start, npx)
+        u = x0[seg] + local % bw[seg]
+        v = y0[seg] + local // bw[seg]
+        if roi_mask is not None:
+            ok = roi_mask[v, u]
+            u, v, seg = u[ok], v[ok], seg[ok]
+        if len(u) == 0:
+            return none
+        xy = self.rays[v + 1, u + 1].astype(np.float64)
+        d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+        P0 = a[seg]
+        e = b[seg] - P0
+        aa = np.einsum("ij,ij->i", d, d)
+        bb = np.einsum("ij,ij->i", d, e)
+        cc = np.einsum("ij,ij->i", e, e)
+        dp = np.einsum("ij,ij->i", d, P0)
+        ep = np.einsum("ij,ij->i", e, P0)
+        den = bb * bb - aa * cc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(np.abs(den) > 1e-18, (aa * ep - bb * dp) / den, 0.0)
+        t = np.clip(t, 0.0, 1.0)
+        Q = P0 + t[:, None] * e
+        cross = np.cross(Q, d)
+        dist = np.linalg.norm(cross, axis=1) / np.sqrt(aa)
+        rng_q = np.linalg.norm(Q, axis=1)
+        sdepth = np.einsum("ij,ij->i", Q, d) / aa  # camera z of the closest ray point
+        flat = v * self.w + u
+        # keep the nearest-axis segment per pixel
+        order = np.lexsort((dist, flat))
+        flat_s = flat[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = flat_s[1:] != flat_s[:-1]
+        idx = order[first]
+        fl = flat[idx]
+        uu, vv = u[idx], v[idx]
+        delta = dist[idx] / rng_q[idx]
+        alpha = np.arcsin(np.clip(radius / rng_q[idx], 0, 1))
+        pitch = self.tile_pitch[vv // self.tile, uu // self.tile]
+        cov = (np.minimum(delta + pitch / 2, alpha) - np.maximum(delta - pitch / 2, -alpha)) / pitch
+        cov = np.clip(cov, 0.0, 1.0)
+        front = sdepth[idx] < depth.ravel()[fl]
+        sel = (cov > 0) & front
+        fl = fl[sel]
+        c = cov[sel].astype(np.float32)
+        radf = rad.reshape(-1)
+        val = np.float32(CABLE_ALBEDO * (AMBIENT + 0.5 * (1 - AMBIENT)))
+        radf[fl] = c * val + (1 - c) * radf[fl]
+        depf = depth.reshape(-1)
+        depf[fl] = np.where(c > 0.5, sdepth[idx][sel].astype(np.float32), depf[fl])
+        self.stats.cable_pixels += int(len(fl))
+        return np.asarray(fl, dtype=np.int64)
+
+    def render(
+        self, state: FrameState | Sequence[FrameState], rng: np.random.Generator,
+        rois: Sequence[Roi] | None = None,
+    ) -> NDArray[np.uint8]:  # fmt: skip
+        """Render an 8-bit grey image of one frame.
+
+        Parameters
+        ----------
+        state : the frame state, or a sequence of sub-exposure states (motion blur; at most
+            ``sensor.motion_blur_samples`` are used, evenly picked).
+        rng : noise source (occluders and sensor noise).
+        rois : render only these pixel rectangles; the rest of the image is 0.
+        """
+        states = [state] if isinstance(state, FrameState) else list(state)
+        out_rois = rois
+        if rois is not None:  # render a margin around each ROI for the PSF
+            pad = int(np.ceil(4 * self.sensor.psf_sigma_px)) + 2
+            rois = [(x0 - pad, y0 - pad, x1 + pad, y1 + pad) for x0, y0, x1, y1 in rois]
+        nmb = min(len(states), self.sensor.motion_blur_samples)
+        if nmb < len(states):
+            pick = np.round(np.linspace(0, len(states) - 1, nmb)).astype(int)
+            states = [states[i] for i in pick]
+        rad, _ = self.radiance(states[0], rois)
+        dirty = self.stats.dirty_tiles
+        touched = self.touched.copy()
+        for st in states[1:]:
+            r2, _ = self.radiance(st, rois)
+            rad += r2
+            touched |= self.touched
+        if len(states) > 1:
+            rad /= np.float32(len(states))
+        if self.sensor.occluders and dirty:
+            touched |= self._occlude(rad, states[0], rng)
+        if out_rois is not None:
+            return self.sensor_image(rad, rng, out_rois)
+        return self._sensor_incremental(rad, touched, rng)
+
+    def _static_sensor(self) -> tuple[F32, F32 | None]:
+        """Blurred electrons and noise sigma of the static scene (computed once)."""
+        if self._static_e is None:
+            s = self.sensor
+            e = _f32(cv2.multiply(self.static_rad, self.gain))
+            if s.psf_sigma_px > 0:
+                e = _f32(cv2.GaussianBlur(e, (0, 0), s.psf_sigma_px,
+                                          borderType=cv2.BORDER_REPLICATE))  # fmt: skip
+            self._static_e = e
+            self._static_sd = self._sigma(e)
+        assert self._static_e is not None
+        return self._static_e, self._static_sd
+
+    def _sigma(self, e: F32) -> F32 | None:
+        s = self.sensor
+        if not (s.shot_noise or s.read_noise_e > 0):
+            return None
+        var = np.maximum(e, np.float32(0.0)) if s.shot_noise else np.zeros_like(e)
+        if s.read_noise_e > 0:
+            var += np.float32(s.read_noise_e**2)
+        return np.asarray(cv2.sqrt(var), dtype=np.float32)
+
+    def _sensor_incremental(self, rad: F32, touched: NDArray[np.bool_],
+                            rng: np.random.Generator) -> NDArray[np.uint8]:  # fmt: skip
+        """Full-frame sensor model, recomputing PSF and noise sigma only in touched tiles.
+
+        Equal to :meth:`sensor_image` (the blur of a region only needs ``pad`` pixels around
+        it, and both use replicated borders at the image edges).
+        """
+        s = self.sensor
+        e0, sd0 = self._static_sensor()
+        e = e0.copy()
+        sd = None if sd0 is None else sd0.copy()
+        T = self.tile
+        pad = int(np.ceil(4 * s.psf_sigma_px)) + 2 if s.psf_sigma_px > 0 else 0
+        if pad:  # the PSF spreads a changed pixel into the neighbouring tiles
+            k = 2 * (-(-pad // T)) + 1
+            touched = cv2.dilate(touched.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        for ty in range(self.nty):
+            row = touched[ty]
+            if not row.any():
+                continue
+            d = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
+            starts = np.flatnonzero(d == 1)
+            ends = np.flatnonzero(d == -1)
+            y0, y1 = ty * T, min((ty + 1) * T, self.h)
+            for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+                x0, x1 = int(a) * T, min(int(b) * T, self.w)
+                ay0, ay1 = max(0, y0 - pad), min(self.h, y1 + pad)
+                ax0, ax1 = max(0, x0 - pad), min(self.w, x1 + pad)
+                blk = _f32(cv2.multiply(rad[ay0:ay1, ax0:ax1], self.gain[ay0:ay1, ax0:ax1]))
+                if s.psf_sigma_px > 0:
+                    blk = _f32(cv2.GaussianBlur(blk, (0, 0), s.psf_sigma_px,
+                                                borderType=cv2.BORDER_REPLICATE))  # fmt: skip
+                inner = blk[y0 - ay0 : y1 - ay0, x0 - ax0 : x1 - ax0]
+                e[y0:y1, x0:x1] = inner
+                if sd is not None:
+                    sig = self._sigma(np.ascontiguousarray(inner))
+                    assert sig is not None
+                    sd[y0:y1, x0:x1] = sig
+        return self._quantise(e, sd, rng)
+
+    def _quantise(self, e: F32, sd: F32 | None, rng: np.random.Generator) -> NDArray[np.uint8]:
+        s = self.sensor
+        if sd is not None:
+            noise = np.empty_like(e)
+            cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+            cv2.randn(noise, np.zeros(1), np.ones(1))
+            e = _f32(cv2.add(e, cv2.multiply(noise, sd)))
+        scale = (2**s.bits - 1) / s.full_well_e
+        return np.asarray(cv2.convertScaleAbs(e, alpha=scale), dtype=np.uint8)
+
+    def _occlude(self, rad: F32, state: FrameState, rng: np.random.Generator
+                 ) -> NDArray[np.bool_]:  # fmt: skip
+        """Draw random occluders over the moving targets; returns the tiles touched."""
+        _, _, dirty = self._dynamic(state)
+        ty, tx = np.nonzero(dirty)
+        touched = np.zeros_like(dirty)
+        if len(ty) == 0:
+            return touched
+        T = self.tile
+        x0, x1 = tx.min() * T, (tx.max() + 1) * T
+        y0, y1 = ty.min() * T, (ty.max() + 1) * T
+        size = max(8.0, 0.25 * min(x1 - x0, y1 - y0))
+        for _ in range(self.sensor.occluders):
+            c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+            n = int(rng.integers(3, 7))
+            ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+            rr = size * rng.uniform(0.4, 1.0, n)
+            pts = c + np.stack([rr * np.cos(ang), rr * np.sin(ang)], axis=1)
+            cv2.fillPoly(rad, [np.round(pts).astype(np.int32)], float(rng.uniform(0.05, 0.6)),
+                         lineType=cv2.LINE_AA)  # fmt: skip
+        tys = slice(max(0, int((y0 - size) // T)), int((y1 + size) // T) + 1)
+        txs = slice(max(0, int((x0 - size) // T)), int((x1 + size) // T) + 1)
+        touched[tys, txs] = True
+        return touched
+
+    def sensor_image(self, rad: F32, rng: np.random.Generator,
+                     rois: Sequence[Roi] | None = None) -> NDArray[np.uint8]:  # fmt: skip
+        """Radiance (h, w) -> 8-bit image through PSF, noise and quantisation."""
+        s = self.sensor
+        if rois is None:
+            return self._sensor(rad, self.gain, rng)
+        out = np.zeros((self.h, self.w), dtype=np.uint8)
+        pad = int(np.ceil(4 * s.psf_sigma_px)) + 1
+        for x0, y0, x1, y1 in rois:
+            ax0, ay0 = max(0, x0 - pad), max(0, y0 - pad)
+            ax1, ay1 = min(self.w, x1 + pad), min(self.h, y1 + pad)
+            if ax1 <= ax0 or ay1 <= ay0:
+                continue
+            img = self._sensor(rad[ay0:ay1, ax0:ax1], self.gain[ay0:ay1, ax0:ax1], rng)
+            cx0, cy0 = max(0, x0), max(0, y0)
+            cx1, cy1 = min(self.w, x1), min(self.h, y1)
+            out[cy0:cy1, cx0:cx1] = img[cy0 - ay0 : cy1 - ay0, cx0 - ax0 : cx1 - ax0]
+        return out
+
+    def _sensor(self, rad: F32, gain: F32, rng: np.random.Generator) -> NDArray[np.uint8]:
+        s = self.sensor
+        e = _f32(cv2.multiply(rad, gain))
+        if s.psf_sigma_px > 0:
+            e = _f32(cv2.GaussianBlur(e, (0, 0), s.psf_sigma_px, borderType=cv2.BORDER_REPLICATE))
+        return self._quantise(e, self._sigma(e), rng)
+
+
+class SiteRenderer:
+    """All cameras of a rig over one static scene."""
+
+    def __init__(self, rig: Rig, scene: StaticScene, sensor: SensorParams, *,
+                 cache_dir: Path | None = None, cameras: Sequence[str] | None = None
+                 ) -> None:  # fmt: skip
+        names = list(cameras) if cameras is not None else rig.names
+        self.rig = rig
+        self.renderers = {n: CameraRenderer(rig[n], scene, sensor, cache_dir=cache_dir)
+                          for n in names}  # fmt: skip
+
+    def render_all(self, state: FrameState | Sequence[FrameState], seed: Sequence[int],
+                   rois: dict[str, Sequence[Roi]] | None = None
+                   ) -> dict[str, NDArray[np.uint8]]:  # fmt: skip
+        """Render every camera; noise seeded by ``(*seed, camera index)``."""
+        out = {}
+        for k, (name, r) in enumerate(self.renderers.items()):
+            rng = np.random.default_rng([*map(int, seed), k])
+            out[name] = r.render(state, rng, None if rois is None else rois.get(name, []))
+        return out
+
+
+def sensor_to_dict(s: SensorParams) -> dict[str, Any]:
+    """Plain-data form of the sensor parameters (manifest)."""
+    return asdict(s)
+
+
+def with_supersample(s: SensorParams, ss: int) -> SensorParams:
+    """A copy with another supersampling factor."""
+    return replace(s, supersample=ss)

@@ -134,3 +134,15 @@ def test_outputs_are_written_and_seeds_are_deterministic(
     assert a["final_translation_error_mm_mean"] == b["final_translation_error_mm_mean"]
     c = run_seeds(cfg, [2, 3])
     assert a["final_translation_error_mm_mean"] != c["final_translation_error_mm_mean"]
+
+
+def test_run_demo_writes_plots_and_summary(tmp_path: Path) -> None:
+    from cdpr_servo.closed_loop import run_demo
+
+    summary = run_demo(tmp_path, seeds=1, duration_s=2.0)
+    assert set(summary) == {"none", "smoother"}
+    assert summary["smoother"]["steps"] == 20
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    for est in ("none", "smoother"):
+        assert (tmp_path / f"{est}_seed0_errors.png").exists()
+        assert (tmp_path / f"{est}_seed0_history.npz").exists()

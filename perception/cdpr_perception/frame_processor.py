@@ -192,7 +192,7 @@ class FrameProcessor:
             try:
                 fr = self.fusion.fuse(inliers, T0)
                 T_est, cov = fr.T_base_platform, fr.cov_pose
-                extras.fused_corners, extras.sigma_px = inliers, fr.sigma_px
+                extras.fused_corners, extras.sigma_px = fr.inliers, fr.sigma_px
                 for d, j in ((d, j) for j, d in enumerate(diags)):
                     if j in fr.rms_px_per_camera:
                         d.rms_px = fr.rms_px_per_camera[j]

@@ -134,10 +134,11 @@ class FusionResult:
     T_base_platform : (4, 4).
     cov_pose : (6, 6) measurement convention (module :mod:`cdpr_perception.measurement`).
     sigma_px : pixel noise used for the covariance (given, or estimated a posteriori).
-    chi2 : sum of squared whitened residuals at the solution (with the given sigma).
-    n_obs : number of corner observations.
+    chi2 : sum of squared whitened residuals of the kept corners at the solution.
+    n_obs : number of corner observations kept.
     rms_px_per_camera : RMS residual per cam_index present, px.
     iterations : optimiser iterations.
+    inliers : the corners kept in the final graph.
     """
 
     T_base_platform: FloatArray
@@ -147,6 +148,7 @@ class FusionResult:
     n_obs: int
     rms_px_per_camera: dict[int, float]
     iterations: int
+    inliers: list[CameraCorners]
 
 
 class PoseFusion:
@@ -157,14 +159,17 @@ class PoseFusion:
     cams : pose cameras; ``CameraCorners.cam_index`` indexes this list.
     sigma_px : prior corner noise (1 sigma, px).
     huber_k : Huber threshold in sigmas.
-    estimate_sigma : scale the covariance by the a-posteriori variance factor
-        (``max(1, chi2/dof)`` when ``'inflate'``, ``chi2/dof`` when ``'always'``, never when
-        ``'never'``).
+    estimate_sigma : ``'never'``: the prior sigma is used as is; ``'inflate'``: robust
+        re-weighting pass with ``max(sigma_px, robust sigma)``; ``'always'``: with the robust
+        sigma (see :meth:`fuse`).
+    reject_k : corners with a residual beyond ``reject_k`` robust sigmas are dropped in the
+        re-weighting pass.
     """
 
     def __init__(self, cams: Sequence[PerceptionCamera], sigma_px: float = 0.05,
                  huber_k: float = 3.0, estimate_sigma: str = "never",
-                 max_iterations: int = 20) -> None:
+                 max_iterations: int = 20, reject_k: float = 4.0) -> None:
+        self.reject_k = float(reject_k)
         self.cams = [_Cam(c) for c in cams]
         self.sigma_px = float(sigma_px)
         self.huber_k = float(huber_k)
@@ -206,12 +211,14 @@ class PoseFusion:
                 n_obs += 1
         return graph, values, n_obs
 
-    def fuse(self, obs: list[CameraCorners], T_init: FloatArray) -> FusionResult:
-        """Optimise the pose from ``T_init`` (4, 4) and return it with its marginal covariance.
-
-        Raises ValueError when fewer than 3 corners are given.
-        """
-        graph, values, n_obs = self.build_graph(obs, robust=True)
+    def _solve(self, obs: list[CameraCorners], T_init: FloatArray, sigma: float
+               ) -> tuple[FloatArray, FloatArray, int]:
+        old = self.sigma_px
+        self.sigma_px = sigma
+        try:
+            graph, values, n_obs = self.build_graph(obs, robust=True)
+        finally:
+            self.sigma_px = old
         if n_obs < 3:
             raise ValueError(f"pose fusion needs >= 3 corners, got {n_obs}")
         values.insert(_X, gtsam.Pose3(np.linalg.inv(T_init)))
@@ -221,25 +228,49 @@ class PoseFusion:
         params.setAbsoluteErrorTol(1e-12)
         opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         result = opt.optimize()
-        Y = result.atPose3(_X)
-        T = np.asarray(np.linalg.inv(Y.matrix()), dtype=np.float64)
+        T = np.asarray(np.linalg.inv(result.atPose3(_X).matrix()), dtype=np.float64)
         cov_eta = gtsam.Marginals(graph, result).marginalCovariance(_X)
+        return T, cov_eta, int(opt.iterations())
+
+    def fuse(self, obs: list[CameraCorners], T_init: FloatArray) -> FusionResult:
+        """Optimise the pose from ``T_init`` (4, 4) and return it with its marginal covariance.
+
+        With ``estimate_sigma`` other than ``'never'``, a second pass re-weights: the pixel
+        noise is estimated robustly from the first pass's residuals
+        (``1.4826 median |r|`` per component), corners beyond ``reject_k`` of it are dropped,
+        and the graph is solved again with that sigma (``'inflate'``: never below the prior
+        ``sigma_px``); the covariance is the new graph's marginal.
+
+        Raises ValueError when fewer than 3 corners are given.
+        """
+        T, cov_eta, iters = self._solve(obs, T_init, self.sigma_px)
+        sigma = self.sigma_px
+        kept = obs
+        if self.estimate_sigma != "never":
+            res = [self._residuals_px(self.cams[o.cam_index], T, o) for o in obs]
+            r_all = np.concatenate(res)
+            s_rob = float(1.4826 * np.median(np.abs(r_all)))
+            sigma = s_rob if self.estimate_sigma == "always" else max(self.sigma_px, s_rob)
+            thr = self.reject_k * sigma
+            kept = []
+            for o, r in zip(obs, res, strict=True):
+                m = np.linalg.norm(r, axis=1) <= thr
+                if m.any():
+                    kept.append(o.subset(m))
+            if sum(o.n for o in kept) < 4:
+                kept = obs
+            T, cov_eta, it2 = self._solve(kept, T, sigma)
+            iters += it2
         chi2 = 0.0
+        n_obs = 0
         rms: dict[int, float] = {}
-        for o in obs:
-            c = self.cams[o.cam_index]
-            r = self._residuals_px(c, T, o)
+        for o in kept:
+            r = self._residuals_px(self.cams[o.cam_index], T, o)
             rms[o.cam_index] = float(np.sqrt(np.mean(r**2)))
-            chi2 += float(np.sum(r**2)) / self.sigma_px**2
-        dof = max(2 * n_obs - 6, 1)
-        factor = chi2 / dof
-        if self.estimate_sigma == "always" or (self.estimate_sigma == "inflate" and factor > 1):
-            cov_eta = cov_eta * factor
-            sigma = self.sigma_px * float(np.sqrt(factor))
-        else:
-            sigma = self.sigma_px
+            chi2 += float(np.sum(r**2)) / sigma**2
+            n_obs += o.n
         cov = cov_base_from_gtsam_inverse(T, cov_eta)
-        return FusionResult(T, cov, sigma, chi2, n_obs, rms, int(opt.iterations()))
+        return FusionResult(T, cov, sigma, chi2, n_obs, rms, iters, kept)
 
     @staticmethod
     def _residuals_px(c: _Cam, T_base_platform: FloatArray, o: CameraCorners) -> FloatArray:

@@ -10,7 +10,8 @@ starts: the latency is that of a frame set already in memory). Figures (JSON key
 - ``pose_nees_mean``: mean of ``xi^T P^-1 xi / 6`` (1 for a consistent covariance);
 - ``pose_crb_ratio_trans`` / ``_rot``: RMS error / sqrt(trace CRB), the CRB computed from the
   same graph (the fused corners) at the true pose with the fitted pixel sigma;
-- ``tangent_err_deg_*`` vs ``groundtruth/cables.csv``, ``line_tangent_err_deg_*`` for the
+- ``tangent_err_deg_*`` vs ``groundtruth/cables.csv`` and ``tangent_nees_mean``
+  (``e^T C^-1 e / 2`` in the tangent basis), ``line_tangent_err_deg_*`` for the
   straight-line stereo baseline over the first 0.5 m;
 - ``pose_detect_rate``, ``tangent_detect_rate``, ``latency_ms_{mean,p95}`` (tracking frames),
   ``cold_latency_ms`` (first frame, no prior pose) and ``time_<stage>_ms_mean``.
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
+from cdpr_perception.measurement import tangent_basis
 from cdpr_perception.perceive import PerceptionError, load_frame, open_set, perceive_set
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
 
@@ -74,6 +76,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     g_tr, g_rot = [], []
     single: dict[str, list[tuple[float, float]]] = {c.name: [] for c in fp.pose_cams}
     tan, line_tan = [], []
+    tan_nees: list[float] = []
     n_pose = n_tan = n_tan_total = 0
     sq_t, sq_r, crb_t, crb_r = [], [], [], []
     stage: dict[str, list[float]] = {}
@@ -118,6 +121,9 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
                 if c.u_A_base is not None:
                     n_tan += 1
                     tan.append(_angle_deg(c.u_A_base, truth.u_A_base[i]))
+                    if c.cov_tangent is not None:
+                        et = tangent_basis(c.u_A_base) @ (truth.u_A_base[i] - c.u_A_base)
+                        tan_nees.append(float(et @ np.linalg.solve(c.cov_tangent, et)) / 2)
                 if i < len(ex.baseline_u_A) and ex.baseline_u_A[i] is not None:
                     line_tan.append(_angle_deg(ex.baseline_u_A[i], truth.u_A_base[i]))
     n = max(sum(1 for f in frames if f in gt_pose), 1)
@@ -133,6 +139,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     out["cold_latency_ms"] = cold_ms
     out["frame_sets_per_s"] = 1e3 / float(np.mean(lat)) if lat else None
     out["pose_nees_mean"] = float(np.mean(nees)) if nees else None
+    out["tangent_nees_mean"] = float(np.mean(tan_nees)) if tan_nees else None
     out["pose_crb_ratio_trans"] = (float(np.sqrt(np.mean(sq_t) / np.mean(crb_t)))
                                    if crb_t else None)
     out["pose_crb_ratio_rot"] = (float(np.sqrt(np.mean(sq_r) / np.mean(crb_r)))

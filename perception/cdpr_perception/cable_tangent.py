@@ -425,6 +425,11 @@ class TangentConfig:
     polarity: str = "auto"
     baseline_length_m: float = 0.5
     min_points: int = 30
+    model_sigma_deg: float = 0.001
+    """Per-axis 1-sigma added to the fit's tangent covariance for what the fit cannot see:
+    the cable's departure from the parabola (elastic catenary), the drawing point's position,
+    the rendering of the centreline (on rendered cogiro-12 sets the fit's own sigma is
+    ~0.0004 deg while the errors are ~0.001 deg mean: with this floor tangent NEES ~0.9)."""
 
 
 @dataclass
@@ -512,4 +517,5 @@ def measure_cable(
         return CableResult(CableObservation(
             None, None, f"fitted tangent {ang:.1f} deg from the prediction: rejected"),
             base, fit, counts)
-    return CableResult(CableObservation(fit.u_A_base, fit.cov_tangent, ""), base, fit, counts)
+    cov = fit.cov_tangent + np.eye(2) * np.radians(cfg.model_sigma_deg) ** 2
+    return CableResult(CableObservation(fit.u_A_base, cov, ""), base, fit, counts)

@@ -1,10 +1,198 @@
-"""Command group registration (filled in by its owner)."""
+"""``cdpr dataset make``, ``cdpr bench render`` and ``cdpr bench dataset``."""
 
 from __future__ import annotations
 
+import argparse
+import json
+import sys
+from pathlib import Path
 from typing import Any
 
 
+def _error(msg: str) -> Exception:
+    from cdpr_cli.main import CliError
+
+    return CliError(msg)
+
+
+def _print(obj: Any, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(obj))
+    else:
+        for key, val in obj.items():
+            print(f"{key}: {val}")
+
+
+def _bar(total: int, desc: str, enabled: bool = True) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, disable=not enabled, mininterval=1.0)
+
+
+# ---- dataset make ------------------------------------------------------------------------
+def _read_poses(path: Path) -> list[Any]:
+    """Poses from a CSV ``x,y,z,qw,qx,qy,qz`` (T_base_platform, header optional)."""
+    import numpy as np
+
+    from cdpr_datasets.dataset_io import row_to_pose
+
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise _error(f"cannot read poses file {path}: {exc}") from None
+    poses = []
+    for i, line in enumerate(lines, start=1):
+        if not line.strip() or line.lstrip().startswith(("#", "x")):
+            continue
+        try:
+            vals = [float(v) for v in line.split(",")]
+            if len(vals) != 7 or not np.all(np.isfinite(vals)):
+                raise ValueError
+            poses.append(row_to_pose(vals))
+        except ValueError:
+            raise _error(f"{path} line {i}: expected 7 numbers x,y,z,qw,qx,qy,qz") from None
+    if not poses:
+        raise _error(f"{path}: no poses")
+    return poses
+
+
+def _make(args: argparse.Namespace) -> int:
+    from cdpr_datasets.dataset_io import DatasetError
+    from cdpr_datasets.make_sets import SetSpec, make_set
+
+    spec = SetSpec(
+        preset=args.preset,
+        kind=args.kind,
+        seed=args.seed,
+        frames=args.frames,
+        resolution_scale=args.resolution_scale,
+        noise=args.noise,
+        supersample=args.supersample,
+        cameras=args.cameras.split(",") if args.cameras else None,
+    )
+    if args.jobs < 1:
+        raise _error("--jobs must be >= 1")
+    poses = None
+    if args.poses is not None:
+        if args.kind != "sequence":
+            raise _error("--poses is only for --kind sequence")
+        poses = _read_poses(Path(args.poses))
+    try:
+        spec.validate()
+        out = make_set(spec, args.out, overwrite=args.overwrite, jobs=args.jobs, poses=poses,
+                       progress=not args.quiet)  # fmt: skip
+    except (ValueError, DatasetError) as exc:
+        raise _error(str(exc)) from None
+    except OSError as exc:
+        raise _error(f"cannot write the set {args.out}: {exc} (nothing was left behind)") from None
+    from cdpr_datasets.dataset_io import DatasetReader
+
+    r = DatasetReader(out)
+    _print({"set": str(out), "kind": r.kind, "frames": len(r.frames()),
+            "cameras": len(r.cameras)}, args.json)  # fmt: skip
+    return 0
+
+
+# ---- bench render --------------------------------------------------------------------------
+def _bench_render(args: argparse.Namespace) -> int:
+    from cdpr_datasets.bench import bench_render
+    from cdpr_datasets.render import NOISE_PRESETS
+
+    if args.noise not in NOISE_PRESETS:
+        raise _error(f"unknown noise preset '{args.noise}'; known: {sorted(NOISE_PRESETS)}")
+    if not 0.02 <= args.resolution_scale <= 1.0 or args.frames < 1:
+        raise _error("--resolution-scale must be in [0.02, 1] and --frames >= 1")
+    bar = _bar(args.frames, "bench render", not args.quiet)
+    res = bench_render(args.resolution_scale, args.noise, args.frames, progress=bar)
+    bar.close()
+    _print(res, args.json)
+    return 0
+
+
+# ---- bench dataset -------------------------------------------------------------------------
+def _bench_dataset(args: argparse.Namespace) -> int:
+    from cdpr_datasets.bench import bench_corners, corners_of_set
+    from cdpr_datasets.dataset_io import DatasetError
+    from cdpr_datasets.render import NOISE_PRESETS
+
+    if args.set is not None:
+        try:
+            r = corners_of_set(args.set)
+        except DatasetError as exc:
+            raise _error(str(exc)) from None
+        _print(r, args.json)
+        return 0
+    noises = args.noise.split(",")
+    bad = [n for n in noises if n not in NOISE_PRESETS]
+    if bad:
+        raise _error(f"unknown noise preset(s) {bad}; known: {sorted(NOISE_PRESETS)}")
+    bar = _bar(args.frames * len(noises), "bench dataset", not args.quiet)
+    res = bench_corners(noises, args.frames, args.resolution_scale, args.seed, progress=bar)
+    bar.close()
+    if not args.json:
+        for n in noises:
+            print(f"{n}: median {res[n]['median_px']} px, p95 {res[n]['p95_px']} px, "
+                  f"{res[n]['corners']} corners")  # fmt: skip
+        return 0
+    _print(res, True)
+    return 0
+
+
 def register(commands: Any, bench: Any) -> None:
-    """Register this group's commands on the top-level and ``bench`` sub-parsers."""
-    del commands, bench
+    """Register ``dataset make`` and ``bench render|dataset``."""
+    ds = commands.add_parser("dataset", help="synthetic image sets of the CoGiRo site")
+    sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
+    mk = sub.add_parser("make", help="render a calibration set or a sequence with ground truth")
+    mk.add_argument("--preset", default="cogiro", help="site preset (cogiro)")
+    mk.add_argument("--kind", choices=["calibration", "sequence"], default="calibration")
+    mk.add_argument("--seed", type=int, default=0)
+    mk.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help="frames (default: 204 calibration, 150 sequence = 15 s at 10 Hz)",
+    )
+    mk.add_argument(
+        "--resolution-scale",
+        type=float,
+        default=1.0,
+        help="scale of every camera's resolution (small sets for tests)",
+    )
+    mk.add_argument("--noise", default="nominal", help="clean | nominal | harsh")
+    mk.add_argument("--supersample", type=int, default=None, help="rays per pixel per axis")
+    mk.add_argument("--cameras", default=None, help="comma-separated subset (default: all 12)")
+    mk.add_argument(
+        "--poses",
+        default=None,
+        help="sequence poses CSV x,y,z,qw,qx,qy,qz (default: the paper's task)",
+    )
+    mk.add_argument("--jobs", type=int, default=2, help="processes (cameras are split)")
+    mk.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
+    mk.add_argument("--quiet", action="store_true", help="no progress bar")
+    mk.add_argument("--json", action="store_true", help="print one JSON object")
+    mk.add_argument("out", metavar="OUT")
+    mk.set_defaults(func=_make)
+
+    br = bench.add_parser("render", help="renderer speed: 12-camera frame set, one core")
+    br.add_argument("--resolution-scale", type=float, default=1.0)
+    br.add_argument("--noise", default="nominal")
+    br.add_argument("--frames", type=int, default=3)
+    br.add_argument("--quiet", action="store_true")
+    br.add_argument("--json", action="store_true")
+    br.set_defaults(func=_bench_render)
+
+    bd = bench.add_parser("dataset",
+                          help="OpenCV ChArUco corner error vs truth per noise preset")  # fmt: skip
+    bd.add_argument(
+        "set",
+        nargs="?",
+        default=None,
+        help="measure this calibration set instead of rendering new views",
+    )
+    bd.add_argument("--noise", default="clean,nominal,harsh")
+    bd.add_argument("--frames", type=int, default=24)
+    bd.add_argument("--resolution-scale", type=float, default=0.5)
+    bd.add_argument("--seed", type=int, default=0)
+    bd.add_argument("--quiet", action="store_true")
+    bd.add_argument("--json", action="store_true")
+    bd.set_defaults(func=_bench_dataset)

@@ -166,6 +166,19 @@ def _camera_key(cam: CameraModel, extra: str = "") -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:20]
 
 
+_RAY_MAPS: dict[str, F32] = {}
+_STATIC: dict[tuple[str, str, int, int], tuple[F32, F32]] = {}
+MEMORY_CACHE_ITEMS = 24
+"""Ray maps and static layers kept in memory per process (shared by renderers of the same
+camera, e.g. one per noise preset)."""
+
+
+def _remember(key: str, arr: F32) -> None:
+    if len(_RAY_MAPS) >= MEMORY_CACHE_ITEMS:
+        _RAY_MAPS.pop(next(iter(_RAY_MAPS)))
+    _RAY_MAPS[key] = arr
+
+
 def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
     """Undistorted normalised coordinates of the pixel grid with a 1-px border.
 
@@ -175,6 +188,9 @@ def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
     for ``u in [-1, w]``, ``v in [-1, h]``.
     """
     w, h = cam.resolution
+    mkey = json.dumps({"K": cam.K.tolist(), "dist": cam.dist.tolist(), "res": list(cam.resolution)})
+    if mkey in _RAY_MAPS:
+        return _RAY_MAPS[mkey]
     path = None
     if cache_dir is not None:
         intr = {"K": cam.K.tolist(), "dist": cam.dist.tolist(), "res": list(cam.resolution)}
@@ -183,6 +199,7 @@ def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
         if path.is_file():
             arr = np.load(path, allow_pickle=False)
             if arr.shape == (h + 2, w + 2, 2) and arr.dtype == np.float32:
+                _remember(mkey, np.asarray(arr))
                 return np.asarray(arr)
     out = np.empty((h + 2, w + 2, 2), dtype=np.float32)
     us = np.arange(-1, w + 1, dtype=float)
@@ -192,6 +209,7 @@ def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
         uu, vv = np.meshgrid(us, vs)
         xy = cam.undistort_normalized(np.stack([uu.ravel(), vv.ravel()], axis=1))
         out[v0 + 1 : v0 + 1 + len(vs)] = xy.reshape(len(vs), w + 2, 2)
+    _remember(mkey, out)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npy")
@@ -253,7 +271,12 @@ class CameraRenderer:
         self._static_quads = [
             self._prepare(q, cull_back=q.name.startswith("post")) for q in scene.quads
         ]
-        self.static_rad, self.static_depth = self._render_static()
+        skey = (_camera_key(cam), scene.key, self.sensor.supersample, self.tile)
+        if skey not in _STATIC:
+            if len(_STATIC) >= MEMORY_CACHE_ITEMS:
+                _STATIC.pop(next(iter(_STATIC)))
+            _STATIC[skey] = self._render_static()
+        self.static_rad, self.static_depth = _STATIC[skey]
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._static_e: F32 | None = None
         self._static_sd: F32 | None = None

@@ -13,13 +13,15 @@ parts of a frame (platform body and its boards, carried boards, cables) come in 
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cdpr_calib.targets import Targets
-from cdpr_datasets.site_presets import SiteGeometry
+from cdpr_calib.targets import Targets, targets_to_dict
+from cdpr_datasets.site_presets import SiteGeometry, site_to_dict
 from cdpr_datasets.textures import CharucoTexture, ConstantTexture, NoiseTexture, Texture
 
 FloatArray = NDArray[np.float64]
@@ -183,6 +185,8 @@ class StaticScene:
     platform_lo: FloatArray
     platform_hi: FloatArray
     platform_boards: list[tuple[str, FloatArray]]  # (board, T_platform_board)
+    key: str = ""
+    """Content hash of the site, targets and texture seed (cache key)."""
 
 
 @dataclass
@@ -233,7 +237,9 @@ def build_static_scene(site: SiteGeometry, targets: Targets, seed: int = 0) -> S
         quads.extend(box_quads(lo, hi, T, post_tex, light, f"post{k}", skip_bottom=True))
     for fb in targets.fixed:
         quads.append(board_quad(textures[fb.board], fb.T_base_board, light, fb.board))
+    text = json.dumps([site_to_dict(site), targets_to_dict(targets), seed], sort_keys=True)
     return StaticScene(
+        key=hashlib.sha1(text.encode()).hexdigest()[:20],
         hall=hall,
         quads=quads,
         textures=textures,

@@ -1,0 +1,436 @@
+"""Synthetic image sets of the CoGiRo site (issue 3 §3): calibration sets and sequences.
+
+- ``calibration``: the hand-carried board (``wand``) is moved through every camera's field
+  of view (the stereo pairs' views are by the pulleys, 1.3-2.6 m from them; the pose
+  cameras' 2.5-6 m), tilted up to 50 deg and spread over the image so that the intrinsics are
+  pinned; between those, the robot moves the platform target through the workspace. The
+  fixed reference boards (floor, pulley plates) are in every view. Cameras connect only
+  through what they really share (floor and pulley boards, the platform, the wand when two
+  views overlap).
+- ``sequence``: the paper's task (task frame (0,0,0) -> (2,1,1) m, (0,10,20) deg) as an
+  exponential decay along the straight path (rotation along the geodesic) at the control rate
+  (10 Hz, lambda = 0.22 /s), or a given list of poses; true platform poses, cable directions
+  at A_i, tensions at both ends and lengths (parabolic model with the centroid tension
+  distribution of ``cdpr_servo.statics``).
+
+Deterministic from the seed. Images are written by ``jobs`` processes, each owning a fixed
+subset of cameras (so each camera's ray map and static layer are built once), into a
+temporary folder beside the output that is renamed when complete.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation, Slerp
+
+from cdpr_calib.rig_io import Rig
+from cdpr_calib.targets import Targets
+from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
+from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
+from cdpr_datasets.scene import FrameState, build_static_scene
+from cdpr_datasets.site_presets import (
+    CARRIED_BOARD,
+    SiteGeometry,
+    _board_pose_facing,
+    load_site_preset,
+    site_to_dict,
+)
+from cdpr_servo.cable_parabolic import CableState, cable_profile_base, cable_state
+from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot, robot_to_dict
+from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
+
+FloatArray = NDArray[np.float64]
+
+GENERATOR = "cdpr_datasets.make_sets 0.1"
+SITE_PRESETS = {"cogiro": ("cogiro", "cogiro-12")}
+"""``--preset`` name -> (robot preset, site preset)."""
+SEQUENCE_PERIOD_S = 0.1
+SEQUENCE_GAIN_PER_S = 0.22
+DEFAULT_SEQUENCE_FRAMES = 150
+DEFAULT_CALIBRATION_FRAMES = 204
+CABLE_SAMPLES = 400
+TENSION_METHOD: Literal["min_norm", "centroid"] = "centroid"
+EXPOSURE_S = 0.02
+"""Exposure time used for motion blur (harsh preset, sequences)."""
+
+
+@dataclass
+class FramePlan:
+    """One frame to render and its ground truth (base frame, SI)."""
+
+    frame_id: int
+    timestamp_ns: int
+    T_base_platform: FloatArray
+    boards: list[tuple[str, FloatArray]] = field(default_factory=list)
+    sub_poses: list[FloatArray] = field(default_factory=list)  # motion blur sub-exposures
+    note: str = ""
+
+
+@dataclass
+class SetSpec:
+    """Everything that defines a set (written to the manifest)."""
+
+    preset: str = "cogiro"
+    kind: str = "calibration"
+    seed: int = 0
+    frames: int | None = None
+    resolution_scale: float = 1.0
+    noise: str = "nominal"
+    supersample: int | None = None
+    cameras: list[str] | None = None
+
+    def validate(self) -> None:
+        """Raise ValueError with a clear message on impossible parameters."""
+        if self.preset not in SITE_PRESETS:
+            raise ValueError(f"unknown preset '{self.preset}'; known: {sorted(SITE_PRESETS)}")
+        if self.kind not in ("calibration", "sequence"):
+            raise ValueError(f"kind must be calibration or sequence, got '{self.kind}'")
+        if self.noise not in NOISE_PRESETS:
+            raise ValueError(f"unknown noise preset '{self.noise}'; known: {sorted(NOISE_PRESETS)}")
+        if self.frames is not None and not 1 <= self.frames <= 100000:
+            raise ValueError(f"--frames must be in 1..100000, got {self.frames}")
+        if not 0.02 <= self.resolution_scale <= 1.0:
+            raise ValueError(
+                f"--resolution-scale must be in [0.02, 1], got {self.resolution_scale}"
+            )
+        if self.supersample is not None and not 1 <= self.supersample <= 8:
+            raise ValueError("--supersample must be in 1..8")
+
+
+# ---- plans --------------------------------------------------------------------------------
+def _feasible(robot: RobotModel, T: FloatArray) -> bool:
+    try:
+        tension_distribution(robot, T, method=TENSION_METHOD)
+    except (InfeasiblePoseError, ValueError):
+        return False
+    return True
+
+
+def _wand_pose(cam: Any, rng: np.random.Generator, dmin: float, dmax: float,
+               size: tuple[float, float], site: SiteGeometry) -> FloatArray | None:  # fmt: skip
+    w, h = cam.resolution
+    uv = np.array([[rng.uniform(0.12, 0.88) * w, rng.uniform(0.12, 0.88) * h]])
+    ray = cam.pixel_rays_base(uv)[0]
+    d = rng.uniform(dmin, dmax)
+    c = cam.center_base + d * ray
+    if not (0.4 < c[2] < site.hall_max[2] - 0.5):
+        return None
+    for pxy, (sx, sy), ph in site.posts:
+        if abs(c[0] - pxy[0]) < sx / 2 + 0.8 and abs(c[1] - pxy[1]) < sy / 2 + 0.8 and c[2] < ph:
+            return None
+    # printed side toward the camera, tilted up to 50 deg about a random axis, random roll
+    tilt = np.radians(rng.uniform(0.0, 50.0))
+    axis = np.cross(ray, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    n_out = Rotation.from_rotvec(tilt * axis).apply(-ray)
+    x_dir = Rotation.from_rotvec(rng.uniform(-np.pi, np.pi) * n_out).apply(cam.T_base_cam[:3, 0])
+    return _board_pose_facing(c, n_out, x_dir, size)
+
+
+def calibration_plan(robot: RobotModel, rig: Rig, targets: Targets, site: SiteGeometry,
+                     n_frames: int, seed: int) -> list[FramePlan]:  # fmt: skip
+    """Frames of a calibration set: wand views per camera, then platform poses."""
+    rng = np.random.default_rng([seed, 1])
+    wand = targets.board(CARRIED_BOARD)
+    n_plat = max(1, int(round(0.3 * n_frames))) if n_frames >= 4 else 0
+    n_wand = n_frames - n_plat
+    home = robot.home_T_base_platform
+    plans: list[FramePlan] = []
+    cams = rig.cameras
+    for k in range(n_wand):
+        cam = cams[k % len(cams)]
+        dmin, dmax = (1.3, 2.6) if cam.role == "stereo" else (2.5, 6.0)
+        T = None
+        for _ in range(200):
+            T = _wand_pose(cam, rng, dmin, dmax, wand.size_m, site)
+            if T is not None:
+                break
+        if T is None:
+            raise RuntimeError(f"no valid wand pose found for camera {cam.name}")
+        plans.append(FramePlan(len(plans), 0, home, [(CARRIED_BOARD, T)], note=f"wand@{cam.name}"))
+    for _ in range(n_plat):
+        for _ in range(500):
+            p = rng.uniform([-2.5, -2.0, -0.9], [3.0, 2.0, 1.6])
+            ang = rng.uniform(-18, 18, 3)
+            T = robot.task_pose(p, euler_xyz_deg_to_rotvec(ang))
+            if _feasible(robot, T):
+                break
+        else:
+            raise RuntimeError("no feasible platform pose found")
+        plans.append(FramePlan(len(plans), 0, T, [], note="platform"))
+    for i, pl in enumerate(plans):
+        pl.timestamp_ns = int(round(i * 0.5e9))
+    return plans
+
+
+def paper_task_poses(robot: RobotModel, n_frames: int, period_s: float = SEQUENCE_PERIOD_S,
+                     gain_per_s: float = SEQUENCE_GAIN_PER_S) -> list[FloatArray]:  # fmt: skip
+    """The paper's task as an exponential decay along the straight path / geodesic."""
+    T0 = robot.task_pose([0.0, 0.0, 0.0], euler_xyz_deg_to_rotvec([0.0, 0.0, 0.0]))
+    T1 = robot.task_pose([2.0, 1.0, 1.0], euler_xyz_deg_to_rotvec([0.0, 10.0, 20.0]))
+    return decay_poses(T0, T1, np.arange(n_frames, dtype=float) * period_s, gain_per_s)
+
+
+def decay_poses(T0: FloatArray, T1: FloatArray, t_s: FloatArray, gain_per_s: float
+                ) -> list[FloatArray]:  # fmt: skip
+    """Poses ``T0 -> T1`` with progress ``1 - exp(-gain t)``: straight path, geodesic rotation."""
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+    out = []
+    for t in np.atleast_1d(t_s):
+        a = float(np.clip(1.0 - np.exp(-gain_per_s * float(t)), 0.0, 1.0))
+        T = np.eye(4)
+        T[:3, :3] = slerp([a]).as_matrix()[0]
+        T[:3, 3] = T0[:3, 3] + a * (T1[:3, 3] - T0[:3, 3])
+        out.append(T)
+    return out
+
+
+def sequence_plan(robot: RobotModel, n_frames: int, poses: list[FloatArray] | None = None,
+                  period_s: float = SEQUENCE_PERIOD_S) -> list[FramePlan]:  # fmt: skip
+    """Frames of a sequence; sub-exposure poses for motion blur from the decay law."""
+    T0 = robot.task_pose([0.0, 0.0, 0.0], np.zeros(3))
+    T1 = robot.task_pose([2.0, 1.0, 1.0], euler_xyz_deg_to_rotvec([0.0, 10.0, 20.0]))
+    plans = []
+    if poses is None:
+        for k in range(n_frames):
+            t = k * period_s
+            sub = decay_poses(T0, T1, t + np.linspace(-0.5, 0.5, 4) * EXPOSURE_S,
+                              SEQUENCE_GAIN_PER_S)  # fmt: skip
+            (T,) = decay_poses(T0, T1, np.array([t]), SEQUENCE_GAIN_PER_S)
+            plans.append(FramePlan(k, int(round(t * 1e9)), T, [], sub, note="task"))
+    else:
+        for k, T in enumerate(poses):
+            plans.append(FramePlan(k, int(round(k * period_s * 1e9)), np.asarray(T, float)))
+    for pl in plans:
+        if not _feasible(robot, pl.T_base_platform):
+            raise ValueError(f"frame {pl.frame_id}: platform pose is not wrench-feasible")
+    return plans
+
+
+# ---- cables --------------------------------------------------------------------------------
+def cable_truth(robot: RobotModel, T: FloatArray) -> CableState:
+    """True cable state at a pose (parabolic model, centroid tension distribution)."""
+    return cable_state(robot, T, tension_distribution(robot, T, method=TENSION_METHOD))
+
+
+def cable_polylines(st: CableState, n: int = CABLE_SAMPLES) -> list[FloatArray]:
+    """Centreline polylines (n, 3) of all cables, denser near A (where the stereo pairs look)."""
+    s = np.unique(np.concatenate([np.linspace(0.0, 0.3, n // 2), np.linspace(0.3, 1.0, n // 2)]))
+    return [cable_profile_base(st, i, s) for i in range(len(st.L_m))]
+
+
+def frame_state(robot: RobotModel, T: FloatArray, boards: list[tuple[str, FloatArray]],
+                st: CableState | None = None) -> FrameState:  # fmt: skip
+    """The renderer's state for a platform pose and carried boards."""
+    st = st if st is not None else cable_truth(robot, T)
+    return FrameState(T, cable_polylines(st), robot.cable.diameter_m, list(boards))
+
+
+# ---- workers -----------------------------------------------------------------------------
+@dataclass
+class _Job:
+    cameras: list[str]
+    rig: Rig
+    targets: Targets
+    site: SiteGeometry
+    robot: RobotModel
+    sensor: SensorParams
+    plans: list[FramePlan]
+    root: Path
+    seed: int
+    cam_index: dict[str, int]
+
+
+def _run_job(job: _Job, queue: Any) -> None:
+    cv2.setNumThreads(1)
+    try:
+        scene = build_static_scene(job.site, job.targets)
+        sr = SiteRenderer(job.rig, scene, job.sensor, cameras=job.cameras)
+        cache: dict[bytes, CableState] = {}
+        for pl in job.plans:
+            key = pl.T_base_platform.tobytes()
+            if key not in cache:
+                cache = {key: cable_truth(job.robot, pl.T_base_platform)}
+            st = frame_state(job.robot, pl.T_base_platform, pl.boards, cache[key])
+            states: FrameState | list[FrameState] = st
+            if pl.sub_poses and job.sensor.motion_blur_samples > 1:
+                states = [frame_state(job.robot, T, pl.boards) for T in pl.sub_poses]
+            for name, r in sr.renderers.items():
+                rng = np.random.default_rng([job.seed, pl.frame_id, job.cam_index[name]])
+                img = r.render(states, rng)
+                path = job.root / name / "data" / f"{pl.frame_id:06d}.png"
+                if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+                    raise OSError(f"cannot write {path} (disk full?)")
+                queue.put(("img", name, pl.frame_id, pl.timestamp_ns, True))
+        queue.put(("done", None, 0, 0, True))
+    except BaseException as exc:  # report to the parent, which cleans up
+        queue.put(("error", f"{type(exc).__name__}: {exc}", 0, 0, False))
+
+
+def _split_cameras(rig: Rig, names: list[str], jobs: int) -> list[list[str]]:
+    """Balance cameras over jobs by pixel count."""
+    groups: list[list[str]] = [[] for _ in range(max(1, jobs))]
+    load = [0] * len(groups)
+    for n in sorted(names, key=lambda n: -rig[n].width * rig[n].height):
+        i = int(np.argmin(load))
+        groups[i].append(n)
+        load[i] += rig[n].width * rig[n].height
+    return [g for g in groups if g]
+
+
+def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: int = 2,
+             poses: list[FloatArray] | None = None, progress: bool = True) -> Path:  # fmt: skip
+    """Generate a set; returns the output folder.
+
+    Raises
+    ------
+    ValueError
+        Impossible parameters (message names the parameter).
+    DatasetError
+        Output exists (without ``overwrite``) or cannot be written; nothing is left behind.
+    """
+    spec.validate()
+    robot_name, site_name = SITE_PRESETS[spec.preset]
+    robot = load_robot(robot_name)
+    rig_full, targets, site = load_site_preset(site_name)
+    rig = rig_full.scaled(spec.resolution_scale) if spec.resolution_scale != 1.0 else rig_full
+    names = spec.cameras or rig.names
+    unknown = [n for n in names if n not in rig.names]
+    if unknown:
+        raise ValueError(f"unknown cameras {unknown}; the rig has {rig.names}")
+    sensor = NOISE_PRESETS[spec.noise]
+    if spec.supersample is not None:
+        sensor = replace(sensor, supersample=spec.supersample)
+    if spec.kind == "calibration":
+        n = spec.frames or DEFAULT_CALIBRATION_FRAMES
+        plans = calibration_plan(robot, rig, targets, site, n, spec.seed)
+    else:
+        n = spec.frames or DEFAULT_SEQUENCE_FRAMES
+        plans = sequence_plan(robot, n, poses)
+    cam_index = {c: i for i, c in enumerate(rig.names)}
+    t0 = time.perf_counter()
+    with DatasetWriter(out, spec.kind, names, overwrite=overwrite) as w:
+        w.write_rig(rig)
+        w.write_targets(targets)
+        w.write_robot(robot_to_dict(robot))
+        w.write_yaml("site.yaml", site_to_dict(site))
+        groups = _split_cameras(rig, names, jobs)
+        ctx = mp.get_context("fork")
+        queue = ctx.Queue()
+        job_list = [
+            _Job(g, rig, targets, site, robot, sensor, plans, w.root, spec.seed, cam_index)
+            for g in groups
+        ]
+        procs = []
+        if len(job_list) == 1:
+            _run_job_inline = True
+        else:
+            _run_job_inline = False
+            for j in job_list:
+                p = ctx.Process(target=_run_job, args=(j, queue), daemon=True)
+                p.start()
+                procs.append(p)
+        bar = _progress(len(plans) * len(names), progress)
+        try:
+            if _run_job_inline:
+                _run_inline(job_list[0], w, bar)
+            else:
+                done = 0
+                while done < len(procs):
+                    kind, name, fid, ts, _ = queue.get()
+                    if kind == "error":
+                        raise DatasetError(f"rendering failed: {name}")
+                    if kind == "done":
+                        done += 1
+                        continue
+                    w.record_image(str(name), int(fid), int(ts))
+                    bar.update(1)
+        finally:
+            bar.close()
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
+                p.join()
+        # ground truth
+        cache: dict[bytes, CableState] = {}
+        for pl in plans:
+            key = pl.T_base_platform.tobytes()
+            if key not in cache:
+                cache = {key: cable_truth(robot, pl.T_base_platform)}
+            st = cache[key]
+            w.add_platform(pl.frame_id, pl.T_base_platform)
+            w.add_cables(pl.frame_id, st.u_A_base, st.tension_A_N, st.tension_B_N, st.length_m)
+            if spec.kind == "calibration":
+                for name, T in pl.boards:
+                    w.add_board(pl.frame_id, name, T)
+                for pb in targets.platform:
+                    w.add_board(pl.frame_id, pb.board, pl.T_base_platform @ pb.T_platform_board)
+        w.set_manifest(
+            generator={
+                "name": GENERATOR,
+                "preset": spec.preset,
+                "site": site_name,
+                "robot": robot_name,
+                "seed": spec.seed,
+                "frames": len(plans),
+                "resolution_scale": spec.resolution_scale,
+                "noise": spec.noise,
+                "sensor": sensor_to_dict(sensor),
+                "tension_method": TENSION_METHOD,
+                "sequence_period_s": SEQUENCE_PERIOD_S if spec.kind == "sequence" else None,
+                "sequence_gain_per_s": SEQUENCE_GAIN_PER_S if spec.kind == "sequence" else None,
+                "render_time_s": round(time.perf_counter() - t0, 2),
+            },
+            frame_notes={pl.frame_id: pl.note for pl in plans if pl.note},
+            description=f"synthetic CoGiRo {spec.kind} set ({spec.noise} noise)",
+        )
+    return Path(out)
+
+
+def _run_inline(job: _Job, w: DatasetWriter, bar: Any) -> None:
+    class _Q:
+        def put(self, item: tuple[Any, ...]) -> None:
+            kind, name, fid, ts, _ = item
+            if kind == "error":
+                raise DatasetError(f"rendering failed: {name}")
+            if kind == "img":
+                w.record_image(str(name), int(fid), int(ts))
+                bar.update(1)
+
+    _run_job(job, _Q())
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="rendering", unit="img", disable=not enabled, leave=False,
+                mininterval=1.0)  # fmt: skip
+
+
+def make_demo_sets(out_dir: str | Path, seed: int = 0, resolution_scale: float = 0.25,
+                   calibration_frames: int = 48, sequence_frames: int = 30, noise: str = "nominal",
+                   jobs: int = 2, overwrite: bool = True, progress: bool = False
+                   ) -> tuple[Path, Path]:  # fmt: skip
+    """A small calibration set and a small sequence for ``cdpr demo``.
+
+    Returns
+    -------
+    (calibration set folder, sequence set folder) under ``out_dir``.
+    """
+    out_dir = Path(out_dir)
+    cal = make_set(SetSpec("cogiro", "calibration", seed, calibration_frames, resolution_scale,
+                           noise), out_dir / "calibration", overwrite=overwrite, jobs=jobs,
+                   progress=progress)  # fmt: skip
+    seq = make_set(
+        SetSpec("cogiro", "sequence", seed, sequence_frames, resolution_scale, noise),
+        out_dir / "sequence", overwrite=overwrite, jobs=jobs, progress=progress,
+    )  # fmt: skip
+    return cal, seq

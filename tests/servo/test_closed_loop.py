@@ -146,3 +146,18 @@ def test_run_demo_writes_plots_and_summary(tmp_path: Path) -> None:
     for est in ("none", "smoother"):
         assert (tmp_path / f"{est}_seed0_errors.png").exists()
         assert (tmp_path / f"{est}_seed0_history.npz").exists()
+
+
+@pytest.mark.slow
+def test_table3_goals_reached_with_documented_settings() -> None:
+    """Issue 2 §7: the paper's law within 3× of 8.2 mm / 0.051°, the smoother ≥ 5× better."""
+    from cdpr_servo.closed_loop import run_seeds
+
+    seeds = list(range(10))
+    raw = run_seeds(SimConfig(estimator="none"), seeds)
+    sm = run_seeds(SimConfig(estimator="smoother"), seeds)
+    assert raw["converged_runs"] == sm["converged_runs"] == 10
+    assert 8.2 / 3 < raw["final_translation_error_mm_mean"] < 8.2 * 3
+    assert 0.051 / 3 < raw["final_rotation_error_deg_mean"] < 0.051 * 3
+    assert sm["final_translation_error_mm_mean"] * 5 < raw["final_translation_error_mm_mean"]
+    assert sm["final_rotation_error_deg_mean"] * 5 < raw["final_rotation_error_deg_mean"]

@@ -140,6 +140,7 @@ def detect_ridge(
     polarity: str = "auto",
     min_strength_frac: float = 0.25,
     min_strength: float = 1.0,
+    tile_px: float = 96.0,
 ) -> RidgePoints:
     """Steger ridge points inside a band of ``half_width_px`` around the polyline ``roi_uv``.
 
@@ -151,6 +152,7 @@ def detect_ridge(
     polarity : ``'dark'`` (dark cable on bright background), ``'bright'`` or ``'auto'``.
     min_strength_frac : keep points with strength >= this fraction of the band's 95th percentile.
     min_strength : and >= this absolute curvature (grey levels / px^2): a blank ROI has none.
+    tile_px : the band is filtered in tiles of this length along the polyline.
     """
     img = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     h, w = img.shape
@@ -162,22 +164,43 @@ def detect_ridge(
     empty = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
     if x1 - x0 < 3 or y1 - y0 < 3:
         return empty
-    crop = img[y0 : y1 + 1, x0 : x1 + 1].astype(np.float32)
     g0, g1, g2 = (k.astype(np.float32) for k in _gauss_kernels(sigma_px))
-    rx = cv2.sepFilter2D(crop, cv2.CV_32F, g1, g0, borderType=cv2.BORDER_REPLICATE)
-    ry = cv2.sepFilter2D(crop, cv2.CV_32F, g0, g1, borderType=cv2.BORDER_REPLICATE)
-    rxx = cv2.sepFilter2D(crop, cv2.CV_32F, g2, g0, borderType=cv2.BORDER_REPLICATE)
-    ryy = cv2.sepFilter2D(crop, cv2.CV_32F, g0, g2, borderType=cv2.BORDER_REPLICATE)
-    rxy = cv2.sepFilter2D(crop, cv2.CV_32F, g1, g1, borderType=cv2.BORDER_REPLICATE)
-    mask = np.zeros(crop.shape, np.uint8)
+    mask = np.zeros((y1 - y0 + 1, x1 - x0 + 1), np.uint8)
     pts = np.round((roi_uv - [x0, y0]) * 16).astype(np.int32).reshape(-1, 1, 2)
     cv2.polylines(mask, [pts], False, 255, thickness=max(1, int(round(2 * half_width_px))),
                   shift=4)
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
+    # filter tiles along the polyline (the band is thin, its bounding box is not); every band
+    # pixel is claimed by exactly one tile
+    fpad = int(np.ceil(4 * sigma_px)) + 1
+    seg_len = np.linalg.norm(np.diff(roi_uv, axis=0), axis=1)
+    cut = np.searchsorted(np.cumsum(seg_len), np.arange(tile_px, seg_len.sum(), tile_px))
+    bounds = np.unique(np.concatenate([[0], cut + 1, [len(roi_uv) - 1]]))
+    parts: list[tuple[NDArray[np.int64], ...]] = []
+    for s0, s1 in zip(bounds[:-1], bounds[1:], strict=True):
+        seg = roi_uv[s0 : s1 + 1] - [x0, y0]
+        bx0 = max(int(np.floor(seg[:, 0].min() - half_width_px - 1)), 0)
+        by0 = max(int(np.floor(seg[:, 1].min() - half_width_px - 1)), 0)
+        bx1 = min(int(np.ceil(seg[:, 0].max() + half_width_px + 1)), mask.shape[1] - 1)
+        by1 = min(int(np.ceil(seg[:, 1].max() + half_width_px + 1)), mask.shape[0] - 1)
+        sub = mask[by0 : by1 + 1, bx0 : bx1 + 1]
+        ty, tx = np.nonzero(sub)
+        if len(tx) == 0:
+            continue
+        sub[ty, tx] = 0  # claimed
+        gx0, gy0 = bx0 + x0 - fpad, by0 + y0 - fpad
+        cx0, cy0 = max(gx0, 0), max(gy0, 0)
+        cx1, cy1 = min(bx1 + x0 + fpad, w - 1), min(by1 + y0 + fpad, h - 1)
+        crop = img[cy0 : cy1 + 1, cx0 : cx1 + 1].astype(np.float32)
+        filt = [cv2.sepFilter2D(crop, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REPLICATE)
+                for kx, ky in ((g1, g0), (g0, g1), (g2, g0), (g0, g2), (g1, g1))]
+        yy, xx = ty + by0 + y0 - cy0, tx + bx0 + x0 - cx0
+        parts.append((tx + bx0, ty + by0, *(f[yy, xx] for f in filt)))
+    if not parts:
         return empty
-    a, b, c = rxx[ys, xs], rxy[ys, xs], ryy[ys, xs]
-    gx, gy = rx[ys, xs], ry[ys, xs]
+    xs, ys, rx_, ry_, rxx_, ryy_, rxy_ = (np.concatenate([p[k] for p in parts])
+                                          for k in range(7))
+    a, b, c = rxx_.astype(float), rxy_.astype(float), ryy_.astype(float)
+    gx, gy = rx_.astype(float), ry_.astype(float)
     # eigen-decomposition of [[a, b], [b, c]]
     tr, dif = (a + c) / 2, np.sqrt(((a - c) / 2) ** 2 + b**2)
     l1, l2 = tr + dif, tr - dif
@@ -494,7 +517,7 @@ def measure_cable(
             _, z = project_base(cam, prior.points(np.array([0.5 * (x_lo + x_hi)])))
             f = float(np.mean(np.diag(cam_K(cam))[:2]))
             hw = 0.5 * f * diameter_m / max(float(z[0]), 0.1)
-            sigma, half = max(sigma, hw / np.sqrt(3.0)), max(half, 2 * hw + 3)
+            sigma, half = max(sigma, hw / np.sqrt(3.0)), max(half, hw + 4)
         rp = detect_ridge(img, roi, half, sigma, cfg.polarity)
         ridges.append(rp)
         counts.append(rp.n)

@@ -14,6 +14,7 @@ straight-line tangent baseline are computed on the same detections for the bench
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -56,6 +57,8 @@ class ProcessorConfig:
     baselines : also compute the benchmark baselines.
     cables : measure cable tangents.
     tangent : cable tangent tuning.
+    cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
+        in the filters and projections).
     """
 
     sigma_px: float = 0.05
@@ -64,6 +67,7 @@ class ProcessorConfig:
     baselines: bool = False
     cables: bool = True
     tangent: TangentConfig = field(default_factory=TangentConfig)
+    cable_threads: int = 1
 
 
 @dataclass
@@ -243,16 +247,24 @@ class FrameProcessor:
             diags.append(CameraDiagnostics(cam.name, message=msg))
         tc = self.cfg.tangent
         out = []
-        for i in range(k):
+        assert self.robot is not None
+        diameter = float(self.robot.cable.diameter_m)
+
+        def one(i: int) -> tuple[CableObservation, FloatArray | None]:
             prior = CableCurve.from_state(state, i)
             cams = self._cameras_for(prior)
             if not cams:
-                out.append(CableObservation(None, None, "no stereo camera sees the predicted "
-                                                        "cable"))
-                continue
+                return CableObservation(None, None, "no stereo camera sees the predicted "
+                                                    "cable"), None
             res = measure_cable(cams, [imgs[c.name] for c in cams], prior, tc,
-                                baseline=self.cfg.baselines,
-                                diameter_m=float(self.robot.cable.diameter_m))
-            extras.baseline_u_A[i] = res.baseline_u_A_base
-            out.append(res.observation)
-        return out
+                                baseline=self.cfg.baselines, diameter_m=diameter)
+            return res.observation, res.baseline_u_A_base
+
+        if self.cfg.cable_threads > 1:
+            with ThreadPoolExecutor(self.cfg.cable_threads) as pool:
+                results = list(pool.map(one, range(k)))
+        else:
+            results = [one(i) for i in range(k)]
+        for i, (_, b) in enumerate(results):
+            extras.baseline_u_A[i] = b
+        return [r[0] for r in results]

@@ -14,8 +14,8 @@ straight-line tangent baseline are computed on the same detections for the bench
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -246,7 +246,6 @@ class FrameProcessor:
             imgs[cam.name] = img
             diags.append(CameraDiagnostics(cam.name, message=msg))
         tc = self.cfg.tangent
-        out = []
         assert self.robot is not None
         diameter = float(self.robot.cable.diameter_m)
 

@@ -187,7 +187,9 @@ def _camera_resolutions(
 def _tqdm(total: int, desc: str, enabled: bool) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, file=sys.stderr, disable=not enabled, leave=False)
+    return tqdm(
+        total=total, desc=desc, file=sys.stderr, disable=not enabled, leave=False, mininterval=1.0
+    )
 
 
 def _cov_base(T_base_cam: FloatArray, cov_right: FloatArray) -> FloatArray:

@@ -27,7 +27,13 @@ import numpy as np
 
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import tangent_basis
-from cdpr_perception.perceive import PerceptionError, load_frame, open_set, perceive_set
+from cdpr_perception.perceive import (
+    PerceptionError,
+    load_frame,
+    open_set,
+    perceive_set,
+    with_home_prior,
+)
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
 
 __all__ = ["perceive_set", "pose_monte_carlo", "run_perception_bench"]
@@ -67,7 +73,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     gt_cab: dict[int, Any] = {}
     if robot is not None and reader.has("groundtruth/cables.csv"):
         gt_cab = reader.groundtruth_cables()
-    cfg = config or ProcessorConfig(baselines=True)
+    cfg = with_home_prior(config or ProcessorConfig(baselines=True), robot)
     cfg.baselines = True
     fp = FrameProcessor(cams, targets, robot, cfg)
     fusion = PoseFusion(fp.pose_cams)

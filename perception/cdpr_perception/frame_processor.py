@@ -40,7 +40,11 @@ from cdpr_perception.pose_init import (
     single_camera_pnp,
     split_mask,
 )
-from cdpr_perception.target_detection import PlatformTarget, PlatformTargetDetector
+from cdpr_perception.target_detection import (
+    DetectionResult,
+    PlatformTarget,
+    PlatformTargetDetector,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -57,6 +61,10 @@ class ProcessorConfig:
     baselines : also compute the benchmark baselines.
     cables : measure cable tangents.
     tangent : cable tangent tuning.
+    marker_free_tracking : when no marker is decoded in a camera but a pose is predicted,
+        refine the predicted corners directly (:meth:`PlatformTargetDetector.predicted_corners`).
+    initial_pose : prior ``T_base_platform`` for the first frame's marker-free tracking
+        (e.g. the robot's parked home pose); None: none.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
         in the filters and projections).
     """
@@ -68,6 +76,8 @@ class ProcessorConfig:
     cables: bool = True
     tangent: TangentConfig = field(default_factory=TangentConfig)
     cable_threads: int = 1
+    marker_free_tracking: bool = True
+    initial_pose: FloatArray | None = None
 
 
 @dataclass
@@ -108,11 +118,25 @@ class FrameProcessor:
                                  estimate_sigma=self.cfg.estimate_sigma)
         self.robot = robot
         self.last_pose: FloatArray | None = None
+        self.prev_pose: FloatArray | None = None
+        self._mode: dict[str, str] = {}
         self._H_cache: tuple[FloatArray, FloatArray] | None = None
 
     def reset(self) -> None:
         """Forget the previous pose (next frame is a cold start)."""
         self.last_pose = None
+        self.prev_pose = None
+        self._mode = {}
+
+    def _predicted_pose(self) -> FloatArray | None:
+        """Constant-velocity prediction from the last two poses, else the last pose, else the
+        configured initial guess (used only for marker-free tracking)."""
+        if self.last_pose is None:
+            return self.cfg.initial_pose
+        if self.prev_pose is None:
+            return self.last_pose
+        return np.asarray(self.last_pose @ np.linalg.inv(self.prev_pose) @ self.last_pose,
+                          dtype=np.float64)
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
@@ -158,9 +182,26 @@ class FrameProcessor:
             d = CameraDiagnostics(cam.name, message=msg)
             if img is not None:
                 roi = None
-                if self.cfg.tracking and self.last_pose is not None:
-                    roi = self.detector.predict_roi(cam, self.last_pose)
-                res = self.detector.detect(img, j, roi)
+                T_roi = self._predicted_pose()
+                if self.cfg.tracking and T_roi is not None and self.last_pose is not None:
+                    roi = self.detector.predict_roi(cam, T_roi)
+                T_pred = self._predicted_pose()
+                res = DetectionResult(None, "none")
+                marker_free = self.cfg.marker_free_tracking and T_pred is not None
+                if marker_free and self._mode.get(cam.name) == "predicted-corners":
+                    assert T_pred is not None
+                    pc = self.detector.predicted_corners(img, cam, j, T_pred)
+                    if pc is not None and pc.n >= 4:
+                        res = DetectionResult(pc, "predicted-corners")
+                if res.corners is None:
+                    res = self.detector.detect(img, j, roi)
+                if res.corners is None and marker_free and \
+                        self._mode.get(cam.name) != "predicted-corners":
+                    assert T_pred is not None
+                    pc = self.detector.predicted_corners(img, cam, j, T_pred)
+                    if pc is not None and pc.n >= 4:
+                        res = DetectionResult(pc, "predicted-corners")
+                self._mode[cam.name] = res.mode
                 extras.detection_modes[cam.name] = res.mode
                 if res.corners is not None:
                     obs.append(res.corners)
@@ -204,6 +245,7 @@ class FrameProcessor:
                 for d in diags:
                     d.message = (d.message + "; " if d.message else "") + f"fusion failed: {exc}"
         extras.timing_s["graph"] = time.perf_counter() - t0
+        self.prev_pose = self.last_pose if T_est is not None else None
         self.last_pose = T_est
         # ---- cables
         t0 = time.perf_counter()

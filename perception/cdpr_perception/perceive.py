@@ -192,13 +192,22 @@ def load_frame(reader: Any, cams: list[Any], frame_id: int
     return imgs, ts, errors
 
 
+def with_home_prior(config: ProcessorConfig | None, robot: Any) -> ProcessorConfig:
+    """``config`` (or the default) with the robot's home pose as the first frame's prior for
+    marker-free tracking, unless one is set."""
+    cfg = config or ProcessorConfig()
+    if cfg.initial_pose is None and robot is not None:
+        cfg.initial_pose = np.asarray(robot.home_T_base_platform, dtype=np.float64)
+    return cfg
+
+
 def iter_measurements(
     set_dir: str | Path, rig_path: str | Path | None, frames: list[int] | None = None,
     config: ProcessorConfig | None = None,
 ) -> Iterator[tuple[int, Measurement, FrameExtras]]:
     """Process frames in order with one tracking processor; yields (frame_id, meas, extras)."""
     reader, cams, targets, robot, _ = open_set(set_dir, rig_path)
-    fp = FrameProcessor(cams, targets, robot, config)
+    fp = FrameProcessor(cams, targets, robot, with_home_prior(config, robot))
     for fid in reader.frames() if frames is None else frames:
         imgs, ts, errors = load_frame(reader, cams, fid)
         m, ex = fp.process(imgs, ts)

@@ -193,6 +193,64 @@ class PlatformTargetDetector:
         return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], w - 1)),
                 int(min(hi[1], h - 1)))
 
+    def predicted_corners(self, gray: NDArray[np.uint8], cam: PerceptionCamera, cam_index: int,
+                          T_pred: FloatArray, min_cos: float = 0.3,
+                          max_shift_frac: float = 0.3) -> CameraCorners | None:
+        """Marker-free tracking: refine the corners predicted at ``T_pred`` with
+        ``cv2.cornerSubPix`` and keep those that converge to a saddle near the prediction.
+
+        For images where the markers are too small to decode (e.g. resolution-scaled sets)
+        but the chessboard saddles are still visible. The window is 30 % of the predicted
+        corner spacing (2..6 px); a corner moving more than ``max_shift_frac`` of the spacing,
+        or not at a saddle (Hessian determinant >= 0 on the smoothed image), is dropped.
+        """
+        h, w = gray.shape
+        R, t = T_pred[:3, :3], T_pred[:3, 3]
+        n_base = self.target.normals_platform() @ R.T
+        C = np.asarray(cam.T_base_cam, float)[:3, 3]
+        K = np.asarray(cam.K, float)
+        f = 0.5 * (K[0, 0] + K[1, 1])
+        boards, ids, uvs, pts = [], [], [], []
+        blur = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
+        for b, spec in enumerate(self.target.specs):
+            p = self.target.p_platform[b]
+            pb = p @ R.T + t
+            view = C - pb.mean(axis=0)
+            dist = float(np.linalg.norm(view))
+            if float(n_base[b] @ view) / dist < min_cos:
+                continue
+            uv, depth = project_base(cam, pb)
+            spacing = spec.square_m * f / dist
+            ok = (depth > 0) & (uv[:, 0] > 8) & (uv[:, 1] > 8) & (uv[:, 0] < w - 9) & \
+                (uv[:, 1] < h - 9)
+            if ok.sum() < 1 or spacing < 5:
+                continue
+            win = int(np.clip(round(0.3 * spacing), 2, 6))
+            ref = cv2.cornerSubPix(gray, uv[ok].astype(np.float32).reshape(-1, 1, 2).copy(),
+                                   (win, win), (-1, -1),
+                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
+            ref = np.asarray(ref, float).reshape(-1, 2)
+            shift = np.linalg.norm(ref - uv[ok], axis=1)
+            xi = np.clip(np.round(ref).astype(int), 1, [w - 2, h - 2])
+            dxx = blur[xi[:, 1], xi[:, 0] + 1] + blur[xi[:, 1], xi[:, 0] - 1] - \
+                2 * blur[xi[:, 1], xi[:, 0]]
+            dyy = blur[xi[:, 1] + 1, xi[:, 0]] + blur[xi[:, 1] - 1, xi[:, 0]] - \
+                2 * blur[xi[:, 1], xi[:, 0]]
+            dxy = 0.25 * (blur[xi[:, 1] + 1, xi[:, 0] + 1] + blur[xi[:, 1] - 1, xi[:, 0] - 1]
+                          - blur[xi[:, 1] + 1, xi[:, 0] - 1] - blur[xi[:, 1] - 1, xi[:, 0] + 1])
+            good = (shift < max_shift_frac * spacing) & (dxx * dyy - dxy**2 < 0)
+            if good.sum() < 1:
+                continue
+            idx = np.flatnonzero(ok)[good]
+            boards.append(np.full(len(idx), b))
+            ids.append(idx + self.target.id_offset[b])
+            uvs.append(ref[good])
+            pts.append(p[idx])
+        if not boards:
+            return None
+        return CameraCorners(cam_index, np.concatenate(boards), np.concatenate(ids),
+                             np.concatenate(uvs), np.concatenate(pts))
+
     def detect(self, gray: NDArray[np.uint8], cam_index: int,
                roi: tuple[int, int, int, int] | None = None,
                min_total: int = 4) -> DetectionResult:

@@ -84,3 +84,25 @@ def test_wrong_size_and_garbage_images_are_diagnosed(site):
     assert "unusable image" in m.cameras[1].message
     assert m.cameras[2].n_corners == 0
     assert m.pose_valid  # from the one good camera
+
+
+def test_marker_free_tracking_on_small_images():
+    """At 0.2 resolution scale the markers are undecodable: with a prior pose (1 cm off) the
+    predicted corners are refined directly; without one the pose is None."""
+    rig, targets, _ = load_site_preset()
+    cams = [dataclasses.replace(c, dist=np.zeros(5)).scaled(0.2) for c in rig.cameras
+            if c.role == "pose"]
+    T = load_robot("cogiro").home_T_base_platform.copy()
+    imgs = {c.name: S.render_platform_boards(c, targets, T, px_per_square=40,
+                                             rng=np.random.default_rng(i))
+            for i, c in enumerate(cams)}
+    m, _ = FrameProcessor(cams, targets, None, ProcessorConfig(cables=False)).process(imgs)
+    assert m.T_base_platform is None
+    prior = T.copy()
+    prior[:3, 3] += [0.01, -0.01, 0.005]
+    fp = FrameProcessor(cams, targets, None, ProcessorConfig(cables=False, initial_pose=prior))
+    m, ex = fp.process(imgs)
+    assert set(ex.detection_modes.values()) == {"predicted-corners"}
+    e = pose_error_base(m.T_base_platform, T)
+    assert np.linalg.norm(e[3:]) < 0.01
+    assert np.all(np.abs(e) < 6 * np.sqrt(np.diag(m.cov_pose)))

@@ -140,6 +140,9 @@ def _sim(args: argparse.Namespace) -> int:
         cfg = replace(cfg, noise=replace(cfg.noise, translation_sampling=args.translation_sampling))
     from tqdm import tqdm
 
+    from cdpr_servo.plant import PlantLimitError
+    from cdpr_servo.statics import InfeasiblePoseError
+
     runs = []
     for s in tqdm(
         range(args.first_seed, args.first_seed + args.seeds),
@@ -147,7 +150,10 @@ def _sim(args: argparse.Namespace) -> int:
         file=sys.stderr,
         disable=args.seeds < 2,
     ):
-        res = run(replace(cfg, seed=s), robot)
+        try:
+            res = run(replace(cfg, seed=s), robot)
+        except (InfeasiblePoseError, PlantLimitError) as exc:
+            raise _error(f"cannot start the simulation of {args.robot}: {exc}") from None
         runs.append(res.summary)
         if args.out is not None:
             save_result(res, args.out, f"seed{s}")

@@ -167,7 +167,18 @@ def task_poses(robot: RobotModel, cfg: SimConfig) -> tuple[FloatArray, FloatArra
 
 
 def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
-    """Simulate one closed-loop run; never raises for a run that has to stop (see status)."""
+    """Simulate one closed-loop run.
+
+    A run that has to stop (invalid measurement, model error, tension limit) returns with its
+    ``summary["status"]`` and ``["message"]`` saying why; only an invalid start raises.
+
+    Raises
+    ------
+    InfeasiblePoseError
+        No tension distribution holds the platform at the initial pose.
+    PlantLimitError
+        The initial tensions are already outside the limits.
+    """
     robot = robot or load_robot(cfg.robot)
     T0, T_goal = task_poses(robot, cfg)
     T_e_m = robot.T_platform_target_matrix
@@ -181,7 +192,6 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
     sensor = NoisySensor(cfg.noise, cfg.seed)
     smoother = PoseSmoother(cfg.smoother) if cfg.estimator == "smoother" else None
     n_steps = min(int(round(cfg.duration_s / cfg.period_s)), cfg.pbvs.max_iterations)
-    k = robot.n_cables
     keys6 = ("s", "twist_f", "twist_true")
     keys3 = ("p_true_m", "p_meas_m", "p_ctrl_m", "rotvec_true", "rotvec_meas", "rotvec_ctrl")
     hist: dict[str, list[Any]] = {
@@ -218,7 +228,11 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
                 message = f"invalid (non-finite or missing) measurement at t = {t:.2f} s"
                 break
             if T_ctrl is None:  # no estimate yet: winches hold until a pose arrives
-                plant.step(np.zeros(robot.n_cables), cfg.period_s)
+                try:
+                    plant.step(np.zeros(robot.n_cables), cfg.period_s)
+                except PlantLimitError as exc:
+                    status, message = "tension_limit", str(exc)
+                    break
                 continue
             T_ctrl = smoother.update(t, None, twist_prev, cfg.period_s)
             u_meas = meas.u_A_base_array() if meas.cables else None
@@ -324,7 +338,6 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
         "wall_time_s": wall,
         "wall_time_per_step_ms": 1e3 * wall / max(steps, 1),
     }
-    del k
     return SimResult(cfg, history, summary)
 
 

@@ -97,9 +97,10 @@ def run(args: argparse.Namespace) -> int:
             out / "sets",
             seed=args.seed,
             resolution_scale=args.resolution_scale,
-            calib_frames=args.calib_frames,
+            calibration_frames=args.calib_frames,
             sequence_frames=args.sequence_frames,
             jobs=args.jobs,
+            progress=True,
         )
         sets["calibration"], sets["sequence"] = Path(calib_set), Path(seq_set)
         st.message = f"calibration set {calib_set}, sequence set {seq_set}"

@@ -63,6 +63,8 @@ class ProcessorConfig:
     tangent : cable tangent tuning.
     marker_free_tracking : when no marker is decoded in a camera but a pose is predicted,
         refine the predicted corners directly (:meth:`PlatformTargetDetector.predicted_corners`).
+    densify : after a first fusion, add the target corners whose markers were not decoded
+        (predicted at the fused pose, refined) and fuse again.
     initial_pose : prior ``T_base_platform`` for the first frame's marker-free tracking
         (e.g. the robot's parked home pose); None: none.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
@@ -77,6 +79,7 @@ class ProcessorConfig:
     tangent: TangentConfig = field(default_factory=TangentConfig)
     cable_threads: int = 1
     marker_free_tracking: bool = True
+    densify: bool = True
     initial_pose: FloatArray | None = None
 
 
@@ -176,11 +179,13 @@ class FrameProcessor:
         # ---- detection
         t0 = time.perf_counter()
         obs: list[CameraCorners] = []
+        checked: dict[int, NDArray[np.uint8]] = {}
         for j, cam in enumerate(self.pose_cams):
             td = time.perf_counter()
             img, msg = self._check_image(cam, images.get(cam.name))
             d = CameraDiagnostics(cam.name, message=msg)
             if img is not None:
+                checked[j] = img
                 roi = None
                 T_roi = self._predicted_pose()
                 if self.cfg.tracking and T_roi is not None and self.last_pose is not None:
@@ -236,6 +241,10 @@ class FrameProcessor:
         if T0 is not None and sum(o.n for o in inliers) >= 4:
             try:
                 fr = self.fusion.fuse(inliers, T0)
+                if self.cfg.densify:
+                    dense = self._densify(checked, fr.inliers, fr.T_base_platform)
+                    if sum(o.n for o in dense) > sum(o.n for o in fr.inliers):
+                        fr = self.fusion.fuse(dense, fr.T_base_platform)
                 T_est, cov = fr.T_base_platform, fr.cov_pose
                 extras.fused_corners, extras.sigma_px = fr.inliers, fr.sigma_px
                 for d, j in ((d, j) for j, d in enumerate(diags)):
@@ -255,6 +264,32 @@ class FrameProcessor:
         extras.timing_s["cables"] = time.perf_counter() - t0
         extras.timing_s["total"] = time.perf_counter() - t_all
         return Measurement(int(timestamp_ns), T_est, cov, cables, diags), extras
+
+    def _densify(self, images: dict[int, NDArray[np.uint8]], obs: list[CameraCorners],
+                 T: FloatArray) -> list[CameraCorners]:
+        """Add the corners the marker detection missed: every corner predicted at the fused
+        pose ``T`` and refined (:meth:`PlatformTargetDetector.predicted_corners`, shift limit
+        15 % of the spacing), for ids not already observed by that camera."""
+        by_cam = {o.cam_index: o for o in obs}
+        out = []
+        for j, img in images.items():
+            pc = self.detector.predicted_corners(img, self.pose_cams[j], j, T,
+                                                 max_shift_frac=0.15)
+            old = by_cam.get(j)
+            if pc is None:
+                if old is not None:
+                    out.append(old)
+                continue
+            if old is None:
+                out.append(pc)
+                continue
+            new = ~np.isin(pc.corner_id, old.corner_id)
+            add = pc.subset(new)
+            out.append(CameraCorners(j, np.concatenate([old.board, add.board]),
+                                     np.concatenate([old.corner_id, add.corner_id]),
+                                     np.concatenate([old.uv, add.uv]),
+                                     np.concatenate([old.p_platform, add.p_platform])))
+        return out
 
     def _cameras_for(self, prior: CableCurve) -> list[PerceptionCamera]:
         """Stereo cameras where the predicted cable is long enough in the image (>= 100 px and

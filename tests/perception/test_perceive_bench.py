@@ -25,7 +25,7 @@ from cdpr_perception.pose_fusion import pose_error_base
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):
     out = tmp_path_factory.mktemp("perc") / "seq"
-    S.write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.75, stereo_scale=0.5)
+    S.write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.5, stereo_scale=0.4)
     return out
 
 

@@ -35,6 +35,21 @@ def sub_dictionary(name: str, n: int) -> cv2.aruco.Dictionary:
     return cv2.aruco.Dictionary(full.bytesList[:n].copy(), full.markerSize, full.maxCorrectionBits)
 
 
+def _is_saddle(gray: NDArray[np.uint8], uv: FloatArray) -> bool:
+    """Whether the image smoothed with sigma = 1 px has a saddle (Hessian determinant < 0)
+    at the pixel nearest ``uv``."""
+    h, w = gray.shape
+    x, y = int(round(float(uv[0]))), int(round(float(uv[1])))
+    if x < 4 or y < 4 or x >= w - 4 or y >= h - 4:
+        return False
+    p = cv2.GaussianBlur(gray[y - 4 : y + 5, x - 4 : x + 5].astype(np.float32), (0, 0), 1.0)
+    c = 4
+    dxx = p[c, c + 1] + p[c, c - 1] - 2 * p[c, c]
+    dyy = p[c + 1, c] + p[c - 1, c] - 2 * p[c, c]
+    dxy = 0.25 * (p[c + 1, c + 1] + p[c - 1, c - 1] - p[c + 1, c - 1] - p[c - 1, c + 1])
+    return bool(dxx * dyy - dxy * dxy < 0)
+
+
 @dataclass
 class PlatformTarget:
     """The platform target: boards, their corners in the platform frame and global ids.
@@ -211,7 +226,6 @@ class PlatformTargetDetector:
         K = np.asarray(cam.K, float)
         f = 0.5 * (K[0, 0] + K[1, 1])
         boards, ids, uvs, pts = [], [], [], []
-        blur = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
         for b, spec in enumerate(self.target.specs):
             p = self.target.p_platform[b]
             pb = p @ R.T + t
@@ -231,14 +245,9 @@ class PlatformTargetDetector:
                                    (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
             ref = np.asarray(ref, float).reshape(-1, 2)
             shift = np.linalg.norm(ref - uv[ok], axis=1)
-            xi = np.clip(np.round(ref).astype(int), 1, [w - 2, h - 2])
-            dxx = blur[xi[:, 1], xi[:, 0] + 1] + blur[xi[:, 1], xi[:, 0] - 1] - \
-                2 * blur[xi[:, 1], xi[:, 0]]
-            dyy = blur[xi[:, 1] + 1, xi[:, 0]] + blur[xi[:, 1] - 1, xi[:, 0]] - \
-                2 * blur[xi[:, 1], xi[:, 0]]
-            dxy = 0.25 * (blur[xi[:, 1] + 1, xi[:, 0] + 1] + blur[xi[:, 1] - 1, xi[:, 0] - 1]
-                          - blur[xi[:, 1] + 1, xi[:, 0] - 1] - blur[xi[:, 1] - 1, xi[:, 0] + 1])
-            good = (shift < max_shift_frac * spacing) & (dxx * dyy - dxy**2 < 0)
+            saddle = np.array([_is_saddle(gray, np.asarray(q, np.float64)) for q in ref],
+                              dtype=np.bool_)
+            good = (shift < max_shift_frac * spacing) & saddle
             if good.sum() < 1:
                 continue
             idx = np.flatnonzero(ok)[good]

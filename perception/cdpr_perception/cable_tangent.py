@@ -441,7 +441,7 @@ def straight_line_tangent(
 class TangentConfig:
     """Tuning of the cable tangent measurement."""
 
-    fit_length_m: float = 2.0
+    fit_length_m: float = 3.0
     x_start_m: float = 0.05
     half_width_px: float = 6.0
     sigma_px: float = 1.5

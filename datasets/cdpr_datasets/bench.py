@@ -167,7 +167,8 @@ class CornerMeter:
             if ch_ids is None or len(ch_ids) < 4:
                 continue
             c = np.asarray(ch_c, dtype=np.float32).reshape(-1, 1, 2)
-            win = auto_refine_window(c.reshape(-1, 2).astype(float))
+            margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m
+            win = auto_refine_window(c.reshape(-1, 2).astype(float), margin)
             crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
             c = np.asarray(cv2.cornerSubPix(img, c, (win, win), (-1, -1), crit), dtype=float)
             truth = true_corners_px(cam, spec, T)[np.asarray(ch_ids).ravel()]

@@ -17,14 +17,20 @@ from cdpr_calib.targets import BoardSpec, corner_points_board, cv_board
 FloatArray = NDArray[np.float64]
 
 
-def auto_refine_window(corners: FloatArray) -> int:
-    """``cornerSubPix`` half window: ~1/6 of the corner spacing, in [2, 8] px."""
+def auto_refine_window(corners: FloatArray, margin_fraction: float = 0.5) -> int:
+    """``cornerSubPix`` half window (px) from the detected corner spacing.
+
+    ~1/6 of the spacing, kept inside the white margin between the corner and the markers
+    (``margin_fraction`` = (square - marker) / 2 / square) so that marker edges stay out of
+    the window, in [2, 8] px.
+    """
     if len(corners) < 2:
         return 3
     d = np.linalg.norm(corners[:, None] - corners[None], axis=-1)
     d[d == 0] = np.inf
     spacing = float(np.median(d.min(axis=1)))
-    return int(np.clip(round(spacing / 6.0), 2, 8))
+    win = min(spacing / 6.0, margin_fraction * spacing - 1.5)
+    return int(np.clip(round(win), 2, 8))
 
 
 def detect_charuco(
@@ -45,7 +51,8 @@ def detect_charuco(
         return np.zeros(0, dtype=np.int64), np.zeros((0, 2))
     c = np.asarray(corners, dtype=np.float32).reshape(-1, 1, 2)
     if refine_win is None:
-        refine_win = auto_refine_window(c.reshape(-1, 2).astype(float))
+        margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m
+        refine_win = auto_refine_window(c.reshape(-1, 2).astype(float), margin)
     if refine_win > 0:
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
         c = np.asarray(

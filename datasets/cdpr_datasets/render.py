@@ -117,8 +117,8 @@ NOISE_PRESETS: dict[str, SensorParams] = {
     "clean": SensorParams(read_noise_e=0.0, shot_noise=False, vignetting=0.0),
     "nominal": SensorParams(),
     "harsh": SensorParams(
-        psf_sigma_px=1.8,
-        white_level=0.2,
+        psf_sigma_px=1.5,
+        white_level=0.25,
         read_noise_e=6.0,
         vignetting=0.35,
         motion_blur_samples=4,
@@ -127,8 +127,8 @@ NOISE_PRESETS: dict[str, SensorParams] = {
 }
 """``clean``: no noise, no vignetting (lens PSF 0.8 px and 8-bit quantisation only).
 ``nominal``: a global-shutter industrial camera, PSF 0.8 px, 10 ke- full well, white at 80 %
-(mid-grey ~ 40 %), 3 e- read noise, 15 % vignetting. ``harsh``: defocus (PSF 1.8 px), low
-light (white at 20 %), 6 e- read noise, 35 % vignetting, motion blur over 4 sub-exposures,
+(mid-grey ~ 40 %), 3 e- read noise, 15 % vignetting. ``harsh``: defocus (PSF 1.5 px), low
+light (white at 25 %), 6 e- read noise, 35 % vignetting, motion blur over 4 sub-exposures,
 2 random occluders over the moving targets."""
 
 

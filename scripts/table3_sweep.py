@@ -38,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--duration", type=float, default=None, help="run length, s")
     ap.add_argument("--tension-gain", type=float, default=None, help="internal-force loop gain")
+    ap.add_argument("--gain", type=float, default=None, help="λ, 1/s")
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--translation-sampling", choices=["ball", "cube"], default=None)
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     base = SimConfig()
@@ -45,6 +48,12 @@ def main(argv: list[str] | None = None) -> int:
         base = replace(base, duration_s=args.duration)
     if args.tension_gain is not None:
         base = replace(base, tension_gain_per_s=args.tension_gain)
+    if args.gain is not None:
+        base = replace(base, pbvs=replace(base.pbvs, gain=args.gain))
+    if args.translation_sampling is not None:
+        base = replace(
+            base, noise=replace(base.noise, translation_sampling=args.translation_sampling)
+        )
     robot = load_robot(base.robot)
     t_conv = nominal_convergence_time_s(base)
     out: dict[str, object] = {"nominal_convergence_time_s": t_conv}
@@ -55,10 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     for est in ("none", "smoother"):
         cfg = replace(base, estimator=est)  # type: ignore[arg-type]
         runs, et, er = [], [], []
-        for seed in tqdm(range(args.seeds), desc=f"table3 {est}", file=sys.stderr):
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        for seed in tqdm(seeds, desc=f"table3 {est}", file=sys.stderr):
             res = run(replace(cfg, seed=seed), robot)
             runs.append(res.summary)
-            if seed == 0:
+            if seed == args.first_seed:
                 save_result(res, args.out, f"{est}_seed0")
                 plots.plot_run(res, args.out, f"{est}_seed0")
             idx = [

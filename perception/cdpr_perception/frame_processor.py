@@ -64,7 +64,8 @@ class ProcessorConfig:
     marker_free_tracking : when no marker is decoded in a camera but a pose is predicted,
         refine the predicted corners directly (:meth:`PlatformTargetDetector.predicted_corners`).
     densify : after a first fusion, add the target corners whose markers were not decoded
-        (predicted at the fused pose, refined) and fuse again.
+        (predicted at the fused pose, refined) and fuse again, in cameras with fewer than
+        ``densify_below`` detected corners.
     initial_pose : prior ``T_base_platform`` for the first frame's marker-free tracking
         (e.g. the robot's parked home pose); None: none.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
@@ -80,6 +81,7 @@ class ProcessorConfig:
     cable_threads: int = 1
     marker_free_tracking: bool = True
     densify: bool = True
+    densify_below: int = 8
     initial_pose: FloatArray | None = None
 
 
@@ -269,13 +271,19 @@ class FrameProcessor:
                  T: FloatArray) -> list[CameraCorners]:
         """Add the corners the marker detection missed: every corner predicted at the fused
         pose ``T`` and refined (:meth:`PlatformTargetDetector.predicted_corners`, shift limit
-        15 % of the spacing), for ids not already observed by that camera."""
+        15 % of the spacing), for ids not already observed by that camera, in the cameras
+        whose marker detection gave fewer than ``densify_below`` corners (cornerSubPix corners
+        are less accurate than ChArUco's: on full-resolution sets densifying every camera made
+        the covariance optimistic, NEES 1.5)."""
         by_cam = {o.cam_index: o for o in obs}
         out = []
         for j, img in images.items():
+            old = by_cam.get(j)
+            if old is not None and old.n >= self.cfg.densify_below:
+                out.append(old)
+                continue
             pc = self.detector.predicted_corners(img, self.pose_cams[j], j, T,
                                                  max_shift_frac=0.15)
-            old = by_cam.get(j)
             if pc is None:
                 if old is not None:
                     out.append(old)

@@ -115,6 +115,9 @@ class BAOptions:
     max_iterations : int
         Levenberg–Marquardt iterations per round.
     compute_covariance : bool
+    per_camera_sigma : bool
+        Estimate the corner noise per camera (cameras differ: range, blur, resolution); a
+        camera with fewer than ``min_corners_for_sigma`` inlier corners uses the global one.
     """
 
     sigma_px_init: float = 1.0
@@ -124,6 +127,8 @@ class BAOptions:
     max_rounds: int = 8
     max_iterations: int = 100
     compute_covariance: bool = True
+    per_camera_sigma: bool = True
+    min_corners_for_sigma: int = 50
 
 
 @dataclass
@@ -141,7 +146,9 @@ class BAResult:
     cov_intrinsics : dict[str, (9, 9)]
         Covariance of the intrinsics (zero for fixed intrinsics).
     sigma_px : float
-        Estimated corner noise (robust) [px].
+        Estimated corner noise (robust; median over cameras) [px].
+    sigma_px_per_camera : dict[str, float]
+        Corner noise estimated per camera (each camera's corners are weighted with its own).
     variance_factor : float
         A-posteriori variance factor of the final weighted problem.
     residuals : list[(n, 2)]
@@ -157,6 +164,7 @@ class BAResult:
     cov_T_base_cam: dict[str, FloatArray]
     cov_intrinsics: dict[str, FloatArray]
     sigma_px: float
+    sigma_px_per_camera: dict[str, float]
     variance_factor: float
     residuals: list[FloatArray]
     inliers: list[NDArray[np.bool_]]
@@ -268,7 +276,7 @@ def _solve_round(
     problem: BAProblem,
     weights: list[FloatArray],
     masks: list[NDArray[np.bool_]],
-    sigma: float,
+    sigma: dict[str, float],
     values0: gtsam.Values,
     keys: _Keys,
     options: BAOptions,
@@ -288,7 +296,7 @@ def _solve_round(
             intr_const = problem.intrinsics[g.camera]
         else:
             fkeys.append(keys.intr[g.camera])
-        sig = np.repeat(sigma / np.sqrt(np.maximum(w[m], 1e-12)), 2)
+        sig = np.repeat(sigma[g.camera] / np.sqrt(np.maximum(w[m], 1e-12)), 2)
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
         graph.add(
             gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const))
@@ -309,6 +317,34 @@ def _solve_round(
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values0, params)
     result = opt.optimize()
     return graph, result, int(opt.iterations())
+
+
+def _robust_sigmas(
+    problem: BAProblem,
+    norms: list[FloatArray],
+    masks: list[NDArray[np.bool_]],
+    previous: dict[str, float],
+    opts: BAOptions,
+) -> dict[str, float]:
+    """Median-based (Rayleigh-scaled) corner noise per camera, from the inlier residuals."""
+    per: dict[str, list[FloatArray]] = {c: [] for c in problem.cameras}
+    for n, m, g in zip(norms, masks, problem.groups, strict=True):
+        per[g.camera].append(n[m])
+    allv = np.concatenate([np.concatenate(v) if v else np.zeros(0) for v in per.values()])
+    glob = (
+        float(np.median(allv) / RAYLEIGH_MEDIAN)
+        if allv.size
+        else np.median(list(previous.values()))
+    )
+    glob = max(float(glob), 1e-6)
+    out = {}
+    for c, v in per.items():
+        vals = np.concatenate(v) if v else np.zeros(0)
+        if opts.per_camera_sigma and vals.size >= opts.min_corners_for_sigma:
+            out[c] = max(float(np.median(vals) / RAYLEIGH_MEDIAN), 1e-6)
+        else:
+            out[c] = glob
+    return out
 
 
 def _unpack(
@@ -366,7 +402,7 @@ def bundle_adjust(
 
     masks = [np.ones(len(g.pixels), dtype=bool) for g in problem.groups]
     weights = [np.ones(len(g.pixels)) for g in problem.groups]
-    sigma = opts.sigma_px_init
+    sigma = {c: opts.sigma_px_init for c in problem.cameras}
     total_iter = 0
     graph: gtsam.NonlinearFactorGraph | None = None
     rounds = 0
@@ -377,16 +413,15 @@ def bundle_adjust(
         T_c, intr, bodies = _unpack(problem, values, keys)
         residuals = _residuals(problem, T_c, intr, bodies)
         norms = [np.linalg.norm(r, axis=1) for r in residuals]
-        inl = np.concatenate([n[m] for n, m in zip(norms, masks, strict=True)])
-        new_sigma = float(np.median(inl) / RAYLEIGH_MEDIAN) if inl.size else sigma
-        new_sigma = max(new_sigma, 1e-6)
-        thr = max(opts.reject_k * new_sigma, opts.reject_min_px)
-        new_masks = [n <= thr for n in norms]
+        new_sigma = _robust_sigmas(problem, norms, masks, sigma, opts)
+        thr = {c: max(opts.reject_k * s, opts.reject_min_px) for c, s in new_sigma.items()}
+        new_masks = [n <= thr[g.camera] for n, g in zip(norms, problem.groups, strict=True)]
         new_weights = [
-            np.minimum(1.0, opts.huber_k * new_sigma / np.maximum(n, 1e-12)) for n in norms
+            np.minimum(1.0, opts.huber_k * new_sigma[g.camera] / np.maximum(n, 1e-12))
+            for n, g in zip(norms, problem.groups, strict=True)
         ]
         changed = sum(int((a != b).sum()) for a, b in zip(masks, new_masks, strict=True))
-        sigma_change = abs(new_sigma - sigma) / sigma
+        sigma_change = max(abs(new_sigma[c] - sigma[c]) / sigma[c] for c in sigma)
         wchange = max(
             (
                 float(np.max(np.abs(a - b)))
@@ -397,8 +432,10 @@ def bundle_adjust(
         )
         if progress is not None:
             n_rej = sum(int((~m).sum()) for m in new_masks)
+            s_med = float(np.median(list(new_sigma.values())))
             progress(
-                f"round {rounds}: sigma {new_sigma:.4f} px, rejected {n_rej}, LM iterations {it}"
+                f"round {rounds}: sigma {s_med:.4f} px (median over cameras), rejected {n_rej}, "
+                f"LM iterations {it}"
             )
         masks, weights, sigma = new_masks, new_weights, new_sigma
         if changed == 0 and sigma_change < 1e-2 and wchange < 2e-2 and rounds > 1:
@@ -439,7 +476,8 @@ def bundle_adjust(
         body_poses=bodies,
         cov_T_base_cam=cov_cam,
         cov_intrinsics=cov_intr,
-        sigma_px=sigma,
+        sigma_px=float(np.median(list(sigma.values()))),
+        sigma_px_per_camera=dict(sigma),
         variance_factor=variance_factor,
         residuals=residuals,
         inliers=masks,

@@ -441,7 +441,7 @@ def straight_line_tangent(
 class TangentConfig:
     """Tuning of the cable tangent measurement."""
 
-    fit_length_m: float = 3.0
+    fit_length_m: float = 2.0
     x_start_m: float = 0.05
     half_width_px: float = 6.0
     sigma_px: float = 1.5
@@ -449,10 +449,12 @@ class TangentConfig:
     baseline_length_m: float = 0.5
     min_points: int = 30
     model_sigma_deg: float = 0.001
-    """Per-axis 1-sigma added to the fit's tangent covariance for what the fit cannot see:
-    the cable's departure from the parabola (elastic catenary), the drawing point's position,
-    the rendering of the centreline (on rendered cogiro-12 sets the fit's own sigma is
-    ~0.0004 deg while the errors are ~0.001 deg mean: with this floor tangent NEES ~0.9)."""
+    model_sigma_px: float = 0.08
+    """Per-axis 1-sigma ``max(model_sigma_deg, model_sigma_px / f)`` (f: the smallest focal
+    length of the cameras used, px) added to the fit's tangent covariance for what the fit
+    cannot see: the cable's departure from the parabola (elastic catenary), the drawing
+    point's position, the rendering of the centreline (on rendered cogiro-12 sets the fit's own
+    sigma is ~0.0004 deg while the errors are ~0.001 deg mean at full resolution)."""
 
 
 @dataclass
@@ -540,5 +542,7 @@ def measure_cable(
         return CableResult(CableObservation(
             None, None, f"fitted tangent {ang:.1f} deg from the prediction: rejected"),
             base, fit, counts)
-    cov = fit.cov_tangent + np.eye(2) * np.radians(cfg.model_sigma_deg) ** 2
+    f_min = min(float(np.mean(np.diag(cam_K(cams[k]))[:2])) for k in good)
+    floor = max(np.radians(cfg.model_sigma_deg), cfg.model_sigma_px / f_min)
+    cov = fit.cov_tangent + np.eye(2) * floor**2
     return CableResult(CableObservation(fit.u_A_base, cov, ""), base, fit, counts)

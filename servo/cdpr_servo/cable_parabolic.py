@@ -196,22 +196,20 @@ def length_terms(
     small = r < SMALL_R
     with np.errstate(divide="ignore", invalid="ignore"):
         # exact forms (eq. 7, 8)
-        l_ex = Bx * (c1 * k1 - c2 * k2 + np.arcsinh(k1) - np.arcsinh(k2)) / (2 * r)
-        dc_ex = (c1 - c2) / r  # (c1 - c2) / r
-        g_ex = -2 * l_ex + (c1 + c2) * Bx  # -2 l + (c1 + c2) B_x
-    # series in r about tanβ0 (c(k) = sqrt(1 + k²) and its derivatives at t)
-    q = 1 + t**2
-    c0 = np.sqrt(q)
-    c_1 = t / c0
-    c_2 = q**-1.5
-    c_3 = -3 * t * q**-2.5
-    c_4 = (12 * t**2 - 3) * q**-3.5
-    l_se = Bx * (c0 + c_2 * r**2 / 24 + c_4 * r**4 / 1920)
-    dc_se = c_1 + c_3 * r**2 / 24
-    g_se = Bx * (c_2 * r**2 / 6 + c_4 * r**4 / 240)
-    length = np.where(small, l_se, l_ex)
-    dc = np.where(small, dc_se, dc_ex)
-    g = np.where(small, g_se, g_ex)
+        length = Bx * (c1 * k1 - c2 * k2 + np.arcsinh(k1) - np.arcsinh(k2)) / (2 * r)
+        dc = (c1 - c2) / r  # (c1 - c2) / r
+        g = -2 * length + (c1 + c2) * Bx  # -2 l + (c1 + c2) B_x
+    if small.any():
+        # series in r about tanβ0 (c(k) = sqrt(1 + k²) and its derivatives at t)
+        q = 1 + t**2
+        c0 = np.sqrt(q)
+        c_1 = t / c0
+        c_2 = q**-1.5
+        c_3 = -3 * t * q**-2.5
+        c_4 = (12 * t**2 - 3) * q**-3.5
+        length = np.where(small, Bx * (c0 + c_2 * r**2 / 24 + c_4 * r**4 / 1920), length)
+        dc = np.where(small, c_1 + c_3 * r**2 / 24, dc)
+        g = np.where(small, Bx * (c_2 * r**2 / 6 + c_4 * r**4 / 240), g)
     N1 = length / Bx - dc * Bz / Bx
     N2 = dc
     N3 = g / (2 * L)

@@ -64,8 +64,29 @@ def skew(v: FloatArray) -> FloatArray:
     return out
 
 
+def cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of two (k, 3) arrays (``numpy.cross`` costs ~10x more here)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def pinv_ds_solver(W_theta: FloatArray, W_tau: FloatArray) -> FloatArray:
-    """The paper's choice (33): ``D_s = −W_theta⁺ W_tau`` (minimum-norm tension rate)."""
+    """The paper's choice (33): ``D_s = −W_theta⁺ W_tau`` (minimum-norm tension rate).
+
+    For the full-row-rank 6 x k D_ϑ of a non-degenerate pose, ``W⁺ = Wᵀ (W Wᵀ)⁻¹``: one 6 x 6
+    solve instead of an SVD. A rank-deficient D_ϑ falls back on ``numpy.linalg.pinv``.
+    """
+    G = W_theta @ W_theta.T
+    try:
+        D_s = -W_theta.T @ np.linalg.solve(G, W_tau)
+        # accept when the equilibrium rate is solved to round-off (full row rank)
+        if np.abs(W_tau + W_theta @ D_s).max() <= 1e-9 * max(1.0, np.abs(W_tau).max()):
+            return np.asarray(D_s)
+    except np.linalg.LinAlgError:
+        pass
     return np.asarray(-np.linalg.pinv(W_theta) @ W_tau)
 
 
@@ -82,6 +103,9 @@ class KinematicBlocks:
     W_tau : (6, 6) Σ D_τi − D_Fe.
     W_theta : (6, k) D_ϑ.
     theta_bx_N : (k,) ϑ_Bx used (from eq. 39).
+
+    The paper's intermediate matrices D_L (k, 6), D_u (k, 3, 6), D_γ (k, 3, 6) and
+    D_B (k, 3, 6) are available as properties, computed on demand.
     """
 
     J_l_tau: FloatArray
@@ -89,29 +113,67 @@ class KinematicBlocks:
     W_tau: FloatArray
     W_theta: FloatArray
     theta_bx_N: FloatArray
-    D_L: FloatArray  # (k, 6)
-    D_u: FloatArray  # (k, 3, 6)
-    D_gamma: FloatArray  # (k, 3, 6)
-    D_B: FloatArray  # (k, 3, 6)
+    u_base: FloatArray  # (k, 3) unit chord A -> B
+    r_B_base: FloatArray  # (k, 3) EB_i = R_e B_i^e
+    d_base: FloatArray  # (k, 3) chord B - A
+    L_m: FloatArray  # (k,)
+    R_base_cable: FloatArray  # (k, 3, 3)
+
+    @property
+    def _D_Bf(self) -> FloatArray:
+        k = len(self.L_m)
+        return np.concatenate([np.broadcast_to(np.eye(3), (k, 3, 3)), -skew(self.r_B_base)], axis=2)
+
+    @property
+    def D_L(self) -> FloatArray:
+        """(k, 6) eq. (11): L̇_i = D_Li τ."""
+        return np.concatenate([self.u_base, cross_rows(self.r_B_base, self.u_base)], axis=1)
+
+    @property
+    def D_u(self) -> FloatArray:
+        """(k, 3, 6) eq. (12): u̇_i = D_ui τ."""
+        u = self.u_base
+        P = np.eye(3) - u[:, :, None] * u[:, None, :]
+        return np.asarray(P @ self._D_Bf / self.L_m[:, None, None])
+
+    @property
+    def D_gamma(self) -> FloatArray:
+        """(k, 3, 6) eq. (14): Ω_Ai = D_γi τ (about z only)."""
+        u = self.u_base
+        D_0 = np.stack([-u[:, 1], u[:, 0], np.zeros(len(u))], axis=1)
+        D_0 /= (u[:, 0] ** 2 + u[:, 1] ** 2)[:, None]
+        gamma_dot = np.einsum("ki,kij->kj", D_0, self.D_u)
+        out = np.zeros((len(u), 3, 6))
+        out[:, 2, :] = gamma_dot
+        return out
+
+    @property
+    def D_B(self) -> FloatArray:
+        """(k, 3, 6) eq. (17): the velocity of B_i in the rotating cable frame F_Ai."""
+        R_cable_base = np.transpose(self.R_base_cable, (0, 2, 1))
+        return np.asarray(R_cable_base @ (skew(self.d_base) @ self.D_gamma + self._D_Bf))
 
 
-def _validate(robot: RobotModel, u_A_base: FloatArray, tension_A_N: FloatArray) -> None:
+def _validate(robot: RobotModel, u_A: FloatArray, tA: FloatArray) -> None:
     k = robot.n_cables
-    u = np.asarray(u_A_base, dtype=float)
-    t = np.asarray(tension_A_N, dtype=float)
-    if u.shape != (k, 3) or t.shape != (k,):
+    if u_A.shape != (k, 3) or tA.shape != (k,):
         raise KinematicsError(
-            f"u_A_base must be ({k}, 3) and tension_A_N ({k},), got {u.shape} and {t.shape}"
+            f"u_A_base must be ({k}, 3) and tension_A_N ({k},), got {u_A.shape} and {tA.shape}"
         )
-    bad = ~(np.all(np.isfinite(u), axis=1) & np.isfinite(t))
-    if np.any(bad):
-        raise KinematicsError(f"non-finite tangent or tension for cable(s) {_ids(bad)}")
-    if np.any(np.abs(np.linalg.norm(u, axis=1) - 1) > 1e-6):
+    finite = np.isfinite(u_A).all(axis=1) & np.isfinite(tA)
+    if not finite.all():
+        raise KinematicsError(f"non-finite tangent or tension for cable(s) {_ids(~finite)}")
+    if np.abs(np.einsum("ij,ij->i", u_A, u_A) - 1).max() > 2e-6:
         raise KinematicsError("u_A_base rows must be unit vectors")
 
 
 def _ids(mask: NDArray[np.bool_]) -> list[int]:
     return [int(i) + 1 for i in np.flatnonzero(mask)]
+
+
+def _outer_sum(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Σ_i a_i b_iᵀ for (k, m) and (k, n) arrays -> (m, n)."""
+    return np.asarray(a.T @ b)
 
 
 def kinematic_blocks(
@@ -123,6 +185,19 @@ def kinematic_blocks(
     moving_weight: bool = True,
 ) -> KinematicBlocks:
     """Form the blocks of eqs. (8) and (32) from measurements.
+
+    The products of the paper's matrices are evaluated in closed form, which needs far fewer
+    array operations than forming each matrix (``bench servo`` times it):
+
+    - ``D_Bf`` applied to τ is ``v + ω × r_B``, so a row ``aᵀ D_Bf`` is ``(a, r_B × a)``;
+    - the γ̇ term of D_B (eq. 17) only moves B along y_Ai, which N_i ignores (N_i has a 0 there),
+      so ``J_lτ,i = (a_i, r_B × a_i)`` with ``a_i = N1 x_Ai + N2 z + N3 u_i``;
+    - ``D_u1 + D_uρ = u c1ᵀ + z c2ᵀ + (H / B_x) (I − u uᵀ) D_Bf`` with
+      ``c1 = (H sin β0 / B_x²) (b, r_B × b)``, ``b = −B_z x_Ai + B_x z``,
+      ``c2 = (w / 2) (u, r_B × u)`` (eqs. 27–29).
+
+    The intermediate matrices themselves are properties of the result, each checked against
+    finite differences in the tests.
 
     Parameters
     ----------
@@ -137,83 +212,86 @@ def kinematic_blocks(
     KinematicsError
         Vertical cable (γ undefined), slack cable (ϑ_Bx ≤ 0 from eq. 39), bad shapes or NaN.
     """
-    _validate(robot, u_A_base, tension_A_N)
-    T = np.asarray(T_base_platform, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise KinematicsError("T_base_platform must be a finite 4x4 matrix")
-    try:
-        g = chord_geometry(robot, T)
-    except CableModelError as exc:
-        raise KinematicsError(str(exc)) from None
-    k = robot.n_cables
-    w = robot.w_N_per_m
     u_A = np.asarray(u_A_base, dtype=float)
     tA = np.asarray(tension_A_N, dtype=float)
-    # eq. (39): ϑ_B = -|ϑ_A| u_A + w L z ; H = x_A · ϑ_B
-    theta_B = -tA[:, None] * u_A
-    theta_B[:, 2] += w * g.L_m
-    H = np.einsum("ij,ij->i", g.x_cable_base, theta_B)
-    if np.any(H <= 0):
+    _validate(robot, u_A, tA)
+    T = np.asarray(T_base_platform, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise KinematicsError("T_base_platform must be a finite 4x4 matrix")
+    k = robot.n_cables
+    w = robot.w_N_per_m
+    R = T[:3, :3]
+    r_B = robot.B_platform @ R.T  # EB_i = R_e B_i^e, (k, 3)
+    d = r_B + (T[:3, 3] - robot.A_base)  # chord B - A
+    Bx = np.hypot(d[:, 0], d[:, 1])
+    Bz = d[:, 2]
+    L = np.sqrt(Bx**2 + Bz**2)
+    vertical = Bx < MIN_HORIZONTAL_FRACTION * L
+    if vertical.any():
+        raise KinematicsError(
+            f"cable(s) {_ids(vertical)} nearly vertical: the cable plane and γ are undefined"
+        )
+    x_A = np.zeros((k, 3))
+    x_A[:, 0], x_A[:, 1] = d[:, 0] / Bx, d[:, 1] / Bx
+    u = d / L[:, None]
+    # eq. (39): ϑ_B = -|ϑ_A| u_A + w L z ; H = x_A · ϑ_B (x_A is horizontal)
+    H = -tA * (x_A[:, 0] * u_A[:, 0] + x_A[:, 1] * u_A[:, 1])
+    if (H <= 0).any():
         raise KinematicsError(
             f"cable(s) {_ids(H <= 0)} slack: measured tangent and tension give ϑ_Bx ≤ 0"
         )
-    u = g.u_base
-    L = g.L_m
-    Bx, Bz = g.Bx, g.Bz
-    horiz2 = u[:, 0] ** 2 + u[:, 1] ** 2
-    if np.any(horiz2 < MIN_HORIZONTAL_FRACTION**2):
-        raise KinematicsError(f"cable(s) {_ids(horiz2 < MIN_HORIZONTAL_FRACTION**2)} vertical")
-    r_B = g.B_base - T[:3, 3]  # EB_i = R_e B_i^e, (k, 3)
-    I3 = np.broadcast_to(np.eye(3), (k, 3, 3))
-    S_rB = skew(r_B)
-    D_Bf = np.concatenate([I3, -S_rB], axis=2)  # (k, 3, 6)
-    D_L = np.einsum("ki,kij->kj", u, D_Bf)  # (k, 6)
-    P_perp = I3 - u[:, :, None] * u[:, None, :]
-    D_u = P_perp @ D_Bf / L[:, None, None]  # (k, 3, 6)
-    D_0 = np.stack([-u[:, 1], u[:, 0], np.zeros(k)], axis=1) / horiz2[:, None]  # (k, 3)
-    z = np.array([0.0, 0.0, 1.0])
-    gamma_dot = np.einsum("ki,kij->kj", D_0, D_u)  # (k, 6)
-    D_gamma = z[None, :, None] * gamma_dot[:, None, :]  # (k, 3, 6)
-    R_cable_base = np.transpose(g.R_base_cable, (0, 2, 1))
-    D_B = R_cable_base @ (skew(g.d_base) @ D_gamma + D_Bf)  # (k, 3, 6)
-
     terms = length_terms(Bx, Bz, L, H, w)
-    J_l_tau = (
-        terms.N1[:, None] * D_B[:, 0, :]
-        + terms.N2[:, None] * D_B[:, 2, :]
-        + terms.N3[:, None] * D_L
-    )
 
-    cos_b0 = Bx / L
-    sin_b0 = Bz / L
-    row = np.stack([-Bz, np.zeros(k), Bx], axis=1)  # (k, 3)
-    D_f = (H * sin_b0 / Bx**2)[:, None, None] * u[:, :, None] * row[:, None, :]  # (k, 3, 3)
-    D_u1 = D_f @ D_B + (H / cos_b0)[:, None, None] * D_u
-    D_u2 = u / cos_b0[:, None]  # (k, 3)
-    D_urho = (w / 2) * z[None, :, None] * D_L[:, None, :]
-    u_B = (H / cos_b0)[:, None] * u + (w * L / 2)[:, None] * z  # eq. (6), non-unit
-    D_EB = np.concatenate([np.zeros((k, 3, 3)), -S_rB], axis=2)
-    dUB = D_urho + D_u1
-    D_tau = np.concatenate([dUB, -skew(u_B) @ D_EB + S_rB @ dUB], axis=1)  # (k, 6, 6)
-    D_theta = np.concatenate([D_u2, np.cross(r_B, D_u2)], axis=1)  # (k, 6)
+    a = terms.N1[:, None] * x_A + terms.N3[:, None] * u
+    a[:, 2] += terms.N2
+    J_l_tau = np.concatenate([a, cross_rows(r_B, a)], axis=1)
 
-    W_tau = D_tau.sum(axis=0)
+    e = u * (L / Bx)[:, None]  # D_u2 = u / cos β0
+    W_theta = np.concatenate([e.T, cross_rows(r_B, e).T], axis=0)
+
+    # W_τ = Σ_i (M_i ; [r_B]× M_i + (0, [u_B]× [r_B]×)),  M_i = D_u1 + D_uρ (3 x 6)
+    S = skew(r_B)
+    P = np.eye(3) - u[:, :, None] * u[:, None, :]
+    kP = (H / Bx)[:, None, None] * P
+    kPS = kP @ S
+    b = -Bz[:, None] * x_A
+    b[:, 2] += Bx
+    c1 = (H * Bz / (L * Bx**2))[:, None] * np.concatenate([b, cross_rows(r_B, b)], axis=1)
+    rxu = cross_rows(r_B, u)
+    c2 = (w / 2) * np.concatenate([u, rxu], axis=1)
+    rxz = np.stack([r_B[:, 1], -r_B[:, 0], np.zeros(k)], axis=1)
+    u_B = (H / Bx)[:, None] * d
+    u_B[:, 2] += w * L / 2  # eq. (6), non-unit
+    W_tau = np.empty((6, 6))
+    top = _outer_sum(u, c1)
+    top[2] += c2.sum(axis=0)
+    top[:, :3] += kP.sum(axis=0)
+    top[:, 3:] -= kPS.sum(axis=0)
+    W_tau[:3] = top
+    bottom = _outer_sum(rxu, c1) + _outer_sum(rxz, c2)
+    SkP = S @ kP
+    bottom[:, :3] += SkP.sum(axis=0)
+    bottom[:, 3:] += (skew(u_B) @ S - SkP @ S).sum(axis=0)
+    W_tau[3:] = bottom
     if moving_weight:
         F_g = np.array([0.0, 0.0, -robot.platform.mass_kg * GRAVITY_M_PER_S2])
-        c = T[:3, :3] @ robot.com_platform
-        D_Fe = np.zeros((6, 6))
-        D_Fe[3:, 3:] = skew(F_g) @ skew(c)
-        W_tau = W_tau - D_Fe
+        c = R @ robot.com_platform
+        W_tau[3:, 3:] -= skew(F_g) @ skew(c)
+    R_base_cable = np.zeros((k, 3, 3))
+    R_base_cable[:, :, 0] = x_A
+    R_base_cable[:, 0, 1], R_base_cable[:, 1, 1] = -x_A[:, 1], x_A[:, 0]
+    R_base_cable[:, 2, 2] = 1.0
     return KinematicBlocks(
         J_l_tau=J_l_tau,
         N4=terms.N4,
         W_tau=W_tau,
-        W_theta=D_theta.T.copy(),
+        W_theta=W_theta,
         theta_bx_N=H,
-        D_L=D_L,
-        D_u=D_u,
-        D_gamma=D_gamma,
-        D_B=D_B,
+        u_base=u,
+        r_B_base=r_B,
+        d_base=d,
+        L_m=L,
+        R_base_cable=R_base_cable,
     )
 
 
@@ -251,4 +329,4 @@ def massless_jacobian(robot: RobotModel, T_base_platform: FloatArray) -> FloatAr
     except CableModelError as exc:
         raise KinematicsError(str(exc)) from None
     r_B = g.B_base - T[:3, 3]
-    return np.concatenate([g.u_base, np.cross(r_B, g.u_base)], axis=1)
+    return np.concatenate([g.u_base, cross_rows(r_B, g.u_base)], axis=1)

@@ -115,8 +115,11 @@ def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60)
     board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
     pts = out.layout.board_points[board].astype(np.float32)
     n = len(pts)
-    # calibrateMultiview takes one pattern per frame; partial views (missing corners as -1, as
-    # its sample does for ChArUco) made it diverge in our tests, so only complete views are used
+    # calibrateMultiview takes one pattern (same object points) in every frame (per-frame
+    # subsets fail an assertion in OpenCV 5.0); partial views with missing corners as -1 (as
+    # its sample does for ChArUco) made it diverge in our tests: only complete views are used,
+    # also for its per-camera calibrateCamera (partial ones made that worse: 0.11 deg /
+    # 17 mm instead of 0.014 deg / 1.6 mm on the projection-only cogiro-12 simulation)
     dets = [d for d in moving if d.board == board and len(d.corner_ids) == n]
     frames = sorted({d.frame_id for d in dets})
     fidx = {f: i for i, f in enumerate(frames)}
@@ -163,7 +166,14 @@ def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60)
             flags=cv2.CALIB_USE_INTRINSIC_GUESS,
         )
     except cv2.error as exc:
-        return {"error": f"calibrateMultiview failed: {exc.msg.strip()}"}
+        msg = exc.msg.strip()
+        if "Isolated cameras" in msg:
+            msg += (
+                " (calibrateMultiview links cameras only through one pattern seen in the same"
+                " frame; it cannot use the surveyed boards that connect these cameras to the"
+                " base in our bundle adjustment)"
+            )
+        return {"error": f"calibrateMultiview failed: {msg}"}
     rms, Ks_o, dists_o, Rs, Ts = ret[:5]
     T_cam0_cam: dict[str, FloatArray] = {}
     intr: dict[str, FloatArray] = {}

@@ -312,6 +312,16 @@ class FrameProcessor:
         return [c for c, n in zip(self.stereo_cams, lengths, strict=True)
                 if n >= max(100.0, 0.3 * best)]
 
+    def measure_cables(self, images: Mapping[str, Any], T_base_platform: FloatArray | None
+                       ) -> tuple[list[CableObservation], list[CameraDiagnostics]]:
+        """Cable tangents of one frame set at a given platform pose (e.g. one measured in an
+        earlier sequential pass); returns the observations and the stereo cameras' diagnostics.
+        """
+        diags: list[CameraDiagnostics] = []
+        if self.robot is None:
+            return [], diags
+        return self._cables(images, T_base_platform, FrameExtras(), diags), diags
+
     def _cables(self, images: Mapping[str, Any], T: FloatArray | None, extras: FrameExtras,
                 diags: list[CameraDiagnostics]) -> list[CableObservation]:
         from cdpr_servo.cable_parabolic import cable_state

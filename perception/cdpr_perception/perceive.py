@@ -225,12 +225,34 @@ def _chunk_rows(args: tuple[str, str | None, list[int]]) -> list[list[str]]:
             iter_measurements(set_dir, rig_path, frames)]
 
 
+def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]]]
+                 ) -> list[list[str]]:
+    """Rows of frames whose pose is already measured: only the cables are measured here."""
+    set_dir, rig_path, items = args
+    reader, cams, targets, robot, _ = open_set(set_dir, rig_path)
+    k = 0 if robot is None else int(robot.n_cables)
+    fp = FrameProcessor(cams, targets, robot, ProcessorConfig())
+    rows = []
+    for fid, m in items:
+        imgs, _, errors = load_frame(reader, cams, fid)
+        cables, diags = fp.measure_cables(imgs, m.T_base_platform if m.pose_valid else None)
+        for d in diags:
+            if d.camera in errors:
+                d.message = errors[d.camera]
+        m.cables = cables
+        m.cameras = list(m.cameras) + diags
+        rows.append(measurement_row(fid, m, k))
+    return rows
+
+
 def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
                  jobs: int = 1, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Measure every frame of a set and write ``out_csv`` atomically.
 
-    ``jobs > 1`` splits the frames into contiguous chunks processed in parallel (each chunk
-    starts cold). Returns a summary (frames, poses, cables measured, warnings).
+    ``jobs > 1``: the pose is tracked sequentially over all frames (tracking needs the
+    previous pose; a chunk starting cold could lock onto a wrong prior), then the cables, the
+    expensive part, are measured in ``jobs`` processes over contiguous chunks. Returns a
+    summary (frames, poses, cables measured, warnings).
     """
     log = log or (lambda s: print(s, file=sys.stderr))
     reader, _, _, robot, warnings = open_set(set_dir, rig_path)
@@ -242,11 +264,13 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
     if jobs <= 1 or len(frames) < 2:
         rows = _chunk_rows((str(set_dir), rig_s, frames))
     else:
+        poses = [(fid, m) for fid, m, _ in
+                 iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False))]
         n = min(jobs, len(frames))
-        chunks = [list(c) for c in np.array_split(np.array(frames), n)]
+        chunks = [list(c) for c in np.array_split(np.arange(len(poses)), n)]
         with ProcessPoolExecutor(max_workers=n) as ex:
-            parts = list(ex.map(_chunk_rows, [(str(set_dir), rig_s, [int(f) for f in c])
-                                              for c in chunks]))
+            parts = list(ex.map(_cable_chunk, [(str(set_dir), rig_s, [poses[i] for i in c])
+                                               for c in chunks]))
         rows = [r for p in parts for r in p]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")

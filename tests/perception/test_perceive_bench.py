@@ -69,9 +69,10 @@ def test_bench_keys_and_baselines(seq):
 def test_cli_perceive_and_bench(seq, tmp_path, capsys):
     out = tmp_path / "cli.csv"
     assert cdpr_main(["perceive", str(seq), "--rig", str(seq / "rig.yaml"), "--out", str(out),
-                      "--json"]) == 0
+                      "--json", "--jobs", "2"]) == 0
     got = json.loads(capsys.readouterr().out)
-    assert got["frames"] == 2 and out.is_file()
+    assert got["frames"] == 2 and got["poses"] == 2 and got["cable_tangents"] >= 12
+    assert out.is_file()
     assert cdpr_main(["bench", "perception", str(seq), "--json", "--max-frames", "1"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["frames"] == 1 and "pose_trans_err_mm_mean" in got

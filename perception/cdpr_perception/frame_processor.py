@@ -63,6 +63,8 @@ class ProcessorConfig:
     tangent : cable tangent tuning.
     marker_free_tracking : when no marker is decoded in a camera but a pose is predicted,
         refine the predicted corners directly (:meth:`PlatformTargetDetector.predicted_corners`).
+    marker_retry_every : a camera in marker-free mode still tries marker detection first every
+        this many frames (a wrong lock would otherwise persist).
     densify : after a first fusion, add the target corners whose markers were not decoded
         (predicted at the fused pose, refined) and fuse again, in cameras with fewer than
         ``densify_below`` detected corners.
@@ -80,6 +82,7 @@ class ProcessorConfig:
     tangent: TangentConfig = field(default_factory=TangentConfig)
     cable_threads: int = 1
     marker_free_tracking: bool = True
+    marker_retry_every: int = 10
     densify: bool = True
     densify_below: int = 8
     initial_pose: FloatArray | None = None
@@ -125,6 +128,7 @@ class FrameProcessor:
         self.last_pose: FloatArray | None = None
         self.prev_pose: FloatArray | None = None
         self._mode: dict[str, str] = {}
+        self._n_frames = 0
         self._H_cache: tuple[FloatArray, FloatArray] | None = None
 
     def reset(self) -> None:
@@ -195,7 +199,8 @@ class FrameProcessor:
                 T_pred = self._predicted_pose()
                 res = DetectionResult(None, "none")
                 marker_free = self.cfg.marker_free_tracking and T_pred is not None
-                if marker_free and self._mode.get(cam.name) == "predicted-corners":
+                retry = self._n_frames % self.cfg.marker_retry_every == 0
+                if marker_free and self._mode.get(cam.name) == "predicted-corners" and not retry:
                     assert T_pred is not None
                     pc = self.detector.predicted_corners(img, cam, j, T_pred)
                     if pc is not None and pc.n >= 4:
@@ -218,6 +223,7 @@ class FrameProcessor:
             d.time_s = time.perf_counter() - td
             diags.append(d)
         extras.timing_s["detection"] = time.perf_counter() - t0
+        self._n_frames += 1
         # ---- pose
         t0 = time.perf_counter()
         T_est: FloatArray | None = None

@@ -44,6 +44,10 @@ class DetectorParams:
         Markers adjacent to a corner needed to interpolate it (CharucoParameters.minMarkers).
     marker_refine : bool
         Sub-pixel refinement of the marker corners (CORNER_REFINE_SUBPIX).
+    min_marker_perimeter_rate : float
+        ArUco ``minMarkerPerimeterRate`` (OpenCV's default 0.03 drops the far boards of a
+        large site: 5 instead of 32 carried-board views in 40 frames of a pose camera at half
+        resolution).
     marker_downscale_above_px : int
         Images whose larger side exceeds this are searched for markers at half resolution
         (the marker corners only seed the ChArUco interpolation; the chessboard corners are
@@ -54,6 +58,7 @@ class DetectorParams:
     min_markers: int = 2
     marker_refine: bool = True
     marker_downscale_above_px: int = 2600
+    min_marker_perimeter_rate: float = 0.01
 
 
 @dataclass
@@ -103,6 +108,7 @@ class _BoardDetector:
         dparams = cv2.aruco.DetectorParameters()
         if params.marker_refine:
             dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        dparams.minMarkerPerimeterRate = float(params.min_marker_perimeter_rate)
         self.marker_detectors: dict[str, cv2.aruco.ArucoDetector] = {}
         for b in boards:
             if b.dictionary not in self.marker_detectors:

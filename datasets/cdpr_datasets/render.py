@@ -280,6 +280,7 @@ class CameraRenderer:
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._static_e: F32 | None = None
         self._static_sd: F32 | None = None
+        self._static_sensor()  # blurred static electrons and noise sigma: part of the set-up
 
     # -- set-up
     def _tile_bounds(self) -> None:

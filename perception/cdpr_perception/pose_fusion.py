@@ -97,6 +97,8 @@ class _Cam:
         self.d = cam_dist(cam)
         self.T_base_cam = cam_T_base_cam(cam)
         self.pose_sensor = gtsam.Pose3(self.T_base_cam)
+        cov = getattr(cam, "cov_T_base_cam", None)
+        self.cov_T_base_cam = None if cov is None else np.asarray(cov, float).reshape(6, 6)
         self.needs_undistort = bool(np.any(np.abs(self.d[4:]) > 0))
         k = self.K
         dd = np.zeros(4) if self.needs_undistort else self.d[:4]
@@ -164,12 +166,16 @@ class PoseFusion:
         sigma (see :meth:`fuse`).
     reject_k : corners with a residual beyond ``reject_k`` robust sigmas are dropped in the
         re-weighting pass.
+    rig_uncertainty : add the pose covariance due to the cameras' ``cov_T_base_cam`` (when a
+        calibrated rig carries them), see :meth:`rig_covariance`.
     """
 
     def __init__(self, cams: Sequence[PerceptionCamera], sigma_px: float = 0.05,
                  huber_k: float = 3.0, estimate_sigma: str = "never",
-                 max_iterations: int = 20, reject_k: float = 4.0) -> None:
+                 max_iterations: int = 20, reject_k: float = 4.0,
+                 rig_uncertainty: bool = True) -> None:
         self.reject_k = float(reject_k)
+        self.rig_uncertainty = rig_uncertainty
         self.cams = [_Cam(c) for c in cams]
         self.sigma_px = float(sigma_px)
         self.huber_k = float(huber_k)
@@ -270,6 +276,8 @@ class PoseFusion:
             chi2 += float(np.sum(r**2)) / sigma**2
             n_obs += o.n
         cov = cov_base_from_gtsam_inverse(T, cov_eta)
+        if self.rig_uncertainty and any(c.cov_T_base_cam is not None for c in self.cams):
+            cov = cov + self.rig_covariance(kept, T, sigma)
         return FusionResult(T, cov, sigma, chi2, n_obs, rms, iters, kept)
 
     @staticmethod
@@ -279,6 +287,47 @@ class PoseFusion:
         uv, _ = cv2.projectPoints(o.p_platform.reshape(-1, 1, 3), rvec, T_cam_platform[:3, 3],
                                   c.K, c.d)
         return uv.reshape(-1, 2) - o.uv
+
+    def rig_covariance(self, obs: list[CameraCorners], T: FloatArray, sigma_px: float
+                       ) -> FloatArray:
+        """Pose covariance (6, 6, measurement convention) caused by the cameras' extrinsic
+        uncertainty ``cov_T_base_cam`` (zero for cameras without one).
+
+        A left error ``xi_j = (dtheta, dt)`` of camera j (``R = Exp(dtheta) R``, ``t = t + dt``)
+        makes camera j's corners point at the platform pose moved by
+        ``G_j xi_j``, ``G_j = [[I, 0], [-[t - c_j]x, I]]`` (``c_j`` the camera centre). The fused
+        pose takes each camera's vote with weight ``P I_j`` (``I_j`` its information from its
+        own corners, ``P = (sum I_j)^-1``), so the added covariance is
+        ``sum_j P I_j G_j C_j G_j^T I_j P``.
+        """
+        infos, terms = [], []
+        old = self.sigma_px
+        self.sigma_px = sigma_px
+        try:
+            for o in obs:
+                c = self.cams[o.cam_index]
+                graph, values, _ = self.build_graph([o], robust=False)
+                values.insert(_X, gtsam.Pose3(np.linalg.inv(T)))
+                try:
+                    cov_eta = gtsam.Marginals(graph, values).marginalCovariance(_X)
+                    info = np.linalg.inv(cov_base_from_gtsam_inverse(T, cov_eta))
+                except (RuntimeError, np.linalg.LinAlgError):
+                    continue
+                infos.append(info)
+                if c.cov_T_base_cam is not None:
+                    G = np.eye(6)
+                    G[3:, :3] = -skew(T[:3, 3] - c.T_base_cam[:3, 3])
+                    terms.append((info, G @ c.cov_T_base_cam @ G.T))
+        finally:
+            self.sigma_px = old
+        if not terms or not infos:
+            return np.zeros((6, 6))
+        P = np.linalg.inv(np.sum(infos, axis=0))
+        out = np.zeros((6, 6))
+        for info, C in terms:
+            W = P @ info
+            out += W @ C @ W.T
+        return out
 
     def crb(self, obs: list[CameraCorners], T_true: FloatArray, sigma_px: float | None = None
             ) -> FloatArray:

@@ -183,3 +183,33 @@ def test_site_geometry_efficiency():
     assert 0.5 <= r["pose_nees_mean"] <= 2.0
     assert r["pose_crb_ratio_trans"] <= 1.2 and r["pose_crb_ratio_rot"] <= 1.2
     assert r["pose_trans_err_mm_rms"] * 5 < r["single_cam_pose_trans_err_mm_mean"]
+
+
+def test_rig_uncertainty_in_covariance(scene):
+    """Cameras known only to their calibration covariance: the pose covariance must include it
+    (NEES ~1 with the rig term, >> 1 without)."""
+    import copy
+
+    cams, tgt = scene
+    rng = np.random.default_rng(21)
+    C = np.diag([np.deg2rad(0.01)] * 3 + [1e-3] * 3) ** 2
+    T = S.random_platform_pose(rng)
+    nees_with, nees_without = [], []
+    for _ in range(40):
+        obs = S.observe(cams, tgt, T, SIGMA, rng)
+        est_cams = []
+        for c in cams:
+            xi = rng.multivariate_normal(np.zeros(6), C)
+            c2 = copy.deepcopy(c)
+            c2.T_base_cam = c.T_base_cam.copy()
+            c2.T_base_cam[:3, :3] = Rotation.from_rotvec(xi[:3]).as_matrix() @ c.T_base_cam[:3, :3]
+            c2.T_base_cam[:3, 3] += xi[3:]
+            c2.cov_T_base_cam = C
+            est_cams.append(c2)
+        for flag, out in ((True, nees_with), (False, nees_without)):
+            fu = F.PoseFusion(est_cams, sigma_px=SIGMA, rig_uncertainty=flag)
+            res = fu.fuse(obs, T)
+            e = F.pose_error_base(res.T_base_platform, T)
+            out.append(e @ np.linalg.solve(res.cov_pose, e) / 6)
+    assert 0.5 <= np.mean(nees_with) <= 2.0
+    assert np.mean(nees_without) > 3.0

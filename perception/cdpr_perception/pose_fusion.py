@@ -167,13 +167,17 @@ class PoseFusion:
     reject_k : corners with a residual beyond ``reject_k`` robust sigmas are dropped in the
         re-weighting pass.
     rig_uncertainty : add the pose covariance due to the cameras' ``cov_T_base_cam`` (when a
-        calibrated rig carries them), see :meth:`rig_covariance`.
+        calibrated rig carries them), see :meth:`rig_covariance`. Off by default: a rig file
+        holds per-camera marginals only, and calibration errors are strongly correlated across
+        cameras (they largely cancel in the platform pose: on a calibrated half-resolution set
+        camera errors of 0.1-0.15 deg gave a 0.07 deg pose error), so treating them as
+        independent overstates the covariance (pose NEES 0.016 instead of 4 without it).
     """
 
     def __init__(self, cams: Sequence[PerceptionCamera], sigma_px: float = 0.05,
                  huber_k: float = 3.0, estimate_sigma: str = "never",
                  max_iterations: int = 20, reject_k: float = 4.0,
-                 rig_uncertainty: bool = True) -> None:
+                 rig_uncertainty: bool = False) -> None:
         self.reject_k = float(reject_k)
         self.rig_uncertainty = rig_uncertainty
         self.cams = [_Cam(c) for c in cams]

@@ -109,3 +109,13 @@ def test_missing_and_corrupt_images(seq, tmp_path):
              for fid, m, _ in iter_measurements(broken, None)}
     assert "cannot decode" in diags[0]["cam00"]
     assert diags[1]["cam01"] == "missing image"
+
+
+def test_bench_without_ground_truth_is_a_clear_error(seq, tmp_path, capsys):
+    no_gt = tmp_path / "no_gt"
+    shutil.copytree(seq, no_gt)
+    (no_gt / "groundtruth" / "platform.csv").unlink()
+    with pytest.raises(PerceptionError, match="ground truth"):
+        run_perception_bench(no_gt)
+    assert cdpr_main(["bench", "perception", str(no_gt), "--json"]) == 2
+    assert "platform.csv" in capsys.readouterr().err

@@ -115,8 +115,6 @@ def _sim(args: argparse.Namespace) -> int:
 
     if args.measure == "render":
         raise _error("--measure render (images in the loop) is not available in this build")
-    if args.plant != "model":
-        raise _error(f"--plant {args.plant} is not available (use --plant model)")
     if args.seeds < 1:
         raise _error("--seeds must be at least 1")
     robot = _load(args.robot)
@@ -125,6 +123,7 @@ def _sim(args: argparse.Namespace) -> int:
         estimator=args.estimator,
         control_law=args.control_law,
         noise=NoiseModel() if args.measure == "noise" else NoiseModel.none(),
+        plant=args.plant,
     )
     if args.duration is not None:
         cfg = replace(cfg, duration_s=args.duration)

@@ -51,6 +51,7 @@ from cdpr_servo.kinematics import (
 from cdpr_servo.measurement_noise import NoiseModel, NoisySensor
 from cdpr_servo.pbvs import PBVSOptions, ServoInputError, servo_twist, winch_rates
 from cdpr_servo.plant import ModelPlant, PlantLimitError
+from cdpr_servo.plant_catenary import CatenaryPlant
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
 
@@ -85,6 +86,9 @@ class SimConfig:
     noise : the sensor noise; ``NoiseModel.none()`` for a noise-free run.
     seed : seed of the noise generator.
     tension_method : initial tension distribution (``statics.tension_distribution``).
+    plant : ``"model"`` (parabolic inextensible, :class:`~cdpr_servo.plant.ModelPlant`) or
+        ``"catenary"`` (elastic catenary cables, :class:`~cdpr_servo.plant_catenary.CatenaryPlant`:
+        the controller's model is then only an approximation of the plant).
     moving_weight : D̂_a with the turning weight moment (kinematics docstring).
     integrator : plant predictor (``"euler"`` | ``"rk4"``).
     pbvs : control-law options (gain, feature, saturations, ...).
@@ -117,6 +121,7 @@ class SimConfig:
     max_lost_measurements: int = 0
     tension_gain_per_s: float = TABLE3_TENSION_GAIN
     tension_ref_period_s: float = 1.0
+    plant: Literal["model", "catenary"] = "model"
 
 
 @dataclass
@@ -183,12 +188,12 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
     T0, T_goal = task_poses(robot, cfg)
     T_e_m = robot.T_platform_target_matrix
     T_f_mstar = T_goal @ T_e_m
-    plant = ModelPlant(
-        robot,
-        T0,
-        tension_distribution(robot, T0, method=cfg.tension_method),
-        integrator=cfg.integrator,
-    )
+    H0 = tension_distribution(robot, T0, method=cfg.tension_method)
+    plant: ModelPlant | CatenaryPlant
+    if cfg.plant == "catenary":
+        plant = CatenaryPlant(robot, T0, H0)
+    else:
+        plant = ModelPlant(robot, T0, H0, integrator=cfg.integrator)
     sensor = NoisySensor(cfg.noise, cfg.seed)
     smoother = PoseSmoother(cfg.smoother) if cfg.estimator == "smoother" else None
     n_steps = min(int(round(cfg.duration_s / cfg.period_s)), cfg.pbvs.max_iterations)

@@ -30,16 +30,19 @@ from cdpr_servo.cable_catenary import (
     unstretched_length,
 )
 from cdpr_servo.cable_parabolic import CableModelError, CableState, chord_geometry
+from cdpr_servo.kinematics import massless_jacobian
 from cdpr_servo.plant import PlantLimitError, PlantStepInfo
 from cdpr_servo.robot import RobotModel
 from cdpr_servo.statics import gravity_wrench
 
 FloatArray = NDArray[np.float64]
 
-WRENCH_TOL_N = 1e-4
-"""Equilibrium tolerance on the wrench residual, N and N m (1e-7 of CoGiRo's weight)."""
+WRENCH_TOL_N = 1e-2
+"""Equilibrium tolerance on the wrench residual, N and N m (1e-5 of CoGiRo's weight). The
+catenary solves resolve the spans to ~1e-9 of the length, i.e. the forces to ~1e-3 N at
+EA = 1e6 N, so a tighter tolerance would only chase round-off."""
 
-CHORD_NEWTON_ITER = 20
+CHORD_NEWTON_ITER = 12
 """Chord-Newton iterations before falling back on ``scipy.optimize.root``."""
 
 
@@ -87,6 +90,7 @@ class CatenaryPlant:
         )
         self.L0 = np.array(L0)
         self.H, self.V = H.copy(), np.array(V)
+        self._J: FloatArray | None = None
         self.tension_min_N = np.inf
         self.tension_max_N = -np.inf
         # the parabolic distribution is not exactly a catenary equilibrium: settle first
@@ -173,19 +177,19 @@ class CatenaryPlant:
                     f"beyond the limit {lim:.0f} N at t = {self.time_s:.2f} s (catenary plant)"
                 )
 
-    def _chord_newton(self, fun: Callable[[FloatArray], FloatArray]) -> FloatArray | None:
-        """Damped Newton iterations with one forward-difference Jacobian (the start is close).
-
-        A step that overshoots (a trial pose where a cable cannot reach, or a larger residual)
-        is halved; returns None when the iterations do not converge.
-        """
-        F = fun(np.zeros(6))
-        if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N:
-            return np.zeros(6)
+    def _jacobian(self, fun: Callable[[FloatArray], FloatArray]) -> FloatArray:
         h = 1e-5  # m, rad: well above the catenary solves' round-off
-        J = np.column_stack([(fun(h * e) - fun(-h * e)) / (2 * h) for e in np.eye(6)])
-        x = np.zeros(6)
+        return np.column_stack([(fun(h * e) - fun(-h * e)) / (2 * h) for e in np.eye(6)])
+
+    def _newton(
+        self, fun: Callable[[FloatArray], FloatArray], J: FloatArray, x0: FloatArray
+    ) -> FloatArray | None:
+        """Damped chord-Newton iterations with a fixed Jacobian; None when they stall."""
+        x = x0.copy()
+        F = fun(x)
         for _ in range(CHORD_NEWTON_ITER):
+            if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N:
+                return x
             dx = np.linalg.solve(J, F)
             for _halving in range(12):
                 try:
@@ -199,19 +203,36 @@ class CatenaryPlant:
             else:
                 return None
             x, F = x - dx, F_new
-            if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N:
-                return x
-        return None
+        return x if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N else None
 
-    def equilibrate(self) -> float:
-        """Solve the equilibrium at the current unstretched lengths; return the residual (N)."""
+    def _chord_newton(
+        self, fun: Callable[[FloatArray], FloatArray], x0: FloatArray
+    ) -> FloatArray | None:
+        """Newton on the wrench balance, reusing the last step's Jacobian while it converges.
+
+        The Jacobian (central differences, 12 equilibrium evaluations) changes little from
+        one control period to the next; it is recomputed only when the iterations stall.
+        """
+        if self._J is not None:
+            x = self._newton(fun, self._J, x0)
+            if x is not None:
+                return x
+        self._J = self._jacobian(fun)
+        return self._newton(fun, self._J, x0)
+
+    def equilibrate(self, x0: FloatArray | None = None) -> float:
+        """Solve the equilibrium at the current unstretched lengths; return the residual (N).
+
+        ``x0`` (6,) is a first guess of the pose increment (δp m, δθ rad, base frame).
+        """
         T0 = self.T
+        x0 = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float)
 
         def fun(x: FloatArray) -> FloatArray:
             return self._wrench(_pose_increment(T0, x)) / 1000.0
 
         try:
-            x = self._chord_newton(fun)
+            x = self._chord_newton(fun, x0)
             if x is None:  # fall back on scipy's hybrid Powell method
                 x = root(fun, np.zeros(6), method="hybr", options={"xtol": 1e-13}).x
             res = float(np.max(np.abs(fun(x)))) * 1000.0
@@ -234,8 +255,12 @@ class CatenaryPlant:
         if qdot.shape != (self.robot.n_cables,) or not np.all(np.isfinite(qdot)):
             raise ValueError(f"winch rates must be finite, shape ({self.robot.n_cables},)")
         T_old = self.T
-        self.L0 = self.L0 + self.robot.drum_radius_m * qdot * dt_s
-        res = self.equilibrate()
+        dL0 = self.robot.drum_radius_m * qdot * dt_s
+        self.L0 = self.L0 + dL0
+        # first guess: the rigid-body motion that best matches the paid-out lengths
+        x0 = np.asarray(np.linalg.lstsq(massless_jacobian(self.robot, self.T), dL0, rcond=None)[0],
+                        dtype=float)
+        res = self.equilibrate(x0)
         self.time_s += dt_s
         self._check()
         tw = np.concatenate(

@@ -53,3 +53,19 @@ def test_needs_a_heavy_cable(cogiro: RobotModel) -> None:
     T, H = _start(cogiro)
     with pytest.raises(ValueError, match="rho0"):
         CatenaryPlant(cogiro.with_cable(rho0_kg_per_m=0.0), T, H)
+
+
+def test_closed_loop_with_sagging_model_converges_on_the_catenary_plant() -> None:
+    """Model error (elastic catenary vs inextensible parabola) does not stop convergence."""
+    from dataclasses import replace
+
+    from cdpr_servo.closed_loop import SimConfig, run
+    from cdpr_servo.measurement_noise import NoiseModel
+
+    cfg = SimConfig(plant="catenary", noise=NoiseModel.none(), duration_s=50.0, period_s=0.2)
+    res = run(cfg)
+    assert res.summary["status"] == "completed"
+    assert res.summary["final_translation_error_mm"] < 1.0
+    # the same run on the parabolic plant for comparison: both converge
+    res_model = run(replace(cfg, plant="model"))
+    assert res_model.summary["final_translation_error_mm"] < 1.0

@@ -45,9 +45,10 @@ class DetectorParams:
     marker_refine : bool
         Sub-pixel refinement of the marker corners (CORNER_REFINE_SUBPIX).
     min_marker_perimeter_rate : float
-        ArUco ``minMarkerPerimeterRate`` (OpenCV's default 0.03 drops the far boards of a
-        large site: 5 instead of 32 carried-board views in 40 frames of a pose camera at half
-        resolution).
+        ArUco ``minMarkerPerimeterRate`` (OpenCV's default). 0.01 finds the far boards of a
+        large site (5 -> 32 board views in 40 frames of a pose camera at half resolution) but
+        costs 40 % more time and did not change the calibration on the half-resolution set
+        (median 0.050 deg / 1.45 mm vs 0.047 deg / 1.67 mm).
     marker_downscale_above_px : int
         Images whose larger side exceeds this are searched for markers at half resolution
         (the marker corners only seed the ChArUco interpolation; the chessboard corners are
@@ -58,7 +59,7 @@ class DetectorParams:
     min_markers: int = 2
     marker_refine: bool = True
     marker_downscale_above_px: int = 2600
-    min_marker_perimeter_rate: float = 0.01
+    min_marker_perimeter_rate: float = 0.03
 
 
 @dataclass

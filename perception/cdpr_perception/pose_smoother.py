@@ -53,10 +53,14 @@ class PoseSmoother:
     Parameters
     ----------
     lag_s : smoother window (s); older variables are marginalised.
+    factorization : iSAM2's linear solver, ``"CHOLESKY"`` (GTSAM's default) or ``"QR"``
+        (slower, but robust when tight between-factors make the system nearly indeterminate,
+        as in the servo loop's estimator).
     """
 
-    def __init__(self, lag_s: float = 1.0) -> None:
+    def __init__(self, lag_s: float = 1.0, factorization: str = "CHOLESKY") -> None:
         params = gtsam.ISAM2Params()
+        params.setFactorization(factorization)
         self._smoother = gtsam.IncrementalFixedLagSmoother(float(lag_s), params)
         self._last: int | None = None
         self._last_T: FloatArray | None = None
@@ -102,8 +106,9 @@ class PoseSmoother:
             graph.add(gtsam.BetweenFactorPose3(
                 _X(self._last), key, gtsam.Pose3(increment),
                 gtsam.noiseModel.Gaussian.Covariance(cov_inc)))
-            if T_meas is None:
-                guess = self._last_T @ increment
+            # the prediction is the better linearisation point: the measurement may be far
+            # off (noise), and iSAM2 relinearises only above its threshold
+            guess = self._last_T @ increment
         values.insert(key, gtsam.Pose3(guess))
         stamps.insert((key, float(time_s)))
         self._smoother.update(graph, values, stamps)

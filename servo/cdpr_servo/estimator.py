@@ -13,22 +13,23 @@ One state ``X(k) = T_base_platform`` per control period. Factors:
   realise the commanded twist exactly when D̂_a is computed from noisy measurements, with an
   error proportional to the motion.
 
-``gtsam.IncrementalFixedLagSmoother`` (iSAM2 inside) keeps ``lag_s`` seconds of states and
-marginalises older ones into a linear prior, so information keeps accumulating while the
-platform holds still: the estimate's error falls like ``σ_meas / sqrt(n)``.
+The graph is kept by :class:`cdpr_perception.pose_smoother.PoseSmoother` (the project's one
+fixed-lag smoother, ``gtsam.IncrementalFixedLagSmoother`` with iSAM2 inside, QR factorisation
+here): it keeps ``lag_s`` seconds of states and marginalises older ones into a linear prior, so
+information keeps accumulating while the platform holds still: the estimate's error falls like
+``σ_meas / sqrt(n)``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import X
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_perception.measurement import Measurement
+from cdpr_perception.pose_smoother import PoseSmoother as FrameSmoother
 
 FloatArray = NDArray[np.float64]
 
@@ -57,16 +58,6 @@ class SmootherOptions:
     min_meas_sigma: float = 1e-6
 
 
-def to_pose3(T: FloatArray) -> gtsam.Pose3:
-    """4x4 matrix -> ``gtsam.Pose3``."""
-    return gtsam.Pose3(np.asarray(T, dtype=float))
-
-
-def from_pose3(P: gtsam.Pose3) -> FloatArray:
-    """``gtsam.Pose3`` -> 4x4 matrix."""
-    return np.asarray(P.matrix(), dtype=float)
-
-
 def integrate_twist(T: FloatArray, twist_f: FloatArray, dt_s: float) -> FloatArray:
     """Move pose ``T`` (4, 4) by the base-frame twist (v of the origin, ω) held for ``dt_s``."""
     out = np.array(T, dtype=float)
@@ -76,31 +67,29 @@ def integrate_twist(T: FloatArray, twist_f: FloatArray, dt_s: float) -> FloatArr
     return out
 
 
-def body_covariance(cov_base: FloatArray, R_base_body: FloatArray) -> FloatArray:
-    """Base-frame ``(dθ, dt)`` 6x6 covariance -> GTSAM body-frame ``(rot, trans)`` one."""
-    M = np.zeros((6, 6))
-    M[:3, :3] = R_base_body.T
-    M[3:, 3:] = R_base_body.T
-    return M @ np.asarray(cov_base, dtype=float) @ M.T
-
-
 class PoseSmoother:
-    """Fixed-lag smoother of ``T_base_platform`` fed by noisy poses and commanded twists."""
+    """Fixed-lag smoother of ``T_base_platform`` fed by noisy poses and commanded twists.
+
+    A thin adapter over :class:`cdpr_perception.pose_smoother.PoseSmoother` (the project's one
+    GTSAM fixed-lag smoother): this class turns the twist sent over a control period into the
+    platform-frame increment and its motion-dependent covariance (module docstring).
+    """
 
     def __init__(self, options: SmootherOptions | None = None) -> None:
         self.options = options or SmootherOptions()
-        params = gtsam.ISAM2Params()
-        params.setFactorization("QR")
-        self.smoother = gtsam.IncrementalFixedLagSmoother(self.options.lag_s, params)
+        self._smoother = FrameSmoother(self.options.lag_s, factorization="QR")
         self.k = -1
         self.estimate: FloatArray | None = None
+        self._cov_base: FloatArray | None = None
 
-    def _meas_noise(self, meas: Measurement) -> gtsam.noiseModel.Base:
-        assert meas.T_base_platform is not None
-        floor = self.options.min_meas_sigma**2
-        cov = meas.cov_pose if meas.cov_pose is not None else np.eye(6)
-        cov = body_covariance(cov, meas.T_base_platform[:3, :3]) + floor * np.eye(6)
-        return gtsam.noiseModel.Gaussian.Covariance(cov)
+    def _increment_covariance(self, tw: FloatArray, dt_s: float) -> FloatArray:
+        o = self.options
+        dv = float(np.linalg.norm(tw[:3])) * dt_s
+        dw = float(np.linalg.norm(tw[3:])) * dt_s
+        lever = o.process_lever_m
+        rot_sig = o.process_rot_floor_rad + o.process_rel * (dw + dv / lever)
+        tr_sig = o.process_trans_floor_m + o.process_rel * (dv + lever * dw)
+        return np.diag(np.array([rot_sig] * 3 + [tr_sig] * 3) ** 2)
 
     def update(
         self,
@@ -128,43 +117,31 @@ class PoseSmoother:
         ValueError
             When the first call has no valid measurement.
         """
-        graph = gtsam.NonlinearFactorGraph()
-        values = gtsam.Values()
-        stamps = gtsam.FixedLagSmootherKeyTimestampMap()
         valid = measurement is not None and measurement.pose_valid
-        k = self.k + 1
-        if self.estimate is None:
-            if not valid:
-                raise ValueError("the smoother needs a valid pose measurement to start")
-            assert measurement is not None and measurement.T_base_platform is not None
-            initial = np.asarray(measurement.T_base_platform, dtype=float)
-        else:
+        if self.estimate is None and not valid:
+            raise ValueError("the smoother needs a valid pose measurement to start")
+        increment = cov_increment = None
+        if self.estimate is not None:
             tw = np.zeros(6) if twist_sent_f is None else np.asarray(twist_sent_f, dtype=float)
-            predicted = integrate_twist(self.estimate, tw, dt_s)
-            delta = to_pose3(self.estimate).between(to_pose3(predicted))
-            o = self.options
-            dv = float(np.linalg.norm(tw[:3])) * dt_s
-            dw = float(np.linalg.norm(tw[3:])) * dt_s
-            lever = o.process_lever_m
-            rot_sig = o.process_rot_floor_rad + o.process_rel * (dw + dv / lever)
-            tr_sig = o.process_trans_floor_m + o.process_rel * (dv + lever * dw)
-            noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([rot_sig] * 3 + [tr_sig] * 3))
-            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), delta, noise))
-            initial = predicted
+            increment = np.linalg.inv(self.estimate) @ integrate_twist(self.estimate, tw, dt_s)
+            cov_increment = self._increment_covariance(tw, dt_s)
+        T_meas = cov_meas = None
         if valid:
             assert measurement is not None and measurement.T_base_platform is not None
-            graph.add(
-                gtsam.PriorFactorPose3(
-                    X(k), to_pose3(measurement.T_base_platform), self._meas_noise(measurement)
-                )
-            )
-        values.insert(X(k), to_pose3(initial))
-        stamps.insert((X(k), float(time_s)))
-        self.smoother.update(graph, values, stamps)
-        self.k = k
-        self.estimate = from_pose3(self.smoother.calculateEstimatePose3(X(k)))
+            T_meas = np.asarray(measurement.T_base_platform, dtype=float)
+            cov = measurement.cov_pose if measurement.cov_pose is not None else np.eye(6)
+            cov_meas = np.asarray(cov, dtype=float) + self.options.min_meas_sigma**2 * np.eye(6)
+        self.k += 1
+        out = self._smoother.add_frame(
+            self.k, float(time_s), T_meas, cov_meas, increment, cov_increment
+        )
+        self.estimate = out.T_base_platform
+        self._cov_base = out.cov_pose
         return self.estimate
 
     def covariance(self) -> FloatArray:
-        """Marginal 6x6 covariance of the latest state (GTSAM body (rot, trans) order)."""
-        return np.asarray(self.smoother.marginalCovariance(X(self.k)), dtype=float)
+        """Marginal 6x6 covariance of the latest state (``Measurement`` convention: base-frame
+        (δθ, δt))."""
+        if self._cov_base is None:
+            raise ValueError("no state yet")
+        return self._cov_base

@@ -57,3 +57,4 @@ def test_smoother_refuses_unpredictable_frame():
     sm = PoseSmoother()
     with pytest.raises(ValueError, match="frame 0"):
         sm.add_frame(0, 0.0, None, None)
+

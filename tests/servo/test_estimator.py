@@ -73,3 +73,24 @@ def test_lost_measurement_predicts_and_first_needs_a_pose() -> None:
     sm.update(0.0, s.measurement)
     out = sm.update(0.1, None, np.array([1.0, 0, 0, 0, 0, 0]), 0.1)
     np.testing.assert_allclose(out[:3, 3], [1.1, 0, 0], atol=1e-6)
+
+
+def test_noisy_measurements_do_not_set_the_linearisation_point() -> None:
+    """Regression: the shared frame smoother used to linearise each new state at its noisy
+    measurement; after marginalisation (lag 2 s) those points are frozen, and with the tight
+    between-factors of a platform holding still the estimate drifted to 13 mm after 1000
+    samples of the paper's noise. Linearised at the prediction it keeps averaging (1.5 mm)."""
+    from cdpr_servo.cable_parabolic import cable_state
+    from cdpr_servo.measurement_noise import NoiseModel, NoisySensor
+    from cdpr_servo.robot import load_robot
+    from cdpr_servo.statics import tension_distribution
+
+    robot = load_robot("cogiro")
+    T = robot.home_T_base_platform
+    st = cable_state(robot, T, tension_distribution(robot, T))
+    sensor = NoisySensor(NoiseModel(), 0)
+    sm = PoseSmoother()
+    for k in range(1000):
+        meas = sensor.sample(k * 100_000_000, T, st.u_A_base, st.tension_A_N).measurement
+        est = sm.update(0.1 * k, meas, np.zeros(6), 0.1)
+    assert np.linalg.norm(est[:3, 3] - T[:3, 3]) < 5e-3

@@ -44,10 +44,11 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument(
         "--resolution-scale", type=float, default=0.5,
-        help="image resolution relative to the real cameras (default 0.5)",
+        help="image resolution relative to the real cameras (default 0.5; at 0.25 the pose "
+        "cameras see too few board views to calibrate their intrinsics)",
     )
-    p.add_argument("--calib-frames", type=int, default=120, help="calibration frame sets")
-    p.add_argument("--sequence-frames", type=int, default=100, help="sequence frame sets")
+    p.add_argument("--calib-frames", type=int, default=96, help="calibration frame sets")
+    p.add_argument("--sequence-frames", type=int, default=40, help="sequence frame sets")
     p.add_argument("--servo-seeds", type=int, default=3, help="noise seeds of the servo runs")
     p.add_argument("--servo-duration", type=float, default=200.0, help="simulated time, s")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
@@ -114,12 +115,16 @@ def run(args: argparse.Namespace) -> int:
     def calibrate(st: StageReport) -> None:
         from cdpr_calib.bench import bench_calib
         from cdpr_calib.pipeline import calibrate_set
+        from cdpr_datasets.site_presets import preset_dir
 
         s = sets["calibration"]
         report_dir = out / "calib" / "report"
+        # camera roles and stereo pairs cannot be seen in the images: they come from the site's
+        # design rig (only roles and pairs are read from it)
         res = calibrate_set(
             s, s / "targets.yaml", rig_calibrated, report_dir=report_dir, jobs=args.jobs,
-            cache_dir=out / "calib" / "cache",
+            cache_dir=out / "calib" / "cache", roles_from=preset_dir() / "rig.yaml",
+            progress=True,
         )
         bench = bench_calib(s, jobs=args.jobs, peer=True, cache_dir=out / "calib" / "cache")
         summary["calibration"] = {"summary": _jsonable(res), "bench": _jsonable(bench)}

@@ -233,6 +233,163 @@ def detect_ridge(
                        strength[ok].astype(float))
 
 
+# --------------------------------------------------------------------------- sparse ridge
+
+
+def sample_cross_sections(
+    image: NDArray[np.uint8],
+    centres_uv: FloatArray,
+    normals_uv: FloatArray,
+    half_length_px: int,
+    along_px: int = 2,
+) -> FloatArray:
+    """Grey profiles (n, 2 half_length_px + 1) across the cable, bilinear, at 1 px steps.
+
+    Profile k samples ``centres_uv[k] + s normals_uv[k]`` for ``s = -half_length_px ..
+    half_length_px`` and averages ``2 along_px + 1`` parallel lines 1 px apart along the
+    tangent (a box filter along the ridge). Samples outside the image are clamped to its edge.
+
+    Parameters
+    ----------
+    image : grey image (h, w) uint8.
+    centres_uv : (n, 2) profile centres, px (OpenCV convention).
+    normals_uv : (n, 2) unit directions of the profiles, px.
+    """
+    h, w = image.shape[:2]
+    f32 = np.float32
+    s = np.arange(-half_length_px, half_length_px + 1, dtype=f32)
+    nrm = normals_uv.astype(f32)
+    tang = np.column_stack([-nrm[:, 1], nrm[:, 0]])
+    a = np.arange(-along_px, along_px + 1, dtype=f32)
+    # (n, A, M) sample positions
+    pos = (centres_uv.astype(f32)[:, None, None, :] + s[None, None, :, None] * nrm[:, None, None, :]
+           + a[None, :, None, None] * tang[:, None, None, :])
+    u = np.clip(pos[..., 0], 0.0, w - 1.001)
+    v = np.clip(pos[..., 1], 0.0, h - 1.001)
+    u0, v0 = u.astype(np.intp), v.astype(np.intp)
+    fu, fv = u - u0, v - v0
+    flat = np.ascontiguousarray(image).ravel()
+    idx = v0 * w + u0
+    i00, i01 = flat.take(idx).astype(f32), flat.take(idx + 1).astype(f32)
+    i10, i11 = flat.take(idx + w).astype(f32), flat.take(idx + w + 1).astype(f32)
+    val = (i00 + (i01 - i00) * fu) * (1 - fv) + (i10 + (i11 - i10) * fu) * fv
+    return np.asarray(val.mean(axis=1, dtype=np.float64))
+
+
+@dataclass
+class RidgeProfiles:
+    """1-D ridge positions on cross-section profiles: ``offset_px`` (n,) from the profile
+    centre along its direction (sub-pixel), ``strength`` (n,) |second derivative| (grey /
+    px^2), ``ok`` (n,) bool, and the polarity used (``'dark'`` | ``'bright'``)."""
+
+    offset_px: FloatArray
+    strength: FloatArray
+    ok: NDArray[np.bool_]
+    polarity: str
+
+
+def locate_ridge_1d(
+    profiles: FloatArray,
+    sigma_px: float,
+    search_px: float,
+    polarity: str = "auto",
+    min_strength: float = 1.0,
+    min_strength_frac: float = 0.3,
+) -> RidgeProfiles:
+    """Sub-pixel ridge on each profile (row) of ``profiles`` (n, m), samples 1 px apart with
+    the centre at column ``m // 2``.
+
+    The profile is correlated with the first and second Gaussian derivatives (scale
+    ``sigma_px``); the ridge is the sample within ``search_px`` of the centre with the largest
+    second derivative of the cable's polarity (positive for a dark cable), refined by one
+    Newton step on the first derivative, ``t = -g'/g''`` (Steger's 1-D condition), moved to
+    the neighbouring sample when ``|t| > 0.5``. Kept (``ok``) when the refined ``|t| <= 0.6``
+    (a centre half-way between two samples may be just beyond 0.5 from both),
+    the curvature has the polarity and the strength is at least
+    ``max(min_strength, min_strength_frac * median strength of the profiles)``.
+    """
+    n, m = profiles.shape
+    _, k1, k2 = _gauss_kernels(sigma_px)
+    r = (len(k1) - 1) // 2
+    c = m // 2
+    lo = max(r, c - int(np.floor(search_px)))
+    hi = min(m - 1 - r, c + int(np.floor(search_px)))
+    empty = RidgeProfiles(np.zeros(n), np.zeros(n), np.zeros(n, bool),
+                          "dark" if polarity == "auto" else polarity)
+    if n == 0 or hi - lo < 2:
+        return empty
+    win = np.lib.stride_tricks.sliding_window_view(profiles, 2 * r + 1, axis=1)
+    seg = win[:, lo - r : hi - r + 1]  # (n, K, 2r+1): windows centred on columns lo..hi
+    d1 = seg @ k1
+    d2 = seg @ k2
+    if polarity == "auto":
+        peak = np.take_along_axis(d2, np.argmax(np.abs(d2), axis=1)[:, None], 1)[:, 0]
+        polarity = "dark" if np.median(peak) > 0 else "bright"
+    sd2 = d2 if polarity == "dark" else -d2
+    j = np.argmax(sd2, axis=1)
+    rows = np.arange(n)
+    K = d1.shape[1]
+    t = -d1[rows, j] / np.where(d2[rows, j] == 0, np.nan, d2[rows, j])
+    step = np.where(t > 0.5, 1, np.where(t < -0.5, -1, 0))
+    j2 = np.clip(j + step, 0, K - 1)
+    t2 = -d1[rows, j2] / np.where(d2[rows, j2] == 0, np.nan, d2[rows, j2])
+    strength = sd2[rows, j2]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(t2) & (np.abs(t2) <= 0.6) & (strength > 0)
+    if ok.any():
+        thr = max(min_strength, min_strength_frac * float(np.median(strength[ok])))
+        ok &= strength >= thr
+    offset = np.where(ok, lo + j2 + np.nan_to_num(t2) - c, 0.0)
+    return RidgeProfiles(offset.astype(float), np.abs(strength).astype(float), ok, polarity)
+
+
+def sparse_ridge(
+    image: NDArray[np.uint8],
+    cam: PerceptionCamera,
+    prior: CableCurve,
+    x_lo: float,
+    x_hi: float,
+    n_stations: int,
+    half_width_px: float,
+    sigma_px: float,
+    polarity: str = "auto",
+    along_px: int = 2,
+) -> tuple[RidgePoints, FloatArray]:
+    """Ridge points on ``n_stations`` cross-sections of the projected prior.
+
+    The prior is projected at spans uniformly spread over ``[x_lo, x_hi]`` (m); at each
+    station a profile perpendicular to the projected curve (``2 half_width_px`` long plus the
+    filter support) is sampled (:func:`sample_cross_sections`) and its ridge located
+    (:func:`locate_ridge_1d`). Returns the ridge points (pixels (k, 2), the profile directions
+    as normals, strengths) and their stations' spans x (k,) m.
+    """
+    empty = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), np.zeros(0)
+    x = np.linspace(x_lo, x_hi, n_stations)
+    dx = 1e-3
+    uv3, depth = project_base(cam, prior.points(np.concatenate([x, x - dx, x + dx])))
+    n = len(x)
+    uv, uvm, uvp = uv3[:n], uv3[n : 2 * n], uv3[2 * n :]
+    tang = uvp - uvm
+    tl = np.linalg.norm(tang, axis=1)
+    w, h = cam_resolution(cam)
+    r = int(np.ceil(4 * sigma_px)) + 1
+    half = int(np.ceil(half_width_px)) + r + 1
+    margin = half + along_px + 1
+    inside = ((depth[:n] > 0) & (tl > 1e-9) & (uv[:, 0] >= margin) & (uv[:, 0] <= w - 1 - margin)
+              & (uv[:, 1] >= margin) & (uv[:, 1] <= h - 1 - margin))
+    if inside.sum() < 2:
+        return empty
+    x, uv, tang, tl = x[inside], uv[inside], tang[inside], tl[inside]
+    nrm = np.column_stack([-tang[:, 1], tang[:, 0]]) / tl[:, None]
+    img: NDArray[np.uint8] = (image if image.ndim == 2
+                              else np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), np.uint8))
+    prof = sample_cross_sections(img, uv, nrm, half, along_px)
+    rp = locate_ridge_1d(prof, sigma_px, half_width_px, polarity)
+    ok = rp.ok
+    pts = uv[ok] + rp.offset_px[ok, None] * nrm[ok]
+    return RidgePoints(pts, nrm[ok], rp.strength[ok]), x[ok]
+
+
 # --------------------------------------------------------------------------- 3D fit
 
 
@@ -372,30 +529,176 @@ def fit_cable_curve(
     data = [(cam, uv, nrm, _assign_x(cam, cur, uv, *x_range_m)[0]) for cam, uv, nrm, _ in data]
     sol = least_squares(curve_residuals, sol.x, jac=curve_jacobian, args=(data, A, c_fixed),
                         max_nfev=10, **opts)
-    r = curve_residuals(sol.x, data, A, c_fixed)
+    return _fit_result(sol.x, data, prior, fit_curvature,
+                       max(1.0, corr_px / max(min(strides), 1)))
+
+
+def _fit_result(p: FloatArray, data: CurveData, prior: CableCurve, fit_curvature: bool,
+                corr_factor: float, prob: _CurveProblem | None = None) -> CableFit | None:
+    """Covariance and tangent of the solved parameters ``p``: ``s^2 (J^T J)^-1`` over the
+    inliers (|r| < 3 robust sigma), ``s^2`` from their residuals times ``corr_factor``
+    (``prob``: the problem of ``data``, to reuse its last evaluation)."""
+    A = prior.A_base
+    c_fixed = None if fit_curvature else prior.c
+    if prob is None:
+        r = curve_residuals(p, data, A, c_fixed)
+        J = curve_jacobian(p, data, A, c_fixed)
+    else:
+        r, J = prob.fun(p), prob.jac(p)
     inl = np.abs(r) < max(3 * 1.4826 * np.median(np.abs(r)), 1e-6)
-    dof = max(int(inl.sum()) - len(p0), 1)
-    s2 = float(np.sum(r[inl] ** 2) / dof) * max(1.0, corr_px / max(min(strides), 1))
-    J = curve_jacobian(sol.x, data, A, c_fixed)[inl]
+    dof = max(int(inl.sum()) - len(p), 1)
+    s2 = float(np.sum(r[inl] ** 2) / dof) * corr_factor
+    J = J[inl]
     try:
         cov_p = s2 * np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         return None
-    cur = curve_of(sol.x)
+    cur = CableCurve(A, float(p[0]), float(p[1]), float(p[2]) if fit_curvature else prior.c)
     u = cur.u_A()
     # Jacobian of u_A wrt (gamma, a) by central differences, into the tangent basis
     E = tangent_basis(u)
-    Ju = np.zeros((3, len(p0)))
+    Ju = np.zeros((3, len(p)))
     for k in range(2):
         d = np.zeros(2)
         d[k] = 1e-7
-        Ju[:, k] = (u_A_from_params(sol.x[0] + d[0], sol.x[1] + d[1])
-                    - u_A_from_params(sol.x[0] - d[0], sol.x[1] - d[1])) / 2e-7
+        Ju[:, k] = (u_A_from_params(p[0] + d[0], p[1] + d[1])
+                    - u_A_from_params(p[0] - d[0], p[1] - d[1])) / 2e-7
     cov_t = E @ Ju @ cov_p @ Ju.T @ E.T
     rms = float(np.sqrt(np.mean(r[inl] ** 2)))
     cov_full = np.zeros((3, 3))
-    cov_full[: len(p0), : len(p0)] = cov_p
+    cov_full[: len(p), : len(p)] = cov_p
     return CableFit(cur, cov_full, u, cov_t, rms, int(inl.sum()), len(data))
+
+
+class _CurveProblem:
+    """Residuals and Jacobian of :func:`curve_residuals` / :func:`curve_jacobian` from one
+    ``cv2.projectPoints`` call per camera and evaluation (the Jacobian of the last evaluated
+    parameters is kept for scipy's ``jac`` call)."""
+
+    def __init__(self, data: CurveData, A_base: FloatArray, c_fixed: float | None) -> None:
+        self.A, self.c_fixed = A_base, c_fixed
+        self.cams = []
+        for cam, uv, nrm, x in data:
+            T_cb = np.linalg.inv(cam_T_base_cam(cam))
+            self.cams.append((T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam_K(cam),
+                              cam_dist(cam), uv, nrm, x))
+        self._key: bytes | None = None
+        self._r = np.zeros(0)
+        self._J = np.zeros((0, 0))
+
+    def _eval(self, p: FloatArray) -> None:
+        key = np.asarray(p, float).tobytes()
+        if key == self._key:
+            return
+        g, a, c = _curve_params(p, self.c_fixed)
+        cg, sg = np.cos(g), np.sin(g)
+        rs, Js = [], []
+        for R, t, K, dist, uv, nrm, x in self.cams:
+            z = a * x + c * x**2
+            P = self.A + np.column_stack([cg * x, sg * x, z])
+            p_cam = P @ R.T + t
+            proj, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                          K, dist)
+            proj = proj.reshape(-1, 2)
+            rs.append(np.einsum("ij,ij->i", uv - proj, nrm))
+            Jt = np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)
+            nJ = np.einsum("ni,nij->nj", nrm, Jt) @ R  # (n, 3) base-frame gradient
+            Jp = np.column_stack([nJ[:, 0] * sg * x - nJ[:, 1] * cg * x, -nJ[:, 2] * x,
+                                  -nJ[:, 2] * x**2])
+            Js.append(Jp[:, : len(p)])
+        self._key, self._r, self._J = key, np.concatenate(rs), np.concatenate(Js)
+
+    def fun(self, p: FloatArray) -> FloatArray:
+        """Residuals (m,) px."""
+        self._eval(p)
+        return self._r
+
+    def jac(self, p: FloatArray) -> FloatArray:
+        """Jacobian (m, len(p))."""
+        self._eval(p)
+        return self._J
+
+
+def _split(r: FloatArray, data: CurveData) -> list[FloatArray]:
+    """Stacked residuals (m,) split per camera of ``data``."""
+    return np.split(r, np.cumsum([len(d[3]) for d in data])[:-1])
+
+
+def _slide_spans(data: CurveData, cur: CableCurve) -> CurveData:
+    """Move each point's span x to its foot on the projected curve ``cur`` (one Newton step
+    along the projected tangent)."""
+    out = []
+    dx = 1e-3
+    for cam, uv, nrm, x in data:
+        n = len(x)
+        pr, _ = project_base(cam, cur.points(np.concatenate([x, x - dx, x + dx])))
+        du = (pr[2 * n :] - pr[n : 2 * n]) / (2 * dx)  # d uv / dx (n, 2)
+        step = np.einsum("ij,ij->i", uv - pr[:n], du) / np.maximum(np.sum(du**2, 1), 1e-12)
+        out.append((cam, uv, nrm, x + step))
+    return out
+
+
+def fit_cable_curve_sparse(
+    cams: Sequence[PerceptionCamera],
+    ridges: Sequence[RidgePoints],
+    spans: Sequence[FloatArray],
+    prior: CableCurve,
+    gate_px: float = 8.0,
+    fit_curvature: bool = True,
+    corr_px: float = 1.0,
+    max_nfev: int = 8,
+    ftol: float = 1e-6,
+    slide: bool = False,
+    robust_loss: bool = False,
+) -> CableFit | None:
+    """Fit ``(gamma, a, c)`` to ridge points whose spans are known (:func:`sparse_ridge`
+    stations): no nearest-point search, one solve from the prior, the spans slid to the
+    fitted curve (:func:`_slide_spans`), one short re-solve. Same model, loss and covariance
+    as :func:`fit_cable_curve`; ``corr_px`` is the correlation length of neighbouring points
+    (stations far apart: 1, independent). Returns None when fewer than 10 points are usable.
+    """
+    A = prior.A_base
+    c_fixed = None if fit_curvature else prior.c
+    data: CurveData = []
+    for cam, rp, x in zip(cams, ridges, spans, strict=True):
+        if rp.n >= 5:
+            data.append((cam, rp.uv, rp.normal, x))
+    if sum(len(d[1]) for d in data) < 10:
+        return None
+    p0 = np.array([prior.gamma, prior.a, prior.c] if fit_curvature else [prior.gamma, prior.a])
+    x_scale = np.array([1e-3, 1e-3, 1e-4])[: len(p0)]
+    prob = _CurveProblem(data, A, c_fixed)
+    gated = [np.abs(rc) < gate_px for rc in _split(prob.fun(p0), data)]
+    if not all(g.all() for g in gated):
+        data = [(c, uv[g], nrm[g], x[g]) for (c, uv, nrm, x), g in zip(data, gated, strict=True)
+                if g.sum() >= 5]
+        if sum(len(d[1]) for d in data) < 10:
+            return None
+        prob = _CurveProblem(data, A, c_fixed)
+    if robust_loss:
+        sol = least_squares(prob.fun, p0, jac=prob.jac, max_nfev=max_nfev, ftol=ftol,
+                            method="trf", loss="huber", f_scale=0.5, x_scale=x_scale)
+    else:
+        sol = least_squares(prob.fun, p0, jac=prob.jac, max_nfev=max_nfev, ftol=ftol,
+                            method="lm", x_scale=x_scale)
+        # outliers (another edge, a partly hidden cable): drop beyond 3 robust sigma, re-solve
+        r = sol.fun
+        thr = max(3 * 1.4826 * float(np.median(np.abs(r))), 0.05)
+        keep = [np.abs(rc) < thr for rc in _split(r, data)]
+        if not all(k.all() for k in keep):
+            data = [(c, uv[k], nrm[k], x[k]) for (c, uv, nrm, x), k in zip(data, keep, strict=True)
+                    if k.sum() >= 5]
+            if sum(len(d[1]) for d in data) < 10:
+                return None
+            prob = _CurveProblem(data, A, c_fixed)
+            sol = least_squares(prob.fun, sol.x, jac=prob.jac, max_nfev=max_nfev, ftol=ftol,
+                                method="lm", x_scale=x_scale)
+    if slide:
+        data = _slide_spans(data, CableCurve(A, *_curve_params(sol.x, c_fixed)))
+        prob = _CurveProblem(data, A, c_fixed)
+        sol = least_squares(prob.fun, sol.x, jac=prob.jac, max_nfev=max(2, max_nfev // 2),
+                            ftol=ftol, method="trf", x_scale=x_scale)
+    return _fit_result(sol.x, data, prior, fit_curvature, max(1.0, corr_px), prob)
 
 
 def straight_line_tangent(
@@ -405,14 +708,20 @@ def straight_line_tangent(
     length_m: float = 0.5,
     x_start_m: float = 0.0,
     gate_px: float = 6.0,
+    spans: Sequence[FloatArray] | None = None,
 ) -> FloatArray | None:
     """Baseline: 2D line per image over the first ``length_m`` of span, back-projected planes
-    intersected. Returns ``u_A`` (3,) oriented as DESIGN §5.1, or None."""
+    intersected. Returns ``u_A`` (3,) oriented as DESIGN §5.1, or None. ``spans``: the points'
+    known spans x (m) per camera (sparse path; their offsets are already gated), else each
+    point's span is that of its nearest sample of the projected prior."""
     normals = []
-    for cam, rp in zip(cams, ridges, strict=True):
+    for k, (cam, rp) in enumerate(zip(cams, ridges, strict=True)):
         if rp.n == 0:
             continue
-        x, d = _assign_x(cam, prior, rp.uv, x_start_m, x_start_m + length_m)
+        if spans is None:
+            x, d = _assign_x(cam, prior, rp.uv, x_start_m, x_start_m + length_m)
+        else:
+            x, d = spans[k], np.zeros(rp.n)
         m = (d < gate_px) & (x >= x_start_m) & (x <= x_start_m + length_m)
         if m.sum() < 5:
             continue
@@ -455,6 +764,16 @@ class TangentConfig:
     cannot see: the cable's departure from the parabola (elastic catenary), the drawing
     point's position, the rendering of the centreline (on rendered cogiro-12 sets the fit's own
     sigma is ~0.0004 deg while the errors are ~0.001 deg mean at full resolution)."""
+    method: str = "sparse"
+    """``'sparse'``: ridge on ``n_stations`` cross-sections of the predicted curve per camera
+    (:func:`sparse_ridge`, :func:`fit_cable_curve_sparse`), falling back to ``'full'`` (2-D
+    Steger filtering of the whole band, :func:`detect_ridge`, :func:`fit_cable_curve`) when it
+    does not give a measurement; ``'full'``: the full path only."""
+    n_stations: int = 48
+    along_px: int = 2
+    """Each cross-section averages ``2 along_px + 1`` parallel profiles 1 px apart."""
+    min_points_sparse: int = 12
+    """Fewest ridge points per camera on the sparse path."""
 
 
 @dataclass
@@ -480,6 +799,96 @@ def roi_polyline(cam: PerceptionCamera, prior: CableCurve, x_lo: float, x_hi: fl
     return uv[m]
 
 
+def projected_lengths_px(cam: PerceptionCamera, priors: Sequence[CableCurve], x_lo: float,
+                         x_hi: float, n: int = 40) -> FloatArray:
+    """Length (k,) px of each prior's :func:`roi_polyline` in this camera (0 when None), from
+    one projection of all the priors."""
+    x = np.linspace(x_lo, x_hi, n)
+    if not priors:
+        return np.zeros(0)
+    uv, depth = project_base(cam, np.concatenate([p.points(x) for p in priors]))
+    w, h = cam_resolution(cam)
+    m = ((depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0)
+         & (uv[:, 1] <= h - 1)).reshape(len(priors), n)
+    uv = uv.reshape(len(priors), n, 2)
+    out = np.zeros(len(priors))
+    for i in range(len(priors)):
+        if m[i].sum() >= 2:
+            out[i] = float(np.sum(np.linalg.norm(np.diff(uv[i][m[i]], axis=0), axis=1)))
+    return out
+
+
+def _camera_scale(cam: PerceptionCamera, prior: CableCurve, cfg: TangentConfig, x_lo: float,
+                  x_hi: float, diameter_m: float | None) -> tuple[float, float]:
+    """Ridge scale and band half width (px) for this camera (see :func:`measure_cable`)."""
+    sigma, half = cfg.sigma_px, cfg.half_width_px
+    if diameter_m is not None:
+        _, z = project_base(cam, prior.points(np.array([0.5 * (x_lo + x_hi)])))
+        f = float(np.mean(np.diag(cam_K(cam))[:2]))
+        hw = 0.5 * f * diameter_m / max(float(z[0]), 0.1)
+        sigma, half = max(sigma, hw / np.sqrt(3.0)), max(half, hw + 4)
+    return sigma, half
+
+
+def _accept(fit: CableFit | None, cams: Sequence[PerceptionCamera], prior: CableCurve,
+            cfg: TangentConfig) -> tuple[CableObservation, bool]:
+    """Observation of a fit (with the model floor) or None with the reason; and whether it
+    was accepted."""
+    if fit is None or fit.n_points < cfg.min_points:
+        return CableObservation(None, None, "curve fit failed: too few points"), False
+    ang = np.degrees(np.arccos(np.clip(fit.u_A_base @ prior.u_A(), -1, 1)))
+    if ang > 5.0:
+        return CableObservation(
+            None, None, f"fitted tangent {ang:.1f} deg from the prediction: rejected"), False
+    f_min = min(float(np.mean(np.diag(cam_K(c))[:2])) for c in cams)
+    floor = max(np.radians(cfg.model_sigma_deg), cfg.model_sigma_px / f_min)
+    cov = fit.cov_tangent + np.eye(2) * floor**2
+    return CableObservation(fit.u_A_base, cov, ""), True
+
+
+def measure_cable_sparse(
+    cams: Sequence[PerceptionCamera],
+    images: Sequence[NDArray[np.uint8] | None],
+    prior: CableCurve,
+    cfg: TangentConfig | None = None,
+    baseline: bool = True,
+    diameter_m: float | None = None,
+) -> CableResult:
+    """:func:`measure_cable` on the sparse path only: per camera ``cfg.n_stations``
+    cross-sections of the predicted curve (:func:`sparse_ridge`) over the fitted span, then
+    :func:`fit_cable_curve_sparse`. The observation is None with a reason when it fails."""
+    cfg = cfg or TangentConfig()
+    x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
+    ridges: list[RidgePoints] = []
+    spans: list[FloatArray] = []
+    reasons, counts = [], []
+    for cam, img in zip(cams, images, strict=True):
+        rp, x = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), np.zeros(0)
+        if img is None:
+            reasons.append(f"{cam.name}: no image")
+        else:
+            sigma, half = _camera_scale(cam, prior, cfg, x_lo, x_hi, diameter_m)
+            rp, x = sparse_ridge(img, cam, prior, x_lo, x_hi, cfg.n_stations, half, sigma,
+                                 cfg.polarity, cfg.along_px)
+            if rp.n < cfg.min_points_sparse:
+                reasons.append(f"{cam.name}: {rp.n} ridge points on {cfg.n_stations} "
+                               "cross-sections")
+        ridges.append(rp)
+        spans.append(x)
+        counts.append(rp.n)
+    base = (straight_line_tangent(cams, ridges, prior, cfg.baseline_length_m, 0.0, spans=spans)
+            if baseline else None)
+    good = [k for k, rp in enumerate(ridges) if rp.n >= cfg.min_points_sparse]
+    if len(good) < 2:
+        return CableResult(CableObservation(None, None, "; ".join(reasons) or "not seen"),
+                           base, None, counts)
+    fit = fit_cable_curve_sparse([cams[k] for k in good], [ridges[k] for k in good],
+                                 [spans[k] for k in good], prior,
+                                 gate_px=cfg.half_width_px + 2)
+    obs, _ = _accept(fit, [cams[k] for k in good], prior, cfg)
+    return CableResult(obs, base, fit, counts)
+
+
 def measure_cable(
     cams: Sequence[PerceptionCamera],
     images: Sequence[NDArray[np.uint8] | None],
@@ -497,6 +906,12 @@ def measure_cable(
     for a bar profile) and ``half_width = max(cfg.half_width_px, 2 hw + 3)``.
     """
     cfg = cfg or TangentConfig()
+    if cfg.method == "sparse":
+        res = measure_cable_sparse(cams, images, prior, cfg, baseline, diameter_m)
+        if res.observation.u_A_base is not None:
+            return res
+    elif cfg.method != "full":
+        raise ValueError(f"TangentConfig.method must be 'sparse' or 'full', not {cfg.method!r}")
     x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
     ridges: list[RidgePoints] = []
     reasons = []
@@ -514,12 +929,7 @@ def measure_cable(
             ridges.append(empty)
             counts.append(0)
             continue
-        sigma, half = cfg.sigma_px, cfg.half_width_px
-        if diameter_m is not None:
-            _, z = project_base(cam, prior.points(np.array([0.5 * (x_lo + x_hi)])))
-            f = float(np.mean(np.diag(cam_K(cam))[:2]))
-            hw = 0.5 * f * diameter_m / max(float(z[0]), 0.1)
-            sigma, half = max(sigma, hw / np.sqrt(3.0)), max(half, hw + 4)
+        sigma, half = _camera_scale(cam, prior, cfg, x_lo, x_hi, diameter_m)
         rp = detect_ridge(img, roi, half, sigma, cfg.polarity)
         ridges.append(rp)
         counts.append(rp.n)
@@ -534,15 +944,5 @@ def measure_cable(
     fit = fit_cable_curve([cams[k] for k in good], [ridges[k] for k in good], prior,
                           (x_lo, x_hi), gate_px=cfg.half_width_px + 2,
                           corr_px=2.0 * cfg.sigma_px)
-    if fit is None or fit.n_points < cfg.min_points:
-        return CableResult(CableObservation(None, None, "curve fit failed: too few points"),
-                           base, fit, counts)
-    ang = np.degrees(np.arccos(np.clip(fit.u_A_base @ prior.u_A(), -1, 1)))
-    if ang > 5.0:
-        return CableResult(CableObservation(
-            None, None, f"fitted tangent {ang:.1f} deg from the prediction: rejected"),
-            base, fit, counts)
-    f_min = min(float(np.mean(np.diag(cam_K(cams[k]))[:2])) for k in good)
-    floor = max(np.radians(cfg.model_sigma_deg), cfg.model_sigma_px / f_min)
-    cov = fit.cov_tangent + np.eye(2) * floor**2
-    return CableResult(CableObservation(fit.u_A_base, cov, ""), base, fit, counts)
+    obs, _ = _accept(fit, [cams[k] for k in good], prior, cfg)
+    return CableResult(obs, base, fit, counts)

@@ -27,6 +27,7 @@ from cdpr_perception.cable_tangent import (
     CableCurve,
     TangentConfig,
     measure_cable,
+    projected_lengths_px,
     roi_polyline,
 )
 from cdpr_perception.cameras import PerceptionCamera, cam_resolution
@@ -318,6 +319,16 @@ class FrameProcessor:
         return [c for c, n in zip(self.stereo_cams, lengths, strict=True)
                 if n >= max(100.0, 0.3 * best)]
 
+    def _cameras_for_all(self, priors: Sequence[CableCurve]) -> list[list[PerceptionCamera]]:
+        """:meth:`_cameras_for` of every prior, one projection per camera."""
+        tc = self.cfg.tangent
+        L = np.array([projected_lengths_px(c, priors, tc.x_start_m,
+                                           tc.x_start_m + tc.fit_length_m)
+                      for c in self.stereo_cams]).reshape(len(self.stereo_cams), len(priors))
+        best = L.max(axis=0, initial=0.0)
+        return [[c for j, c in enumerate(self.stereo_cams) if L[j, i] >= max(100.0, 0.3 * best[i])]
+                for i in range(len(priors))]
+
     def measure_cables(self, images: Mapping[str, Any], T_base_platform: FloatArray | None
                        ) -> tuple[list[CableObservation], list[CameraDiagnostics]]:
         """Cable tangents of one frame set at a given platform pose (e.g. one measured in an
@@ -350,9 +361,11 @@ class FrameProcessor:
         assert self.robot is not None
         diameter = float(self.robot.cable.diameter_m)
 
+        priors = [CableCurve.from_state(state, i) for i in range(k)]
+        cams_of = self._cameras_for_all(priors)
+
         def one(i: int) -> tuple[CableObservation, FloatArray | None]:
-            prior = CableCurve.from_state(state, i)
-            cams = self._cameras_for(prior)
+            prior, cams = priors[i], cams_of[i]
             if not cams:
                 return CableObservation(None, None, "no stereo camera sees the predicted "
                                                     "cable"), None

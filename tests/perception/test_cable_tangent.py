@@ -137,3 +137,114 @@ def test_curve_jacobian_matches_central_differences(cams):
     # two-parameter form (curvature held)
     J2 = C.curve_jacobian(p[:2], data, A, c_fixed=p[2])
     np.testing.assert_allclose(J2, J[:, :2])
+
+
+# --------------------------------------------------------------------------- sparse path
+
+
+def _bar_profiles(centres, width_px, m, contrast, background=200.0):
+    """Profiles (n, m) of a Gaussian bar (FWHM ``width_px``) centred at ``centres`` (n,) px
+    from the middle sample, exact samples at 1 px steps."""
+    s = np.arange(m) - m // 2
+    sig = width_px / 2.355
+    return background - contrast * np.exp(-0.5 * ((s[None, :] - centres[:, None]) / sig) ** 2)
+
+
+@pytest.mark.parametrize("polarity", ["dark", "bright"])
+def test_locate_ridge_1d_is_subpixel(polarity):
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-3.0, 3.0, 400)
+    contrast = 120.0 if polarity == "dark" else -120.0
+    prof = _bar_profiles(centres, 4.0, 37, contrast)
+    rp = C.locate_ridge_1d(prof, 1.5, 6.0, "auto")
+    assert rp.polarity == polarity and rp.ok.all()
+    err = rp.offset_px - centres
+    assert np.max(np.abs(err)) < 0.03 and np.mean(np.abs(err)) < 0.01
+    # with grey noise: unbiased, spread well under a pixel
+    noisy = prof + rng.normal(0, 2.0, prof.shape)
+    rn = C.locate_ridge_1d(noisy, 1.5, 6.0, polarity)
+    err = rn.offset_px[rn.ok] - centres[rn.ok]
+    assert rn.ok.mean() > 0.95
+    assert abs(err.mean()) < 0.01 and err.std() < 0.1
+    # a flat profile has no ridge
+    flat = C.locate_ridge_1d(np.full((5, 37), 200.0) + rng.normal(0, 0.01, (5, 37)), 1.5, 6.0,
+                             "dark")
+    assert not flat.ok.any()
+
+
+def test_sample_cross_sections_is_bilinear():
+    # bilinear interpolation is exact on an affine image
+    h, w = 60, 80
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = (2 * xx + yy).astype(np.uint8)
+    rng = np.random.default_rng(2)
+    cen = rng.uniform([15, 15], [w - 15, h - 15], (20, 2))
+    ang = rng.uniform(0, np.pi, 20)
+    nrm = np.column_stack([np.cos(ang), np.sin(ang)])
+    prof = C.sample_cross_sections(img, cen, nrm, 6, along_px=2)
+    s = np.arange(-6, 7)
+    pos = cen[:, None, :] + s[None, :, None] * nrm[:, None, :]
+    np.testing.assert_allclose(prof, 2 * pos[..., 0] + pos[..., 1], atol=1e-3)
+
+
+def test_curve_problem_matches_curve_functions(cams):
+    truth = _truth()
+    ridges = _sample_ridges(cams, truth, 0.2, np.random.default_rng(6))
+    data = [(c, r.uv[::10], r.normal[::10], np.linspace(0.05, 2.05, 400)[::10])
+            for c, r in zip(cams, ridges, strict=True)]
+    p = np.array([truth.gamma + 1e-3, truth.a - 2e-3, truth.c * 1.2])
+    prob = C._CurveProblem(data, A, None)
+    np.testing.assert_allclose(prob.fun(p), C.curve_residuals(p, data, A), atol=1e-9)
+    np.testing.assert_allclose(prob.jac(p), C.curve_jacobian(p, data, A), rtol=1e-9,
+                               atol=1e-9)
+    prob2 = C._CurveProblem(data, A, p[2])
+    np.testing.assert_allclose(prob2.jac(p[:2]), C.curve_jacobian(p[:2], data, A, p[2]),
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_sparse_path_agrees_with_full_path_on_rendered_pair(cams):
+    truth = _truth()
+    rng = np.random.default_rng(7)
+    pts = truth.points(np.linspace(0, 3, 3000))
+    imgs = [S.render_cable(c, pts, 3.0, rng=rng) for c in cams]
+    prior = C.CableCurve(A, truth.gamma - 1e-3, truth.a + 1e-3, truth.c * 1.3)
+    full = C.measure_cable(cams, imgs, prior, C.TangentConfig(method="full"))
+    sparse = C.measure_cable_sparse(cams, imgs, prior, C.TangentConfig())
+    for r in (full, sparse):
+        assert r.observation.u_A_base is not None, r.observation.reason
+        assert _angle_deg(r.observation.u_A_base, truth.u_A()) < 0.005
+        assert r.baseline_u_A_base is not None
+    assert _angle_deg(full.observation.u_A_base, sparse.observation.u_A_base) < 0.005
+    assert sparse.fit is not None and sparse.fit.n_points >= 60  # 48 stations x 2 cameras
+    # the sparse ridge points lie on the true curve's projection
+    rp, x = C.sparse_ridge(imgs[0], cams[0], prior, 0.05, 2.05, 48, 6.0, 1.5)
+    assert rp.n >= 40
+    uv, _ = project_base(cams[0], truth.points(np.linspace(0.0, 2.2, 40000)))
+    from scipy.spatial import cKDTree
+
+    assert np.median(cKDTree(uv).query(rp.uv)[0]) < 0.1
+    # both baselines carry the sag bias: ours is better than either
+    err = _angle_deg(sparse.observation.u_A_base, truth.u_A())
+    assert _angle_deg(sparse.baseline_u_A_base, truth.u_A()) > 2 * err
+
+
+def test_sparse_path_falls_back_and_reports(cams):
+    truth = _truth()
+    blank = [np.full((720, 960), 200, np.uint8)] * 2
+    sp = C.measure_cable_sparse(cams, blank, truth)
+    assert sp.observation.u_A_base is None and "cross-sections" in sp.observation.reason
+    # measure_cable falls back to the full path, whose reason it reports
+    res = C.measure_cable(cams, blank, truth)
+    assert res.observation.u_A_base is None and "ridge points in the ROI" in res.observation.reason
+    with pytest.raises(ValueError, match="method"):
+        C.measure_cable(cams, blank, truth, C.TangentConfig(method="fast"))
+
+
+def test_projected_lengths_match_roi_polyline(cams):
+    truth = _truth()
+    far = C.CableCurve(A + [0, 0, 50.0], truth.gamma, truth.a, truth.c)
+    for cam in cams:
+        L = C.projected_lengths_px(cam, [truth, far], 0.05, 2.05)
+        roi = C.roi_polyline(cam, truth, 0.05, 2.05)
+        assert roi is not None and C.roi_polyline(cam, far, 0.05, 2.05) is None
+        np.testing.assert_allclose(L, [np.sum(np.linalg.norm(np.diff(roi, axis=0), axis=1)), 0])

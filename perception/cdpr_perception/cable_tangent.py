@@ -643,7 +643,6 @@ def fit_cable_curve_sparse(
     ridges: Sequence[RidgePoints],
     spans: Sequence[FloatArray],
     prior: CableCurve,
-    gate_px: float = 8.0,
     fit_curvature: bool = True,
     corr_px: float = 1.0,
     max_nfev: int = 8,
@@ -652,15 +651,23 @@ def fit_cable_curve_sparse(
     robust_loss: bool = False,
 ) -> CableFit | None:
     """Fit ``(gamma, a, c)`` to ridge points whose spans are known (:func:`sparse_ridge`
-    stations): no nearest-point search, one solve from the prior, the spans slid to the
-    fitted curve (:func:`_slide_spans`), one short re-solve. Same model, loss and covariance
-    as :func:`fit_cable_curve`; ``corr_px`` is the correlation length of neighbouring points
-    (stations far apart: 1, independent). Returns None when fewer than 10 points are usable.
+    stations): no nearest-point search, same model and covariance as :func:`fit_cable_curve`.
+
+    The points are already gated (within the profile search window of the prior). Default:
+    Levenberg-Marquardt from the prior (``max_nfev``, ``ftol``), points beyond
+    ``max(4 robust sigma, 0.25 px)`` dropped and the fit repeated once; ``robust_loss``: a
+    Huber loss (trf) instead, ~2x slower, no better on rendered sets. ``slide``: move the
+    spans to the fitted curve's foot points (:func:`_slide_spans`) and re-solve (no
+    measurable gain: the residual is taken along the normal). ``corr_px`` is the correlation
+    length of neighbouring points (stations far apart: 1, independent). Returns None when
+    fewer than 10 points are usable.
     """
     A = prior.A_base
     c_fixed = None if fit_curvature else prior.c
     data: CurveData = []
     for cam, rp, x in zip(cams, ridges, spans, strict=True):
+        # the sparse points' offsets from the prior are bounded by the profile search
+        # window (their distance along the normal from the prior's projection at x)
         if rp.n >= 5:
             data.append((cam, rp.uv, rp.normal, x))
     if sum(len(d[1]) for d in data) < 10:
@@ -668,22 +675,16 @@ def fit_cable_curve_sparse(
     p0 = np.array([prior.gamma, prior.a, prior.c] if fit_curvature else [prior.gamma, prior.a])
     x_scale = np.array([1e-3, 1e-3, 1e-4])[: len(p0)]
     prob = _CurveProblem(data, A, c_fixed)
-    gated = [np.abs(rc) < gate_px for rc in _split(prob.fun(p0), data)]
-    if not all(g.all() for g in gated):
-        data = [(c, uv[g], nrm[g], x[g]) for (c, uv, nrm, x), g in zip(data, gated, strict=True)
-                if g.sum() >= 5]
-        if sum(len(d[1]) for d in data) < 10:
-            return None
-        prob = _CurveProblem(data, A, c_fixed)
     if robust_loss:
         sol = least_squares(prob.fun, p0, jac=prob.jac, max_nfev=max_nfev, ftol=ftol,
                             method="trf", loss="huber", f_scale=0.5, x_scale=x_scale)
     else:
         sol = least_squares(prob.fun, p0, jac=prob.jac, max_nfev=max_nfev, ftol=ftol,
                             method="lm", x_scale=x_scale)
-        # outliers (another edge, a partly hidden cable): drop beyond 3 robust sigma, re-solve
+        # outliers (another edge, a partly hidden cable): drop beyond max(4 robust sigma,
+        # 0.25 px), re-solve
         r = sol.fun
-        thr = max(3 * 1.4826 * float(np.median(np.abs(r))), 0.05)
+        thr = max(4 * 1.4826 * float(np.median(np.abs(r))), 0.25)
         keep = [np.abs(rc) < thr for rc in _split(r, data)]
         if not all(k.all() for k in keep):
             data = [(c, uv[k], nrm[k], x[k]) for (c, uv, nrm, x), k in zip(data, keep, strict=True)
@@ -769,8 +770,8 @@ class TangentConfig:
     (:func:`sparse_ridge`, :func:`fit_cable_curve_sparse`), falling back to ``'full'`` (2-D
     Steger filtering of the whole band, :func:`detect_ridge`, :func:`fit_cable_curve`) when it
     does not give a measurement; ``'full'``: the full path only."""
-    n_stations: int = 48
-    along_px: int = 2
+    n_stations: int = 32
+    along_px: int = 1
     """Each cross-section averages ``2 along_px + 1`` parallel profiles 1 px apart."""
     min_points_sparse: int = 12
     """Fewest ridge points per camera on the sparse path."""
@@ -883,8 +884,7 @@ def measure_cable_sparse(
         return CableResult(CableObservation(None, None, "; ".join(reasons) or "not seen"),
                            base, None, counts)
     fit = fit_cable_curve_sparse([cams[k] for k in good], [ridges[k] for k in good],
-                                 [spans[k] for k in good], prior,
-                                 gate_px=cfg.half_width_px + 2)
+                                 [spans[k] for k in good], prior)
     obs, _ = _accept(fit, [cams[k] for k in good], prior, cfg)
     return CableResult(obs, base, fit, counts)
 

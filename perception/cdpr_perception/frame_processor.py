@@ -73,6 +73,11 @@ class ProcessorConfig:
         (e.g. the robot's parked home pose); None: none.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
         in the filters and projections).
+    tension_reuse_m : the cable priors reuse the tension distribution
+        (``cdpr_servo.statics.tension_distribution``, 3-6 ms) of an earlier pose within this
+        distance (and rotation-matrix entries within a tenth of it); it only sets the prior
+        sag, which the fit estimates (the real distribution of a redundant robot is unknown
+        anyway). 0: recomputed when the pose moved more than 1 mm.
     """
 
     sigma_px: float = 0.05
@@ -82,6 +87,7 @@ class ProcessorConfig:
     cables: bool = True
     tangent: TangentConfig = field(default_factory=TangentConfig)
     cable_threads: int = 1
+    tension_reuse_m: float = 0.15
     marker_free_tracking: bool = True
     marker_retry_every: int = 10
     densify: bool = True
@@ -169,8 +175,12 @@ class FrameProcessor:
     def _theta_bx(self, T: FloatArray) -> FloatArray:
         from cdpr_servo.statics import tension_distribution
 
-        if self._H_cache is not None and np.allclose(self._H_cache[0], T, atol=1e-3):
-            return self._H_cache[1]
+        if self._H_cache is not None:
+            T0 = self._H_cache[0]
+            tol = self.cfg.tension_reuse_m
+            if (np.linalg.norm(T0[:3, 3] - T[:3, 3]) <= max(tol, 1e-3)
+                    and np.abs(T0[:3, :3] - T[:3, :3]).max() <= max(tol / 10, 1e-3)):
+                return self._H_cache[1]
         assert self.robot is not None
         H = np.asarray(tension_distribution(self.robot, T), dtype=np.float64)
         self._H_cache = (np.array(T), H)

@@ -40,9 +40,9 @@ from cdpr_servo.cable_parabolic import (
     MIN_HORIZONTAL_FRACTION,
     CableModelError,
     chord_geometry,
-    length_terms,
 )
-from cdpr_servo.robot import GRAVITY_M_PER_S2, RobotModel
+from cdpr_servo.kinematics_kernel import blocks_kernel, min_norm_ds
+from cdpr_servo.robot import RobotModel
 
 FloatArray = NDArray[np.float64]
 
@@ -79,11 +79,10 @@ def pinv_ds_solver(W_theta: FloatArray, W_tau: FloatArray) -> FloatArray:
     For the full-row-rank 6 x k D_ϑ of a non-degenerate pose, ``W⁺ = Wᵀ (W Wᵀ)⁻¹``: one 6 x 6
     solve instead of an SVD. A rank-deficient D_ϑ falls back on ``numpy.linalg.pinv``.
     """
-    G = W_theta @ W_theta.T
     try:
-        D_s = -W_theta.T @ np.linalg.solve(G, W_tau)
+        D_s, res = min_norm_ds(W_theta, W_tau)
         # accept when the equilibrium rate is solved to round-off (full row rank)
-        if np.abs(W_tau + W_theta @ D_s).max() <= 1e-9 * max(1.0, np.abs(W_tau).max()):
+        if res <= 1e-9 * max(1.0, float(np.abs(W_tau).max())):
             return np.asarray(D_s)
     except np.linalg.LinAlgError:
         pass
@@ -113,11 +112,29 @@ class KinematicBlocks:
     W_tau: FloatArray
     W_theta: FloatArray
     theta_bx_N: FloatArray
-    u_base: FloatArray  # (k, 3) unit chord A -> B
     r_B_base: FloatArray  # (k, 3) EB_i = R_e B_i^e
     d_base: FloatArray  # (k, 3) chord B - A
-    L_m: FloatArray  # (k,)
-    R_base_cable: FloatArray  # (k, 3, 3)
+
+    @property
+    def L_m(self) -> FloatArray:
+        """(k,) chord lengths, m."""
+        return np.asarray(np.linalg.norm(self.d_base, axis=1))
+
+    @property
+    def u_base(self) -> FloatArray:
+        """(k, 3) unit chords from A to B."""
+        return np.asarray(self.d_base / self.L_m[:, None])
+
+    @property
+    def R_base_cable(self) -> FloatArray:
+        """(k, 3, 3) cable-plane frames F_Ai (columns x_Ai, y_Ai, z) in the base frame."""
+        d = self.d_base
+        Bx = np.hypot(d[:, 0], d[:, 1])
+        R = np.zeros((len(d), 3, 3))
+        R[:, 0, 0], R[:, 1, 0] = d[:, 0] / Bx, d[:, 1] / Bx
+        R[:, 0, 1], R[:, 1, 1] = -d[:, 1] / Bx, d[:, 0] / Bx
+        R[:, 2, 2] = 1.0
+        return R
 
     @property
     def _D_Bf(self) -> FloatArray:
@@ -160,10 +177,11 @@ def _validate(robot: RobotModel, u_A: FloatArray, tA: FloatArray) -> None:
         raise KinematicsError(
             f"u_A_base must be ({k}, 3) and tension_A_N ({k},), got {u_A.shape} and {tA.shape}"
         )
-    finite = np.isfinite(u_A).all(axis=1) & np.isfinite(tA)
-    if not finite.all():
+    if not (np.isfinite(u_A).all() and np.isfinite(tA).all()):
+        finite = np.isfinite(u_A).all(axis=1) & np.isfinite(tA)
         raise KinematicsError(f"non-finite tangent or tension for cable(s) {_ids(~finite)}")
-    if np.abs(np.einsum("ij,ij->i", u_A, u_A) - 1).max() > 2e-6:
+    norm2 = (u_A * u_A).sum(axis=1)
+    if norm2.max() > 1 + 4e-6 or norm2.min() < 1 - 4e-6:
         raise KinematicsError("u_A_base rows must be unit vectors")
 
 
@@ -186,8 +204,8 @@ def kinematic_blocks(
 ) -> KinematicBlocks:
     """Form the blocks of eqs. (8) and (32) from measurements.
 
-    The products of the paper's matrices are evaluated in closed form, which needs far fewer
-    array operations than forming each matrix (``bench servo`` times it):
+    The products of the paper's matrices are evaluated in closed form, one cable at a time in
+    a compiled kernel (:mod:`cdpr_servo.kinematics_kernel`; ``bench servo`` times it):
 
     - ``D_Bf`` applied to τ is ``v + ω × r_B``, so a row ``aᵀ D_Bf`` is ``(a, r_B × a)``;
     - the γ̇ term of D_B (eq. 17) only moves B along y_Ai, which N_i ignores (N_i has a 0 there),
@@ -218,80 +236,21 @@ def kinematic_blocks(
     T = np.asarray(T_base_platform, dtype=float)
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise KinematicsError("T_base_platform must be a finite 4x4 matrix")
-    k = robot.n_cables
-    w = robot.w_N_per_m
-    R = T[:3, :3]
-    r_B = robot.B_platform @ R.T  # EB_i = R_e B_i^e, (k, 3)
-    d = r_B + (T[:3, 3] - robot.A_base)  # chord B - A
-    Bx = np.hypot(d[:, 0], d[:, 1])
-    Bz = d[:, 2]
-    L = np.sqrt(Bx**2 + Bz**2)
-    vertical = Bx < MIN_HORIZONTAL_FRACTION * L
-    if vertical.any():
+    J_l_tau, N4, W_tau, W_theta, H, r_B, d, status = blocks_kernel(
+        robot.A_base, robot.B_platform, T, u_A, tA, robot.w_N_per_m, robot.weight_N,
+        robot.com_platform, moving_weight, MIN_HORIZONTAL_FRACTION,
+    )
+    if status.any():
+        if (status == 1).any():
+            raise KinematicsError(
+                f"cable(s) {_ids(status == 1)} nearly vertical: the cable plane and γ are "
+                "undefined"
+            )
         raise KinematicsError(
-            f"cable(s) {_ids(vertical)} nearly vertical: the cable plane and γ are undefined"
+            f"cable(s) {_ids(status == 2)} slack: measured tangent and tension give ϑ_Bx ≤ 0"
         )
-    x_A = np.zeros((k, 3))
-    x_A[:, 0], x_A[:, 1] = d[:, 0] / Bx, d[:, 1] / Bx
-    u = d / L[:, None]
-    # eq. (39): ϑ_B = -|ϑ_A| u_A + w L z ; H = x_A · ϑ_B (x_A is horizontal)
-    H = -tA * (x_A[:, 0] * u_A[:, 0] + x_A[:, 1] * u_A[:, 1])
-    if (H <= 0).any():
-        raise KinematicsError(
-            f"cable(s) {_ids(H <= 0)} slack: measured tangent and tension give ϑ_Bx ≤ 0"
-        )
-    terms = length_terms(Bx, Bz, L, H, w)
-
-    a = terms.N1[:, None] * x_A + terms.N3[:, None] * u
-    a[:, 2] += terms.N2
-    J_l_tau = np.concatenate([a, cross_rows(r_B, a)], axis=1)
-
-    e = u * (L / Bx)[:, None]  # D_u2 = u / cos β0
-    W_theta = np.concatenate([e.T, cross_rows(r_B, e).T], axis=0)
-
-    # W_τ = Σ_i (M_i ; [r_B]× M_i + (0, [u_B]× [r_B]×)),  M_i = D_u1 + D_uρ (3 x 6)
-    S = skew(r_B)
-    P = np.eye(3) - u[:, :, None] * u[:, None, :]
-    kP = (H / Bx)[:, None, None] * P
-    kPS = kP @ S
-    b = -Bz[:, None] * x_A
-    b[:, 2] += Bx
-    c1 = (H * Bz / (L * Bx**2))[:, None] * np.concatenate([b, cross_rows(r_B, b)], axis=1)
-    rxu = cross_rows(r_B, u)
-    c2 = (w / 2) * np.concatenate([u, rxu], axis=1)
-    rxz = np.stack([r_B[:, 1], -r_B[:, 0], np.zeros(k)], axis=1)
-    u_B = (H / Bx)[:, None] * d
-    u_B[:, 2] += w * L / 2  # eq. (6), non-unit
-    W_tau = np.empty((6, 6))
-    top = _outer_sum(u, c1)
-    top[2] += c2.sum(axis=0)
-    top[:, :3] += kP.sum(axis=0)
-    top[:, 3:] -= kPS.sum(axis=0)
-    W_tau[:3] = top
-    bottom = _outer_sum(rxu, c1) + _outer_sum(rxz, c2)
-    SkP = S @ kP
-    bottom[:, :3] += SkP.sum(axis=0)
-    bottom[:, 3:] += (skew(u_B) @ S - SkP @ S).sum(axis=0)
-    W_tau[3:] = bottom
-    if moving_weight:
-        F_g = np.array([0.0, 0.0, -robot.platform.mass_kg * GRAVITY_M_PER_S2])
-        c = R @ robot.com_platform
-        W_tau[3:, 3:] -= skew(F_g) @ skew(c)
-    R_base_cable = np.zeros((k, 3, 3))
-    R_base_cable[:, :, 0] = x_A
-    R_base_cable[:, 0, 1], R_base_cable[:, 1, 1] = -x_A[:, 1], x_A[:, 0]
-    R_base_cable[:, 2, 2] = 1.0
     return KinematicBlocks(
-        J_l_tau=J_l_tau,
-        N4=terms.N4,
-        W_tau=W_tau,
-        W_theta=W_theta,
-        theta_bx_N=H,
-        u_base=u,
-        r_B_base=r_B,
-        d_base=d,
-        L_m=L,
-        R_base_cable=R_base_cable,
+        J_l_tau=J_l_tau, N4=N4, W_tau=W_tau, W_theta=W_theta, theta_bx_N=H, r_B_base=r_B, d_base=d
     )
 
 

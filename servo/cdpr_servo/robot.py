@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -178,27 +179,27 @@ class RobotModel(_Strict):
         """Number of cables k."""
         return len(self.cables)
 
-    @property
+    @cached_property
     def A_base(self) -> FloatArray:
         """Drawing points, shape (k, 3), base frame, m."""
-        return np.array([c.A_base for c in self.cables], dtype=float)
+        return _read_only(np.array([c.A_base for c in self.cables], dtype=float))
 
-    @property
+    @cached_property
     def B_platform(self) -> FloatArray:
         """Attachment points, shape (k, 3), platform frame, m."""
-        return np.array([c.B_platform for c in self.cables], dtype=float)
+        return _read_only(np.array([c.B_platform for c in self.cables], dtype=float))
 
-    @property
+    @cached_property
     def com_platform(self) -> FloatArray:
         """Centre of mass, shape (3,), platform frame, m."""
-        return np.array(self.platform.com_platform, dtype=float)
+        return _read_only(np.array(self.platform.com_platform, dtype=float))
 
-    @property
+    @cached_property
     def weight_N(self) -> float:
         """Platform weight m g (N)."""
         return self.platform.mass_kg * GRAVITY_M_PER_S2
 
-    @property
+    @cached_property
     def w_N_per_m(self) -> float:
         """Cable weight per unit length w = ρ0 g (N/m)."""
         return self.cable.rho0_kg_per_m * GRAVITY_M_PER_S2
@@ -218,6 +219,13 @@ class RobotModel(_Strict):
         """Home pose T_base_platform, 4x4."""
         return self.home_pose.matrix()
 
+    def model_copy(self, *, update: Any = None, deep: bool = False) -> RobotModel:
+        """Copy (pydantic), dropping the cached array views so they follow the update."""
+        copied = super().model_copy(update=update, deep=deep)
+        for name in _CACHED_VIEWS:
+            copied.__dict__.pop(name, None)
+        return copied
+
     def with_cable(self, **changes: float) -> RobotModel:
         """Return a copy with cable parameters changed (e.g. ``rho0_kg_per_m=0.0``)."""
         cable = self.cable.model_copy(update=changes)
@@ -228,6 +236,15 @@ class RobotModel(_Strict):
         return self.T_base_task_matrix @ pose_matrix(
             np.asarray(position_task_m, float), np.asarray(rotvec_task_rad, float)
         )
+
+
+_CACHED_VIEWS = ("A_base", "B_platform", "com_platform", "weight_N", "w_N_per_m")
+"""Properties of :class:`RobotModel` computed once (the model is frozen)."""
+
+
+def _read_only(a: FloatArray) -> FloatArray:
+    a.setflags(write=False)
+    return a
 
 
 def pose_matrix(position_m: FloatArray, rotvec_rad: FloatArray) -> FloatArray:

@@ -178,3 +178,9 @@ def test_bad_measurements_are_reported(cogiro: RobotModel) -> None:
         sagging_jacobian(cogiro, T_v, u_A, tA)
     with pytest.raises(KinematicsError, match="shape|must be"):
         sagging_jacobian(cogiro, T, u_A[:7], tA)
+
+
+def test_kernel_series_switch_matches_the_cable_model() -> None:
+    from cdpr_servo import cable_parabolic, kinematics_kernel
+
+    assert kinematics_kernel.SMALL_R == cable_parabolic.SMALL_R

@@ -81,3 +81,15 @@ def test_round_trip_and_unknown_preset(tmp_path: Path) -> None:
 def test_paper_euler_angles() -> None:
     rv = euler_xyz_deg_to_rotvec([0, 10, 20])
     assert np.degrees(np.linalg.norm(rv)) == pytest.approx(22.3, abs=0.1)
+
+
+def test_cached_views_follow_copies() -> None:
+    """The array views are cached (the model is frozen); a copy with changes recomputes them."""
+    r = load_robot("cogiro")
+    assert r.w_N_per_m > 0 and r.com_platform[2] > 0  # computed and cached
+    assert r.with_cable(rho0_kg_per_m=0.0).w_N_per_m == 0.0
+    moved = r.model_copy(
+        update={"platform": r.platform.model_copy(update={"com_platform": [0.0, 0.0, 0.0]})}
+    )
+    np.testing.assert_array_equal(moved.com_platform, 0.0)
+    assert not r.A_base.flags.writeable

@@ -702,6 +702,83 @@ def fit_cable_curve_sparse(
     return _fit_result(sol.x, data, prior, fit_curvature, max(1.0, corr_px), prob)
 
 
+class _JointProblem:
+    """Several cables' :class:`_CurveProblem` stacked: residuals concatenated, Jacobian
+    block-diagonal (each cable's 3 parameters see only its own points)."""
+
+    def __init__(self, probs: Sequence[_CurveProblem], sizes: Sequence[int]) -> None:
+        self.probs, self.sizes = list(probs), list(sizes)
+        self.rows = np.concatenate([[0], np.cumsum(sizes)])
+
+    def fun(self, p: FloatArray) -> FloatArray:
+        """Stacked residuals (m,) px."""
+        return np.concatenate([pr.fun(p[3 * i : 3 * i + 3]) for i, pr in enumerate(self.probs)])
+
+    def jac(self, p: FloatArray) -> FloatArray:
+        """Block-diagonal Jacobian (m, 3 k)."""
+        J = np.zeros((int(self.rows[-1]), 3 * len(self.probs)))
+        for i, pr in enumerate(self.probs):
+            J[self.rows[i] : self.rows[i + 1], 3 * i : 3 * i + 3] = pr.jac(p[3 * i : 3 * i + 3])
+        return J
+
+
+def fit_cables_sparse(
+    items: Sequence[tuple[Sequence[PerceptionCamera], Sequence[RidgePoints],
+                          Sequence[FloatArray], CableCurve]],
+    max_nfev: int = 8,
+    ftol: float = 1e-6,
+) -> list[CableFit | None]:
+    """:func:`fit_cable_curve_sparse` (default options) of several cables in ONE
+    Levenberg-Marquardt solve over the stacked parameters ``(gamma_i, a_i, c_i)`` (the
+    problems are independent: block-diagonal Jacobian; one solver call instead of one per
+    cable). ``items``: per cable (cameras, ridge points, spans, prior). Outliers are removed
+    per cable as in :func:`fit_cable_curve_sparse` and the joint solve repeated once.
+    """
+    out: list[CableFit | None] = [None] * len(items)
+    datas: dict[int, CurveData] = {}
+    for i, (cams, ridges, spans, _prior) in enumerate(items):
+        data = [(c, rp.uv, rp.normal, x) for c, rp, x in zip(cams, ridges, spans, strict=True)
+                if rp.n >= 5]
+        if sum(len(d[1]) for d in data) >= 10:
+            datas[i] = data
+    if not datas:
+        return out
+    idx = sorted(datas)
+    x_scale = np.tile([1e-3, 1e-3, 1e-4], len(idx))
+
+    def solve(p0: FloatArray) -> tuple[FloatArray, list[_CurveProblem], FloatArray]:
+        probs = [_CurveProblem(datas[i], items[i][3].A_base, None) for i in idx]
+        joint = _JointProblem(probs, [sum(len(d[3]) for d in datas[i]) for i in idx])
+        sol = least_squares(joint.fun, p0, jac=joint.jac, method="lm", x_scale=x_scale,
+                            max_nfev=max_nfev * len(idx), ftol=ftol)
+        return np.asarray(sol.x), probs, np.asarray(sol.fun)
+
+    p0 = np.concatenate([[items[i][3].gamma, items[i][3].a, items[i][3].c] for i in idx])
+    p, probs, r = solve(p0)
+    rows = np.concatenate([[0], np.cumsum([sum(len(d[3]) for d in datas[i]) for i in idx])])
+    changed = False
+    for j, i in enumerate(idx):
+        ri = r[rows[j] : rows[j + 1]]
+        thr = max(4 * 1.4826 * float(np.median(np.abs(ri))), 0.25)
+        keep = [np.abs(rc) < thr for rc in _split(ri, datas[i])]
+        if not all(k.all() for k in keep):
+            changed = True
+            datas[i] = [(c, uv[k], nrm[k], x[k])
+                        for (c, uv, nrm, x), k in zip(datas[i], keep, strict=True) if k.sum() >= 5]
+    if changed:
+        bad = [i for i in idx if sum(len(d[1]) for d in datas[i]) < 10]
+        keep_j = [j for j, i in enumerate(idx) if i not in bad]
+        idx = [idx[j] for j in keep_j]
+        if not idx:
+            return out
+        x_scale = np.tile([1e-3, 1e-3, 1e-4], len(idx))
+        p = np.concatenate([p[3 * j : 3 * j + 3] for j in keep_j])
+        p, probs, r = solve(p)
+    for j, i in enumerate(idx):
+        out[i] = _fit_result(p[3 * j : 3 * j + 3], datas[i], items[i][3], True, 1.0, probs[j])
+    return out
+
+
 def straight_line_tangent(
     cams: Sequence[PerceptionCamera],
     ridges: Sequence[RidgePoints],
@@ -847,6 +924,60 @@ def _accept(fit: CableFit | None, cams: Sequence[PerceptionCamera], prior: Cable
     return CableObservation(fit.u_A_base, cov, ""), True
 
 
+def measure_cables_sparse(
+    jobs: Sequence[tuple[Sequence[PerceptionCamera], Sequence[NDArray[np.uint8] | None],
+                         CableCurve]],
+    cfg: TangentConfig | None = None,
+    baseline: bool = True,
+    diameter_m: float | None = None,
+) -> list[CableResult]:
+    """The sparse path for several cables: per cable and camera ``cfg.n_stations``
+    cross-sections of the predicted curve (:func:`sparse_ridge`) over the fitted span, then
+    all cables fitted in one solve (:func:`fit_cables_sparse`). ``jobs``: per cable (cameras,
+    their images or None, prior). Each observation is None with a reason when it fails (no
+    fallback here, see :func:`measure_cable`)."""
+    cfg = cfg or TangentConfig()
+    x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
+    staged = []
+    items = []
+    for cams, images, prior in jobs:
+        ridges: list[RidgePoints] = []
+        spans: list[FloatArray] = []
+        reasons, counts = [], []
+        for cam, img in zip(cams, images, strict=True):
+            rp, x = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), np.zeros(0)
+            if img is None:
+                reasons.append(f"{cam.name}: no image")
+            else:
+                sigma, half = _camera_scale(cam, prior, cfg, x_lo, x_hi, diameter_m)
+                rp, x = sparse_ridge(img, cam, prior, x_lo, x_hi, cfg.n_stations, half, sigma,
+                                     cfg.polarity, cfg.along_px)
+                if rp.n < cfg.min_points_sparse:
+                    reasons.append(f"{cam.name}: {rp.n} ridge points on {cfg.n_stations} "
+                                   "cross-sections")
+            ridges.append(rp)
+            spans.append(x)
+            counts.append(rp.n)
+        base = (straight_line_tangent(cams, ridges, prior, cfg.baseline_length_m, 0.0,
+                                      spans=spans) if baseline else None)
+        good = [k for k, rp in enumerate(ridges) if rp.n >= cfg.min_points_sparse]
+        staged.append((reasons, counts, base, good))
+        items.append(([cams[k] for k in good], [ridges[k] for k in good],
+                      [spans[k] for k in good], prior) if len(good) >= 2 else
+                     ([], [], [], prior))
+    fits = fit_cables_sparse(items)
+    results = []
+    for (cams, _, prior), (reasons, counts, base, good), fit in zip(jobs, staged, fits,
+                                                                    strict=True):
+        if len(good) < 2:
+            results.append(CableResult(CableObservation(None, None, "; ".join(reasons)
+                                                         or "not seen"), base, None, counts))
+            continue
+        obs, _ = _accept(fit, [cams[k] for k in good], prior, cfg)
+        results.append(CableResult(obs, base, fit, counts))
+    return results
+
+
 def measure_cable_sparse(
     cams: Sequence[PerceptionCamera],
     images: Sequence[NDArray[np.uint8] | None],
@@ -855,38 +986,9 @@ def measure_cable_sparse(
     baseline: bool = True,
     diameter_m: float | None = None,
 ) -> CableResult:
-    """:func:`measure_cable` on the sparse path only: per camera ``cfg.n_stations``
-    cross-sections of the predicted curve (:func:`sparse_ridge`) over the fitted span, then
-    :func:`fit_cable_curve_sparse`. The observation is None with a reason when it fails."""
-    cfg = cfg or TangentConfig()
-    x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
-    ridges: list[RidgePoints] = []
-    spans: list[FloatArray] = []
-    reasons, counts = [], []
-    for cam, img in zip(cams, images, strict=True):
-        rp, x = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), np.zeros(0)
-        if img is None:
-            reasons.append(f"{cam.name}: no image")
-        else:
-            sigma, half = _camera_scale(cam, prior, cfg, x_lo, x_hi, diameter_m)
-            rp, x = sparse_ridge(img, cam, prior, x_lo, x_hi, cfg.n_stations, half, sigma,
-                                 cfg.polarity, cfg.along_px)
-            if rp.n < cfg.min_points_sparse:
-                reasons.append(f"{cam.name}: {rp.n} ridge points on {cfg.n_stations} "
-                               "cross-sections")
-        ridges.append(rp)
-        spans.append(x)
-        counts.append(rp.n)
-    base = (straight_line_tangent(cams, ridges, prior, cfg.baseline_length_m, 0.0, spans=spans)
-            if baseline else None)
-    good = [k for k, rp in enumerate(ridges) if rp.n >= cfg.min_points_sparse]
-    if len(good) < 2:
-        return CableResult(CableObservation(None, None, "; ".join(reasons) or "not seen"),
-                           base, None, counts)
-    fit = fit_cable_curve_sparse([cams[k] for k in good], [ridges[k] for k in good],
-                                 [spans[k] for k in good], prior)
-    obs, _ = _accept(fit, [cams[k] for k in good], prior, cfg)
-    return CableResult(obs, base, fit, counts)
+    """:func:`measure_cables_sparse` of one cable (:func:`measure_cable` on the sparse path
+    only, no fallback)."""
+    return measure_cables_sparse([(cams, images, prior)], cfg, baseline, diameter_m)[0]
 
 
 def measure_cable(

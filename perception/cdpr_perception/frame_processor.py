@@ -13,6 +13,7 @@ straight-line tangent baseline are computed on the same detections for the bench
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -27,6 +28,7 @@ from cdpr_perception.cable_tangent import (
     CableCurve,
     TangentConfig,
     measure_cable,
+    measure_cables_sparse,
     projected_lengths_px,
     roi_polyline,
 )
@@ -374,12 +376,27 @@ class FrameProcessor:
         priors = [CableCurve.from_state(state, i) for i in range(k)]
         cams_of = self._cameras_for_all(priors)
 
+        sparse: dict[int, tuple[CableObservation, FloatArray | None]] = {}
+        full_cfg = tc
+        if tc.method == "sparse":
+            # all cables on the sparse path in one fit; the full path for those it misses
+            seen = [i for i in range(k) if cams_of[i]]
+            res_sp = measure_cables_sparse(
+                [(cams_of[i], [imgs[c.name] for c in cams_of[i]], priors[i]) for i in seen],
+                tc, baseline=self.cfg.baselines, diameter_m=diameter)
+            sparse = {i: (r.observation, r.baseline_u_A_base)
+                      for i, r in zip(seen, res_sp, strict=True)
+                      if r.observation.u_A_base is not None}
+            full_cfg = dataclasses.replace(tc, method="full")
+
         def one(i: int) -> tuple[CableObservation, FloatArray | None]:
+            if i in sparse:
+                return sparse[i]
             prior, cams = priors[i], cams_of[i]
             if not cams:
                 return CableObservation(None, None, "no stereo camera sees the predicted "
                                                     "cable"), None
-            res = measure_cable(cams, [imgs[c.name] for c in cams], prior, tc,
+            res = measure_cable(cams, [imgs[c.name] for c in cams], prior, full_cfg,
                                 baseline=self.cfg.baselines, diameter_m=diameter)
             return res.observation, res.baseline_u_A_base
 

@@ -7,8 +7,8 @@
   a common body,
 - ``rig3d.png``: the cameras (centre and optical axis) in the robot's base frame with the
   fixed boards,
-- a table of the per-camera figures in ``index.html``; ``rig.ply`` (camera centres and axes)
-  for a 3D viewer.
+- a table of the per-camera figures in ``index.html``; ``rig.ply`` (camera frusta and drawing
+  points, written by open3d) for a 3D viewer.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import matplotlib
 import numpy as np
 
 from .observations import BASE_BODY
+from .rig_3d import write_rig_ply
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -142,25 +143,6 @@ def _rig_figure(out: CalibrationOutput, path: Path) -> None:
     plt.close(fig)
 
 
-def _write_ply(out: CalibrationOutput, path: Path) -> None:
-    pts = []
-    for c in out.cameras:
-        T = out.result.T_base_cam[c]
-        for s in np.linspace(0, 0.3, 16):
-            pts.append(T[:3, 3] + s * T[:3, 2])
-    lines = [
-        "ply",
-        "format ascii 1.0",
-        f"element vertex {len(pts)}",
-        "property float x",
-        "property float y",
-        "property float z",
-        "end_header",
-    ]
-    lines += [f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f}" for p in pts]
-    path.write_text("\n".join(lines) + "\n")
-
-
 def write_report(out: CalibrationOutput, folder: Path) -> Path:
     """Write the report into ``folder``; returns the path of ``index.html``."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -168,7 +150,7 @@ def write_report(out: CalibrationOutput, folder: Path) -> Path:
         _camera_figure(out, c, folder / f"cam_{c}.png")
     _graph_figure(out, folder / "camera_graph.png")
     _rig_figure(out, folder / "rig3d.png")
-    _write_ply(out, folder / "rig.ply")
+    write_rig_ply(folder / "rig.ply", out.rig.cameras, extra_points_base=out.robot_A_base)
     s = out.summary
     rows = []
     for c, v in s["cameras"].items():

@@ -248,3 +248,27 @@ def test_projected_lengths_match_roi_polyline(cams):
         roi = C.roi_polyline(cam, truth, 0.05, 2.05)
         assert roi is not None and C.roi_polyline(cam, far, 0.05, 2.05) is None
         np.testing.assert_allclose(L, [np.sum(np.linalg.norm(np.diff(roi, axis=0), axis=1)), 0])
+
+
+def test_joint_sparse_fit_equals_per_cable_fits(cams):
+    """All cables in one solve give each cable's own fit; a cable without points does not
+    disturb the others."""
+    truths = [_truth(), _truth(9e-4)]
+    rng = np.random.default_rng(8)
+    items = []
+    for k, tr in enumerate(truths):
+        prior = C.CableCurve(A, tr.gamma + 1e-3 * (k + 1), tr.a - 1e-3, tr.c * 0.8)
+        ridges = _sample_ridges(cams, tr, 0.05, rng)
+        sub = [C.RidgePoints(r.uv[::12], r.normal[::12], r.strength[::12]) for r in ridges]
+        xs = [np.linspace(0.05, 2.05, 400)[::12]] * 2
+        items.append((cams, sub, xs, prior))
+    empty = C.RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+    items.append((cams, [empty, empty], [np.zeros(0)] * 2, items[0][3]))
+    joint = C.fit_cables_sparse(items)
+    assert joint[2] is None
+    for k, tr in enumerate(truths):
+        own = C.fit_cable_curve_sparse(*items[k])
+        assert own is not None and joint[k] is not None
+        assert _angle_deg(joint[k].u_A_base, own.u_A_base) < 1e-4
+        assert _angle_deg(joint[k].u_A_base, tr.u_A()) < 0.01
+        np.testing.assert_allclose(joint[k].cov_tangent, own.cov_tangent, rtol=0.05)

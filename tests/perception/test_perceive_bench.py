@@ -119,3 +119,33 @@ def test_bench_without_ground_truth_is_a_clear_error(seq, tmp_path, capsys):
         run_perception_bench(no_gt)
     assert cdpr_main(["bench", "perception", str(no_gt), "--json"]) == 2
     assert "platform.csv" in capsys.readouterr().err
+
+
+def test_sparse_cable_path_agrees_with_full_path_on_rendered_set(seq):
+    """Both cable paths on the same rendered frame sets at the true pose: each within 0.05 deg
+    of the truth and within 0.02 deg of each other."""
+    from cdpr_datasets.dataset_io import DatasetReader
+    from cdpr_perception.cable_tangent import TangentConfig
+    from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
+    from cdpr_perception.perceive import load_frame, open_set
+
+    reader, cams, targets, robot, _ = open_set(seq, None)
+    gt = DatasetReader(seq).groundtruth_platform()
+    gtc = DatasetReader(seq).groundtruth_cables()
+    fps = {m: FrameProcessor(cams, targets, robot,
+                             ProcessorConfig(tangent=TangentConfig(method=m)))
+           for m in ("sparse", "full")}
+    n_both = 0
+    for fid in reader.frames():
+        imgs, _, _ = load_frame(reader, cams, fid)
+        obs = {m: fp.measure_cables(imgs, gt[fid])[0] for m, fp in fps.items()}
+        for i, (a, b) in enumerate(zip(obs["sparse"], obs["full"], strict=True)):
+            assert (a.u_A_base is None) == (b.u_A_base is None), (fid, i, a.reason, b.reason)
+            if a.u_A_base is None:
+                continue
+            n_both += 1
+            truth = gtc[fid].u_A_base[i]
+            for u in (a.u_A_base, b.u_A_base):
+                assert np.degrees(np.arccos(np.clip(u @ truth, -1, 1))) < 0.05, (fid, i)
+            assert np.degrees(np.arccos(np.clip(a.u_A_base @ b.u_A_base, -1, 1))) < 0.02
+    assert n_both >= 12

@@ -1,12 +1,15 @@
 """Synthetic image sets of the CoGiRo site (issue 3 §3): calibration sets and sequences.
 
-- ``calibration``: the hand-carried board (``wand``) is moved through every camera's field
-  of view (the stereo pairs' views are by the pulleys, 1.3-2.6 m from them; the pose
-  cameras' 2.5-6 m), tilted up to 50 deg and spread over the image so that the intrinsics are
-  pinned; between those, the robot moves the platform target through the workspace. The
-  fixed reference boards (floor, pulley plates) are in every view. Cameras connect only
-  through what they really share (floor and pulley boards, the platform, the wand when two
-  views overlap).
+- ``calibration``: the hand-carried board (``wand``, carried by a person or lifted by the
+  robot, always inside the hall, clear of the posts) is brought in front of every camera in
+  turn: each pose camera twice per round at 1.6-3.6 m (the board fills 25-60 % of the image
+  width), each stereo pair once per round at 1.2-2.4 m, wholly inside both images of the pair.
+  A camera's successive views are centred in the cells of a 3 x 3 grid of its image in turn
+  (centre, edges, corners) and tilted 25-50 deg, so that focal length, principal point and
+  distortion are pinned. In the remaining 20 % of the frames the robot moves the platform
+  target through the workspace (links the pose cameras). The fixed reference boards (floor,
+  pulley plates) are in every view. Cameras connect only through what they really share
+  (floor and pulley boards, the platform, the wand when two views overlap).
 - ``sequence``: the paper's task (task frame (0,0,0) -> (2,1,1) m, (0,10,20) deg) as an
   exponential decay along the straight path (rotation along the geodesic) at the control rate
   (10 Hz, lambda = 0.22 /s), or a given list of poses; true platform poses, cable directions
@@ -114,20 +117,43 @@ def _feasible(robot: RobotModel, T: FloatArray) -> bool:
     return True
 
 
-def _wand_pose(cam: Any, rng: np.random.Generator, dmin: float, dmax: float,
+WAND_TILT_DEG = (25.0, 50.0)
+"""Tilt of the carried board away from facing the camera (pins focal length vs depth)."""
+WAND_DIST_M = {"pose": (1.6, 3.6), "stereo": (1.2, 2.4)}
+"""Camera-to-board distance per role: the 1.2 x 1.0 m wand fills 25-60 % of the image width."""
+WAND_GRID = 3
+"""The wand views of a camera visit the cells of a WAND_GRID x WAND_GRID grid of its image in
+turn (centre, edges and corners), so the distortion and principal point are pinned."""
+POSE_WAND_SHARE = 2
+"""Each pose camera gets this many wand views per round; each stereo pair one (seen by both)."""
+PLATFORM_SHARE = 0.2
+"""Fraction of the frames in which the robot moves the platform target (links the pose cameras)."""
+
+
+def _wand_pose(cam: Any, rng: np.random.Generator, cell: int, dmin: float, dmax: float,
                size: tuple[float, float], site: SiteGeometry) -> FloatArray | None:  # fmt: skip
+    """A wand pose in front of ``cam``: centred on a point of image grid cell ``cell``, at
+    ``dmin..dmax`` m, tilted by WAND_TILT_DEG about a random axis, random roll; None if the
+    board would be outside the hall, under 0.4 m or in a post."""
     w, h = cam.resolution
-    uv = np.array([[rng.uniform(0.12, 0.88) * w, rng.uniform(0.12, 0.88) * h]])
+    gx, gy = cell % WAND_GRID, (cell // WAND_GRID) % WAND_GRID
+    lo, span = 0.14, 0.72 / WAND_GRID
+    fx, fy = lo + span * (gx + rng.uniform()), lo + span * (gy + rng.uniform())
+    uv = np.array([[fx * w, fy * h]])
     ray = cam.pixel_rays_base(uv)[0]
     d = rng.uniform(dmin, dmax)
     c = cam.center_base + d * ray
     if not (0.4 < c[2] < site.hall_max[2] - 0.5):
         return None
+    if np.any(c[:2] < np.asarray(site.hall_min[:2]) + 0.5) or np.any(
+        c[:2] > np.asarray(site.hall_max[:2]) - 0.5
+    ):
+        return None
     for pxy, (sx, sy), ph in site.posts:
         if abs(c[0] - pxy[0]) < sx / 2 + 0.8 and abs(c[1] - pxy[1]) < sy / 2 + 0.8 and c[2] < ph:
             return None
-    # printed side toward the camera, tilted up to 50 deg about a random axis, random roll
-    tilt = np.radians(rng.uniform(0.0, 50.0))
+    # printed side toward the camera, tilted about a random axis, random roll
+    tilt = np.radians(rng.uniform(*WAND_TILT_DEG))
     axis = np.cross(ray, rng.normal(size=3))
     axis /= np.linalg.norm(axis)
     n_out = Rotation.from_rotvec(tilt * axis).apply(-ray)
@@ -135,27 +161,64 @@ def _wand_pose(cam: Any, rng: np.random.Generator, dmin: float, dmax: float,
     return _board_pose_facing(c, n_out, x_dir, size)
 
 
+def _wand_rounds(rig: Rig) -> list[list[Any]]:
+    """One round of wand views: each entry is the cameras the view is aimed at (a pose camera
+    alone, POSE_WAND_SHARE times; a stereo pair once, aimed between its two cameras)."""
+    entries: list[list[Any]] = []
+    pose = [c for c in rig.cameras if c.role != "stereo"]
+    for _ in range(POSE_WAND_SHARE):
+        entries.extend([c] for c in pose)
+    paired: set[str] = set()
+    for left, right in rig.stereo_pairs().values():
+        entries.append([left, right])
+        paired.update([left.name, right.name])
+    entries.extend([c] for c in rig.cameras if c.role == "stereo" and c.name not in paired)
+    return entries
+
+
+def _in_view(cam: Any, T_base_board: FloatArray, size: tuple[float, float]) -> bool:
+    corners = np.array([[0, 0, 0], [size[0], 0, 0], [0, size[1], 0], [size[0], size[1], 0]], float)
+    p = corners @ T_base_board[:3, :3].T + T_base_board[:3, 3]
+    if not np.all(cam.points_in_front(p)):
+        return False
+    return bool(np.all(cam.in_image(cam.project(p), margin_px=2.0)))
+
+
 def calibration_plan(robot: RobotModel, rig: Rig, targets: Targets, site: SiteGeometry,
                      n_frames: int, seed: int) -> list[FramePlan]:  # fmt: skip
-    """Frames of a calibration set: wand views per camera, then platform poses."""
+    """Frames of a calibration set: wand views, then platform poses.
+
+    The wand views go round :func:`_wand_rounds` (each pose camera twice, each stereo pair
+    once per round); the k-th view of a camera is centred in cell ``k`` of its image grid
+    (:data:`WAND_GRID`), at :data:`WAND_DIST_M`, tilted by :data:`WAND_TILT_DEG`; a pair's
+    view must be wholly in both images. The remaining :data:`PLATFORM_SHARE` of the frames
+    move the platform target through the workspace.
+    """
     rng = np.random.default_rng([seed, 1])
     wand = targets.board(CARRIED_BOARD)
-    n_plat = max(1, int(round(0.3 * n_frames))) if n_frames >= 4 else 0
+    n_plat = max(1, int(round(PLATFORM_SHARE * n_frames))) if n_frames >= 4 else 0
     n_wand = n_frames - n_plat
     home = robot.home_T_base_platform
     plans: list[FramePlan] = []
-    cams = rig.cameras
+    rounds = _wand_rounds(rig)
+    visits: dict[str, int] = {}
     for k in range(n_wand):
-        cam = cams[k % len(cams)]
-        dmin, dmax = (1.3, 2.6) if cam.role == "stereo" else (2.5, 6.0)
+        aim = rounds[k % len(rounds)]
+        cam = aim[0]
+        dmin, dmax = WAND_DIST_M["stereo" if cam.role == "stereo" else "pose"]
+        cell = visits.get(cam.name, 0) * 4 % (WAND_GRID * WAND_GRID)
         T = None
-        for _ in range(200):
-            T = _wand_pose(cam, rng, dmin, dmax, wand.size_m, site)
-            if T is not None:
+        for attempt in range(600):  # the grid cell first, then any cell
+            c_try = cell if attempt < 200 else int(rng.integers(WAND_GRID * WAND_GRID))
+            T = _wand_pose(cam, rng, c_try, dmin, dmax, wand.size_m, site)
+            if T is not None and all(_in_view(c, T, wand.size_m) for c in aim):
                 break
+            T = None
         if T is None:
             raise RuntimeError(f"no valid wand pose found for camera {cam.name}")
-        plans.append(FramePlan(len(plans), 0, home, [(CARRIED_BOARD, T)], note=f"wand@{cam.name}"))
+        visits[cam.name] = visits.get(cam.name, 0) + 1
+        names = "+".join(c.name for c in aim)
+        plans.append(FramePlan(len(plans), 0, home, [(CARRIED_BOARD, T)], note=f"wand@{names}"))
     for _ in range(n_plat):
         for _ in range(500):
             p = rng.uniform([-2.5, -2.0, -0.9], [3.0, 2.0, 1.6])

@@ -25,6 +25,7 @@ the planes of the pair.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -104,7 +105,10 @@ def u_A_from_params(gamma: float, a: float) -> FloatArray:
 # --------------------------------------------------------------------------- ridge detection
 
 
+@functools.lru_cache(maxsize=64)
 def _gauss_kernels(sigma: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Smoothing, first and second Gaussian derivative correlation kernels (cached: callers
+    must not modify them)."""
     r = int(np.ceil(4 * sigma))
     x = np.arange(-r, r + 1, dtype=float)
     g = np.exp(-0.5 * (x / sigma) ** 2)
@@ -339,7 +343,7 @@ def locate_ridge_1d(
     if ok.any():
         thr = max(min_strength, min_strength_frac * float(np.median(strength[ok])))
         ok &= strength >= thr
-    offset = np.where(ok, lo + j2 + np.nan_to_num(t2) - c, 0.0)
+    offset = np.where(ok, lo + j2 + np.where(ok, t2, 0.0) - c, 0.0)
     return RidgeProfiles(offset.astype(float), np.abs(strength).astype(float), ok, polarity)
 
 
@@ -877,22 +881,32 @@ def roi_polyline(cam: PerceptionCamera, prior: CableCurve, x_lo: float, x_hi: fl
     return uv[m]
 
 
-def projected_lengths_px(cam: PerceptionCamera, priors: Sequence[CableCurve], x_lo: float,
-                         x_hi: float, n: int = 40) -> FloatArray:
-    """Length (k,) px of each prior's :func:`roi_polyline` in this camera (0 when None), from
-    one projection of all the priors."""
+def prior_samples(priors: Sequence[CableCurve], x_lo: float, x_hi: float,
+                  n: int = 40) -> FloatArray:
+    """Points (k n, 3), base frame, of every prior at n spans over ``[x_lo, x_hi]``."""
     x = np.linspace(x_lo, x_hi, n)
+    return np.concatenate([p.points(x) for p in priors]) if priors else np.zeros((0, 3))
+
+
+def projected_lengths_px(cam: PerceptionCamera, priors: Sequence[CableCurve], x_lo: float,
+                         x_hi: float, n: int = 40,
+                         samples_base: FloatArray | None = None) -> FloatArray:
+    """Length (k,) px of each prior's :func:`roi_polyline` in this camera (0 when None), from
+    one projection of all the priors (``samples_base``: their :func:`prior_samples`, to share
+    between cameras)."""
     if not priors:
         return np.zeros(0)
-    uv, depth = project_base(cam, np.concatenate([p.points(x) for p in priors]))
+    if samples_base is None:
+        samples_base = prior_samples(priors, x_lo, x_hi, n)
+    uv, depth = project_base(cam, samples_base)
     w, h = cam_resolution(cam)
     m = ((depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0)
          & (uv[:, 1] <= h - 1)).reshape(len(priors), n)
     uv = uv.reshape(len(priors), n, 2)
-    out = np.zeros(len(priors))
-    for i in range(len(priors)):
-        if m[i].sum() >= 2:
-            out[i] = float(np.sum(np.linalg.norm(np.diff(uv[i][m[i]], axis=0), axis=1)))
+    seg = np.sqrt(np.sum(np.diff(uv, axis=1) ** 2, axis=2))  # (k, n-1)
+    out = np.where(m.all(axis=1), seg.sum(axis=1), 0.0)
+    for i in np.flatnonzero(~m.all(axis=1) & (m.sum(axis=1) >= 2)):  # partly outside
+        out[i] = float(np.sum(np.linalg.norm(np.diff(uv[i][m[i]], axis=0), axis=1)))
     return out
 
 

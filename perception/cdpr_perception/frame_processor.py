@@ -29,6 +29,7 @@ from cdpr_perception.cable_tangent import (
     TangentConfig,
     measure_cable,
     measure_cables_sparse,
+    prior_samples,
     projected_lengths_px,
     roi_polyline,
 )
@@ -334,8 +335,9 @@ class FrameProcessor:
     def _cameras_for_all(self, priors: Sequence[CableCurve]) -> list[list[PerceptionCamera]]:
         """:meth:`_cameras_for` of every prior, one projection per camera."""
         tc = self.cfg.tangent
-        L = np.array([projected_lengths_px(c, priors, tc.x_start_m,
-                                           tc.x_start_m + tc.fit_length_m)
+        x_lo, x_hi = tc.x_start_m, tc.x_start_m + tc.fit_length_m
+        pts = prior_samples(priors, x_lo, x_hi)
+        L = np.array([projected_lengths_px(c, priors, x_lo, x_hi, samples_base=pts)
                       for c in self.stereo_cams]).reshape(len(self.stereo_cams), len(priors))
         best = L.max(axis=0, initial=0.0)
         return [[c for j, c in enumerate(self.stereo_cams) if L[j, i] >= max(100.0, 0.3 * best[i])]

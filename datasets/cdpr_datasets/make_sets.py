@@ -3,7 +3,10 @@
 - ``calibration``: the hand-carried board (``wand``, carried by a person or lifted by the
   robot, always inside the hall, clear of the posts) is brought in front of every camera in
   turn: each pose camera twice per round at 1.6-3.6 m (the board fills 25-60 % of the image
-  width), each stereo pair once per round at 1.2-2.4 m, wholly inside both images of the pair.
+  width), each stereo pair once per round at 1.2-2.4 m, wholly inside both images of the pair,
+  and once per round a "bridge" view 1.8-3.6 m from each pair, wholly inside the images of the
+  pair and of its corner's pose camera (facing between them, near the pulleys), which ties
+  the pair to the pose cameras instead of to its pulley plate alone.
   A camera's successive views are centred in the cells of a 3 x 3 grid of its image in turn
   (centre, edges, corners) and tilted 25-50 deg, so that focal length, principal point and
   distortion are pinned. In the remaining 20 % of the frames the robot moves the platform
@@ -126,15 +129,21 @@ WAND_GRID = 3
 turn (centre, edges and corners), so the distortion and principal point are pinned."""
 POSE_WAND_SHARE = 2
 """Each pose camera gets this many wand views per round; each stereo pair one (seen by both)."""
+BRIDGE_DIST_M = (1.8, 3.6)
+"""Distance from a stereo pair of the views it shares with its corner's pose camera."""
+BRIDGE_TILT_DEG = 15.0
 PLATFORM_SHARE = 0.2
 """Fraction of the frames in which the robot moves the platform target (links the pose cameras)."""
 
 
 def _wand_pose(cam: Any, rng: np.random.Generator, cell: int, dmin: float, dmax: float,
-               size: tuple[float, float], site: SiteGeometry) -> FloatArray | None:  # fmt: skip
+               size: tuple[float, float], site: SiteGeometry,
+               bridge: Any = None) -> FloatArray | None:  # fmt: skip
     """A wand pose in front of ``cam``: centred on a point of image grid cell ``cell``, at
     ``dmin..dmax`` m, tilted by WAND_TILT_DEG about a random axis, random roll; None if the
-    board would be outside the hall, under 0.4 m or in a post."""
+    board would be outside the hall, under 0.4 m or in a post. With a ``bridge`` camera the
+    board faces the bisector of the directions to both cameras (each sees it obliquely),
+    tilted by up to BRIDGE_TILT_DEG more."""
     w, h = cam.resolution
     gx, gy = cell % WAND_GRID, (cell // WAND_GRID) % WAND_GRID
     lo, span = 0.14, 0.72 / WAND_GRID
@@ -152,18 +161,25 @@ def _wand_pose(cam: Any, rng: np.random.Generator, cell: int, dmin: float, dmax:
     for pxy, (sx, sy), ph in site.posts:
         if abs(c[0] - pxy[0]) < sx / 2 + 0.8 and abs(c[1] - pxy[1]) < sy / 2 + 0.8 and c[2] < ph:
             return None
-    # printed side toward the camera, tilted about a random axis, random roll
+    # printed side toward the camera(s), tilted about a random axis, random roll
+    n0 = -ray
     tilt = np.radians(rng.uniform(*WAND_TILT_DEG))
-    axis = np.cross(ray, rng.normal(size=3))
+    if bridge is not None:
+        to_b = bridge.center_base - c
+        n0 = n0 + to_b / np.linalg.norm(to_b)
+        n0 /= np.linalg.norm(n0)
+        tilt = np.radians(rng.uniform(0.0, BRIDGE_TILT_DEG))
+    axis = np.cross(n0, rng.normal(size=3))
     axis /= np.linalg.norm(axis)
-    n_out = Rotation.from_rotvec(tilt * axis).apply(-ray)
+    n_out = Rotation.from_rotvec(tilt * axis).apply(n0)
     x_dir = Rotation.from_rotvec(rng.uniform(-np.pi, np.pi) * n_out).apply(cam.T_base_cam[:3, 0])
     return _board_pose_facing(c, n_out, x_dir, size)
 
 
 def _wand_rounds(rig: Rig) -> list[list[Any]]:
     """One round of wand views: each entry is the cameras the view is aimed at (a pose camera
-    alone, POSE_WAND_SHARE times; a stereo pair once, aimed between its two cameras)."""
+    alone, POSE_WAND_SHARE times; a stereo pair once; a stereo pair with its nearest pose
+    camera once)."""
     entries: list[list[Any]] = []
     pose = [c for c in rig.cameras if c.role != "stereo"]
     for _ in range(POSE_WAND_SHARE):
@@ -172,6 +188,11 @@ def _wand_rounds(rig: Rig) -> list[list[Any]]:
     for left, right in rig.stereo_pairs().values():
         entries.append([left, right])
         paired.update([left.name, right.name])
+    for left, right in rig.stereo_pairs().values():
+        if pose:  # a bridge view: the pair and the nearest pose camera see the same board
+            mid = 0.5 * (left.center_base + right.center_base)
+            near = min(pose, key=lambda c: float(np.linalg.norm(c.center_base - mid)))
+            entries.append([left, right, near])
     entries.extend([c] for c in rig.cameras if c.role == "stereo" and c.name not in paired)
     return entries
 
@@ -189,10 +210,11 @@ def calibration_plan(robot: RobotModel, rig: Rig, targets: Targets, site: SiteGe
     """Frames of a calibration set: wand views, then platform poses.
 
     The wand views go round :func:`_wand_rounds` (each pose camera twice, each stereo pair
-    once per round); the k-th view of a camera is centred in cell ``k`` of its image grid
-    (:data:`WAND_GRID`), at :data:`WAND_DIST_M`, tilted by :data:`WAND_TILT_DEG`; a pair's
-    view must be wholly in both images. The remaining :data:`PLATFORM_SHARE` of the frames
-    move the platform target through the workspace.
+    once alone and once with its nearest pose camera per round); the k-th view aimed at a
+    camera group is centred in cell ``k`` of its image grid (:data:`WAND_GRID`), at
+    :data:`WAND_DIST_M` (:data:`BRIDGE_DIST_M`), tilted by :data:`WAND_TILT_DEG`; a view must
+    be wholly in the images of all the cameras it is aimed at. The remaining
+    :data:`PLATFORM_SHARE` of the frames move the platform target through the workspace.
     """
     rng = np.random.default_rng([seed, 1])
     wand = targets.board(CARRIED_BOARD)
@@ -206,19 +228,22 @@ def calibration_plan(robot: RobotModel, rig: Rig, targets: Targets, site: SiteGe
         aim = rounds[k % len(rounds)]
         cam = aim[0]
         dmin, dmax = WAND_DIST_M["stereo" if cam.role == "stereo" else "pose"]
-        cell = visits.get(cam.name, 0) * 4 % (WAND_GRID * WAND_GRID)
+        bridge = aim[2] if len(aim) > 2 else None
+        if bridge is not None:
+            dmin, dmax = BRIDGE_DIST_M
+        key = "+".join(c.name for c in aim)
+        cell = visits.get(key, 0) * 4 % (WAND_GRID * WAND_GRID)
         T = None
         for attempt in range(600):  # the grid cell first, then any cell
             c_try = cell if attempt < 200 else int(rng.integers(WAND_GRID * WAND_GRID))
-            T = _wand_pose(cam, rng, c_try, dmin, dmax, wand.size_m, site)
+            T = _wand_pose(cam, rng, c_try, dmin, dmax, wand.size_m, site, bridge)
             if T is not None and all(_in_view(c, T, wand.size_m) for c in aim):
                 break
             T = None
         if T is None:
             raise RuntimeError(f"no valid wand pose found for camera {cam.name}")
-        visits[cam.name] = visits.get(cam.name, 0) + 1
-        names = "+".join(c.name for c in aim)
-        plans.append(FramePlan(len(plans), 0, home, [(CARRIED_BOARD, T)], note=f"wand@{names}"))
+        visits[key] = visits.get(key, 0) + 1
+        plans.append(FramePlan(len(plans), 0, home, [(CARRIED_BOARD, T)], note=f"wand@{key}"))
     for _ in range(n_plat):
         for _ in range(500):
             p = rng.uniform([-2.5, -2.0, -0.9], [3.0, 2.0, 1.6])

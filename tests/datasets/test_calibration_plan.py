@@ -57,6 +57,15 @@ def test_every_camera_gets_spread_tilted_wand_views() -> None:
     for left, right in rig.stereo_pairs().values():
         shared = [p for p in plans if f"{left.name}+{right.name}" in p.note]
         assert len(shared) >= 12
+        bridges = [p for p in plans if p.note.startswith(f"wand@{left.name}+{right.name}+")]
+        assert len(bridges) >= 6
+        for p in bridges:  # wholly in the pair's and the pose camera's images
+            third = rig[p.note.split("+")[2]]
+            assert third.role == "pose"
+            T = dict(p.boards)[CARRIED_BOARD]
+            q = pts @ T[:3, :3].T + T[:3, 3]
+            for cam in (left, right, third):
+                assert np.all(cam.points_in_front(q)) and np.all(cam.in_image(cam.project(q)))
 
 
 def test_plan_is_deterministic_from_the_seed() -> None:

@@ -217,3 +217,80 @@ def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0) -> 
                 for b, Tf in layout.fixed.items():
                     observe(cc, f, b, Tf)
     return SynthScene(cams, (0, 0), layout, dets, T, intr, bodies, sigma_px)
+
+
+def cogiro_plan_scene(
+    n_frames: int = 204,
+    resolution_scale: float = 0.5,
+    sigma_px: tuple[float, float] = (0.08, 0.04),
+    min_square_px: float = 22.0,
+    seed: int = 0,
+) -> SynthScene:
+    """Corner observations of the calibration set that ``cdpr dataset make --kind calibration``
+    would render (same view plan, :func:`cdpr_datasets.make_sets.calibration_plan`), by
+    projection only: every board (fixed, platform, wand) in every frame and camera, a corner
+    kept where it is in the image, its board faces the camera within 70 deg and its squares
+    appear at least ``min_square_px`` wide (a proxy for marker detectability: at half
+    resolution 22 px reproduces the rendered sets' figures); Gaussian noise ``sigma_px``
+    (pose, stereo cameras); no occlusion. ``resolution_scale`` as in ``--resolution-scale``.
+    """
+    from cdpr_calib.projection import K_dist_to_intrinsics
+    from cdpr_calib.targets import corner_points_board
+    from cdpr_datasets.make_sets import calibration_plan
+    from cdpr_datasets.site_presets import load_site_preset
+    from cdpr_servo.robot import load_robot
+
+    rig, targets, site = load_site_preset()
+    if resolution_scale != 1.0:
+        rig = rig.scaled(resolution_scale)
+    plans = calibration_plan(load_robot("cogiro"), rig, targets, site, n_frames, seed)
+    layout = TargetLayout(
+        board_points={b.name: corner_points_board(b) for b in targets.boards},
+        fixed={f.board: f.T_base_board for f in targets.fixed},
+        platform={p.board: p.T_platform_board for p in targets.platform},
+    )
+    n_cols = {b.name: b.squares[0] - 1 for b in targets.boards}
+    cams = rig.names
+    intr = {c.name: K_dist_to_intrinsics(c.K, c.dist) for c in rig.cameras}
+    T = {c.name: c.T_base_cam for c in rig.cameras}
+    sig = {c.name: sigma_px[0] if c.role == "pose" else sigma_px[1] for c in rig.cameras}
+    rng = np.random.default_rng([seed, 7])
+    dets: list[BoardDetection] = []
+    bodies: dict[BodyKey, np.ndarray] = {}
+
+    def observe(c: str, f: int, board: str, Tbb: np.ndarray) -> None:
+        pts = layout.board_points[board]
+        uv, pc = project(T[c], intr[c], pts @ Tbb[:3, :3].T + Tbb[:3, 3])
+        to = T[c][:3, 3] - Tbb[:3, 3]
+        if -(to @ Tbb[:3, 2]) / np.linalg.norm(to) < np.cos(np.radians(70)):
+            return
+        g = uv.reshape(-1, n_cols[board], 2)
+        dx = np.linalg.norm(np.diff(g, axis=1), axis=2)
+        dy = np.linalg.norm(np.diff(g, axis=0), axis=2)
+        side = np.full(g.shape[:2], np.inf)
+        side[:, :-1] = np.minimum(side[:, :-1], dx)
+        side[:, 1:] = np.minimum(side[:, 1:], dx)
+        side[:-1, :] = np.minimum(side[:-1, :], dy)
+        side[1:, :] = np.minimum(side[1:, :], dy)
+        w, h = rig[c].resolution
+        ok = (pc[:, 2] > 0.2) & (uv[:, 0] > 4) & (uv[:, 0] < w - 5)
+        ok &= (uv[:, 1] > 4) & (uv[:, 1] < h - 5) & (side.ravel() >= min_square_px)
+        if ok.sum() < min(8, len(pts)):
+            return
+        ids = np.nonzero(ok)[0].astype(np.int64)
+        noise = rng.normal(0, sig[c], (len(ids), 2))
+        dets.append(BoardDetection(c, f, board, ids, uv[ok] + noise))
+
+    for pl in plans:
+        for b, Tbb in pl.boards:
+            bodies[("board", b, str(pl.frame_id))] = Tbb
+        for c in cams:
+            for b, Tf in layout.fixed.items():
+                observe(c, pl.frame_id, b, Tf)
+            for b, Tbb in pl.boards:
+                observe(c, pl.frame_id, b, Tbb)
+            for b, Tpb in layout.platform.items():
+                observe(c, pl.frame_id, b, pl.T_base_platform @ Tpb)
+    res = rig[cams[0]].resolution
+    return SynthScene(cams, (int(res[0]), int(res[1])), layout, dets, T, intr, bodies,
+                      float(max(sigma_px)))  # fmt: skip

@@ -14,15 +14,15 @@ from cdpr_calib.camera_graph import build_groups, initialise_extrinsics, pnp_edg
 from cdpr_calib.intrinsics_init import calibrate_intrinsics
 from cdpr_calib.observations import BASE_BODY
 
-from .calib_synth import cogiro_scene
+from .calib_synth import cogiro_plan_scene, cogiro_scene
 
 
-def calibrate(s):
+def calibrate(s, scale: float = 1.0):
     rig_res = {}
     from cdpr_calib.rig_io import load_rig
     from cdpr_datasets.site_presets import preset_dir
 
-    for c in load_rig(preset_dir() / "rig.yaml").cameras:
+    for c in load_rig(preset_dir() / "rig.yaml").scaled(scale).cameras:
         rig_res[c.name] = c.resolution
     intr = {
         c: calibrate_intrinsics(
@@ -52,3 +52,37 @@ def test_cogiro_rig_figures_projection_only() -> None:
     assert np.median(tr) <= 0.3 and max(tr) <= 0.9
     assert max(foc) <= 2e-4
     assert 0.5 <= np.mean(nees) <= 2.0
+
+
+def figures(s, res) -> dict[str, float]:
+    rot, tr, nees, foc = [], [], [], []
+    for c in s.cameras:
+        r, t = rotation_translation_error(res.T_base_cam[c], s.T_base_cam[c])
+        rot.append(np.degrees(r))
+        tr.append(1e3 * t)
+        xi = pose_error(res.T_base_cam[c], s.T_base_cam[c])
+        nees.append(float(xi @ np.linalg.solve(res.cov_T_base_cam[c], xi)) / 6)
+        foc.append(abs(res.intrinsics[c][0] / s.intrinsics[c][0] - 1))
+    return {
+        "rot_med": float(np.median(rot)),
+        "rot_max": max(rot),
+        "tr_med": float(np.median(tr)),
+        "tr_max": max(tr),
+        "foc_max": max(foc),
+        "nees": float(np.mean(nees)),
+    }
+
+
+@pytest.mark.slow
+def test_calibration_set_view_plan_projection_only() -> None:
+    """The view plan of the rendered calibration sets (204 frames, half resolution, with a
+    detectability proxy): every camera calibrates, the covariance is honest, and the figures
+    stay near those measured when the plan was made (docs/calibration.md)."""
+    from cdpr_calib.observations import merge_static_detections
+
+    s = cogiro_plan_scene(n_frames=204, resolution_scale=0.5, seed=0)
+    s.detections = merge_static_detections(s.detections, s.layout)
+    f = figures(s, calibrate(s, 0.5))
+    assert f["rot_med"] <= 0.025 and f["tr_med"] <= 0.7, f
+    assert f["rot_max"] <= 0.06 and f["tr_max"] <= 1.5, f
+    assert 0.5 <= f["nees"] <= 2.0, f

@@ -9,7 +9,8 @@ that the cameras sit where the cables and the platform are:
   the first ~0.2-2 m of the two cables that leave that corner, from ~2.3 m, with a 0.4 m baseline
   orthogonal to the plane that holds the cables and the pair (so the cables are far from the
   epipolar planes).
-- The platform target: a 3x3 ChArUco board on each of the platform's 4 side faces and its top.
+- The platform target: a 3x3 ChArUco board (0.33 m squares, 0.22 m DICT_4X4 markers) on each
+  of the platform's 4 side faces and its top (:data:`PLATFORM_LAYOUT`).
 - Fixed, surveyed reference boards: 4 on the floor around the workspace centre (seen by the
   pose cameras) and one plate by each pulley block, facing that corner's stereo pair, beside the
   cables in its view (also seen, small, by the pose cameras across the site).
@@ -255,10 +256,73 @@ def _board_pose_facing(center: FloatArray, normal_out: FloatArray, x_dir: FloatA
     return T
 
 
+@dataclass(frozen=True)
+class PlatformLayout:
+    """One ChArUco board per platform face (4 sides and top), all alike.
+
+    Attributes
+    ----------
+    squares : (nx, ny) squares per board.
+    square_m, marker_m : square and marker side (m).
+    dictionary : cv2.aruco dictionary name.
+    """
+
+    squares: tuple[int, int]
+    square_m: float
+    marker_m: float
+    dictionary: str
+
+
+PLATFORM_LAYOUT = PlatformLayout((3, 3), 0.33, 0.22, "DICT_4X4_1000")
+"""The platform boards of the shipped preset: 3x3 squares of 0.33 m (the whole 1 m face),
+0.22 m markers of a 4x4 dictionary (6 bits across with the border: 37 mm, 5.2 px at 12.3 m, the
+farthest pose camera on the task), leaving 55 mm white margins around each saddle (9.6 px at
+10 m; 0.32 / 0.26 m 5x5 markers left 30 mm). See ``docs/datasets.md`` for the comparison."""
+
+
+def platform_boards(bmin: FloatArray, bmax: FloatArray, layout: PlatformLayout | None = None
+                    ) -> tuple[list[BoardSpec], list[PlatformBoard]]:  # fmt: skip
+    """Board specs and ``T_platform_board`` of the platform target.
+
+    Parameters
+    ----------
+    bmin, bmax : (3,) the platform box in the platform frame (m); each board is centred on a
+        face (4 sides and top), printed side out.
+    layout : the boards (default :data:`PLATFORM_LAYOUT`); marker ids start at 0.
+    """
+    layout = layout or PLATFORM_LAYOUT
+    bmin, bmax = np.asarray(bmin, float), np.asarray(bmax, float)
+    centre = 0.5 * (bmin + bmax)
+    half = 0.5 * (bmax - bmin)
+    faces = [
+        ("plat_px", np.array([1.0, 0, 0]), np.array([0, 1.0, 0])),
+        ("plat_py", np.array([0, 1.0, 0]), np.array([-1.0, 0, 0])),
+        ("plat_mx", np.array([-1.0, 0, 0]), np.array([0, -1.0, 0])),
+        ("plat_my", np.array([0, -1.0, 0]), np.array([1.0, 0, 0])),
+        ("plat_top", np.array([0, 0, 1.0]), np.array([1.0, 0, 0])),
+    ]
+    specs: list[BoardSpec] = []
+    placed: list[PlatformBoard] = []
+    next_id = 0
+    for name, n_out, x_dir in faces:
+        spec = BoardSpec(name, "charuco", layout.squares, layout.square_m, layout.marker_m,
+                         layout.dictionary, False, next_id)  # fmt: skip
+        next_id += spec.n_markers
+        specs.append(spec)
+        c = centre + n_out * (half @ np.abs(n_out))
+        placed.append(PlatformBoard(name, _board_pose_facing(c, n_out, x_dir, spec.size_m)))
+    return specs, placed
+
+
 def cogiro_site(
-    robot: RobotModel | None = None, seed: int = 12
+    robot: RobotModel | None = None, seed: int = 12,
+    platform_layout: PlatformLayout | None = None,
 ) -> tuple[Rig, Targets, SiteGeometry]:
-    """Build the ``cogiro-12`` rig, targets and site geometry from the robot preset."""
+    """Build the ``cogiro-12`` rig, targets and site geometry from the robot preset.
+
+    ``platform_layout`` (default :data:`PLATFORM_LAYOUT`) sets the platform boards, e.g. to
+    compare layouts with the pose Cramer-Rao bound.
+    """
     robot = robot or load_robot("cogiro")
     rng = np.random.default_rng(seed)
     groups = corner_groups(robot)
@@ -290,23 +354,14 @@ def cogiro_site(
     fixed: list[FixedBoard] = []
     bmin = np.array([-0.51, -0.5, 0.0])
     bmax = np.array([0.51, 0.5, 1.0])
-    centre = 0.5 * (bmin + bmax)
-    sq, mk = 0.32, 0.26
-    faces = [
-        ("plat_px", np.array([1.0, 0, 0]), np.array([0, 1.0, 0])),
-        ("plat_py", np.array([0, 1.0, 0]), np.array([-1.0, 0, 0])),
-        ("plat_mx", np.array([-1.0, 0, 0]), np.array([0, -1.0, 0])),
-        ("plat_my", np.array([0, -1.0, 0]), np.array([1.0, 0, 0])),
-        ("plat_top", np.array([0, 0, 1.0]), np.array([1.0, 0, 0])),
-    ]
-    next_id = 0
-    for name, n_out, x_dir in faces:
-        spec = BoardSpec(name, "charuco", (3, 3), sq, mk, DICTIONARY, False, next_id)
-        next_id += spec.n_markers
-        boards.append(spec)
-        half = 0.5 * (bmax - bmin)
-        c = centre + n_out * (half @ np.abs(n_out))
-        platform.append(PlatformBoard(name, _board_pose_facing(c, n_out, x_dir, spec.size_m)))
+    pboards, platform = platform_boards(bmin, bmax, platform_layout)
+    boards.extend(pboards)
+    # the fixed boards keep the ids they had with the first preset (20 ids of DICTIONARY were
+    # its 3x3 platform boards); after the platform's own ids when those share the dictionary
+    next_id = 20
+    for spec in pboards:
+        if spec.dictionary == DICTIONARY:
+            next_id = max(next_id, spec.first_marker_id + spec.n_markers)
     # floor boards around the workspace centre
     T_task = robot.T_base_task_matrix
     for k, (dx, dy, yaw) in enumerate(((-2.5, -1.5, 10.0), (2.5, -1.8, -25.0),

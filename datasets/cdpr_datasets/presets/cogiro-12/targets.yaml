@@ -2,41 +2,41 @@ boards:
 - name: plat_px
   type: charuco
   squares: [3, 3]
-  square_m: 0.32
-  marker_m: 0.26
-  dictionary: DICT_5X5_1000
+  square_m: 0.33
+  marker_m: 0.22
+  dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 0
 - name: plat_py
   type: charuco
   squares: [3, 3]
-  square_m: 0.32
-  marker_m: 0.26
-  dictionary: DICT_5X5_1000
+  square_m: 0.33
+  marker_m: 0.22
+  dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 4
 - name: plat_mx
   type: charuco
   squares: [3, 3]
-  square_m: 0.32
-  marker_m: 0.26
-  dictionary: DICT_5X5_1000
+  square_m: 0.33
+  marker_m: 0.22
+  dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 8
 - name: plat_my
   type: charuco
   squares: [3, 3]
-  square_m: 0.32
-  marker_m: 0.26
-  dictionary: DICT_5X5_1000
+  square_m: 0.33
+  marker_m: 0.22
+  dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 12
 - name: plat_top
   type: charuco
   squares: [3, 3]
-  square_m: 0.32
-  marker_m: 0.26
-  dictionary: DICT_5X5_1000
+  square_m: 0.33
+  marker_m: 0.22
+  dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 16
 - name: floor0
@@ -115,31 +115,31 @@ platform:
 - board: plat_px
   T_platform_board:
   - [0.0, 0.0, -1.0, 0.51]
-  - [1.0, 0.0, -0.0, -0.48]
-  - [0.0, -1.0, -0.0, 0.98]
+  - [1.0, 0.0, -0.0, -0.495]
+  - [0.0, -1.0, -0.0, 0.995]
   - [0.0, 0.0, 0.0, 1.0]
 - board: plat_py
   T_platform_board:
-  - [-1.0, 0.0, -0.0, 0.48]
+  - [-1.0, 0.0, -0.0, 0.495]
   - [0.0, 0.0, -1.0, 0.5]
-  - [0.0, -1.0, -0.0, 0.98]
+  - [0.0, -1.0, -0.0, 0.995]
   - [0.0, 0.0, 0.0, 1.0]
 - board: plat_mx
   T_platform_board:
   - [0.0, -0.0, 1.0, -0.51]
-  - [-1.0, -0.0, -0.0, 0.48]
-  - [0.0, -1.0, -0.0, 0.98]
+  - [-1.0, -0.0, -0.0, 0.495]
+  - [0.0, -1.0, -0.0, 0.995]
   - [0.0, 0.0, 0.0, 1.0]
 - board: plat_my
   T_platform_board:
-  - [1.0, 0.0, -0.0, -0.48]
+  - [1.0, 0.0, -0.0, -0.495]
   - [0.0, 0.0, 1.0, -0.5]
-  - [0.0, -1.0, -0.0, 0.98]
+  - [0.0, -1.0, -0.0, 0.995]
   - [0.0, 0.0, 0.0, 1.0]
 - board: plat_top
   T_platform_board:
-  - [1.0, 0.0, -0.0, -0.48]
-  - [0.0, -1.0, -0.0, 0.48]
+  - [1.0, 0.0, -0.0, -0.495]
+  - [0.0, -1.0, -0.0, 0.495]
   - [0.0, 0.0, -1.0, 1.0]
   - [0.0, 0.0, 0.0, 1.0]
 fixed:

@@ -538,7 +538,8 @@ def fit_cable_curve(
 
 
 def _fit_result(p: FloatArray, data: CurveData, prior: CableCurve, fit_curvature: bool,
-                corr_factor: float, prob: _CurveProblem | None = None) -> CableFit | None:
+                corr_factor: float, prob: _CurveProblem | _CablePart | None = None
+                ) -> CableFit | None:
     """Covariance and tangent of the solved parameters ``p``: ``s^2 (J^T J)^-1`` over the
     inliers (|r| < 3 robust sigma), ``s^2`` from their residuals times ``corr_factor``
     (``prob``: the problem of ``data``, to reuse its last evaluation)."""
@@ -707,23 +708,89 @@ def fit_cable_curve_sparse(
 
 
 class _JointProblem:
-    """Several cables' :class:`_CurveProblem` stacked: residuals concatenated, Jacobian
-    block-diagonal (each cable's 3 parameters see only its own points)."""
+    """Several cables' curve problems stacked: residuals (cable-major order, each cable's
+    cameras in order) and a block-diagonal Jacobian (each cable's 3 parameters see only its
+    own points), evaluated with one ``cv2.projectPoints`` call per camera for all the cables
+    it sees."""
 
-    def __init__(self, probs: Sequence[_CurveProblem], sizes: Sequence[int]) -> None:
-        self.probs, self.sizes = list(probs), list(sizes)
-        self.rows = np.concatenate([[0], np.cumsum(sizes)])
+    def __init__(self, datas: Sequence[CurveData], A_bases: Sequence[FloatArray]) -> None:
+        groups: dict[int, list[tuple[Any, ...]]] = {}
+        row = 0
+        self.rows = [0]
+        for j, (data, A) in enumerate(zip(datas, A_bases, strict=True)):
+            for cam, uv, nrm, x in data:
+                n = len(x)
+                groups.setdefault(id(cam), []).append(
+                    (cam, j, np.arange(row, row + n), uv, nrm, x, np.broadcast_to(A, (n, 3))))
+                row += n
+            self.rows.append(row)
+        self.m, self.k = row, len(datas)
+        self.groups = []
+        for items in groups.values():
+            T_cb = np.linalg.inv(cam_T_base_cam(items[0][0]))
+            self.groups.append((
+                T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam_K(items[0][0]),
+                cam_dist(items[0][0]),
+                np.concatenate([np.full(len(it[5]), it[1]) for it in items]),
+                np.concatenate([it[2] for it in items]),
+                np.concatenate([it[3] for it in items]), np.concatenate([it[4] for it in items]),
+                np.concatenate([it[5] for it in items]), np.concatenate([it[6] for it in items])))
+        self._key: bytes | None = None
+        self._r = np.zeros(0)
+        self._J = np.zeros((0, 0))
+
+    def _eval(self, p: FloatArray) -> None:
+        key = np.asarray(p, float).tobytes()
+        if key == self._key:
+            return
+        P3 = np.asarray(p, float).reshape(-1, 3)
+        r = np.zeros(self.m)
+        J = np.zeros((self.m, 3 * self.k))
+        for R, t, K, dist, cj, rows, uv, nrm, x, A in self.groups:
+            g, a, c = P3[cj, 0], P3[cj, 1], P3[cj, 2]
+            cg, sg = np.cos(g), np.sin(g)
+            P = A + np.column_stack([cg * x, sg * x, a * x + c * x**2])
+            p_cam = P @ R.T + t
+            proj, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                          K, dist)
+            r[rows] = np.einsum("ij,ij->i", uv - proj.reshape(-1, 2), nrm)
+            nJ = np.einsum("ni,nij->nj", nrm, np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)) @ R
+            J[rows, 3 * cj] = nJ[:, 0] * sg * x - nJ[:, 1] * cg * x
+            J[rows, 3 * cj + 1] = -nJ[:, 2] * x
+            J[rows, 3 * cj + 2] = -nJ[:, 2] * x**2
+        self._key, self._r, self._J = key, r, J
 
     def fun(self, p: FloatArray) -> FloatArray:
         """Stacked residuals (m,) px."""
-        return np.concatenate([pr.fun(p[3 * i : 3 * i + 3]) for i, pr in enumerate(self.probs)])
+        self._eval(p)
+        return self._r
 
     def jac(self, p: FloatArray) -> FloatArray:
         """Block-diagonal Jacobian (m, 3 k)."""
-        J = np.zeros((int(self.rows[-1]), 3 * len(self.probs)))
-        for i, pr in enumerate(self.probs):
-            J[self.rows[i] : self.rows[i + 1], 3 * i : 3 * i + 3] = pr.jac(p[3 * i : 3 * i + 3])
-        return J
+        self._eval(p)
+        return self._J
+
+    def part(self, j: int) -> _CablePart:
+        """Cable j's residuals and Jacobian at the last evaluated parameters."""
+        rows = slice(self.rows[j], self.rows[j + 1])
+        return _CablePart(self._r[rows], self._J[rows, 3 * j : 3 * j + 3])
+
+
+@dataclass
+class _CablePart:
+    """Residuals (n,) and Jacobian (n, 3) of one cable, as a problem for :func:`_fit_result`
+    (evaluated already: the parameters passed are ignored)."""
+
+    r: FloatArray
+    J: FloatArray
+
+    def fun(self, p: FloatArray) -> FloatArray:
+        """Residuals (n,) px."""
+        return self.r
+
+    def jac(self, p: FloatArray) -> FloatArray:
+        """Jacobian (n, 3)."""
+        return self.J
 
 
 def fit_cables_sparse(
@@ -750,15 +817,15 @@ def fit_cables_sparse(
     idx = sorted(datas)
     x_scale = np.tile([1e-3, 1e-3, 1e-4], len(idx))
 
-    def solve(p0: FloatArray) -> tuple[FloatArray, list[_CurveProblem], FloatArray]:
-        probs = [_CurveProblem(datas[i], items[i][3].A_base, None) for i in idx]
-        joint = _JointProblem(probs, [sum(len(d[3]) for d in datas[i]) for i in idx])
+    def solve(p0: FloatArray) -> tuple[FloatArray, _JointProblem, FloatArray]:
+        joint = _JointProblem([datas[i] for i in idx], [items[i][3].A_base for i in idx])
         sol = least_squares(joint.fun, p0, jac=joint.jac, method="lm", x_scale=x_scale,
                             max_nfev=max_nfev * len(idx), ftol=ftol)
-        return np.asarray(sol.x), probs, np.asarray(sol.fun)
+        joint.fun(sol.x)  # the parts below are read at the solution
+        return np.asarray(sol.x), joint, np.asarray(sol.fun)
 
     p0 = np.concatenate([[items[i][3].gamma, items[i][3].a, items[i][3].c] for i in idx])
-    p, probs, r = solve(p0)
+    p, joint, r = solve(p0)
     rows = np.concatenate([[0], np.cumsum([sum(len(d[3]) for d in datas[i]) for i in idx])])
     changed = False
     for j, i in enumerate(idx):
@@ -777,9 +844,10 @@ def fit_cables_sparse(
             return out
         x_scale = np.tile([1e-3, 1e-3, 1e-4], len(idx))
         p = np.concatenate([p[3 * j : 3 * j + 3] for j in keep_j])
-        p, probs, r = solve(p)
+        p, joint, r = solve(p)
     for j, i in enumerate(idx):
-        out[i] = _fit_result(p[3 * j : 3 * j + 3], datas[i], items[i][3], True, 1.0, probs[j])
+        out[i] = _fit_result(p[3 * j : 3 * j + 3], datas[i], items[i][3], True, 1.0,
+                             joint.part(j))
     return out
 
 

@@ -338,9 +338,10 @@ class PlatformTargetDetector:
             ref = cv2.cornerSubPix(gray, uv[ok].astype(np.float32).reshape(-1, 1, 2).copy(),
                                    (win, win), (-1, -1),
                                    (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
-            ref = np.asarray(ref, float).reshape(-1, 2)
+            ref = np.asarray(ref, np.float64).reshape(-1, 2)
             if self.symmetric_refine:
-                ref = refine_saddles(gray, ref, int(np.clip(round(0.25 * spacing), 2, 8)))
+                ref = refine_saddles(gray, np.asarray(ref, np.float64),
+                                     int(np.clip(round(0.25 * spacing), 2, 8)))  # fmt: skip
             shift = np.linalg.norm(ref - uv[ok], axis=1)
             saddle = np.array([_is_saddle(gray, np.asarray(q, np.float64)) for q in ref],
                               dtype=np.bool_)

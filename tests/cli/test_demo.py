@@ -1,0 +1,32 @@
+"""``cdpr demo`` orchestration on a tiny site: every stage runs or is reported, report written.
+
+At 1/10 resolution the pose cameras cannot be calibrated: the demo must say so in its report,
+carry on with the stages that can run, and exit non-zero. (The full demo, at the README's
+defaults, is run by hand: ~15-25 min on this 2-core machine.)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from cdpr_cli.main import main
+
+
+def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    status = main([
+        "demo", "--out", str(out), "--resolution-scale", "0.1", "--calib-frames", "6",
+        "--sequence-frames", "4", "--servo-seeds", "1", "--servo-duration", "5", "--jobs", "1",
+    ])
+    assert status == 1  # calibration cannot succeed on such a set, and says so
+    summary = json.loads((out / "summary.json").read_text())
+    assert {"sets", "servo"} <= set(summary)
+    assert summary["servo"]["none"]["steps"] == 50
+    report = (out / "report.md").read_text()
+    assert "2. rig calibration [FAILED]" in report
+    assert "cam0" in report  # the failure names the cameras
+    assert "4. closed-loop servo [ok]" in report
+    assert (out / "index.html").exists()
+    # an existing, non-empty output folder is refused without --overwrite
+    assert main(["demo", "--out", str(out)]) == 2

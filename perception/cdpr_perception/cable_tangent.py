@@ -394,6 +394,73 @@ def sparse_ridge(
     return RidgePoints(pts, nrm[ok], rp.strength[ok]), x[ok]
 
 
+def sparse_ridges_camera(
+    image: NDArray[np.uint8],
+    cam: PerceptionCamera,
+    priors: Sequence[CableCurve],
+    x_lo: float,
+    x_hi: float,
+    n_stations: int,
+    cfg: TangentConfig,
+    diameter_m: float | None,
+) -> list[tuple[RidgePoints, FloatArray]]:
+    """:func:`sparse_ridge` of several cables in one camera, each with its
+    :func:`_camera_scale` (``cfg``, ``diameter_m``): one projection of all the stations and
+    one sampling pass (profiles of the longest length, each cable's located on its own
+    central part: the same samples, so the same points as :func:`sparse_ridge`)."""
+    k = len(priors)
+    if k == 0:
+        return []
+    x = np.linspace(x_lo, x_hi, n_stations)
+    n, dx = len(x), 1e-3
+    xs = np.concatenate([x, x - dx, x + dx, [0.5 * (x_lo + x_hi)]])
+    L = 3 * n + 1
+    uv_all, depth_all = project_base(cam, np.concatenate([p.points(xs) for p in priors]))
+    f = float(np.mean(np.diag(cam_K(cam))[:2]))
+    w, h = cam_resolution(cam)
+    img: NDArray[np.uint8] = (image if image.ndim == 2
+                              else np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), np.uint8))
+    per: list[tuple[float, float, int, FloatArray, FloatArray, FloatArray]] = []
+    for j in range(k):
+        uv3, depth = uv_all[j * L : (j + 1) * L], depth_all[j * L : (j + 1) * L]
+        sigma, half_w = cfg.sigma_px, cfg.half_width_px
+        if diameter_m is not None:
+            hw = 0.5 * f * diameter_m / max(float(depth[-1]), 0.1)
+            sigma, half_w = max(sigma, hw / np.sqrt(3.0)), max(half_w, hw + 4)
+        uv, tang = uv3[:n], uv3[2 * n : 3 * n] - uv3[n : 2 * n]
+        tl = np.linalg.norm(tang, axis=1)
+        half = int(np.ceil(half_w)) + int(np.ceil(4 * sigma)) + 2
+        margin = half + cfg.along_px + 1
+        inside = ((depth[:n] > 0) & (tl > 1e-9) & (uv[:, 0] >= margin)
+                  & (uv[:, 0] <= w - 1 - margin) & (uv[:, 1] >= margin)
+                  & (uv[:, 1] <= h - 1 - margin))
+        if inside.sum() < 2:
+            inside[:] = False
+        nrm = np.column_stack([-tang[inside, 1], tang[inside, 0]]) / tl[inside, None]
+        per.append((sigma, half_w, half, x[inside], uv[inside], nrm))
+    H = max(pp[2] for pp in per)
+    cen = np.concatenate([pp[4] for pp in per])
+    out: list[tuple[RidgePoints, FloatArray]] = []
+    empty = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), np.zeros(0)
+    if len(cen) == 0:
+        return [empty] * k
+    prof = sample_cross_sections(img, cen, np.concatenate([pp[5] for pp in per]), H,
+                                 cfg.along_px)
+    row = 0
+    for sigma, half_w, half, xk, uv, nrm in per:
+        m = len(xk)
+        if m == 0:
+            out.append(empty)
+            continue
+        rp = locate_ridge_1d(prof[row : row + m, H - half : H + half + 1], sigma, half_w,
+                             cfg.polarity)
+        row += m
+        ok = rp.ok
+        out.append((RidgePoints(uv[ok] + rp.offset_px[ok, None] * nrm[ok], nrm[ok],
+                                rp.strength[ok]), xk[ok]))
+    return out
+
+
 # --------------------------------------------------------------------------- 3D fit
 
 
@@ -1016,24 +1083,38 @@ def measure_cables_sparse(
     """The sparse path for several cables: per cable and camera ``cfg.n_stations``
     cross-sections of the predicted curve (:func:`sparse_ridge`) over the fitted span, then
     all cables fitted in one solve (:func:`fit_cables_sparse`). ``jobs``: per cable (cameras,
-    their images or None, prior). Each observation is None with a reason when it fails (no
+    their images or None, prior); a camera (the same object) must have the same image in
+    every job: the ridges of all its cables are found in one pass
+    (:func:`sparse_ridges_camera`). Each observation is None with a reason when it fails (no
     fallback here, see :func:`measure_cable`)."""
     cfg = cfg or TangentConfig()
     x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
+    # ridges per camera for all the cables it sees (one projection and sampling pass)
+    by_cam: dict[int, list[tuple[int, int]]] = {}
+    for jj, (cams, images, _prior) in enumerate(jobs):
+        for kk, (cam, img) in enumerate(zip(cams, images, strict=True)):
+            if img is not None:
+                by_cam.setdefault(id(cam), []).append((jj, kk))
+    found: dict[tuple[int, int], tuple[RidgePoints, FloatArray]] = {}
+    for pairs in by_cam.values():
+        jj, kk = pairs[0]
+        cam, img = jobs[jj][0][kk], jobs[jj][1][kk]
+        assert img is not None
+        res = sparse_ridges_camera(img, cam, [jobs[j][2] for j, _ in pairs], x_lo, x_hi,
+                                   cfg.n_stations, cfg, diameter_m)
+        found.update(zip(pairs, res, strict=True))
     staged = []
     items = []
-    for cams, images, prior in jobs:
+    for jj, (cams, images, prior) in enumerate(jobs):
         ridges: list[RidgePoints] = []
         spans: list[FloatArray] = []
         reasons, counts = [], []
-        for cam, img in zip(cams, images, strict=True):
+        for kk, (cam, img) in enumerate(zip(cams, images, strict=True)):
             rp, x = RidgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)), np.zeros(0)
             if img is None:
                 reasons.append(f"{cam.name}: no image")
             else:
-                sigma, half = _camera_scale(cam, prior, cfg, x_lo, x_hi, diameter_m)
-                rp, x = sparse_ridge(img, cam, prior, x_lo, x_hi, cfg.n_stations, half, sigma,
-                                     cfg.polarity, cfg.along_px)
+                rp, x = found[(jj, kk)]
                 if rp.n < cfg.min_points_sparse:
                     reasons.append(f"{cam.name}: {rp.n} ridge points on {cfg.n_stations} "
                                    "cross-sections")

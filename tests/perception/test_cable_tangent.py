@@ -272,3 +272,18 @@ def test_joint_sparse_fit_equals_per_cable_fits(cams):
         assert _angle_deg(joint[k].u_A_base, own.u_A_base) < 1e-4
         assert _angle_deg(joint[k].u_A_base, tr.u_A()) < 0.01
         np.testing.assert_allclose(joint[k].cov_tangent, own.cov_tangent, rtol=0.05)
+
+
+def test_sparse_ridges_camera_equals_per_cable_sparse_ridge(cams):
+    truths = [_truth(), C.CableCurve(A, _truth().gamma + 0.01, _truth().a + 0.01, 6e-4)]
+    pts = np.concatenate([t.points(np.linspace(0, 3, 3000)) for t in truths])
+    img = S.render_cable(cams[0], pts, 3.0, rng=np.random.default_rng(9))
+    cfg = C.TangentConfig()
+    batch = C.sparse_ridges_camera(img, cams[0], truths, 0.05, 2.05, 32, cfg, 0.01)
+    for t, (rp, x) in zip(truths, batch, strict=True):
+        sigma, half = C._camera_scale(cams[0], t, cfg, 0.05, 2.05, 0.01)
+        rp1, x1 = C.sparse_ridge(img, cams[0], t, 0.05, 2.05, 32, half, sigma,
+                                 along_px=cfg.along_px)
+        assert rp.n >= 20
+        np.testing.assert_allclose(rp.uv, rp1.uv, atol=1e-9)
+        np.testing.assert_allclose(x, x1)

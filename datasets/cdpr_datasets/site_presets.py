@@ -273,11 +273,12 @@ class PlatformLayout:
     dictionary: str
 
 
-PLATFORM_LAYOUT = PlatformLayout((3, 3), 0.33, 0.22, "DICT_4X4_1000")
-"""The platform boards of the shipped preset: 3x3 squares of 0.33 m (the whole 1 m face),
-0.22 m markers of a 4x4 dictionary (6 bits across with the border: 37 mm, 5.2 px at 12.3 m, the
-farthest pose camera on the task), leaving 55 mm white margins around each saddle (9.6 px at
-10 m; 0.32 / 0.26 m 5x5 markers left 30 mm). See ``docs/datasets.md`` for the comparison."""
+PLATFORM_LAYOUT = PlatformLayout((3, 3), 0.33, 0.26, "DICT_4X4_1000")
+"""The platform boards of the shipped preset: 3x3 squares of 0.33 m (the whole 1 m face) with
+0.26 m markers of a 4x4 dictionary: 6 bits across with the border, 43 mm = 6.1 px at 12.3 m (the
+farthest pose camera on the task), 35 mm white margins around each saddle. The marker outline
+is that of the first preset's 5x5 markers (so detectors with OpenCV's default minimum marker
+perimeter find them as before), with bigger bits. See ``docs/datasets.md``."""
 
 
 def platform_boards(bmin: FloatArray, bmax: FloatArray, layout: PlatformLayout | None = None

@@ -62,8 +62,8 @@ def refine_saddles(gray: NDArray[np.uint8], uv: FloatArray, radius: int) -> Floa
     ``scipy.optimize.least_squares`` (Levenberg-Marquardt, block-diagonal Jacobian from the
     interpolant's central differences). ChArUco markers sit in
     diagonally opposite white squares, i.e. also nearly symmetric, so the disc may reach them.
-    On the cogiro-12 full-resolution sets this halves OpenCV's ``cornerSubPix`` error
-    (0.098 -> 0.040 px RMS at radius 5, 0.032 px at 8).
+    On the rendered full-resolution cogiro-12 sequence it takes the platform corners from
+    0.32 px RMS (``cornerSubPix``, median 0.094) to 0.039 px RMS (median 0.028).
 
     Parameters
     ----------
@@ -122,14 +122,22 @@ def refine_saddles(gray: NDArray[np.uint8], uv: FloatArray, radius: int) -> Floa
     return out + np.array([x0, y0], float)
 
 
-def _saddle_radius(uv: FloatArray, lo: int = 2, hi: int = 8) -> int:
-    """Symmetry-disc radius for one board's corners: a quarter of the smallest spacing between
-    them in the image (``hi`` when fewer than 2 corners)."""
+def _saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8) -> int:
+    """Symmetry-disc radius for a board whose corners are ``spacing_px`` apart in the image:
+    the white margin around the saddle plus 1 px, at most a quarter of the spacing (the
+    markers' bits beyond the margin are not symmetric; at full resolution they are blurred
+    and small against the disc, on low-resolution images they are not)."""
+    margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m * spacing_px
+    return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
+
+
+def _spacing_px(uv: FloatArray) -> float:
+    """Smallest distance between the corners ``uv`` (inf for fewer than 2)."""
     if len(uv) < 2:
-        return hi
+        return float("inf")
     d = np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)
     d[d == 0] = np.inf
-    return int(np.clip(round(0.25 * float(np.min(d))), lo, hi))
+    return float(np.min(d))
 
 
 @dataclass
@@ -200,8 +208,8 @@ class PlatformTargetDetector:
         half resolution, then detect at full resolution in the box around them.
     min_marker_perimeter_rate : ArUco ``minMarkerPerimeterRate`` (smallest marker perimeter as
         a fraction of the searched image's larger side). OpenCV's 0.03 is 123 px on a 4096 px
-        image, i.e. a 31 px marker: the cogiro-12 platform markers (0.22 m, 31 px at 12.3 m)
-        would be missed by full searches of the farthest camera, hence 0.02.
+        image: the cogiro-12 platform markers (0.26 m, 37 px at 12.3 m) seen more than ~45 deg
+        off their normal by the farthest camera would be missed by full searches, hence 0.02.
     symmetric_refine : refine the ChArUco corners by point symmetry (:func:`refine_saddles`)
         after OpenCV's ``cornerSubPix``.
     """
@@ -272,7 +280,7 @@ class PlatformTargetDetector:
             cid = np.asarray(ch_i, np.int64).ravel()
             uv_b = np.asarray(ch_c, float).reshape(-1, 2)
             if self.symmetric_refine:
-                uv_b = refine_saddles(gray, uv_b, _saddle_radius(uv_b))
+                uv_b = refine_saddles(gray, uv_b, _saddle_radius(_spacing_px(uv_b), spec))
             boards.append(np.full(len(cid), b))
             ids_all.append(cid + self.target.id_offset[b])
             uvs.append(uv_b + np.asarray(offset, float))
@@ -341,7 +349,7 @@ class PlatformTargetDetector:
             ref = np.asarray(ref, np.float64).reshape(-1, 2)
             if self.symmetric_refine:
                 ref = refine_saddles(gray, np.asarray(ref, np.float64),
-                                     int(np.clip(round(0.25 * spacing), 2, 8)))  # fmt: skip
+                                     _saddle_radius(spacing, spec))  # fmt: skip
             shift = np.linalg.norm(ref - uv[ok], axis=1)
             saddle = np.array([_is_saddle(gray, np.asarray(q, np.float64)) for q in ref],
                               dtype=np.bool_)

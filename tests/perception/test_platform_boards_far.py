@@ -49,9 +49,9 @@ def test_full_search_finds_the_boards_at_the_farthest_range() -> None:
     spec = target.specs[4]  # plat_top, seen by every pose camera
     px_per_m = f / 12.3  # farthest pose camera on the paper's task
     assert spec.marker_m / spec.marker_bits * px_per_m >= 5.0
-    # seen 35 deg off its normal (the top board from a post-top camera): the marker perimeter is
-    # ~113 px, under OpenCV's default minimum (3 % of 4096 px)
-    img = _far_view(px_per_m, cv_board(spec), spec.size_m, np.cos(np.radians(35.0)))
+    # seen 50 deg off its normal (the top board from a post-top camera is seen 60-70 deg off):
+    # the marker perimeter is ~121 px, under OpenCV's default minimum (3 % of 4096 px)
+    img = _far_view(px_per_m, cv_board(spec), spec.size_m, np.cos(np.radians(50.0)))
     res = det.detect(img, 0)
     assert res.corners is not None, res.message
     assert set(res.corners.board.tolist()) == {4}

@@ -3,7 +3,7 @@ boards:
   type: charuco
   squares: [3, 3]
   square_m: 0.33
-  marker_m: 0.22
+  marker_m: 0.26
   dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 0
@@ -11,7 +11,7 @@ boards:
   type: charuco
   squares: [3, 3]
   square_m: 0.33
-  marker_m: 0.22
+  marker_m: 0.26
   dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 4
@@ -19,7 +19,7 @@ boards:
   type: charuco
   squares: [3, 3]
   square_m: 0.33
-  marker_m: 0.22
+  marker_m: 0.26
   dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 8
@@ -27,7 +27,7 @@ boards:
   type: charuco
   squares: [3, 3]
   square_m: 0.33
-  marker_m: 0.22
+  marker_m: 0.26
   dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 12
@@ -35,7 +35,7 @@ boards:
   type: charuco
   squares: [3, 3]
   square_m: 0.33
-  marker_m: 0.22
+  marker_m: 0.26
   dictionary: DICT_4X4_1000
   legacy: false
   first_marker_id: 16

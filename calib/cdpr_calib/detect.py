@@ -294,7 +294,9 @@ def detect_images(
             if progress:
                 progress(1)
         return out
-    ctx = multiprocessing.get_context("spawn" if os.name == "nt" else "fork")
+    # forkserver: workers fork from a clean server process, not from this one, whose OpenCV,
+    # BLAS or GTSAM threads may hold locks at fork time (a forked child can then hang)
+    ctx = multiprocessing.get_context("spawn" if os.name == "nt" else "forkserver")
     with ctx.Pool(jobs, initializer=_init_worker, initargs=(boards, asdict(p))) as pool:
         for r in pool.imap(_detect_one, tasks, chunksize=4):
             out.append(r)

@@ -411,7 +411,8 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
         w.write_robot(robot_to_dict(robot))
         w.write_yaml("site.yaml", site_to_dict(site))
         groups = _split_cameras(rig, names, jobs)
-        ctx = mp.get_context("fork")
+        # forkserver, not fork: a child forked from a process with OpenCV/BLAS threads can hang
+        ctx = mp.get_context("forkserver")
         queue = ctx.Queue()
         job_list = [
             _Job(g, rig, targets, site, robot, sensor, plans, w.root, spec.seed, cam_index)

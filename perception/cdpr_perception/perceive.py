@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import io
+import multiprocessing as mp
 import os
 import sys
 import tempfile
@@ -268,7 +269,8 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
                  iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False))]
         n = min(jobs, len(frames))
         chunks = [list(c) for c in np.array_split(np.arange(len(poses)), n)]
-        with ProcessPoolExecutor(max_workers=n) as ex:
+        # forkserver, not fork: a child forked from a process with OpenCV/BLAS threads can hang
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("forkserver")) as ex:
             parts = list(ex.map(_cable_chunk, [(str(set_dir), rig_s, [poses[i] for i in c])
                                                for c in chunks]))
         rows = [r for p in parts for r in p]

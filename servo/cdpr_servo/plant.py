@@ -36,7 +36,7 @@ from cdpr_servo.cable_parabolic import CableModelError, CableState, cable_state
 from cdpr_servo.estimator import integrate_twist
 from cdpr_servo.kinematics import KinematicsError, kinematic_blocks
 from cdpr_servo.robot import RobotModel
-from cdpr_servo.statics import gravity_wrench
+from cdpr_servo.statics import wrench_residual_of_state as wrench_residual
 
 FloatArray = NDArray[np.float64]
 
@@ -71,20 +71,6 @@ class PlantStepInfo:
     twist_true: FloatArray
     projection_residual_m: float
     projection_residual_N: float
-
-
-def wrench_residual(robot: RobotModel, T: FloatArray, st: CableState) -> FloatArray:
-    """Cable wrenches + weight at E (6,), base frame; equals ``platform_wrench_residual``."""
-    f = -st.theta_B_base
-    EB = st.B_base - np.asarray(T)[:3, 3]
-    moment = np.array(
-        [
-            np.dot(EB[:, 1], f[:, 2]) - np.dot(EB[:, 2], f[:, 1]),
-            np.dot(EB[:, 2], f[:, 0]) - np.dot(EB[:, 0], f[:, 2]),
-            np.dot(EB[:, 0], f[:, 1]) - np.dot(EB[:, 1], f[:, 0]),
-        ]
-    )
-    return np.concatenate([f.sum(axis=0), moment]) + gravity_wrench(robot, T)
 
 
 class ModelPlant:

@@ -32,7 +32,8 @@ from scipy.optimize import linprog, minimize
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
-from cdpr_servo.cable_parabolic import cable_state, chord_geometry
+from cdpr_servo.cable_parabolic import CableState, cable_state, chord_geometry
+from cdpr_servo.kinematics import cross_rows
 from cdpr_servo.robot import GRAVITY_M_PER_S2, RobotModel
 
 FloatArray = NDArray[np.float64]
@@ -68,11 +69,19 @@ def platform_wrench_residual(
 
     Zero when the platform is in static equilibrium.
     """
-    st = cable_state(robot, T_base_platform, theta_bx_N)
+    return wrench_residual_of_state(
+        robot, T_base_platform, cable_state(robot, T_base_platform, theta_bx_N)
+    )
+
+
+def wrench_residual_of_state(
+    robot: RobotModel, T_base_platform: FloatArray, state: CableState
+) -> FloatArray:
+    """:func:`platform_wrench_residual` for an already evaluated cable state, (6,)."""
     T = np.asarray(T_base_platform, dtype=float)
-    f = -st.theta_B_base
-    EB = st.B_base - T[:3, 3]
-    cable = np.concatenate([f.sum(axis=0), np.cross(EB, f).sum(axis=0)])
+    f = -state.theta_B_base
+    EB = state.B_base - T[:3, 3]
+    cable = np.concatenate([f.sum(axis=0), cross_rows(EB, f).sum(axis=0)])
     return np.asarray(cable + gravity_wrench(robot, T))
 
 

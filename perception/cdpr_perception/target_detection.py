@@ -15,9 +15,8 @@ from typing import Any
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import map_coordinates
-from scipy.optimize import least_squares
 
+from cdpr_calib.saddle_refine import is_saddle, refine_saddles, symmetry_score
 from cdpr_calib.targets import BoardSpec, Targets, corner_points_board, cv_board
 from cdpr_perception.cameras import PerceptionCamera, cam_resolution, project_base
 from cdpr_perception.observations import CameraCorners
@@ -35,91 +34,6 @@ def sub_dictionary(name: str, n: int) -> cv2.aruco.Dictionary:
     if n >= full.bytesList.shape[0]:
         return full
     return cv2.aruco.Dictionary(full.bytesList[:n].copy(), full.markerSize, full.maxCorrectionBits)
-
-
-def _is_saddle(gray: NDArray[np.uint8], uv: FloatArray) -> bool:
-    """Whether the image smoothed with sigma = 1 px has a saddle (Hessian determinant < 0)
-    at the pixel nearest ``uv``."""
-    h, w = gray.shape
-    x, y = int(round(float(uv[0]))), int(round(float(uv[1])))
-    if x < 4 or y < 4 or x >= w - 4 or y >= h - 4:
-        return False
-    p = cv2.GaussianBlur(gray[y - 4 : y + 5, x - 4 : x + 5].astype(np.float32), (0, 0), 1.0)
-    c = 4
-    dxx = p[c, c + 1] + p[c, c - 1] - 2 * p[c, c]
-    dyy = p[c + 1, c] + p[c - 1, c] - 2 * p[c, c]
-    dxy = 0.25 * (p[c + 1, c + 1] + p[c - 1, c - 1] - p[c + 1, c - 1] - p[c - 1, c + 1])
-    return bool(dxx * dyy - dxy * dxy < 0)
-
-
-def refine_saddles(gray: NDArray[np.uint8], uv: FloatArray, radius: int) -> FloatArray:
-    """Refine chessboard saddles by point symmetry.
-
-    A chessboard X-junction is point-symmetric about its centre whatever the angle between its
-    lines, the perspective (locally affine) and any symmetric PSF, so the saddle ``q`` minimises
-    ``sum_d w(d) (I(q + d) - I(q - d))^2`` over a disc of offsets ``d`` (Gaussian weights,
-    bilinear interpolation), solved for all corners at once by
-    ``scipy.optimize.least_squares`` (Levenberg-Marquardt, block-diagonal Jacobian from the
-    interpolant's central differences). ChArUco markers sit in
-    diagonally opposite white squares, i.e. also nearly symmetric, so the disc may reach them.
-    On the rendered full-resolution cogiro-12 sequence it takes the platform corners from
-    0.32 px RMS (``cornerSubPix``, median 0.094) to 0.039 px RMS (median 0.028).
-
-    Parameters
-    ----------
-    gray : (h, w) image.
-    uv : (n, 2) initial corners (px, OpenCV convention), within ~1 px.
-    radius : disc radius (px).
-
-    Returns
-    -------
-    (n, 2) refined corners; a corner whose refinement moved more than ``radius / 2`` keeps its
-    initial value.
-    """
-    uv = np.asarray(uv, float).reshape(-1, 2)
-    n = len(uv)
-    if n == 0 or radius < 1:
-        return uv.copy()
-    h, wd = gray.shape[:2]
-    x0 = int(max(np.floor(uv[:, 0].min()) - radius - 3, 0))
-    y0 = int(max(np.floor(uv[:, 1].min()) - radius - 3, 0))
-    x1 = int(min(np.ceil(uv[:, 0].max()) + radius + 4, wd))
-    y1 = int(min(np.ceil(uv[:, 1].max()) + radius + 4, h))
-    img = np.asarray(gray[y0:y1, x0:x1], np.float64)  # only the board's region
-    uv = uv - np.array([x0, y0], float)
-    r = np.arange(-radius, radius + 1, dtype=float)
-    dx, dy = np.meshgrid(r, r)
-    half = ((dy > 0) | ((dy == 0) & (dx > 0))) & (dx**2 + dy**2 <= radius * radius)
-    dx, dy = dx[half], dy[half]
-    w = np.exp(-(dx**2 + dy**2) / (4.0 * (0.6 * radius) ** 2))
-    m = len(dx)
-
-    def sample(q: FloatArray, ox: FloatArray, oy: FloatArray) -> FloatArray:
-        pts = [(q[:, 1:] + oy).ravel(), (q[:, :1] + ox).ravel()]
-        return np.asarray(map_coordinates(img, pts, order=1, mode="nearest"), float).reshape(n, m)
-
-    def residuals(x: FloatArray) -> FloatArray:
-        q = x.reshape(n, 2)
-        return ((sample(q, dx, dy) - sample(q, -dx, -dy)) * w).ravel()
-
-    def jacobian(x: FloatArray) -> FloatArray:
-        # image gradients by central differences of the interpolant (0.5 px either side)
-        q = x.reshape(n, 2)
-        gx = (sample(q, dx + 0.5, dy) - sample(q, dx - 0.5, dy)
-              - sample(q, -dx + 0.5, -dy) + sample(q, -dx - 0.5, -dy))  # fmt: skip
-        gy = (sample(q, dx, dy + 0.5) - sample(q, dx, dy - 0.5)
-              - sample(q, -dx, -dy + 0.5) + sample(q, -dx, -dy - 0.5))  # fmt: skip
-        J = np.zeros((n, m, n, 2))
-        k = np.arange(n)
-        J[k, :, k, 0] = gx * w
-        J[k, :, k, 1] = gy * w
-        return J.reshape(n * m, 2 * n)  # block-diagonal: corners are independent
-
-    sol = least_squares(residuals, uv.ravel(), jac=jacobian, method="lm", xtol=1e-6)
-    out = np.asarray(sol.x, float).reshape(n, 2)
-    moved = np.linalg.norm(out - uv, axis=1) > 0.5 * radius
-    out[moved] = uv[moved]
-    return out + np.array([x0, y0], float)
 
 
 def _saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8) -> int:
@@ -210,7 +124,8 @@ class PlatformTargetDetector:
         a fraction of the searched image's larger side). OpenCV's 0.03 is 123 px on a 4096 px
         image: the cogiro-12 platform markers (0.26 m, 37 px at 12.3 m) seen more than ~45 deg
         off their normal by the farthest camera would be missed by full searches, hence 0.02.
-    symmetric_refine : refine the ChArUco corners by point symmetry (:func:`refine_saddles`)
+    symmetric_refine : refine the ChArUco corners by point symmetry
+        (:func:`cdpr_calib.saddle_refine.refine_saddles`)
         after OpenCV's ``cornerSubPix``.
     """
 
@@ -313,14 +228,18 @@ class PlatformTargetDetector:
 
     def predicted_corners(self, gray: NDArray[np.uint8], cam: PerceptionCamera, cam_index: int,
                           T_pred: FloatArray, min_cos: float = 0.3,
-                          max_shift_frac: float = 0.3) -> CameraCorners | None:
+                          max_shift_frac: float = 0.3, max_asymmetry: float = 0.2
+                          ) -> CameraCorners | None:
         """Marker-free tracking: refine the corners predicted at ``T_pred`` with
         ``cv2.cornerSubPix`` and keep those that converge to a saddle near the prediction.
 
         For images where the markers are too small to decode (e.g. resolution-scaled sets)
         but the chessboard saddles are still visible. The window is 30 % of the predicted
         corner spacing (2..6 px); a corner moving more than ``max_shift_frac`` of the spacing,
-        or not at a saddle (Hessian determinant >= 0 on the smoothed image), is dropped.
+        or not at a saddle (Hessian determinant >= 0 on the smoothed image), or whose
+        neighbourhood is not point-symmetric (:func:`cdpr_calib.saddle_refine.symmetry_score`
+        above ``max_asymmetry``: on 0.2-scale images the corners that converged onto marker
+        bits, 0.5-1.7 px off, score 0.24-1.06, the good ones 0.002-0.17), is dropped.
         """
         h, w = gray.shape
         R, t = T_pred[:3, :3], T_pred[:3, 3]
@@ -347,13 +266,13 @@ class PlatformTargetDetector:
                                    (win, win), (-1, -1),
                                    (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
             ref = np.asarray(ref, np.float64).reshape(-1, 2)
+            radius = _saddle_radius(spacing, spec)
             if self.symmetric_refine:
-                ref = refine_saddles(gray, np.asarray(ref, np.float64),
-                                     _saddle_radius(spacing, spec))  # fmt: skip
+                ref = refine_saddles(gray, ref, radius)
             shift = np.linalg.norm(ref - uv[ok], axis=1)
-            saddle = np.array([_is_saddle(gray, np.asarray(q, np.float64)) for q in ref],
-                              dtype=np.bool_)
-            good = (shift < max_shift_frac * spacing) & saddle
+            saddle = is_saddle(gray, ref)
+            symmetric = symmetry_score(gray, ref, radius) <= max_asymmetry
+            good = (shift < max_shift_frac * spacing) & saddle & symmetric
             if good.sum() < 1:
                 continue
             idx = np.flatnonzero(ok)[good]

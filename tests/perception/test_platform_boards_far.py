@@ -61,7 +61,7 @@ def test_full_search_finds_the_boards_at_the_farthest_range() -> None:
 def test_refine_saddles_finds_oblique_saddles_to_a_few_hundredths_px() -> None:
     """A checkerboard seen obliquely (affine, lines at ~60 deg), supersampled, blurred (PSF
     0.8 px) and noisy: the point-symmetry refinement recovers the known saddles."""
-    from cdpr_perception.target_detection import refine_saddles
+    from cdpr_calib.saddle_refine import refine_saddles
 
     ss = 8  # supersampling
     sq = 24.0  # px per square along the first axis

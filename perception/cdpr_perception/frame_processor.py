@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +51,7 @@ from cdpr_perception.target_detection import (
 )
 
 FloatArray = NDArray[np.float64]
+_R = TypeVar("_R")
 
 
 @dataclass
@@ -67,8 +68,25 @@ class ProcessorConfig:
     tangent : cable tangent tuning.
     marker_free_tracking : when no marker is decoded in a camera but a pose is predicted,
         refine the predicted corners directly (:meth:`PlatformTargetDetector.predicted_corners`).
-    marker_retry_every : a camera in marker-free mode still tries marker detection first every
-        this many frames (a wrong lock would otherwise persist).
+    marker_retry_every : a camera in marker-free fallback mode still tries marker detection
+        first every this many frames (a wrong lock would otherwise persist).
+    predicted_primary : once the velocity is known (two consecutive poses), every pose camera
+        uses the predicted corners (no marker decoding) and ONE pose camera per frame, in
+        turn, also decodes its markers in the ROI to verify the lock
+        (:meth:`FrameProcessor._lock_conflicts`); a conflict (a predicted corner on another
+        id's saddle, or away from its own decoded one by more than ``verify_tol_px``) drops
+        the lock: that frame is detected again from the markers in every camera.
+    verify_tol_px : see ``predicted_primary``.
+    predicted_min_cos : boards seen this far off their normal at most (cosine) are tracked
+        by ``predicted_primary`` (on the rendered full-resolution sequence the predicted
+        corners of boards at cosines 0.15-0.3 are as accurate as the others, 0.033 px RMS
+        against 0.042 px for the marker path's inliers).
+    threads : worker threads (OpenCV and numpy release the GIL): the pose cameras' detection
+        runs in parallel, and in tracking mode the cables are measured concurrently with the
+        pose, their ROI and prior from the predicted pose (the fit estimates the curve; the
+        pose only places the cross-sections); 1: everything in the calling thread.
+    cable_repredict_m : the cables measured at the predicted pose are measured again at the
+        estimated pose when the two differ by more than this (m, or a tenth of it in rad).
     densify : after a first fusion, add the target corners whose markers were not decoded
         (predicted at the fused pose, refined) and fuse again, in cameras with fewer than
         ``densify_below`` detected corners.
@@ -84,7 +102,7 @@ class ProcessorConfig:
     """
 
     sigma_px: float = 0.05
-    estimate_sigma: str = "inflate"
+    estimate_sigma: str = "always"
     tracking: bool = True
     baselines: bool = False
     cables: bool = True
@@ -93,6 +111,11 @@ class ProcessorConfig:
     tension_reuse_m: float = 0.15
     marker_free_tracking: bool = True
     marker_retry_every: int = 10
+    predicted_primary: bool = True
+    verify_tol_px: float = 1.0
+    predicted_min_cos: float = 0.15
+    threads: int = 2
+    cable_repredict_m: float = 0.05
     densify: bool = True
     densify_below: int = 8
     initial_pose: FloatArray | None = None
@@ -100,12 +123,21 @@ class ProcessorConfig:
 
 @dataclass
 class FrameExtras:
-    """What the benchmark needs besides the measurement."""
+    """What the benchmark needs besides the measurement.
+
+    ``timing_s``: wall time per stage (``detection``, ``pnp``, ``graph``, ``cables``,
+    ``total``; with ``threads > 1`` the cables overlap the others); ``cpu_s``: CPU time per
+    stage (``time.thread_time`` summed over the threads that ran it); ``lock_check``: the
+    camera whose lock was verified this frame and the outcome (``'cam02: ok'``,
+    ``'cam02: conflict ...'``, ``'cam02: no markers'``), empty when none was.
+    """
 
     single_camera: dict[str, FloatArray] = field(default_factory=dict)
     generalized_pnp: FloatArray | None = None
     baseline_u_A: list[FloatArray | None] = field(default_factory=list)
     timing_s: dict[str, float] = field(default_factory=dict)
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    lock_check: str = ""
     detection_modes: dict[str, str] = field(default_factory=dict)
     fused_corners: list[CameraCorners] = field(default_factory=list)
     sigma_px: float = float("nan")
@@ -139,13 +171,20 @@ class FrameProcessor:
         self.prev_pose: FloatArray | None = None
         self._mode: dict[str, str] = {}
         self._n_frames = 0
+        self._verify_turn = 0
+        self._pool: ThreadPoolExecutor | None = None
         self._H_cache: tuple[FloatArray, FloatArray] | None = None
+        if robot is not None and self.cfg.cables:
+            # imported here, not on the first frame: cdpr_servo.statics pulls in numba (~0.4 s)
+            import cdpr_servo.cable_parabolic  # noqa: F401
+            import cdpr_servo.statics  # noqa: F401
 
     def reset(self) -> None:
         """Forget the previous pose (next frame is a cold start)."""
         self.last_pose = None
         self.prev_pose = None
         self._mode = {}
+        self._verify_turn = 0
 
     def _predicted_pose(self) -> FloatArray | None:
         """Constant-velocity prediction from the last two poses, else the last pose, else the
@@ -189,6 +228,150 @@ class FrameProcessor:
         self._H_cache = (np.array(T), H)
         return H
 
+    # ------------------------------------------------------------------ detection
+    def _detect_camera(self, j: int, img: NDArray[np.uint8], T_pred: FloatArray | None,
+                       n_frame: int) -> tuple[DetectionResult, float, float]:
+        """Marker detection in pose camera ``j`` (ROI from the predicted pose, full-image
+        fallback) with the predicted corners as fallback: (result, wall s, CPU s of this
+        thread)."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        cam = self.pose_cams[j]
+        det = self.detector
+        roi = None
+        if self.cfg.tracking and T_pred is not None and self.last_pose is not None:
+            roi = det.predict_roi(cam, T_pred)
+        res = DetectionResult(None, "none")
+        marker_free = self.cfg.marker_free_tracking and T_pred is not None
+        retry = n_frame % self.cfg.marker_retry_every == 0
+        if marker_free and self._mode.get(cam.name) == "predicted-corners" and not retry:
+            assert T_pred is not None
+            pc = det.predicted_corners(img, cam, j, T_pred)
+            if pc is not None and pc.n >= 4:
+                res = DetectionResult(pc, "predicted-corners")
+        if res.corners is None:
+            res = det.detect(img, j, roi)
+        if res.corners is None and marker_free and \
+                self._mode.get(cam.name) != "predicted-corners":
+            assert T_pred is not None
+            pc = det.predicted_corners(img, cam, j, T_pred)
+            if pc is not None and pc.n >= 4:
+                res = DetectionResult(pc, "predicted-corners")
+        return res, time.perf_counter() - t0, time.thread_time() - c0
+
+    def _lock_conflicts(self, pred: CameraCorners, markers: CameraCorners) -> str:
+        """Why the predicted corners ``pred`` disagree with the marker-decoded ``markers`` of
+        the same image ('' when they agree): the corner ids found by both more than
+        ``verify_tol_px`` apart (median), or a predicted corner within that distance of a
+        decoded corner of another id (the lock slipped onto a neighbouring saddle)."""
+        tol = self.cfg.verify_tol_px
+        common, ip, im = np.intersect1d(pred.corner_id, markers.corner_id,
+                                        return_indices=True)
+        if len(common):
+            # the median: a single decoded corner off its saddle (ChArUco interpolation, seen
+            # 3.6 px off on a full-resolution frame) is not a slipped lock
+            d = np.linalg.norm(pred.uv[ip] - markers.uv[im], axis=1)
+            if np.median(d) > tol:
+                return (f"conflict: the {len(common)} corners found both ways are "
+                        f"{np.median(d):.1f} px apart (median)")
+        dd = np.linalg.norm(pred.uv[:, None, :] - markers.uv[None, :, :], axis=2)
+        near = (dd <= tol) & (pred.corner_id[:, None] != markers.corner_id[None, :])
+        if near.any():
+            a, b = np.argwhere(near)[0]
+            return (f"conflict: predicted corner {int(pred.corner_id[a])} lies on decoded "
+                    f"corner {int(markers.corner_id[b])}")
+        return ""
+
+    def _map(self, fn: Callable[[int], _R], items: Sequence[int]) -> list[_R]:
+        """``fn`` over ``items``, in the worker threads when there are any."""
+        pool = self._executor()
+        if pool is None or len(items) < 2:
+            return [fn(i) for i in items]
+        return list(pool.map(fn, items))
+
+    def _detect_all(self, checked: dict[int, NDArray[np.uint8]], T_pred: FloatArray | None,
+                    primary: bool, extras: FrameExtras
+                    ) -> tuple[dict[int, tuple[DetectionResult, float]], float]:
+        """Detection in every pose camera with an image: camera index -> (result, wall s),
+        and the CPU s summed over the threads.
+
+        ``primary`` (tracking with a known velocity): the predicted corners of all cameras
+        (one refinement over all, :meth:`PlatformTargetDetector.predicted_corners_multi`)
+        while one camera, in turn, decodes its markers in the ROI in a worker thread to
+        verify the lock; a camera without enough predicted corners falls back to its
+        markers; a conflict detects every camera from its markers. Otherwise each camera's
+        markers (in parallel with ``threads > 1``).
+        """
+        n_frame = self._n_frames
+        idx = sorted(checked)
+        if not primary or T_pred is None or not idx:
+            outs = self._map(lambda j: self._detect_camera(j, checked[j], T_pred, n_frame), idx)
+            return ({j: (o[0], o[1]) for j, o in zip(idx, outs, strict=True)},
+                    sum(o[2] for o in outs))
+        det = self.detector
+        vj = idx[self._verify_turn % len(idx)]
+        self._verify_turn += 1
+        v_cam = self.pose_cams[vj]
+        roi = det.predict_roi(v_cam, T_pred)
+
+        def verify() -> tuple[DetectionResult | None, float]:
+            c = time.thread_time()
+            if roi is None:
+                return None, 0.0
+            r = det.detect(checked[vj], vj, roi, full_fallback=False, refine=False)
+            return r, time.thread_time() - c
+
+        pool = self._executor()
+        job = pool.submit(verify) if pool is not None else None
+        t0, c0 = time.perf_counter(), time.thread_time()
+        pcs = det.predicted_corners_multi([(checked[j], self.pose_cams[j], j) for j in idx],
+                                          T_pred, min_cos=self.cfg.predicted_min_cos)
+        wall = (time.perf_counter() - t0) / len(idx)
+        cpu = time.thread_time() - c0
+        mk, cpu_v = job.result() if job is not None else verify()
+        cpu += cpu_v
+        pc_v = pcs[idx.index(vj)]
+        if mk is None or mk.corners is None or pc_v is None:
+            extras.lock_check = f"{v_cam.name}: not verified (no markers decoded in the ROI)"
+        else:
+            bad = self._lock_conflicts(pc_v, mk.corners)
+            extras.lock_check = f"{v_cam.name}: " + (bad or "ok")
+            if bad:  # the lock slipped: every camera from its markers this frame
+                self._mode = {}
+                outs = self._map(lambda j: self._detect_camera(j, checked[j], T_pred, n_frame),
+                                 idx)
+                return ({j: (o[0], o[1]) for j, o in zip(idx, outs, strict=True)},
+                        cpu + sum(o[2] for o in outs))
+        found: dict[int, tuple[DetectionResult, float]] = {}
+        for j, pc in zip(idx, pcs, strict=True):
+            if pc is not None and pc.n >= 4:
+                found[j] = (DetectionResult(pc, "predicted-corners"), wall)
+            else:  # too few predicted corners in this camera: its markers
+                res, w, c = self._detect_camera(j, checked[j], T_pred, n_frame)
+                found[j] = (res, wall + w)
+                cpu += c
+        return found, cpu
+
+    def _executor(self) -> ThreadPoolExecutor | None:
+        """The processor's worker threads (``threads > 1``), created on first use."""
+        if self.cfg.threads <= 1:
+            return None
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.cfg.threads,
+                                            thread_name_prefix="cdpr-perception")
+        return self._pool
+
+    def close(self) -> None:
+        """Stop the worker threads (a later :meth:`process` starts them again)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __enter__(self) -> FrameProcessor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     # ------------------------------------------------------------------ main
     def process(self, images: Mapping[str, Any], timestamp_ns: int = 0
                 ) -> tuple[Measurement, FrameExtras]:
@@ -196,50 +379,42 @@ class FrameProcessor:
         extras = FrameExtras()
         t_all = time.perf_counter()
         diags: list[CameraDiagnostics] = []
+        T_pred = self._predicted_pose()
+        tracking = self.cfg.tracking and self.last_pose is not None
+        velocity = tracking and self.prev_pose is not None
+        primary = velocity and self.cfg.predicted_primary and self.cfg.marker_free_tracking
+        # ---- cables at the predicted pose, concurrently with the pose
+        pool = self._executor()
+        cable_job: Future[tuple[list[CableObservation], list[CameraDiagnostics],
+                                FrameExtras, float, float]] | None = None
+        cables_on = self.cfg.cables and self.robot is not None
+        if cables_on and pool is not None and tracking and T_pred is not None:
+            cable_job = pool.submit(self._cables_timed, images, T_pred)
         # ---- detection
         t0 = time.perf_counter()
         obs: list[CameraCorners] = []
         checked: dict[int, NDArray[np.uint8]] = {}
         for j, cam in enumerate(self.pose_cams):
-            td = time.perf_counter()
             img, msg = self._check_image(cam, images.get(cam.name))
             d = CameraDiagnostics(cam.name, message=msg)
             if img is not None:
                 checked[j] = img
-                roi = None
-                T_roi = self._predicted_pose()
-                if self.cfg.tracking and T_roi is not None and self.last_pose is not None:
-                    roi = self.detector.predict_roi(cam, T_roi)
-                T_pred = self._predicted_pose()
-                res = DetectionResult(None, "none")
-                marker_free = self.cfg.marker_free_tracking and T_pred is not None
-                retry = self._n_frames % self.cfg.marker_retry_every == 0
-                if marker_free and self._mode.get(cam.name) == "predicted-corners" and not retry:
-                    assert T_pred is not None
-                    pc = self.detector.predicted_corners(img, cam, j, T_pred)
-                    if pc is not None and pc.n >= 4:
-                        res = DetectionResult(pc, "predicted-corners")
-                if res.corners is None:
-                    res = self.detector.detect(img, j, roi)
-                if res.corners is None and marker_free and \
-                        self._mode.get(cam.name) != "predicted-corners":
-                    assert T_pred is not None
-                    pc = self.detector.predicted_corners(img, cam, j, T_pred)
-                    if pc is not None and pc.n >= 4:
-                        res = DetectionResult(pc, "predicted-corners")
-                self._mode[cam.name] = res.mode
-                extras.detection_modes[cam.name] = res.mode
-                if res.corners is not None:
-                    obs.append(res.corners)
-                    d.n_corners = res.corners.n
-                else:
-                    d.message = res.message
-            d.time_s = time.perf_counter() - td
             diags.append(d)
+        found, extras.cpu_s["detection"] = self._detect_all(checked, T_pred, primary, extras)
+        for j, (res, dt) in found.items():
+            d, cam = diags[j], self.pose_cams[j]
+            self._mode[cam.name] = res.mode
+            extras.detection_modes[cam.name] = res.mode
+            if res.corners is not None:
+                obs.append(res.corners)
+                d.n_corners = res.corners.n
+            else:
+                d.message = res.message
+            d.time_s = dt
         extras.timing_s["detection"] = time.perf_counter() - t0
         self._n_frames += 1
         # ---- pose
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         T_est: FloatArray | None = None
         cov: FloatArray | None = None
         init = self.gpnp.estimate(obs) if obs else None
@@ -259,7 +434,8 @@ class FrameProcessor:
                 if sc is not None:
                     extras.single_camera[self.pose_cams[o.cam_index].name] = sc.T_base_platform
         extras.timing_s["pnp"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        extras.cpu_s["pnp"] = time.thread_time() - c0
+        t0, c0 = time.perf_counter(), time.thread_time()
         if T0 is not None and sum(o.n for o in inliers) >= 4:
             try:
                 fr = self.fusion.fuse(inliers, T0)
@@ -276,16 +452,52 @@ class FrameProcessor:
                 for d in diags:
                     d.message = (d.message + "; " if d.message else "") + f"fusion failed: {exc}"
         extras.timing_s["graph"] = time.perf_counter() - t0
+        extras.cpu_s["graph"] = time.thread_time() - c0
         self.prev_pose = self.last_pose if T_est is not None else None
         self.last_pose = T_est
         # ---- cables
-        t0 = time.perf_counter()
         cables: list[CableObservation] = []
-        if self.cfg.cables and self.robot is not None:
-            cables = self._cables(images, T_est, extras, diags)
-        extras.timing_s["cables"] = time.perf_counter() - t0
+        if cable_job is not None:
+            cables, cdiags, cex, wall, cpu = cable_job.result()
+            if T_est is not None and self._far(T_est, T_pred):
+                # the prediction was off: measure again around the estimated pose
+                cables, cdiags, cex, w2, c2 = self._cables_timed(images, T_est)
+                wall, cpu = wall + w2, cpu + c2
+            elif T_est is None:
+                cables = [CableObservation(None, None, "no platform pose: cable ROI unknown")
+                          ] * len(cables)
+            diags += cdiags
+            extras.baseline_u_A = cex.baseline_u_A
+            extras.timing_s["cables"], extras.cpu_s["cables"] = wall, cpu
+        elif cables_on:
+            cables, cdiags, cex, wall, cpu = self._cables_timed(images, T_est)
+            diags += cdiags
+            extras.baseline_u_A = cex.baseline_u_A
+            extras.timing_s["cables"], extras.cpu_s["cables"] = wall, cpu
+        else:
+            extras.timing_s["cables"] = extras.cpu_s["cables"] = 0.0
         extras.timing_s["total"] = time.perf_counter() - t_all
+        extras.cpu_s["total"] = sum(extras.cpu_s.values())
         return Measurement(int(timestamp_ns), T_est, cov, cables, diags), extras
+
+    def _far(self, T_a: FloatArray, T_b: FloatArray | None) -> bool:
+        """Whether two poses differ by more than ``cable_repredict_m`` (or a tenth of it in
+        rotation-matrix entries)."""
+        if T_b is None:
+            return True
+        tol = self.cfg.cable_repredict_m
+        return bool(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) > tol
+                    or np.abs(T_a[:3, :3] - T_b[:3, :3]).max() > tol / 10)
+
+    def _cables_timed(self, images: Mapping[str, Any], T: FloatArray | None
+                      ) -> tuple[list[CableObservation], list[CameraDiagnostics], FrameExtras,
+                                 float, float]:
+        """:meth:`_cables` with its own diagnostics and extras, wall and thread CPU s."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        ex = FrameExtras()
+        diags: list[CameraDiagnostics] = []
+        cables = self._cables(images, T, ex, diags)
+        return cables, diags, ex, time.perf_counter() - t0, time.thread_time() - c0
 
     def _densify(self, images: dict[int, NDArray[np.uint8]], obs: list[CameraCorners],
                  T: FloatArray) -> list[CameraCorners]:

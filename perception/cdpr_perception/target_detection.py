@@ -8,6 +8,7 @@ are interpolated and refined by ``cv2.aruco.CharucoDetector.detectBoard``.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -16,7 +17,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cdpr_calib.saddle_refine import is_saddle, refine_saddles, symmetry_score
+from cdpr_calib.saddle_refine import (
+    SaddleRefineOptions,
+    is_saddle,
+    refine_saddles,
+    symmetry_score,
+)
 from cdpr_calib.targets import BoardSpec, Targets, corner_points_board, cv_board
 from cdpr_perception.cameras import PerceptionCamera, cam_resolution, project_base
 from cdpr_perception.observations import CameraCorners
@@ -43,6 +49,111 @@ def _saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8)
     and small against the disc, on low-resolution images they are not)."""
     margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m * spacing_px
     return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
+
+
+#: Saddle refinement options of the detector: 6 damped Gauss-Newton iterations at most and a
+#: 1e-3 px step tolerance (``refine_saddles``' defaults, 30 and 1e-5 px, take 2-3x longer; on
+#: the rendered full-resolution sequence the corners move by 1.6e-4 px RMS, 2e-3 px at most,
+#: against their 0.03 px error).
+TRACKING_REFINE = SaddleRefineOptions(max_iterations=6, step_tol_px=1e-3)
+
+
+def refine_grouped(gray: NDArray[np.uint8], uv: FloatArray, radii: NDArray[np.int64],
+                   options: SaddleRefineOptions | None) -> FloatArray:
+    """:func:`cdpr_calib.saddle_refine.refine_saddles` of corners ``uv`` (n, 2) px with a disc
+    radius each (n,): one call per distinct radius (each corner's iteration is independent of
+    the others', so the result is the same as one call per board; the calls cost mostly
+    per-iteration overhead, not per corner)."""
+    out = np.array(uv, np.float64).reshape(-1, 2)
+    for r in np.unique(radii):
+        m = radii == r
+        out[m] = refine_saddles(gray, out[m], int(r), options)
+    return out
+
+
+def symmetry_grouped(gray: NDArray[np.uint8], uv: FloatArray, radii: NDArray[np.int64]
+                     ) -> FloatArray:
+    """:func:`cdpr_calib.saddle_refine.symmetry_score` (n,) of corners ``uv`` (n, 2) px, disc
+    radius each (n,), computed on the image crop around them (the function converts the image
+    it is given to float64: ~30 ms for a whole 12 MP image, against ~0.1 ms for the crop;
+    same values, the crop reaches 2 px beyond every disc)."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    out = np.full(len(uv), np.inf)
+    if len(uv) == 0:
+        return out
+    h, w = gray.shape[:2]
+    for r in np.unique(radii):
+        m = radii == r
+        q = uv[m]
+        x0 = int(max(np.floor(q[:, 0].min()) - r - 2, 0))
+        y0 = int(max(np.floor(q[:, 1].min()) - r - 2, 0))
+        x1 = int(min(np.ceil(q[:, 0].max()) + r + 3, w))
+        y1 = int(min(np.ceil(q[:, 1].max()) + r + 3, h))
+        out[m] = symmetry_score(gray[y0:y1, x0:x1], q - np.array([x0, y0], float), int(r))
+    return out
+
+
+def refine_multi(grays: Sequence[NDArray[np.uint8]], uvs: Sequence[FloatArray],
+                 radii: Sequence[NDArray[np.int64]], options: SaddleRefineOptions | None
+                 ) -> list[FloatArray]:
+    """:func:`refine_grouped` of the corners ``uvs[i]`` (n_i, 2) px (radii (n_i,)) of several
+    images ``grays[i]`` in one call per disc radius: the region around each image's corners
+    (plus the largest radius and 8 px, edge-replicated beyond the image) is stacked into one
+    mosaic, the corners shifted onto it. Each corner's iteration is independent and reads
+    only its disc within the 3 px the steps can wander (``max_step_px`` times the
+    iterations of :data:`TRACKING_REFINE`), so the corners come out as from one call per
+    image."""
+    out = [np.array(u, np.float64).reshape(-1, 2) for u in uvs]
+    live = [i for i, u in enumerate(out) if len(u)]
+    if not live:
+        return out
+    pad = int(max(int(np.max(radii[i])) for i in live)) + 8
+    tiles, offs = [], []
+    y = 0
+    for i in live:
+        g, u = grays[i], out[i]
+        h, w = g.shape[:2]
+        x0 = int(np.floor(u[:, 0].min())) - pad
+        y0 = int(np.floor(u[:, 1].min())) - pad
+        x1 = int(np.ceil(u[:, 0].max())) + pad + 1
+        y1 = int(np.ceil(u[:, 1].max())) + pad + 1
+        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        tile = cv2.copyMakeBorder(np.ascontiguousarray(g[cy0:cy1, cx0:cx1]), cy0 - y0,
+                                  y1 - cy1, cx0 - x0, x1 - cx1, cv2.BORDER_REPLICATE)
+        tiles.append(tile)
+        offs.append((x0, y0 - y))
+        y += tile.shape[0]
+    W = max(t.shape[1] for t in tiles)
+    mosaic = np.asarray(np.vstack([cv2.copyMakeBorder(t, 0, 0, 0, W - t.shape[1],
+                                                      cv2.BORDER_REPLICATE) for t in tiles]),
+                        np.uint8)
+    shift = [np.array(o, np.float64) for o in offs]
+    uv_m = np.concatenate([out[i] - s for i, s in zip(live, shift, strict=True)])
+    rad = np.concatenate([np.asarray(radii[i]) for i in live])
+    ref = refine_grouped(mosaic, uv_m, rad, options)
+    row = 0
+    for i, s in zip(live, shift, strict=True):
+        n = len(out[i])
+        out[i] = ref[row : row + n] + s
+        row += n
+    return out
+
+
+@dataclass
+class _Predicted:
+    """Predicted corners of one camera between the stages of
+    :meth:`PlatformTargetDetector.predicted_corners`: ``uv`` (moved by cornerSubPix, then
+    refined), ``uv_pred`` the prediction, ``radius`` the disc radius and ``max_shift`` (px)
+    per corner."""
+
+    cam_index: int
+    board: NDArray[np.int64]
+    corner_id: NDArray[np.int64]
+    uv_pred: FloatArray
+    uv: FloatArray
+    p_platform: FloatArray
+    radius: NDArray[np.int64]
+    max_shift: FloatArray
 
 
 def _spacing_px(uv: FloatArray) -> float:
@@ -127,29 +238,45 @@ class PlatformTargetDetector:
     symmetric_refine : refine the ChArUco corners by point symmetry
         (:func:`cdpr_calib.saddle_refine.refine_saddles`)
         after OpenCV's ``cornerSubPix``.
+    refine_options : options of that refinement (default :data:`TRACKING_REFINE`).
     """
 
     def __init__(self, target: PlatformTarget, min_corners: int = 4,
                  roi_margin_px: float = 40.0, coarse_min_px: int = 2500,
                  min_marker_perimeter_rate: float = 0.02,
-                 symmetric_refine: bool = True) -> None:
+                 symmetric_refine: bool = True,
+                 refine_options: SaddleRefineOptions | None = TRACKING_REFINE) -> None:
         self.target = target
         self.symmetric_refine = symmetric_refine
+        self.refine_options = refine_options
         self.coarse_min_px = coarse_min_px
         self.min_corners = min_corners
         self.roi_margin_px = roi_margin_px
-        dparams = cv2.aruco.DetectorParameters()
-        dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-        dparams.minMarkerPerimeterRate = float(min_marker_perimeter_rate)
-        self._aruco: dict[str, cv2.aruco.ArucoDetector] = {}
-        for name in {s.dictionary for s in target.specs}:
-            top = max(s.first_marker_id + s.n_markers for s in target.specs
-                      if s.dictionary == name)
-            self._aruco[name] = cv2.aruco.ArucoDetector(sub_dictionary(name, top), dparams)
-        cparams = cv2.aruco.CharucoParameters()
-        cparams.minMarkers = 1
-        self._charuco = [cv2.aruco.CharucoDetector(cv_board(s), cparams, dparams)
-                         for s in target.specs]
+        self._min_marker_perimeter_rate = float(min_marker_perimeter_rate)
+        self._local = threading.local()
+        self._detectors()  # this thread's, and bad board specs fail here
+
+    def _detectors(self) -> tuple[dict[str, cv2.aruco.ArucoDetector],
+                                  list[cv2.aruco.CharucoDetector]]:
+        """The calling thread's OpenCV ArUco and ChArUco detectors (built on first use: the
+        detector objects carry state and are not shared between threads)."""
+        loc = self._local
+        if not hasattr(loc, "aruco"):
+            dparams = cv2.aruco.DetectorParameters()
+            dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+            dparams.minMarkerPerimeterRate = self._min_marker_perimeter_rate
+            specs = self.target.specs
+            aruco: dict[str, cv2.aruco.ArucoDetector] = {}
+            for name in {s.dictionary for s in specs}:
+                top = max(s.first_marker_id + s.n_markers for s in specs
+                          if s.dictionary == name)
+                aruco[name] = cv2.aruco.ArucoDetector(sub_dictionary(name, top), dparams)
+            cparams = cv2.aruco.CharucoParameters()
+            cparams.minMarkers = 1
+            loc.charuco = [cv2.aruco.CharucoDetector(cv_board(s), cparams, dparams)
+                           for s in specs]
+            loc.aruco = aruco
+        return loc.aruco, loc.charuco
 
     def predict_roi(self, cam: PerceptionCamera, T_base_platform: FloatArray
                     ) -> tuple[int, int, int, int] | None:
@@ -171,10 +298,11 @@ class PlatformTargetDetector:
         return x0, y0, x1, y1
 
     def _detect_in(self, gray: NDArray[np.uint8], cam_index: int,
-                   offset: tuple[int, int]) -> CameraCorners | None:
-        boards, ids_all, uvs, pts = [], [], [], []
+                   offset: tuple[int, int], refine: bool = True) -> CameraCorners | None:
+        boards, ids_all, uvs, pts, radii = [], [], [], [], []
         markers: dict[str, tuple[Sequence[Any], NDArray[Any]]] = {}
-        for dic_name, det in self._aruco.items():
+        aruco, charuco = self._detectors()
+        for dic_name, det in aruco.items():
             corners, ids, _ = det.detectMarkers(gray)
             if ids is not None and len(ids):
                 markers[dic_name] = (corners, ids.ravel())
@@ -188,22 +316,24 @@ class PlatformTargetDetector:
                 continue
             mc = tuple(corners[int(i)] for i in sel)
             mi = ids[sel].reshape(-1, 1).astype(np.int32)
-            ch_c, ch_i, _, _ = self._charuco[b].detectBoard(gray, markerCorners=mc,
+            ch_c, ch_i, _, _ = charuco[b].detectBoard(gray, markerCorners=mc,
                                                             markerIds=mi)
             if ch_i is None or len(ch_i) < self.min_corners:
                 continue
             cid = np.asarray(ch_i, np.int64).ravel()
             uv_b = np.asarray(ch_c, float).reshape(-1, 2)
-            if self.symmetric_refine:
-                uv_b = refine_saddles(gray, uv_b, _saddle_radius(_spacing_px(uv_b), spec))
+            radii.append(np.full(len(cid), _saddle_radius(_spacing_px(uv_b), spec)))
             boards.append(np.full(len(cid), b))
             ids_all.append(cid + self.target.id_offset[b])
-            uvs.append(uv_b + np.asarray(offset, float))
+            uvs.append(uv_b)
             pts.append(self.target.p_platform[b][cid])
         if not boards:
             return None
+        uv = np.concatenate(uvs)
+        if self.symmetric_refine and refine:  # all boards at once, one call per disc radius
+            uv = refine_grouped(gray, uv, np.concatenate(radii), self.refine_options)
         return CameraCorners(cam_index, np.concatenate(boards), np.concatenate(ids_all),
-                             np.concatenate(uvs), np.concatenate(pts))
+                             uv + np.asarray(offset, float), np.concatenate(pts))
 
     def _coarse_roi(self, gray: NDArray[np.uint8]) -> tuple[int, int, int, int] | None:
         """Box around the target's markers found on a half-resolution copy of a large image
@@ -213,7 +343,7 @@ class PlatformTargetDetector:
             return None
         small = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
         pts = []
-        for det in self._aruco.values():
+        for det in self._detectors()[0].values():
             corners, ids, _ = det.detectMarkers(small)
             if ids is not None and len(ids):
                 pts.append(np.concatenate([np.asarray(c).reshape(-1, 2) for c in corners]))
@@ -226,28 +356,18 @@ class PlatformTargetDetector:
         return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], w - 1)),
                 int(min(hi[1], h - 1)))
 
-    def predicted_corners(self, gray: NDArray[np.uint8], cam: PerceptionCamera, cam_index: int,
-                          T_pred: FloatArray, min_cos: float = 0.3,
-                          max_shift_frac: float = 0.3, max_asymmetry: float = 0.2
-                          ) -> CameraCorners | None:
-        """Marker-free tracking: refine the corners predicted at ``T_pred`` with
-        ``cv2.cornerSubPix`` and keep those that converge to a saddle near the prediction.
-
-        For images where the markers are too small to decode (e.g. resolution-scaled sets)
-        but the chessboard saddles are still visible. The window is 30 % of the predicted
-        corner spacing (2..6 px); a corner moving more than ``max_shift_frac`` of the spacing,
-        or not at a saddle (Hessian determinant >= 0 on the smoothed image), or whose
-        neighbourhood is not point-symmetric (:func:`cdpr_calib.saddle_refine.symmetry_score`
-        above ``max_asymmetry``: on 0.2-scale images the corners that converged onto marker
-        bits, 0.5-1.7 px off, score 0.24-1.06, the good ones 0.002-0.17), is dropped.
-        """
+    def _predict_stage(self, gray: NDArray[np.uint8], cam: PerceptionCamera, cam_index: int,
+                       T_pred: FloatArray, min_cos: float, max_shift_frac: float,
+                       subpix: bool) -> _Predicted | None:
+        """First stage of :meth:`predicted_corners`: the visible boards' corners predicted at
+        ``T_pred`` and moved by ``cornerSubPix`` (None when no board is usable)."""
         h, w = gray.shape
         R, t = T_pred[:3, :3], T_pred[:3, 3]
         n_base = self.target.normals_platform() @ R.T
         C = np.asarray(cam.T_base_cam, float)[:3, 3]
         K = np.asarray(cam.K, float)
         f = 0.5 * (K[0, 0] + K[1, 1])
-        boards, ids, uvs, pts = [], [], [], []
+        boards, ids, uv0s, refs, pts, radii, shift_max = [], [], [], [], [], [], []
         for b, spec in enumerate(self.target.specs):
             p = self.target.p_platform[b]
             pb = p @ R.T + t
@@ -261,40 +381,101 @@ class PlatformTargetDetector:
                 (uv[:, 1] < h - 9)
             if ok.sum() < 1 or spacing < 5:
                 continue
-            win = int(np.clip(round(0.3 * spacing), 2, 6))
-            ref = cv2.cornerSubPix(gray, uv[ok].astype(np.float32).reshape(-1, 1, 2).copy(),
-                                   (win, win), (-1, -1),
-                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
-            ref = np.asarray(ref, np.float64).reshape(-1, 2)
-            radius = _saddle_radius(spacing, spec)
-            if self.symmetric_refine:
-                ref = refine_saddles(gray, ref, radius)
-            shift = np.linalg.norm(ref - uv[ok], axis=1)
-            saddle = is_saddle(gray, ref)
-            symmetric = symmetry_score(gray, ref, radius) <= max_asymmetry
-            good = (shift < max_shift_frac * spacing) & saddle & symmetric
-            if good.sum() < 1:
-                continue
-            idx = np.flatnonzero(ok)[good]
+            idx = np.flatnonzero(ok)
+            if subpix:
+                win = int(np.clip(round(0.3 * spacing), 2, 6))
+                ref = cv2.cornerSubPix(
+                    gray, uv[ok].astype(np.float32).reshape(-1, 1, 2).copy(), (win, win),
+                    (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 1e-3))
+                refs.append(np.asarray(ref, np.float64).reshape(-1, 2))
+            else:
+                refs.append(uv[ok])
+            uv0s.append(uv[ok])
             boards.append(np.full(len(idx), b))
             ids.append(idx + self.target.id_offset[b])
-            uvs.append(ref[good])
             pts.append(p[idx])
+            radii.append(np.full(len(idx), _saddle_radius(spacing, spec)))
+            shift_max.append(np.full(len(idx), max_shift_frac * spacing))
         if not boards:
             return None
-        return CameraCorners(cam_index, np.concatenate(boards), np.concatenate(ids),
-                             np.concatenate(uvs), np.concatenate(pts))
+        return _Predicted(cam_index, np.concatenate(boards), np.concatenate(ids),
+                          np.concatenate(uv0s), np.asarray(np.concatenate(refs), np.float64),
+                          np.concatenate(pts), np.concatenate(radii),
+                          np.concatenate(shift_max))
+
+    @staticmethod
+    def _gate_stage(gray: NDArray[np.uint8], pr: _Predicted, max_asymmetry: float
+                    ) -> CameraCorners | None:
+        """Last stage of :meth:`predicted_corners`: keep the refined corners near their
+        prediction, at a saddle and point-symmetric."""
+        ref = pr.uv
+        good = np.linalg.norm(ref - pr.uv_pred, axis=1) < pr.max_shift
+        good &= is_saddle(gray, ref)
+        good[good] &= symmetry_grouped(gray, ref[good], pr.radius[good]) <= max_asymmetry
+        if not good.any():
+            return None
+        return CameraCorners(pr.cam_index, pr.board[good], pr.corner_id[good], ref[good],
+                             pr.p_platform[good])
+
+    def predicted_corners(self, gray: NDArray[np.uint8], cam: PerceptionCamera, cam_index: int,
+                          T_pred: FloatArray, min_cos: float = 0.3,
+                          max_shift_frac: float = 0.3, max_asymmetry: float = 0.2,
+                          subpix: bool = True) -> CameraCorners | None:
+        """Marker-free tracking: refine the corners predicted at ``T_pred`` with
+        ``cv2.cornerSubPix`` and keep those that converge to a saddle near the prediction.
+
+        For images where the markers are too small to decode (e.g. resolution-scaled sets)
+        but the chessboard saddles are still visible, and as the tracking detector (no marker
+        decoding). The window is 30 % of the predicted corner spacing (2..6 px); a corner
+        moving more than ``max_shift_frac`` of the spacing, or not at a saddle (Hessian
+        determinant >= 0 on the smoothed image), or whose neighbourhood is not point-symmetric
+        (:func:`cdpr_calib.saddle_refine.symmetry_score` above ``max_asymmetry``: on
+        0.2-scale images the corners that converged onto marker bits, 0.5-1.7 px off, score
+        0.24-1.06, the good ones 0.002-0.17), is dropped. ``subpix=False`` skips
+        ``cornerSubPix`` (the symmetry refinement then starts at the prediction: only for
+        predictions within ~1 px). All boards' corners are refined and scored together.
+        """
+        return self.predicted_corners_multi([(gray, cam, cam_index)], T_pred, min_cos,
+                                            max_shift_frac, max_asymmetry, subpix)[0]
+
+    def predicted_corners_multi(
+        self, views: Sequence[tuple[NDArray[np.uint8], PerceptionCamera, int]],
+        T_pred: FloatArray, min_cos: float = 0.3, max_shift_frac: float = 0.3,
+        max_asymmetry: float = 0.2, subpix: bool = True) -> list[CameraCorners | None]:
+        """:meth:`predicted_corners` of several cameras ``views`` (image, camera, camera
+        index) at one predicted pose, with ONE symmetry refinement per disc radius over all
+        of them (:func:`refine_multi`: the refinement's cost is per call, not per corner)."""
+        if not views:
+            return []
+        stage = [self._predict_stage(g, c, j, T_pred, min_cos, max_shift_frac, subpix)
+                 for g, c, j in views]
+        live = [k for k, pr in enumerate(stage) if pr is not None]
+        if self.symmetric_refine and live:
+            refined = refine_multi([views[k][0] for k in live],
+                                   [stage[k].uv for k in live],  # type: ignore[union-attr]
+                                   [stage[k].radius for k in live],  # type: ignore[union-attr]
+                                   self.refine_options)
+            for k, uv in zip(live, refined, strict=True):
+                stage[k].uv = uv  # type: ignore[union-attr]
+        return [None if pr is None else self._gate_stage(views[k][0], pr, max_asymmetry)
+                for k, pr in enumerate(stage)]
 
     def detect(self, gray: NDArray[np.uint8], cam_index: int,
                roi: tuple[int, int, int, int] | None = None,
-               min_total: int = 4) -> DetectionResult:
-        """Corners of the target in one grey image; ``roi`` enables tracking mode."""
+               min_total: int = 4, full_fallback: bool = True,
+               refine: bool = True) -> DetectionResult:
+        """Corners of the target in one grey image; ``roi`` enables tracking mode (and
+        ``full_fallback=False`` limits the search to it; ``refine=False`` skips the symmetry
+        refinement of the ROI's corners: OpenCV's ChArUco corners, ~0.3 px)."""
         if roi is not None:
             x0, y0, x1, y1 = roi
             found = self._detect_in(np.ascontiguousarray(gray[y0 : y1 + 1, x0 : x1 + 1]),
-                                    cam_index, (x0, y0))
+                                    cam_index, (x0, y0), refine or full_fallback)
             if found is not None and found.n >= min_total:
                 return DetectionResult(found, "roi")
+            if not full_fallback:
+                n = 0 if found is None else found.n
+                return DetectionResult(None, "roi", f"target not found in the ROI ({n} corners)")
         mode = "full" if roi is None else "roi->full"
         coarse = self._coarse_roi(gray)
         if coarse is not None:

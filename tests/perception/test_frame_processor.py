@@ -106,3 +106,73 @@ def test_marker_free_tracking_on_small_images():
     e = pose_error_base(m.T_base_platform, T)
     assert np.linalg.norm(e[3:]) < 0.01
     assert np.all(np.abs(e) < 6 * np.sqrt(np.diag(m.cov_pose)))
+
+
+def _tracked(site, **kw):
+    """A processor after three frames of the site: the velocity is known, so the third and
+    later frames track with the predicted corners."""
+    _, _, _, imgs = site
+    fp = _proc(site, **kw)
+    for _ in range(3):
+        m, ex = fp.process(imgs)
+    assert set(ex.detection_modes.values()) == {"predicted-corners"}
+    assert ex.lock_check.endswith(": ok")
+    return fp, m
+
+
+def test_predicted_corners_of_all_cameras_at_once_equal_one_camera_at_a_time(site):
+    cams, _, T, imgs = site
+    fp = _proc(site)
+    pose = [c for c in cams if c.role == "pose"]
+    views = [(imgs[c.name], c, j) for j, c in enumerate(pose)]
+    together = fp.detector.predicted_corners_multi(views, T, min_cos=0.15)
+    for (img, c, j), a in zip(views, together, strict=True):
+        b = fp.detector.predicted_corners(img, c, j, T, min_cos=0.15)
+        assert a is not None and b is not None and a.n >= 4
+        assert np.array_equal(a.corner_id, b.corner_id)
+        assert np.abs(a.uv - b.uv).max() < 1e-9
+
+
+def test_verification_turns_round_robin_and_catches_a_slipped_lock(site):
+    """Each tracked frame verifies the next pose camera; a prediction one square off (the
+    predicted corners then lock onto the neighbouring saddles) is caught by the verified
+    camera's markers and the frame is detected again from the markers."""
+    _, _, T, imgs = site
+    fp, _ = _tracked(site)
+    turns = []
+    for _ in range(4):
+        _, ex = fp.process(imgs)
+        turns.append(ex.lock_check.split(":")[0])
+    assert sorted(turns) == sorted(imgs)  # every camera once in four frames
+    b = 0
+    shift = fp.target.specs[b].square_m * (T[:3, :3] @ fp.target.T_platform_board[b][:3, 0])
+    T_slip = T.copy()
+    T_slip[:3, 3] += shift
+    # the slipped prediction alone gives a pose a square off
+    pose = fp.pose_cams
+    slipped = [o for o in fp.detector.predicted_corners_multi(
+        [(imgs[c.name], c, j) for j, c in enumerate(pose)], T_slip, min_cos=0.15)
+        if o is not None]
+    init = fp.gpnp.estimate(slipped)
+    assert init is not None
+    assert np.linalg.norm(pose_error_base(init.T_base_platform, T)[3:]) > 0.1
+    fp.last_pose, fp.prev_pose = T_slip.copy(), T_slip.copy()
+    m, ex = fp.process(imgs)
+    assert "conflict" in ex.lock_check
+    assert "predicted-corners" not in ex.detection_modes.values()
+    assert np.linalg.norm(pose_error_base(m.T_base_platform, T)[3:]) < 5e-3
+
+
+def test_threaded_detection_equals_sequential(site):
+    _, _, _, imgs = site
+    names = sorted(imgs)
+    frames = [imgs, {**imgs, names[1]: None}, imgs]  # a camera missing in one frame
+    out = {}
+    for threads in (1, 2):
+        fp, m0 = _tracked(site, threads=threads)
+        out[threads] = [m0] + [fp.process(f)[0] for f in frames]
+        fp.close()
+    for a, b in zip(out[1], out[2], strict=True):
+        assert np.array_equal(a.T_base_platform, b.T_base_platform)
+        assert np.array_equal(a.cov_pose, b.cov_pose)
+        assert [d.n_corners for d in a.cameras] == [d.n_corners for d in b.cameras]

@@ -162,8 +162,13 @@ class PoseFusion:
     sigma_px : prior corner noise (1 sigma, px).
     huber_k : Huber threshold in sigmas.
     estimate_sigma : ``'never'``: the prior sigma is used as is; ``'inflate'``: robust
-        re-weighting pass with ``max(sigma_px, robust sigma)``; ``'always'``: with the robust
-        sigma (see :meth:`fuse`).
+        re-weighting pass with ``max(sigma_px, robust sigma)``; ``'always'``: with
+        ``max(sigma_floor_px, robust sigma)`` (see :meth:`fuse`).
+    sigma_floor_px : lower bound of the a-posteriori sigma in ``'always'`` mode: corner errors
+        that the residuals cannot show (a bias common to a board's corners moves the pose, not
+        the residuals).
+    min_residuals_always : fewest residual components (2 per corner) for which ``'always'``
+        trusts the a-posteriori sigma below the prior.
     reject_k : corners with a residual beyond ``reject_k`` robust sigmas are dropped in the
         re-weighting pass.
     rig_uncertainty : add the pose covariance due to the cameras' ``cov_T_base_cam`` (when a
@@ -177,8 +182,11 @@ class PoseFusion:
     def __init__(self, cams: Sequence[PerceptionCamera], sigma_px: float = 0.05,
                  huber_k: float = 3.0, estimate_sigma: str = "never",
                  max_iterations: int = 20, reject_k: float = 4.0,
-                 rig_uncertainty: bool = False) -> None:
+                 rig_uncertainty: bool = False, sigma_floor_px: float = 0.02,
+                 min_residuals_always: int = 40) -> None:
         self.reject_k = float(reject_k)
+        self.min_residuals_always = int(min_residuals_always)
+        self.sigma_floor_px = float(sigma_floor_px)
         self.rig_uncertainty = rig_uncertainty
         self.cams = [_Cam(c) for c in cams]
         self.sigma_px = float(sigma_px)
@@ -246,10 +254,15 @@ class PoseFusion:
         """Optimise the pose from ``T_init`` (4, 4) and return it with its marginal covariance.
 
         With ``estimate_sigma`` other than ``'never'``, a second pass re-weights: the pixel
-        noise is estimated robustly from the first pass's residuals
-        (``1.4826 median |r|`` per component), corners beyond ``reject_k`` of it are dropped,
-        and the graph is solved again with that sigma (``'inflate'``: never below the prior
-        ``sigma_px``); the covariance is the new graph's marginal.
+        noise is estimated robustly from the first pass's residuals, ``1.4826 median |r|`` over
+        the ``2 n`` residual components, times ``sqrt(2 n / (2 n - 6))`` for the six degrees
+        of freedom the fit took; corners beyond ``reject_k`` of it are dropped, and the graph
+        is solved again with that sigma (``'inflate'``: never below the prior ``sigma_px``;
+        ``'always'``: never below ``sigma_floor_px``, and as ``'inflate'`` with fewer than
+        ``min_residuals_always`` residual components, where the median of so few residuals
+        scatters by 1.17 / sqrt(2 n)); the covariance is the new graph's
+        marginal. When no corner is dropped and the sigma is the prior's, the first solve is
+        that graph already and is kept.
 
         Raises ValueError when fewer than 3 corners are given.
         """
@@ -259,8 +272,13 @@ class PoseFusion:
         if self.estimate_sigma != "never":
             res = [self._residuals_px(self.cams[o.cam_index], T, o) for o in obs]
             r_all = np.concatenate(res)
-            s_rob = float(1.4826 * np.median(np.abs(r_all)))
-            sigma = s_rob if self.estimate_sigma == "always" else max(self.sigma_px, s_rob)
+            n_res = r_all.size
+            dof = np.sqrt(n_res / max(n_res - 6.0, 0.5 * n_res))
+            s_rob = float(1.4826 * np.median(np.abs(r_all)) * dof)
+            if self.estimate_sigma == "always" and n_res >= self.min_residuals_always:
+                sigma = max(self.sigma_floor_px, s_rob)
+            else:
+                sigma = max(self.sigma_px, s_rob)
             thr = self.reject_k * sigma
             kept = []
             for o, r in zip(obs, res, strict=True):
@@ -269,8 +287,9 @@ class PoseFusion:
                     kept.append(o.subset(m))
             if sum(o.n for o in kept) < 4:
                 kept = obs
-            T, cov_eta, it2 = self._solve(kept, T, sigma)
-            iters += it2
+            if sigma != self.sigma_px or sum(o.n for o in kept) != sum(o.n for o in obs):
+                T, cov_eta, it2 = self._solve(kept, T, sigma)
+                iters += it2
         chi2 = 0.0
         n_obs = 0
         rms: dict[int, float] = {}

@@ -213,3 +213,45 @@ def test_rig_uncertainty_in_covariance(scene):
             out.append(e @ np.linalg.solve(res.cov_pose, e) / 6)
     assert 0.5 <= np.mean(nees_with) <= 2.0
     assert np.mean(nees_without) > 3.0
+
+
+@pytest.mark.parametrize("true_sigma", [0.02, 0.1])
+def test_a_posteriori_sigma_is_consistent_when_the_prior_is_wrong(scene, true_sigma):
+    """Corners noisier or cleaner than the 0.05 px prior: ``'always'`` estimates the pixel
+    sigma from the residuals (dof-corrected) and the covariance stays consistent; ``'never'``
+    keeps the wrong prior and is off by (true / prior)^2 in NEES."""
+    cams, tgt = scene
+    rng = np.random.default_rng(21)
+    gp = P.GeneralizedPnP(cams)
+    fu = {m: F.PoseFusion(cams, sigma_px=SIGMA, estimate_sigma=m, sigma_floor_px=0.01)
+          for m in ("always", "never")}
+    T = S.random_platform_pose(rng)
+    nees: dict[str, list[float]] = {m: [] for m in fu}
+    sig = []
+    for _ in range(60):
+        obs = S.observe(cams, tgt, T, true_sigma, rng)
+        g = gp.estimate(obs)
+        for m, f in fu.items():
+            res = f.fuse(obs, g.T_base_platform)
+            e = F.pose_error_base(res.T_base_platform, T)
+            nees[m].append(e @ np.linalg.solve(res.cov_pose, e) / 6.0)
+            if m == "always":
+                sig.append(res.sigma_px)
+    assert abs(np.mean(sig) / true_sigma - 1.0) < 0.1
+    assert 0.6 <= np.mean(nees["always"]) <= 1.5
+    ratio = (true_sigma / SIGMA) ** 2
+    assert 0.6 * ratio <= np.mean(nees["never"]) <= 1.5 * ratio
+
+
+def test_a_posteriori_sigma_needs_enough_residuals(scene):
+    """With fewer than ``min_residuals_always`` residual components the prior is the floor
+    (a median of few residuals scatters too much to lower it)."""
+    cams, tgt = scene
+    rng = np.random.default_rng(22)
+    T = S.random_platform_pose(rng)
+    obs = S.observe(cams, tgt, T, 0.01, rng)
+    few = [obs[0].subset(np.arange(obs[0].n) < 6)]
+    f = F.PoseFusion(cams, sigma_px=SIGMA, estimate_sigma="always", sigma_floor_px=0.0)
+    g = P.GeneralizedPnP(cams).estimate(obs)
+    assert f.fuse(few, g.T_base_platform).sigma_px == pytest.approx(SIGMA)
+    assert f.fuse(obs, g.T_base_platform).sigma_px < 0.5 * SIGMA

@@ -163,10 +163,28 @@ def workspace_poses(robot: RobotModel) -> list[FloatArray]:
     return poses
 
 
+def _jittered_intrinsics(rng: np.random.Generator, f_px: float, resolution: tuple[int, int],
+                         pp_sd_px: float, k1: tuple[float, float], k2: tuple[float, float],
+                         tangential_sd: float, k3: float) -> tuple[FloatArray, FloatArray]:
+    """A manufactured lens: K (3, 3) with focal ``f_px`` (x scaled by 1 + N(0, 2e-3)) and the
+    principal point N(0, ``pp_sd_px``) off the image centre, and OpenCV distortion (5,) with
+    ``k1 = N(*k1)``, ``k2 = N(*k2)``, ``p1, p2 = N(0, tangential_sd)``, fixed ``k3``
+    (draws in this order, so the preset is reproducible from the seed)."""
+    w, h = resolution
+    K = np.array(
+        [[f_px * (1 + rng.normal(0, 2e-3)), 0.0, (w - 1) / 2 + rng.normal(0, pp_sd_px)],
+         [0.0, f_px, (h - 1) / 2 + rng.normal(0, pp_sd_px)],
+         [0.0, 0.0, 1.0]]
+    )  # fmt: skip
+    dist = np.array(
+        [k1[0] + rng.normal(0, k1[1]), k2[0] + rng.normal(0, k2[1]),
+         rng.normal(0, tangential_sd), rng.normal(0, tangential_sd), k3]
+    )  # fmt: skip
+    return K, dist
+
+
 def _pose_camera(robot: RobotModel, name: str, post_xy: FloatArray, rng: np.random.Generator
                  ) -> CameraModel:  # fmt: skip
-    f = POSE_FOCAL_M / PIXEL_PITCH_M
-    w, h = POSE_RESOLUTION
     center = np.array([post_xy[0], post_xy[1], POST_HEIGHT_M + 0.25])
     inward = -np.sign(post_xy)
     center[:2] += 0.15 * inward
@@ -174,15 +192,8 @@ def _pose_camera(robot: RobotModel, name: str, post_xy: FloatArray, rng: np.rand
     target = T_task[:3, 3] + np.array([0.6, 0.3, -0.3])
     x_hint = np.cross(target - center, [0.0, 0.0, 1.0])
     T = look_at(center, target, x_hint)
-    K = np.array(
-        [[f * (1 + rng.normal(0, 2e-3)), 0.0, (w - 1) / 2 + rng.normal(0, 8)],
-         [0.0, f, (h - 1) / 2 + rng.normal(0, 8)],
-         [0.0, 0.0, 1.0]]
-    )  # fmt: skip
-    dist = np.array(
-        [-0.105 + rng.normal(0, 0.005), 0.028 + rng.normal(0, 0.002),
-         rng.normal(0, 3e-4), rng.normal(0, 3e-4), -0.0035]
-    )  # fmt: skip
+    K, dist = _jittered_intrinsics(rng, POSE_FOCAL_M / PIXEL_PITCH_M, POSE_RESOLUTION, 8.0,
+                                   (-0.105, 0.005), (0.028, 0.002), 3e-4, -0.0035)
     return CameraModel(name, "pose", None, "opencv", POSE_RESOLUTION, K, dist, T)
 
 
@@ -217,21 +228,12 @@ def _stereo_pair(
     M = P + STEREO_RANGE_M * n
     b = np.cross(u, n)
     b /= np.linalg.norm(b)
-    f = STEREO_FOCAL_M / PIXEL_PITCH_M
-    w, h = STEREO_RESOLUTION
     cams = []
     for side, sgn, name in (("left", -1.0, names[0]), ("right", 1.0, names[1])):
         C = M + sgn * 0.5 * STEREO_BASELINE_M * b
         T = look_at(C, P, u)
-        K = np.array(
-            [[f * (1 + rng.normal(0, 2e-3)), 0.0, (w - 1) / 2 + rng.normal(0, 6)],
-             [0.0, f, (h - 1) / 2 + rng.normal(0, 6)],
-             [0.0, 0.0, 1.0]]
-        )  # fmt: skip
-        dist = np.array(
-            [-0.075 + rng.normal(0, 0.004), 0.11 + rng.normal(0, 0.005),
-             rng.normal(0, 2e-4), rng.normal(0, 2e-4), -0.05]
-        )  # fmt: skip
+        K, dist = _jittered_intrinsics(rng, STEREO_FOCAL_M / PIXEL_PITCH_M, STEREO_RESOLUTION,
+                                       6.0, (-0.075, 0.004), (0.11, 0.005), 2e-4, -0.05)
         cams.append(
             CameraModel(name, "stereo", {"index": index, "side": side}, "opencv",
                         STEREO_RESOLUTION, K, dist, T)

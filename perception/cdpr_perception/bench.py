@@ -15,10 +15,20 @@ starts: the latency is that of a frame set already in memory). Figures (JSON key
   straight-line stereo baseline over the first 0.5 m;
 - ``pose_detect_rate``, ``tangent_detect_rate``, ``latency_ms_{mean,p95}`` (tracking frames),
   ``cold_latency_ms`` (first frame, no prior pose) and ``time_<stage>_ms_mean``.
+
+Timing: the figures above come from the processor as configured for production (no
+baselines); a second processor on the same frames computes the baselines, outside the timed
+calls. Latencies are wall times of ``FrameProcessor.process`` on a frame set already in
+memory; ``latency_cpu_ms_mean`` / ``cold_cpu_ms`` are the process CPU times of the same calls
+(all threads: above the wall time when the stages overlap) and ``cpu_<stage>_ms_mean`` the
+CPU per stage. The cold frame is the first one, with the libraries already imported: the
+processor imports them when constructed (``processor_init_ms``, not part of the cold
+latency; numba alone takes ~0.4 s to import).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -73,9 +83,13 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     gt_cab: dict[int, Any] = {}
     if robot is not None and reader.has("groundtruth/cables.csv"):
         gt_cab = reader.groundtruth_cables()
-    cfg = with_home_prior(config or ProcessorConfig(baselines=True), robot)
-    cfg.baselines = True
+    cfg = with_home_prior(config or ProcessorConfig(), robot)
+    cfg_base = dataclasses.replace(cfg, baselines=True, threads=1)
+    cfg = dataclasses.replace(cfg, baselines=False)
+    t_init = time.perf_counter()
     fp = FrameProcessor(cams, targets, robot, cfg)
+    init_ms = (time.perf_counter() - t_init) * 1e3
+    fp_base = FrameProcessor(cams, targets, robot, cfg_base)
     fusion = PoseFusion(fp.pose_cams)
     frames = reader.frames()[: max_frames or None]
     tr, rot, nees, lat = [], [], [], []
@@ -86,18 +100,27 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     n_pose = n_tan = n_tan_total = 0
     sq_t, sq_r, crb_t, crb_r = [], [], [], []
     stage: dict[str, list[float]] = {}
-    cold_ms = float("nan")
+    cold_ms = cold_cpu_ms = float("nan")
+    lat_cpu: list[float] = []
+    n_verified = n_conflicts = 0
     for k, fid in enumerate(frames):
         imgs, ts, _ = load_frame(reader, cams, fid)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m, ex = fp.process(imgs, ts)
         dt_ms = (time.perf_counter() - t0) * 1e3
+        cpu_ms = (time.process_time() - c0) * 1e3
+        _, exb = fp_base.process(imgs, ts)
+        n_verified += ex.lock_check.endswith(": ok")
+        n_conflicts += "conflict" in ex.lock_check
         if k == 0:
-            cold_ms = dt_ms
+            cold_ms, cold_cpu_ms = dt_ms, cpu_ms
         else:
             lat.append(dt_ms)
+            lat_cpu.append(cpu_ms)
             for key, v in ex.timing_s.items():
-                stage.setdefault(key, []).append(v * 1e3)
+                stage.setdefault(f"time_{key}", []).append(v * 1e3)
+            for key, v in ex.cpu_s.items():
+                stage.setdefault(f"cpu_{key}", []).append(v * 1e3)
         T_true = gt_pose.get(fid)
         if T_true is None:
             continue
@@ -114,11 +137,11 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
                 crb = fusion.crb(ex.fused_corners, T_true, ex.sigma_px)
                 crb_t.append(float(np.trace(crb[3:, 3:])))
                 crb_r.append(float(np.trace(crb[:3, :3])))
-        if ex.generalized_pnp is not None:
-            a, b = _pose_errs(ex.generalized_pnp, T_true)
+        if exb.generalized_pnp is not None:
+            a, b = _pose_errs(exb.generalized_pnp, T_true)
             g_tr.append(a)
             g_rot.append(b)
-        for name, Ts in ex.single_camera.items():
+        for name, Ts in exb.single_camera.items():
             single[name].append(_pose_errs(Ts, T_true))
         truth = gt_cab.get(fid)
         if truth is not None and m.cables:
@@ -130,8 +153,9 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
                     if c.cov_tangent is not None:
                         et = tangent_basis(c.u_A_base) @ (truth.u_A_base[i] - c.u_A_base)
                         tan_nees.append(float(et @ np.linalg.solve(c.cov_tangent, et)) / 2)
-                if i < len(ex.baseline_u_A) and ex.baseline_u_A[i] is not None:
-                    line_tan.append(_angle_deg(ex.baseline_u_A[i], truth.u_A_base[i]))
+                if i < len(exb.baseline_u_A) and exb.baseline_u_A[i] is not None:
+                    line_tan.append(_angle_deg(exb.baseline_u_A[i], truth.u_A_base[i]))
+    fp.close()
     n = max(sum(1 for f in frames if f in gt_pose), 1)
     out: dict[str, Any] = {"set": str(set_dir), "rig": "set" if rig_path is None else str(rig_path),
                            "frames": len(frames)}
@@ -144,6 +168,12 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     out["latency_ms_p95"] = float(np.percentile(lat, 95)) if lat else None
     out["cold_latency_ms"] = cold_ms
     out["frame_sets_per_s"] = 1e3 / float(np.mean(lat)) if lat else None
+    out["latency_cpu_ms_mean"] = float(np.mean(lat_cpu)) if lat_cpu else None
+    out["cold_cpu_ms"] = cold_cpu_ms
+    out["processor_init_ms"] = init_ms
+    out["threads"] = cfg.threads
+    out["lock_verified_frames"] = n_verified
+    out["lock_conflict_frames"] = n_conflicts
     out["pose_nees_mean"] = float(np.mean(nees)) if nees else None
     out["tangent_nees_mean"] = float(np.mean(tan_nees)) if tan_nees else None
     out["pose_crb_ratio_trans"] = (float(np.sqrt(np.mean(sq_t) / np.mean(crb_t)))
@@ -161,7 +191,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     out.update(_stats("gpnp_pose_rot_err_deg", g_rot))
     out.update(_stats("line_tangent_err_deg", line_tan))
     for key, vals in stage.items():
-        out[f"time_{key}_ms_mean"] = float(np.mean(vals))
+        out[f"{key}_ms_mean"] = float(np.mean(vals))
     out["warnings"] = warnings
     return out
 

@@ -115,7 +115,7 @@ class ProcessorConfig:
     verify_tol_px: float = 1.0
     predicted_min_cos: float = 0.15
     threads: int = 2
-    cable_repredict_m: float = 0.05
+    cable_repredict_m: float = 0.01
     densify: bool = True
     densify_below: int = 8
     initial_pose: FloatArray | None = None

@@ -149,3 +149,39 @@ def test_sparse_cable_path_agrees_with_full_path_on_rendered_set(seq):
                 assert np.degrees(np.arccos(np.clip(u @ truth, -1, 1))) < 0.05, (fid, i)
             assert np.degrees(np.arccos(np.clip(a.u_A_base @ b.u_A_base, -1, 1))) < 0.02
     assert n_both >= 12
+
+
+def test_cables_at_the_predicted_pose_match_those_at_the_estimated_pose(seq):
+    """With worker threads the second frame's cables are measured concurrently with the pose,
+    around the pose predicted from the first frame (5 cm off here: the re-measurement
+    threshold is lifted): same tangents (within 0.005 deg, about the tangents' noise on these
+    0.4-scale images) as the sequential processor's, measured around the estimated pose."""
+    from cdpr_datasets.dataset_io import DatasetReader
+    from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
+    from cdpr_perception.perceive import load_frame, open_set
+
+    reader, cams, targets, robot, _ = open_set(seq, None)
+    gtc = DatasetReader(seq).groundtruth_cables()
+    frames = reader.frames()
+    assert len(frames) == 2
+    out = {}
+    for threads in (1, 2):
+        fp = FrameProcessor(cams, targets, robot,
+                            ProcessorConfig(threads=threads, cable_repredict_m=1.0))
+        for fid in frames:
+            m, ex = fp.process(load_frame(reader, cams, fid)[0])
+        fp.close()
+        out[threads] = m.cables
+    moved = np.linalg.norm(np.diff([DatasetReader(seq).groundtruth_platform()[f][:3, 3]
+                                    for f in frames], axis=0))
+    assert moved > 1e-3  # the prediction (the first frame's pose) is off by the motion
+    n = 0
+    for i, (a, b) in enumerate(zip(out[1], out[2], strict=True)):
+        assert (a.u_A_base is None) == (b.u_A_base is None), i
+        if a.u_A_base is None:
+            continue
+        n += 1
+        assert np.degrees(np.arccos(np.clip(a.u_A_base @ b.u_A_base, -1, 1))) < 0.005, i
+        truth = gtc[frames[1]].u_A_base[i]
+        assert np.degrees(np.arccos(np.clip(b.u_A_base @ truth, -1, 1))) < 0.05, i
+    assert n >= 6

@@ -46,6 +46,7 @@ from cdpr_perception.cameras import (
     undistort_to_normalized,
 )
 from cdpr_perception.measurement import CableObservation, tangent_basis
+from cdpr_perception.ridge_kernel import profile_derivatives, sample_profiles
 
 FloatArray = NDArray[np.float64]
 Z_UP = np.array([0.0, 0.0, 1.0])
@@ -252,6 +253,7 @@ def sample_cross_sections(
     Profile k samples ``centres_uv[k] + s normals_uv[k]`` for ``s = -half_length_px ..
     half_length_px`` and averages ``2 along_px + 1`` parallel lines 1 px apart along the
     tangent (a box filter along the ridge). Samples outside the image are clamped to its edge.
+    Compiled (:func:`cdpr_perception.ridge_kernel.sample_profiles`).
 
     Parameters
     ----------
@@ -259,25 +261,10 @@ def sample_cross_sections(
     centres_uv : (n, 2) profile centres, px (OpenCV convention).
     normals_uv : (n, 2) unit directions of the profiles, px.
     """
-    h, w = image.shape[:2]
-    f32 = np.float32
-    s = np.arange(-half_length_px, half_length_px + 1, dtype=f32)
-    nrm = normals_uv.astype(f32)
-    tang = np.column_stack([-nrm[:, 1], nrm[:, 0]])
-    a = np.arange(-along_px, along_px + 1, dtype=f32)
-    # (n, A, M) sample positions
-    pos = (centres_uv.astype(f32)[:, None, None, :] + s[None, None, :, None] * nrm[:, None, None, :]
-           + a[None, :, None, None] * tang[:, None, None, :])
-    u = np.clip(pos[..., 0], 0.0, w - 1.001)
-    v = np.clip(pos[..., 1], 0.0, h - 1.001)
-    u0, v0 = u.astype(np.intp), v.astype(np.intp)
-    fu, fv = u - u0, v - v0
-    flat = np.ascontiguousarray(image).ravel()
-    idx = v0 * w + u0
-    i00, i01 = flat.take(idx).astype(f32), flat.take(idx + 1).astype(f32)
-    i10, i11 = flat.take(idx + w).astype(f32), flat.take(idx + w + 1).astype(f32)
-    val = (i00 + (i01 - i00) * fu) * (1 - fv) + (i10 + (i11 - i10) * fu) * fv
-    return np.asarray(val.mean(axis=1, dtype=np.float64))
+    return np.asarray(sample_profiles(np.ascontiguousarray(image, np.uint8),
+                                      np.ascontiguousarray(centres_uv, np.float64),
+                                      np.ascontiguousarray(normals_uv, np.float64),
+                                      int(half_length_px), int(along_px)))
 
 
 @dataclass
@@ -322,10 +309,8 @@ def locate_ridge_1d(
                           "dark" if polarity == "auto" else polarity)
     if n == 0 or hi - lo < 2:
         return empty
-    win = np.lib.stride_tricks.sliding_window_view(profiles, 2 * r + 1, axis=1)
-    seg = win[:, lo - r : hi - r + 1]  # (n, K, 2r+1): windows centred on columns lo..hi
-    d1 = seg @ k1
-    d2 = seg @ k2
+    # (n, K): correlations centred on columns lo..hi (compiled)
+    d1, d2 = profile_derivatives(np.ascontiguousarray(profiles, np.float64), k1, k2, lo, hi)
     if polarity == "auto":
         peak = np.take_along_axis(d2, np.argmax(np.abs(d2), axis=1)[:, None], 1)[:, 0]
         polarity = "dark" if np.median(peak) > 0 else "bright"

@@ -178,6 +178,9 @@ class FrameProcessor:
             # imported here, not on the first frame: cdpr_servo.statics pulls in numba (~0.4 s)
             import cdpr_servo.cable_parabolic  # noqa: F401
             import cdpr_servo.statics  # noqa: F401
+            from cdpr_perception.ridge_kernel import warm_up
+
+            warm_up()  # the compiled ridge kernels, from numba's cache
 
     def reset(self) -> None:
         """Forget the previous pose (next frame is a cold start)."""

@@ -187,6 +187,38 @@ def test_sample_cross_sections_is_bilinear():
     np.testing.assert_allclose(prof, 2 * pos[..., 0] + pos[..., 1], atol=1e-3)
 
 
+def test_compiled_profiles_match_scipy_bilinear_and_numpy_filters():
+    """The compiled sampling against scipy's order-1 spline on a random image (float32
+    positions, as the kernel takes them), and the compiled derivative filters against numpy
+    correlations of sliding windows."""
+    from scipy.ndimage import map_coordinates
+
+    from cdpr_perception.ridge_kernel import profile_derivatives
+
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, 256, (120, 150), dtype=np.uint8)
+    cen = rng.uniform(20, 100, (30, 2))
+    ang = rng.uniform(0, 2 * np.pi, 30)
+    nrm = np.column_stack([np.cos(ang), np.sin(ang)])
+    prof = C.sample_cross_sections(img, cen, nrm, 9, along_px=1)
+    f32 = np.float32
+    s = np.arange(-9, 10, dtype=f32)
+    a = np.arange(-1, 2, dtype=f32)
+    n32, c32 = nrm.astype(f32), cen.astype(f32)
+    t32 = np.column_stack([-n32[:, 1], n32[:, 0]])
+    pos = (c32[:, None, None, :] + s[None, None, :, None] * n32[:, None, None, :]
+           + a[None, :, None, None] * t32[:, None, None, :]).astype(np.float64)
+    ref = map_coordinates(img.astype(np.float64), [pos[..., 1].ravel(), pos[..., 0].ravel()],
+                          order=1).reshape(pos.shape[:3]).mean(axis=1)
+    np.testing.assert_allclose(prof, ref, atol=1e-9)
+    _, k1, k2 = C._gauss_kernels(1.5)
+    r = (len(k1) - 1) // 2
+    d1, d2 = profile_derivatives(prof, k1, k2, r, prof.shape[1] - 1 - r)
+    win = np.lib.stride_tricks.sliding_window_view(prof, 2 * r + 1, axis=1)
+    np.testing.assert_allclose(d1, win @ k1, atol=1e-9)
+    np.testing.assert_allclose(d2, win @ k2, atol=1e-9)
+
+
 def test_curve_problem_matches_curve_functions(cams):
     truth = _truth()
     ridges = _sample_ridges(cams, truth, 0.2, np.random.default_rng(6))

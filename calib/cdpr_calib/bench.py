@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .ba_problem import BAProblem, BAResult, bundle_adjust, pose_error, rotation_translation_error
+from .detect import DetectorParams
 from .observations import BASE_BODY, BodyKey, FloatArray
 from .pipeline import CalibrationOutput, run_calibration
 from .projection import K_dist_to_intrinsics
@@ -237,8 +239,10 @@ def bench_calib(
     seed: int = 0,
     progress: bool = False,
     cache_dir: str | Path | None = None,
+    detector: DetectorParams | None = None,
 ) -> dict[str, Any]:
-    """Run the benchmark; returns the JSON-ready dict."""
+    """Run the benchmark; returns the JSON-ready dict (``detector``: detection settings,
+    default :class:`DetectorParams`)."""
     from cdpr_datasets.dataset_io import DatasetReader
 
     set_dir = Path(set_dir)
@@ -251,6 +255,7 @@ def bench_calib(
             jobs=jobs,
             cache_dir=Path(cache_dir) if cache_dir else Path(tmp) / "cache",
             progress=progress,
+            detector=detector,
         )
     runtime = time.perf_counter() - t0
     reader = DatasetReader(set_dir, check_files=False)
@@ -271,6 +276,7 @@ def bench_calib(
         "n_images": out.summary["n_images"],
         "sigma_px": res.sigma_px,
         "variance_factor": res.variance_factor,
+        "detector": asdict(detector or DetectorParams()),
     }
     report["ours"] = {
         **summarise(ours),

@@ -3,7 +3,9 @@
 Per image: ArUco markers are detected once per dictionary used by the targets
 (``cv2.aruco.ArucoDetector``, sub-pixel marker corners), then each board's markers go to its
 ``cv2.aruco.CharucoDetector.detectBoard``, which interpolates the chessboard (saddle) corners
-and refines them with ``cornerSubPix``. Corners are in OpenCV's pixel convention.
+and refines them with ``cornerSubPix``; by default the corners are then refined again by point
+symmetry (:func:`cdpr_calib.saddle_refine.refine_saddles`, disc radius from the corner
+spacing and the board's white margin). Corners are in OpenCV's pixel convention.
 
 Cache: one JSON file per image in ``<cache_dir>``, named by the SHA-1 of the image file's bytes
 and of the detector parameters plus the board definitions, so a rerun with other solver options
@@ -27,9 +29,27 @@ import cv2
 import numpy as np
 
 from .observations import BoardDetection
+from .saddle_refine import refine_saddles
 from .targets import BoardSpec, Targets, board_to_dict, cv_board
 
-DETECTOR_VERSION = 1
+DETECTOR_VERSION = 2
+
+
+def saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8) -> int:
+    """Symmetry-disc radius (px) for a board whose corners are ``spacing_px`` apart in the
+    image: the white margin between a saddle and the markers plus 1 px, at most a quarter of
+    the spacing, in ``[lo, hi]`` (the markers' bits beyond the margin are not symmetric)."""
+    margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m * spacing_px
+    return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
+
+
+def min_spacing_px(uv: np.ndarray) -> float:
+    """Smallest distance (px) between the corners ``uv`` (n, 2); inf for fewer than 2."""
+    if len(uv) < 2:
+        return float("inf")
+    d = np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)
+    d[d == 0] = np.inf
+    return float(np.min(d))
 
 
 @dataclass(frozen=True)
@@ -53,6 +73,9 @@ class DetectorParams:
         Images whose larger side exceeds this are searched for markers at half resolution
         (the marker corners only seed the ChArUco interpolation; the chessboard corners are
         refined on the full-resolution image). 0: never.
+    saddle_refine : bool
+        Refine the ChArUco corners by point symmetry after ``cornerSubPix``
+        (:func:`cdpr_calib.saddle_refine.refine_saddles`).
     """
 
     min_corners: int = 4
@@ -60,6 +83,7 @@ class DetectorParams:
     marker_refine: bool = True
     marker_downscale_above_px: int = 2600
     min_marker_perimeter_rate: float = 0.03
+    saddle_refine: bool = True
 
 
 @dataclass
@@ -122,6 +146,7 @@ class _BoardDetector:
         }
         self.min_corners = params.min_corners
         self.downscale_above = params.marker_downscale_above_px
+        self.saddle_refine = params.saddle_refine
 
     def detect(
         self, gray: np.ndarray
@@ -159,10 +184,10 @@ class _BoardDetector:
                 )
                 if ch_i is None or len(ch_i) < self.min_corners:
                     continue
-                out[spec.name] = (
-                    np.asarray(ch_i, dtype=np.int64).ravel(),
-                    np.asarray(ch_c, dtype=float).reshape(-1, 2),
-                )
+                uv = np.asarray(ch_c, dtype=float).reshape(-1, 2)
+                if self.saddle_refine:
+                    uv = refine_saddles(gray, uv, saddle_radius(min_spacing_px(uv), spec))
+                out[spec.name] = (np.asarray(ch_i, dtype=np.int64).ravel(), uv)
             unknown.update(int(i) for i in ids[~claimed])
         return out, sorted(unknown)
 

@@ -49,3 +49,35 @@ def test_detection_accuracy_cache_and_parallel(tmp_path) -> None:
     for a, b in zip(serial, other, strict=True):
         for k in b.boards:
             assert np.allclose(a.boards[k][1], b.boards[k][1])
+
+
+def test_saddle_refinement_is_more_accurate_and_keyed(tmp_path) -> None:
+    """The point-symmetry refinement (default) against cornerSubPix alone, same images: closer
+    to the projected truth; the two settings have different cache keys."""
+    from cdpr_calib.detect import params_key
+
+    root = tmp_path / "set"
+    truth = make_image_set(root, n_cams=2, n_frames=2, seed=5)
+    r = DatasetReader(root)
+    images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
+    models = {m.name: m for m in truth["models"]}
+    assert params_key(DetectorParams(), r.targets()) != params_key(
+        DetectorParams(saddle_refine=False), r.targets()
+    )
+    med = {}
+    for refine in (True, False):
+        dets = detect_images(images, r.targets(), DetectorParams(saddle_refine=refine))
+        errs = []
+        for d in dets:
+            for board, (ids, px) in d.boards.items():
+                T = (
+                    r.targets().fixed[0].T_base_board
+                    if board == "fixed0"
+                    else truth["wand"][d.frame_id]
+                )
+                p = truth["points"][board][ids] @ T[:3, :3].T + T[:3, 3]
+                errs.append(np.linalg.norm(models[d.camera].project(p) - px, axis=1))
+        e = np.concatenate(errs)
+        assert len(e) > 50
+        med[refine] = float(np.median(e))
+    assert med[True] < 0.8 * med[False], med

@@ -98,7 +98,10 @@ class ProcessorConfig:
         (``cdpr_servo.statics.tension_distribution``, 3-6 ms) of an earlier pose within this
         distance (and rotation-matrix entries within a tenth of it); it only sets the prior
         sag, which the fit estimates (the real distribution of a redundant robot is unknown
-        anyway). 0: recomputed when the pose moved more than 1 mm.
+        anyway), but a prior sag too far off moves the far cross-sections off the cable: with
+        0.15 m one tangent in 240 on the full-resolution sequence came out 0.02 deg off
+        (mean 0.00183 deg against 0.00170 with 0.05 m, 14.3 against 14.8 ms of cable CPU).
+        0: recomputed when the pose moved more than 1 mm.
     """
 
     sigma_px: float = 0.05
@@ -108,7 +111,7 @@ class ProcessorConfig:
     cables: bool = True
     tangent: TangentConfig = field(default_factory=TangentConfig)
     cable_threads: int = 1
-    tension_reuse_m: float = 0.15
+    tension_reuse_m: float = 0.05
     marker_free_tracking: bool = True
     marker_retry_every: int = 10
     predicted_primary: bool = True

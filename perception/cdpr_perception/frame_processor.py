@@ -323,7 +323,7 @@ class FrameProcessor:
             c = time.thread_time()
             if roi is None:
                 return None, 0.0
-            r = det.detect(checked[vj], vj, roi, full_fallback=False, refine=False)
+            r = det.verify_markers(checked[vj], vj, roi)
             return r, time.thread_time() - c
 
         pool = self._executor()

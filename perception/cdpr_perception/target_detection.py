@@ -256,27 +256,37 @@ class PlatformTargetDetector:
         self._local = threading.local()
         self._detectors()  # this thread's, and bad board specs fail here
 
-    def _detectors(self) -> tuple[dict[str, cv2.aruco.ArucoDetector],
-                                  list[cv2.aruco.CharucoDetector]]:
+    def _detectors(self, fast: bool = False
+                   ) -> tuple[dict[str, cv2.aruco.ArucoDetector],
+                              list[cv2.aruco.CharucoDetector]]:
         """The calling thread's OpenCV ArUco and ChArUco detectors (built on first use: the
-        detector objects carry state and are not shared between threads)."""
+        detector objects carry state and are not shared between threads). ``fast``: ArUco
+        detectors thresholding at one window size (13 px) instead of OpenCV's three (3, 13,
+        23 px): ~2.5x faster on a tracking ROI, for the lock verification, which falls back to
+        the full ones when they find nothing."""
         loc = self._local
         if not hasattr(loc, "aruco"):
             dparams = cv2.aruco.DetectorParameters()
             dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
             dparams.minMarkerPerimeterRate = self._min_marker_perimeter_rate
+            fparams = cv2.aruco.DetectorParameters()
+            fparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+            fparams.minMarkerPerimeterRate = self._min_marker_perimeter_rate
+            fparams.adaptiveThreshWinSizeMin = fparams.adaptiveThreshWinSizeMax = 13
             specs = self.target.specs
             aruco: dict[str, cv2.aruco.ArucoDetector] = {}
+            aruco_fast: dict[str, cv2.aruco.ArucoDetector] = {}
             for name in {s.dictionary for s in specs}:
                 top = max(s.first_marker_id + s.n_markers for s in specs
                           if s.dictionary == name)
                 aruco[name] = cv2.aruco.ArucoDetector(sub_dictionary(name, top), dparams)
+                aruco_fast[name] = cv2.aruco.ArucoDetector(sub_dictionary(name, top), fparams)
             cparams = cv2.aruco.CharucoParameters()
             cparams.minMarkers = 1
             loc.charuco = [cv2.aruco.CharucoDetector(cv_board(s), cparams, dparams)
                            for s in specs]
-            loc.aruco = aruco
-        return loc.aruco, loc.charuco
+            loc.aruco, loc.aruco_fast = aruco, aruco_fast
+        return (loc.aruco_fast if fast else loc.aruco), loc.charuco
 
     def predict_roi(self, cam: PerceptionCamera, T_base_platform: FloatArray
                     ) -> tuple[int, int, int, int] | None:
@@ -298,10 +308,11 @@ class PlatformTargetDetector:
         return x0, y0, x1, y1
 
     def _detect_in(self, gray: NDArray[np.uint8], cam_index: int,
-                   offset: tuple[int, int], refine: bool = True) -> CameraCorners | None:
+                   offset: tuple[int, int], refine: bool = True,
+                   fast: bool = False) -> CameraCorners | None:
         boards, ids_all, uvs, pts, radii = [], [], [], [], []
         markers: dict[str, tuple[Sequence[Any], NDArray[Any]]] = {}
-        aruco, charuco = self._detectors()
+        aruco, charuco = self._detectors(fast)
         for dic_name, det in aruco.items():
             corners, ids, _ = det.detectMarkers(gray)
             if ids is not None and len(ids):
@@ -460,22 +471,29 @@ class PlatformTargetDetector:
         return [None if pr is None else self._gate_stage(views[k][0], pr, max_asymmetry)
                 for k, pr in enumerate(stage)]
 
+    def verify_markers(self, gray: NDArray[np.uint8], cam_index: int,
+                       roi: tuple[int, int, int, int], min_total: int = 4) -> DetectionResult:
+        """The ChArUco corners decoded from the markers in ``roi`` only, not symmetry-refined
+        (OpenCV's, ~0.3 px: enough to check a lock): one threshold scale first
+        (``_detectors(fast=True)``), OpenCV's three when that finds too few."""
+        x0, y0, x1, y1 = roi
+        crop = np.ascontiguousarray(gray[y0 : y1 + 1, x0 : x1 + 1])
+        for fast in (True, False):
+            found = self._detect_in(crop, cam_index, (x0, y0), refine=False, fast=fast)
+            if found is not None and found.n >= min_total:
+                return DetectionResult(found, "roi")
+        return DetectionResult(None, "roi", "no markers decoded in the ROI")
+
     def detect(self, gray: NDArray[np.uint8], cam_index: int,
                roi: tuple[int, int, int, int] | None = None,
-               min_total: int = 4, full_fallback: bool = True,
-               refine: bool = True) -> DetectionResult:
-        """Corners of the target in one grey image; ``roi`` enables tracking mode (and
-        ``full_fallback=False`` limits the search to it; ``refine=False`` skips the symmetry
-        refinement of the ROI's corners: OpenCV's ChArUco corners, ~0.3 px)."""
+               min_total: int = 4) -> DetectionResult:
+        """Corners of the target in one grey image; ``roi`` enables tracking mode."""
         if roi is not None:
             x0, y0, x1, y1 = roi
             found = self._detect_in(np.ascontiguousarray(gray[y0 : y1 + 1, x0 : x1 + 1]),
-                                    cam_index, (x0, y0), refine or full_fallback)
+                                    cam_index, (x0, y0))
             if found is not None and found.n >= min_total:
                 return DetectionResult(found, "roi")
-            if not full_fallback:
-                n = 0 if found is None else found.n
-                return DetectionResult(None, "roi", f"target not found in the ROI ({n} corners)")
         mode = "full" if roi is None else "roi->full"
         coarse = self._coarse_roi(gray)
         if coarse is not None:

@@ -76,6 +76,13 @@ class DetectorParams:
     saddle_refine : bool
         Refine the ChArUco corners by point symmetry after ``cornerSubPix``
         (:func:`cdpr_calib.saddle_refine.refine_saddles`).
+    used_ids_only : bool
+        Identify the markers only against the first ``n`` markers of each dictionary, ``n``
+        the largest id its boards use + 1 (OpenCV's predefined dictionaries of one marker size
+        are prefixes of each other; the dictionary's error correction is kept): the same
+        markers of the boards, found 4-8x faster than against the 1000 markers of a
+        ``DICT_*_1000`` (identification dominates the marker search on large images). Ids
+        beyond ``n`` are then not reported as unknown markers.
     """
 
     min_corners: int = 4
@@ -84,6 +91,7 @@ class DetectorParams:
     marker_downscale_above_px: int = 2600
     min_marker_perimeter_rate: float = 0.03
     saddle_refine: bool = True
+    used_ids_only: bool = True
 
 
 @dataclass
@@ -134,11 +142,21 @@ class _BoardDetector:
         if params.marker_refine:
             dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         dparams.minMarkerPerimeterRate = float(params.min_marker_perimeter_rate)
-        self.marker_detectors: dict[str, cv2.aruco.ArucoDetector] = {}
+        self.dict_names: list[str] = []
         for b in boards:
-            if b.dictionary not in self.marker_detectors:
-                dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, b.dictionary))
-                self.marker_detectors[b.dictionary] = cv2.aruco.ArucoDetector(dic, dparams)
+            if b.dictionary not in self.dict_names:
+                self.dict_names.append(b.dictionary)
+        dicts = []
+        for name in self.dict_names:
+            dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+            if params.used_ids_only:
+                n = max(b.first_marker_id + b.n_markers for b in boards if b.dictionary == name)
+                dic = cv2.aruco.Dictionary(dic.bytesList[:n].copy(), dic.markerSize,
+                                           dic.maxCorrectionBits)
+            dicts.append(dic)
+        # one candidate search for all dictionaries, each candidate identified in each
+        self.markers = cv2.aruco.ArucoDetector(dicts[0], dparams)
+        self.markers.setDictionaries(dicts)
         cparams = cv2.aruco.CharucoParameters()
         cparams.minMarkers = int(params.min_markers)
         self.charuco = {
@@ -158,16 +176,21 @@ class _BoardDetector:
             half = cv2.resize(
                 gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA
             )
-        for dic_name, det in self.marker_detectors.items():
-            if half is not None:
-                corners, ids, _ = det.detectMarkers(half)
-                # centre of half-resolution pixel i is full-resolution coordinate 2 i + 0.5
-                corners = tuple(np.asarray(c, dtype=np.float32) * 2.0 + 0.5 for c in corners)
-            else:
-                corners, ids, _ = det.detectMarkers(gray)
-            if ids is None or len(ids) == 0:
+        if half is not None:
+            corners, ids_all, _, dict_idx = self.markers.detectMarkersMultiDict(half)
+            # centre of half-resolution pixel i is full-resolution coordinate 2 i + 0.5
+            corners = tuple(np.asarray(c, dtype=np.float32) * 2.0 + 0.5 for c in corners)
+        else:
+            corners, ids_all, _, dict_idx = self.markers.detectMarkersMultiDict(gray)
+        if ids_all is None or len(ids_all) == 0:
+            return out, []
+        ids_all = np.asarray(ids_all).ravel()
+        dict_idx = np.asarray(dict_idx).ravel()
+        for k, dic_name in enumerate(self.dict_names):
+            in_dict = np.flatnonzero(dict_idx == k)
+            if len(in_dict) == 0:
                 continue
-            ids = ids.ravel()
+            ids = ids_all[in_dict]
             claimed = np.zeros(len(ids), dtype=bool)
             for spec in self.specs:
                 if spec.dictionary != dic_name:
@@ -177,7 +200,7 @@ class _BoardDetector:
                 claimed |= sel
                 if sel.sum() < 1:
                     continue
-                mc = tuple(corners[int(i)] for i in np.nonzero(sel)[0])
+                mc = tuple(corners[int(in_dict[i])] for i in np.nonzero(sel)[0])
                 mi = ids[sel].reshape(-1, 1).astype(np.int32)
                 ch_c, ch_i, _, _ = self.charuco[spec.name].detectBoard(
                     gray, markerCorners=mc, markerIds=mi

@@ -49,6 +49,13 @@ def test_detection_accuracy_cache_and_parallel(tmp_path) -> None:
     for a, b in zip(serial, other, strict=True):
         for k in b.boards:
             assert np.allclose(a.boards[k][1], b.boards[k][1])
+    # markers identified against the whole 1000-marker dictionaries: the same corners
+    full = detect_images(images, r.targets(), DetectorParams(used_ids_only=False))
+    for a, b in zip(serial, full, strict=True):
+        assert a.boards.keys() == b.boards.keys()
+        for k in a.boards:
+            assert np.array_equal(a.boards[k][0], b.boards[k][0])
+            assert np.array_equal(a.boards[k][1], b.boards[k][1])
 
 
 def test_saddle_refinement_is_more_accurate_and_keyed(tmp_path) -> None:

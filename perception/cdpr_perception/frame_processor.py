@@ -81,10 +81,18 @@ class ProcessorConfig:
         by ``predicted_primary`` (on the rendered full-resolution sequence the predicted
         corners of boards at cosines 0.15-0.3 are as accurate as the others, 0.033 px RMS
         against 0.042 px for the marker path's inliers).
-    threads : worker threads (OpenCV and numpy release the GIL): the pose cameras' detection
-        runs in parallel, and in tracking mode the cables are measured concurrently with the
-        pose, their ROI and prior from the predicted pose (the fit estimates the curve; the
-        pose only places the cross-sections); 1: everything in the calling thread.
+    threads : worker threads (OpenCV, numpy and the numba kernels release the GIL): the pose
+        cameras' detection runs in parallel (in tracking mode: the lock verification beside
+        the predicted corners), and with ``concurrent_cables`` the cables are measured
+        concurrently with the pose, their ROI and prior from the predicted pose (the fit
+        estimates the curve; the pose only places the cross-sections); 1 (default): everything
+        in the calling thread. Measured on the shared 2-core machine (load 2.7-6.5, full-res
+        sequence): 2 threads with concurrent cables cost 48-55 ms of CPU per frame set
+        against 34-38 ms in one thread (the Python parts of the two threads contend for the
+        GIL) and were not faster in wall time; 2 threads without them, the same as one.
+    concurrent_cables : with ``threads > 1``, measure the cables in tracking mode
+        concurrently with the pose (at the predicted pose); False: after the pose, at the
+        estimated pose (the worker threads then serve the detection only).
     cable_repredict_m : the cables measured at the predicted pose are measured again at the
         estimated pose when the two differ by more than this (m, or a tenth of it in rad).
     densify : after a first fusion, add the target corners whose markers were not decoded
@@ -117,7 +125,8 @@ class ProcessorConfig:
     predicted_primary: bool = True
     verify_tol_px: float = 1.0
     predicted_min_cos: float = 0.15
-    threads: int = 2
+    threads: int = 1
+    concurrent_cables: bool = True
     cable_repredict_m: float = 0.01
     densify: bool = True
     densify_below: int = 8
@@ -394,7 +403,8 @@ class FrameProcessor:
         cable_job: Future[tuple[list[CableObservation], list[CameraDiagnostics],
                                 FrameExtras, float, float]] | None = None
         cables_on = self.cfg.cables and self.robot is not None
-        if cables_on and pool is not None and tracking and T_pred is not None:
+        if cables_on and pool is not None and tracking and T_pred is not None and \
+                self.cfg.concurrent_cables:
             cable_job = pool.submit(self._cables_timed, images, T_pred)
         # ---- detection
         t0 = time.perf_counter()

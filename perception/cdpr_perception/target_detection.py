@@ -51,11 +51,11 @@ def _saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8)
     return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
 
 
-#: Saddle refinement options of the detector: 6 damped Gauss-Newton iterations at most and a
-#: 1e-3 px step tolerance (``refine_saddles``' defaults, 30 and 1e-5 px, take 2-3x longer; on
-#: the rendered full-resolution sequence the corners move by 1.6e-4 px RMS, 2e-3 px at most,
-#: against their 0.03 px error).
-TRACKING_REFINE = SaddleRefineOptions(max_iterations=6, step_tol_px=1e-3)
+#: Saddle refinement options of the detector: 4 damped Gauss-Newton iterations at most and a
+#: 1e-3 px step tolerance (``refine_saddles``' defaults, 30 and 1e-5 px, take 3-4x longer; on
+#: the rendered full-resolution sequence the corners move by 5e-4 px RMS, 6e-3 px at most,
+#: against their 0.03 px error; 6 iterations: 1.6e-4 / 2e-3 px).
+TRACKING_REFINE = SaddleRefineOptions(max_iterations=4, step_tol_px=1e-3)
 
 
 def refine_grouped(gray: NDArray[np.uint8], uv: FloatArray, radii: NDArray[np.int64],

@@ -46,7 +46,12 @@ from cdpr_perception.cameras import (
     undistort_to_normalized,
 )
 from cdpr_perception.measurement import CableObservation, tangent_basis
-from cdpr_perception.ridge_kernel import profile_derivatives, sample_profiles
+from cdpr_perception.ridge_kernel import (
+    abs_peaks,
+    profile_derivatives,
+    ridge_peaks,
+    sample_profiles,
+)
 
 FloatArray = NDArray[np.float64]
 Z_UP = np.array([0.0, 0.0, 1.0])
@@ -312,19 +317,9 @@ def locate_ridge_1d(
     # (n, K): correlations centred on columns lo..hi (compiled)
     d1, d2 = profile_derivatives(np.ascontiguousarray(profiles, np.float64), k1, k2, lo, hi)
     if polarity == "auto":
-        peak = np.take_along_axis(d2, np.argmax(np.abs(d2), axis=1)[:, None], 1)[:, 0]
-        polarity = "dark" if np.median(peak) > 0 else "bright"
-    sd2 = d2 if polarity == "dark" else -d2
-    j = np.argmax(sd2, axis=1)
-    rows = np.arange(n)
-    K = d1.shape[1]
-    t = -d1[rows, j] / np.where(d2[rows, j] == 0, np.nan, d2[rows, j])
-    step = np.where(t > 0.5, 1, np.where(t < -0.5, -1, 0))
-    j2 = np.clip(j + step, 0, K - 1)
-    t2 = -d1[rows, j2] / np.where(d2[rows, j2] == 0, np.nan, d2[rows, j2])
-    strength = sd2[rows, j2]
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(t2) & (np.abs(t2) <= 0.6) & (strength > 0)
+        polarity = "dark" if np.median(abs_peaks(d2)) > 0 else "bright"
+    # per row: argmax of the signed d2, Newton step, neighbour move, acceptance (compiled)
+    j2, t2, strength, ok = ridge_peaks(d1, d2, polarity == "dark")
     if ok.any():
         thr = max(min_strength, min_strength_frac * float(np.median(strength[ok])))
         ok &= strength >= thr

@@ -1,8 +1,9 @@
 """Compiled kernels of the sparse cable ridge (numba, ``nogil``, cached on disk).
 
-:func:`sample_profiles` is :func:`cdpr_perception.cable_tangent.sample_cross_sections` and
+:func:`sample_profiles` is :func:`cdpr_perception.cable_tangent.sample_cross_sections`,
 :func:`profile_derivatives` the two Gaussian-derivative correlations of
-:func:`cdpr_perception.cable_tangent.locate_ridge_1d`, as loops: the numpy forms spend most of
+:func:`cdpr_perception.cable_tangent.locate_ridge_1d` and :func:`abs_peaks` /
+:func:`ridge_peaks` its per-row peak search, as loops: the numpy forms spend most of
 their time in per-call overhead on small arrays and hold the GIL throughout, so the cables,
 measured in a worker thread beside the pose, kept the pose thread waiting. The sampling
 repeats the numpy form's arithmetic operation by operation (float32 positions, float64
@@ -96,4 +97,52 @@ def warm_up() -> None:
     img = np.zeros((8, 8), np.uint8)
     prof = sample_profiles(img, np.full((1, 2), 4.0), np.array([[1.0, 0.0]]), 2, 1)
     k = np.ones(3) / 3
-    profile_derivatives(prof, k, k, 1, 3)
+    d1, d2 = profile_derivatives(prof, k, k, 1, 3)
+    abs_peaks(d2)
+    ridge_peaks(d1, d2, True)
+
+
+@numba.njit(cache=True, nogil=True)
+def abs_peaks(d2: NDArray[np.float64]) -> NDArray[np.float64]:  # pragma: no cover
+    """Per row of ``d2`` (n, K), the value of largest magnitude (the first one on ties)."""
+    n, K = d2.shape
+    out = np.zeros(n)
+    for i in range(n):
+        best = 0
+        for c in range(1, K):
+            if abs(d2[i, c]) > abs(d2[i, best]):
+                best = c
+        out[i] = d2[i, best]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def ridge_peaks(d1: NDArray[np.float64], d2: NDArray[np.float64], dark: bool
+                ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
+                           NDArray[np.bool_]]:  # pragma: no cover - compiled
+    """The peak search of :func:`cdpr_perception.cable_tangent.locate_ridge_1d` on the
+    derivative rows ``d1``, ``d2`` (n, K): per row the column ``j2`` (n,) of the largest
+    polarity-signed second derivative moved by one sample when the Newton step ``t = -d1/d2``
+    exceeds half a sample, the step ``t2`` there (nan where ``d2`` is 0), the signed strength
+    and whether ``|t2| <= 0.6`` with a positive strength."""
+    n, K = d1.shape
+    sgn = 1.0 if dark else -1.0
+    j2 = np.zeros(n, np.int64)
+    t2 = np.zeros(n)
+    strength = np.zeros(n)
+    ok = np.zeros(n, np.bool_)
+    for i in range(n):
+        j = 0
+        for c in range(1, K):
+            if sgn * d2[i, c] > sgn * d2[i, j]:
+                j = c
+        t = -d1[i, j] / d2[i, j] if d2[i, j] != 0 else np.nan
+        step = 1 if t > 0.5 else (-1 if t < -0.5 else 0)
+        jj = min(max(j + step, 0), K - 1)
+        tt = -d1[i, jj] / d2[i, jj] if d2[i, jj] != 0 else np.nan
+        s = sgn * d2[i, jj]
+        j2[i] = jj
+        t2[i] = tt
+        strength[i] = s
+        ok[i] = np.isfinite(tt) and abs(tt) <= 0.6 and s > 0
+    return j2, t2, strength, ok

@@ -48,6 +48,7 @@ from cdpr_perception.target_detection import (
     DetectionResult,
     PlatformTarget,
     PlatformTargetDetector,
+    corner_spacing_px,
 )
 
 FloatArray = NDArray[np.float64]
@@ -76,7 +77,11 @@ class ProcessorConfig:
         (:meth:`FrameProcessor._lock_conflicts`); a conflict (a predicted corner on another
         id's saddle, or away from its own decoded one by more than ``verify_tol_px``) drops
         the lock: that frame is detected again from the markers in every camera.
-    verify_tol_px : see ``predicted_primary``.
+    verify_tol_px, verify_tol_frac : the lock check's tolerance, ``max(verify_tol_px,
+        verify_tol_frac * the smallest corner spacing in the image)``: the decoded corners are
+        not refined (OpenCV's ChArUco corners: 1.1-1.7 px off the refined ones in median on
+        half-resolution images, where a 1 px tolerance raised 10 false conflicts in 28
+        frames), a slipped lock is a whole spacing off.
     predicted_min_cos : boards seen this far off their normal at most (cosine) are tracked
         by ``predicted_primary`` (on the rendered full-resolution sequence the predicted
         corners of boards at cosines 0.15-0.3 are as accurate as the others, 0.033 px RMS
@@ -124,6 +129,7 @@ class ProcessorConfig:
     marker_retry_every: int = 10
     predicted_primary: bool = True
     verify_tol_px: float = 1.0
+    verify_tol_frac: float = 0.25
     predicted_min_cos: float = 0.15
     threads: int = 1
     concurrent_cables: bool = True
@@ -276,9 +282,12 @@ class FrameProcessor:
     def _lock_conflicts(self, pred: CameraCorners, markers: CameraCorners) -> str:
         """Why the predicted corners ``pred`` disagree with the marker-decoded ``markers`` of
         the same image ('' when they agree): the corner ids found by both more than
-        ``verify_tol_px`` apart (median), or a predicted corner within that distance of a
-        decoded corner of another id (the lock slipped onto a neighbouring saddle)."""
-        tol = self.cfg.verify_tol_px
+        ``max(verify_tol_px, verify_tol_frac * corner spacing)`` apart (median), or a
+        predicted corner within that distance of a decoded corner of another id (the lock
+        slipped onto a neighbouring saddle: a whole spacing)."""
+        tol = max(self.cfg.verify_tol_px,
+                  self.cfg.verify_tol_frac * min(corner_spacing_px(pred.uv),
+                                                 corner_spacing_px(markers.uv)))
         common, ip, im = np.intersect1d(pred.corner_id, markers.corner_id,
                                         return_indices=True)
         if len(common):

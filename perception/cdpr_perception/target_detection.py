@@ -156,8 +156,8 @@ class _Predicted:
     max_shift: FloatArray
 
 
-def _spacing_px(uv: FloatArray) -> float:
-    """Smallest distance between the corners ``uv`` (inf for fewer than 2)."""
+def corner_spacing_px(uv: FloatArray) -> float:
+    """Smallest distance between the corners ``uv`` (n, 2) px (inf for fewer than 2)."""
     if len(uv) < 2:
         return float("inf")
     d = np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)
@@ -333,7 +333,7 @@ class PlatformTargetDetector:
                 continue
             cid = np.asarray(ch_i, np.int64).ravel()
             uv_b = np.asarray(ch_c, float).reshape(-1, 2)
-            radii.append(np.full(len(cid), _saddle_radius(_spacing_px(uv_b), spec)))
+            radii.append(np.full(len(cid), _saddle_radius(corner_spacing_px(uv_b), spec)))
             boards.append(np.full(len(cid), b))
             ids_all.append(cid + self.target.id_offset[b])
             uvs.append(uv_b)

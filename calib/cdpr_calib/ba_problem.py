@@ -118,6 +118,13 @@ class BAOptions:
     per_camera_sigma : bool
         Estimate the corner noise per camera (cameras differ: range, blur, resolution); a
         camera with fewer than ``min_corners_for_sigma`` inlier corners uses the global one.
+    per_class_sigma : bool
+        Within a camera, estimate the noise of each class of body apart (fixed boards,
+        platform, carried boards; see :func:`noise_class`) when the class has at least
+        ``min_corners_for_sigma`` inlier corners, else the camera's. The classes differ: on
+        rendered half-resolution sets the platform's small boards (4 corners, 23 px squares)
+        are detected 2-3x less precisely than the carried board, and weighting them with the
+        camera's noise made the extrinsic covariance 3x too optimistic (``nees_mean`` 10).
     """
 
     sigma_px_init: float = 1.0
@@ -128,6 +135,7 @@ class BAOptions:
     max_iterations: int = 100
     compute_covariance: bool = True
     per_camera_sigma: bool = True
+    per_class_sigma: bool = True
     min_corners_for_sigma: int = 50
 
 
@@ -148,7 +156,10 @@ class BAResult:
     sigma_px : float
         Estimated corner noise (robust; median over cameras) [px].
     sigma_px_per_camera : dict[str, float]
-        Corner noise estimated per camera (each camera's corners are weighted with its own).
+        Corner noise estimated per camera (all its corners).
+    sigma_px_per_class : dict[str, float]
+        Corner noise each corner was weighted with, per ``"camera|class"``
+        (:func:`noise_class`).
     variance_factor : float
         A-posteriori variance factor of the final weighted problem.
     residuals : list[(n, 2)]
@@ -172,6 +183,7 @@ class BAResult:
     rounds: int
     iterations: int
     runtime_s: float
+    sigma_px_per_class: dict[str, float] = field(default_factory=dict)
 
     def camera_stats(self) -> dict[str, dict[str, float]]:
         """Per camera: frames used, corners used (inliers), rejected corners, RMS [px]."""
@@ -193,6 +205,17 @@ class BAResult:
                 "rms_px": float(np.sqrt(a["sq"] / n)),
             }
         return out
+
+
+def noise_class(group: ObservationGroup) -> str:
+    """Noise class of a group's body: ``fixed`` (base), ``platform`` or ``board``."""
+    if group.body == BASE_BODY:
+        return "fixed"
+    return "platform" if group.body[0] == "platform" else "board"
+
+
+def _noise_key(group: ObservationGroup) -> str:
+    return f"{group.camera}|{noise_class(group)}"
 
 
 def _pose3(T: FloatArray) -> gtsam.Pose3:
@@ -296,7 +319,7 @@ def _solve_round(
             intr_const = problem.intrinsics[g.camera]
         else:
             fkeys.append(keys.intr[g.camera])
-        sig = np.repeat(sigma[g.camera] / np.sqrt(np.maximum(w[m], 1e-12)), 2)
+        sig = np.repeat(sigma[_noise_key(g)] / np.sqrt(np.maximum(w[m], 1e-12)), 2)
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
         graph.add(
             gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const))
@@ -326,10 +349,14 @@ def _robust_sigmas(
     previous: dict[str, float],
     opts: BAOptions,
 ) -> dict[str, float]:
-    """Median-based (Rayleigh-scaled) corner noise per camera, from the inlier residuals."""
+    """Median-based (Rayleigh-scaled) corner noise from the inlier residuals: per camera
+    (keys ``camera``) and per camera and body class (keys ``camera|class``, the camera's
+    value where the class has too few corners or ``per_class_sigma`` is off)."""
     per: dict[str, list[FloatArray]] = {c: [] for c in problem.cameras}
+    per_cls: dict[str, list[FloatArray]] = {}
     for n, m, g in zip(norms, masks, problem.groups, strict=True):
         per[g.camera].append(n[m])
+        per_cls.setdefault(_noise_key(g), []).append(n[m])
     allv = np.concatenate([np.concatenate(v) if v else np.zeros(0) for v in per.values()])
     glob = (
         float(np.median(allv) / RAYLEIGH_MEDIAN)
@@ -344,6 +371,14 @@ def _robust_sigmas(
             out[c] = max(float(np.median(vals) / RAYLEIGH_MEDIAN), 1e-6)
         else:
             out[c] = glob
+    for key, v in per_cls.items():
+        vals = np.concatenate(v)
+        cam = key.split("|")[0]
+        if opts.per_class_sigma and opts.per_camera_sigma and \
+                vals.size >= opts.min_corners_for_sigma:
+            out[key] = max(float(np.median(vals) / RAYLEIGH_MEDIAN), 1e-6)
+        else:
+            out[key] = out[cam]
     return out
 
 
@@ -403,6 +438,7 @@ def bundle_adjust(
     masks = [np.ones(len(g.pixels), dtype=bool) for g in problem.groups]
     weights = [np.ones(len(g.pixels)) for g in problem.groups]
     sigma = {c: opts.sigma_px_init for c in problem.cameras}
+    sigma.update({_noise_key(g): opts.sigma_px_init for g in problem.groups})
     total_iter = 0
     graph: gtsam.NonlinearFactorGraph | None = None
     rounds = 0
@@ -415,9 +451,9 @@ def bundle_adjust(
         norms = [np.linalg.norm(r, axis=1) for r in residuals]
         new_sigma = _robust_sigmas(problem, norms, masks, sigma, opts)
         thr = {c: max(opts.reject_k * s, opts.reject_min_px) for c, s in new_sigma.items()}
-        new_masks = [n <= thr[g.camera] for n, g in zip(norms, problem.groups, strict=True)]
+        new_masks = [n <= thr[_noise_key(g)] for n, g in zip(norms, problem.groups, strict=True)]
         new_weights = [
-            np.minimum(1.0, opts.huber_k * new_sigma[g.camera] / np.maximum(n, 1e-12))
+            np.minimum(1.0, opts.huber_k * new_sigma[_noise_key(g)] / np.maximum(n, 1e-12))
             for n, g in zip(norms, problem.groups, strict=True)
         ]
         changed = sum(int((a != b).sum()) for a, b in zip(masks, new_masks, strict=True))
@@ -432,7 +468,7 @@ def bundle_adjust(
         )
         if progress is not None:
             n_rej = sum(int((~m).sum()) for m in new_masks)
-            s_med = float(np.median(list(new_sigma.values())))
+            s_med = float(np.median([new_sigma[c] for c in problem.cameras]))
             progress(
                 f"round {rounds}: sigma {s_med:.4f} px (median over cameras), rejected {n_rej}, "
                 f"LM iterations {it}"
@@ -476,8 +512,9 @@ def bundle_adjust(
         body_poses=bodies,
         cov_T_base_cam=cov_cam,
         cov_intrinsics=cov_intr,
-        sigma_px=float(np.median(list(sigma.values()))),
-        sigma_px_per_camera=dict(sigma),
+        sigma_px=float(np.median([sigma[c] for c in problem.cameras])),
+        sigma_px_per_camera={c: sigma[c] for c in problem.cameras},
+        sigma_px_per_class={k: v for k, v in sigma.items() if "|" in k},
         variance_factor=variance_factor,
         residuals=residuals,
         inliers=masks,
@@ -508,6 +545,7 @@ __all__ = [
     "ObservationGroup",
     "bundle_adjust",
     "check_problem",
+    "noise_class",
     "pose_error",
     "rotation_translation_error",
     "transform_points",

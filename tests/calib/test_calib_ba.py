@@ -138,3 +138,28 @@ def test_no_fixed_board_means_no_gauge() -> None:
     p.groups = [g for g in p.groups if g.board != "fixed0"]
     with pytest.raises(BundleAdjustmentError, match="gauge"):
         bundle_adjust(p)
+
+
+def test_noise_estimated_per_body_class() -> None:
+    """Fixed-board corners 3x noisier than the carried board's: each class gets its own
+    sigma within a camera, and the covariance stays honest."""
+    from dataclasses import replace
+
+    from cdpr_calib.ba_problem import BAOptions
+
+    s = make_scene(n_frames=24, sigma_px=0.1, seed=3)
+    rng = np.random.default_rng(4)
+    s.detections = [
+        replace(d, pixels=d.pixels + rng.normal(0, 0.3, d.pixels.shape))
+        if d.board in s.layout.fixed
+        else d
+        for d in s.detections
+    ]
+    res = bundle_adjust(truth_problem(s))
+    fixed = [v for k, v in res.sigma_px_per_class.items() if k.endswith("|fixed")]
+    board = [v for k, v in res.sigma_px_per_class.items() if k.endswith("|board")]
+    assert np.median(fixed) == pytest.approx(0.316, rel=0.2)
+    assert np.median(board) == pytest.approx(0.1, rel=0.15)
+    assert 0.4 < np.mean(nees(res, s)) < 2.0
+    one = bundle_adjust(truth_problem(s), BAOptions(per_class_sigma=False))
+    assert set(one.sigma_px_per_class.values()) <= set(one.sigma_px_per_camera.values())

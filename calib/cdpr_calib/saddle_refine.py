@@ -10,13 +10,14 @@ so the saddle ``q`` minimises
 
 over a half disc ``D`` of offsets (the other half gives the same terms), with Gaussian
 weights ``w`` and ``I`` the bilinear interpolant of the image. Every corner is an independent
-2-parameter problem: they are solved together by a damped Gauss-Newton iteration on the
-stacked 2 x 2 normal equations (one ``numpy.linalg.solve`` over all corners per iteration; the
-same iteration ``cv2.cornerSubPix`` runs per corner in C), with the exact derivative of the
-bilinear interpolant as Jacobian, so the fixed point is the minimiser of ``E`` itself
-(checked against ``scipy.optimize.least_squares`` on the same cost in the tests). Stacking the
-corners into one ``least_squares`` call instead builds a dense ``(n m, 2 n)`` Jacobian: 10-50x
-slower for a board of 50-100 corners.
+2-parameter problem, solved by a damped Gauss-Newton iteration on its 2 x 2 normal equations
+(the kind of iteration ``cv2.cornerSubPix`` runs per corner in C), compiled with numba
+(:mod:`cdpr_calib.saddle_kernel`); the Jacobian is the interpolant's central difference 0.5 px
+either side (smooth across the bilinear interpolant's kinks at pixel boundaries). The
+tests check each corner's result against ``scipy.optimize.least_squares`` (LM) on the same
+residuals and Jacobian (:func:`_residuals_jacobian`). Stacking the corners into one
+``least_squares`` call instead builds a dense ``(n m, 2 n)`` Jacobian: ~200x slower for a
+board of 100 corners.
 
 On rendered full-resolution cogiro-12 images it takes ChArUco corners from 0.32 px RMS
 (``cornerSubPix``, median 0.094) to 0.039 px RMS (median 0.028).
@@ -132,74 +133,49 @@ def symmetry_score(gray: NDArray[np.generic], uv: FloatArray, radius: int) -> Fl
     return np.asarray(cost / np.maximum(var, 1e-12), np.float64)
 
 
-def refine_saddles(gray: NDArray[np.generic], uv: FloatArray, radius: int,
+def refine_saddles(gray: NDArray[np.generic], uv: FloatArray,
+                   radius: int | NDArray[np.integer],
                    options: SaddleRefineOptions | None = None) -> FloatArray:
     """Refine chessboard saddles by point symmetry (see module docstring).
 
     Parameters
     ----------
-    gray : (h, w) image (any real dtype).
+    gray : (h, w) image (8-bit, or any real dtype: converted to float64).
     uv : (n, 2) initial corners (px, OpenCV convention: centre of the top-left pixel is
         (0, 0)), within ~1 px of the saddle.
-    radius : disc radius (px); it should not reach beyond the squares around the corner.
+    radius : disc radius (px), one for all corners or one each (n,); it should not reach
+        beyond the squares around the corner.
     options : iteration options.
 
     Returns
     -------
     (n, 2) refined corners, px. A corner whose refinement moved more than
-    ``options.max_shift_frac * radius`` keeps its initial value.
+    ``options.max_shift_frac * radius`` keeps its initial value, as does one with a radius
+    below 1.
+
+    Notes
+    -----
+    The iteration runs corner by corner in a compiled kernel
+    (:func:`cdpr_calib.saddle_kernel.refine_kernel`, the GIL released) on the image in place.
     """
+    from cdpr_calib.saddle_kernel import refine_kernel
+
     opt = options or SaddleRefineOptions()
-    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    uv = np.ascontiguousarray(np.asarray(uv, np.float64).reshape(-1, 2))
     n = len(uv)
-    if n == 0 or radius < 1:
+    rad = np.broadcast_to(np.asarray(radius, np.int64), (n,)).copy()
+    if n == 0:
         return uv.copy()
-    h, wd = gray.shape[:2]
-    x0 = int(max(np.floor(uv[:, 0].min()) - radius - 3, 0))
-    y0 = int(max(np.floor(uv[:, 1].min()) - radius - 3, 0))
-    x1 = int(min(np.ceil(uv[:, 0].max()) + radius + 4, wd))
-    y1 = int(min(np.ceil(uv[:, 1].max()) + radius + 4, h))
-    img = np.asarray(gray[y0:y1, x0:x1], np.float64)  # only the corners' region
+    img = np.asarray(gray)
+    if img.ndim != 2:
+        raise ValueError(f"refine_saddles needs a (h, w) grey image, got shape {img.shape}")
+    if img.dtype != np.uint8:
+        img = img.astype(np.float64)
     if img.shape[0] < 2 or img.shape[1] < 2:
         return uv.copy()
-    start = uv - np.array([x0, y0], np.float64)
-    q = start.copy()
-    dx, dy, w = _offsets(int(radius))
-    r, J = _residuals_jacobian(img, q, dx, dy, w)
-    cost = np.sum(r * r, axis=1)
-    lam = np.full(n, 1e-3)
-    active = np.ones(n, dtype=bool)
-    eye = np.eye(2)
-    for _ in range(opt.max_iterations):
-        idx = np.flatnonzero(active)
-        if len(idx) == 0:
-            break
-        Ja, ra = J[idx], r[idx]
-        H = np.einsum("nmi,nmj->nij", Ja, Ja)
-        g = np.einsum("nmi,nm->ni", Ja, ra)
-        scale = np.maximum(np.trace(H, axis1=1, axis2=2) / 2.0, 1e-12)
-        A = H + (lam[idx] * scale)[:, None, None] * eye
-        try:
-            step = -np.linalg.solve(A, g[:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:
-            break
-        norm = np.linalg.norm(step, axis=1)
-        clip = norm > opt.max_step_px
-        step[clip] *= (opt.max_step_px / norm[clip])[:, None]
-        q_new = q[idx] + step
-        r_new, J_new = _residuals_jacobian(img, q_new, dx, dy, w)
-        cost_new = np.sum(r_new * r_new, axis=1)
-        better = cost_new <= cost[idx]
-        acc = idx[better]
-        q[acc], r[acc], J[acc], cost[acc] = q_new[better], r_new[better], J_new[better], \
-            cost_new[better]
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-7)
-        lam[idx[~better]] *= 4.0
-        done = (better & (norm < opt.step_tol_px)) | (lam[idx] > 1e6)
-        active[idx[done]] = False
-    moved = np.linalg.norm(q - start, axis=1) > opt.max_shift_frac * radius
-    q[moved] = start[moved]
-    return q + np.array([x0, y0], np.float64)
+    return np.asarray(refine_kernel(np.ascontiguousarray(img), uv, rad, int(opt.max_iterations),
+                                    float(opt.step_tol_px), float(opt.max_step_px),
+                                    float(opt.max_shift_frac)), np.float64)
 
 
 def is_saddle(gray: NDArray[np.generic], uv: FloatArray) -> NDArray[np.bool_]:

@@ -192,6 +192,9 @@ class FrameProcessor:
         self._verify_turn = 0
         self._pool: ThreadPoolExecutor | None = None
         self._H_cache: tuple[FloatArray, FloatArray] | None = None
+        from cdpr_calib.saddle_kernel import warm_up as warm_up_saddles
+
+        warm_up_saddles()  # the compiled saddle refinement, from numba's cache
         if robot is not None and self.cfg.cables:
             # imported here, not on the first frame: cdpr_servo.statics pulls in numba (~0.4 s)
             import cdpr_servo.cable_parabolic  # noqa: F401

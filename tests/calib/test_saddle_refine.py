@@ -88,3 +88,18 @@ def test_saddle_and_symmetry_scores_separate_saddles_from_edges() -> None:
     far = truth + np.array([3.0, -2.0])
     assert np.median(symmetry_score(gray, far, 6)) > 0.3
     assert not is_saddle(gray, np.array([[1.0, 1.0]])).any()  # at the border: False
+
+
+def test_per_corner_radii_equal_one_call_per_radius_and_image_dtype() -> None:
+    """A radius per corner gives what one call per radius gives; a float image the same as
+    its 8-bit original; a corner with radius 0 keeps its start."""
+    gray, truth = _oblique_board(seed=7)
+    start = truth + np.random.default_rng(8).uniform(-0.5, 0.5, truth.shape)
+    radii = np.where(np.arange(len(start)) % 2 == 0, 5, 7)
+    both = refine_saddles(gray, start, radii)
+    for r in (5, 7):
+        m = radii == r
+        assert np.array_equal(both[m], refine_saddles(gray, start[m], r))
+    assert np.allclose(refine_saddles(gray.astype(np.float32), start, radii), both, atol=1e-9)
+    radii[0] = 0
+    assert np.array_equal(refine_saddles(gray, start, radii)[0], start[0])

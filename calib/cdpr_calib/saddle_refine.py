@@ -121,9 +121,19 @@ def symmetry_score(gray: NDArray[np.generic], uv: FloatArray, radius: int) -> Fl
     0 for a perfectly point-symmetric neighbourhood, ~1 for an unrelated one (e.g. a point
     that converged onto a marker's bits); scale- and contrast-free.
     """
-    img = np.asarray(gray, np.float64)
     q = np.asarray(uv, np.float64).reshape(-1, 2)
-    dx, dy, w = _offsets(int(radius))
+    if len(q) == 0:
+        return np.zeros(0)
+    # only the region the discs reach, as float (not a float copy of a whole 12 MP image)
+    h, wd = gray.shape[:2]
+    r = int(radius)
+    x0 = int(min(max(np.floor(q[:, 0].min()) - r - 2, 0), max(wd - 2, 0)))
+    y0 = int(min(max(np.floor(q[:, 1].min()) - r - 2, 0), max(h - 2, 0)))
+    x1 = int(min(max(np.ceil(q[:, 0].max()) + r + 3, x0 + 2), wd))
+    y1 = int(min(max(np.ceil(q[:, 1].max()) + r + 3, y0 + 2), h))
+    img = np.asarray(gray[y0:y1, x0:x1], np.float64)
+    q = q - np.array([x0, y0], np.float64)
+    dx, dy, w = _offsets(r)
     vp, _, _ = _bilinear_with_gradient(img, q[:, :1] + dx, q[:, 1:] + dy)
     vm, _, _ = _bilinear_with_gradient(img, q[:, :1] - dx, q[:, 1:] - dy)
     m = 0.5 * (vp.mean(axis=1, keepdims=True) + vm.mean(axis=1, keepdims=True))

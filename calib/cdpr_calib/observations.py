@@ -125,3 +125,74 @@ def merge_static_detections(
             BoardDetection(cam, min(d.frame_id for d in ds), board, ids.astype(np.int64), px)
         )
     return out
+
+
+def merge_still_platform(
+    detections: list[BoardDetection], layout: TargetLayout, tol_px: float = 0.25
+) -> list[BoardDetection]:
+    """Merge the frames in which the platform did not move into one platform pose.
+
+    A calibration set holds the platform still (e.g. at home) while the carried board is
+    moved: every static camera then sees the platform identically in those frames, and, as
+    for the fixed boards (:func:`merge_static_detections`), whatever bias the detector has on
+    that view repeats. Counted frame by frame, a single view's bias got the weight of ~160
+    views on a rendered set (its extrinsic ``nees_mean`` was 20). Two frames show the same
+    platform pose when they share a camera that sees the platform in both, and in every such
+    camera all the common corners are within ``tol_px``. Frames are grouped greedily in frame
+    order against the first frame of each group; the detections of a group are merged per
+    camera and board (per corner, the median pixel) under the group's first frame id, so the
+    group is one platform body.
+    """
+    plat = [d for d in detections if d.board in layout.platform]
+    if not plat:
+        return list(detections)
+    others = [d for d in detections if d.board not in layout.platform]
+    by_frame: dict[int, dict[str, dict[tuple[str, int], FloatArray]]] = {}
+    for d in plat:
+        cams = by_frame.setdefault(d.frame_id, {})
+        seen = cams.setdefault(d.camera, {})
+        for cid, uv in zip(d.corner_ids, d.pixels, strict=True):
+            seen[(d.board, int(cid))] = uv
+
+    def same(fa: int, fb: int) -> bool:
+        shared = 0
+        for cam, pa in by_frame[fa].items():
+            pb = by_frame[fb].get(cam)
+            if pb is None:
+                continue
+            common = pa.keys() & pb.keys()
+            if not common:
+                continue
+            d = max(float(np.linalg.norm(pa[k] - pb[k])) for k in common)
+            if d > tol_px:
+                return False
+            shared += len(common) >= 4
+        return shared > 0
+
+    leaders: list[int] = []
+    group_of: dict[int, int] = {}
+    for f in sorted(by_frame):
+        for lead in leaders:
+            if same(lead, f):
+                group_of[f] = lead
+                break
+        else:
+            leaders.append(f)
+            group_of[f] = f
+    merged: dict[tuple[int, str, str], list[BoardDetection]] = {}
+    for d in plat:
+        merged.setdefault((group_of[d.frame_id], d.camera, d.board), []).append(d)
+    out = others
+    for (lead, cam, board), ds in merged.items():
+        if len(ds) == 1:
+            d = ds[0]
+            out.append(d if d.frame_id == lead else BoardDetection(
+                cam, lead, board, d.corner_ids, d.pixels))
+            continue
+        ids = np.unique(np.concatenate([d.corner_ids for d in ds]))
+        px = np.empty((len(ids), 2))
+        for k, cid in enumerate(ids):
+            sel = [d.pixels[d.corner_ids == cid][0] for d in ds if np.any(d.corner_ids == cid)]
+            px[k] = np.median(np.asarray(sel), axis=0)
+        out.append(BoardDetection(cam, lead, board, ids.astype(np.int64), px))
+    return out

@@ -43,7 +43,13 @@ from .camera_graph import (
 from .camera_model import CameraModel
 from .detect import DetectorParams, ImageDetections, detect_images, to_board_detections
 from .intrinsics_init import IntrinsicsInitError, calibrate_intrinsics
-from .observations import BoardDetection, FloatArray, TargetLayout, merge_static_detections
+from .observations import (
+    BoardDetection,
+    FloatArray,
+    TargetLayout,
+    merge_static_detections,
+    merge_still_platform,
+)
 from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
 from .rig_io import Rig, RigFileError, load_rig, save_rig
 from .targets import TargetFileError, Targets, corner_points_board, load_targets
@@ -247,7 +253,9 @@ def run_calibration(
         A rig.yaml whose camera roles and stereo pairs are copied (nothing else is used).
     merge_static : bool
         Merge each camera's repeated views of a fixed board into one
-        (:func:`cdpr_calib.observations.merge_static_detections`).
+        (:func:`cdpr_calib.observations.merge_static_detections`), and the frames in which
+        the platform did not move into one platform pose
+        (:func:`cdpr_calib.observations.merge_still_platform`).
     initial_override : dict, optional
         For benchmarks: ``{"intrinsics": {...}, "T_base_cam": {...}, "body_poses": {...}}``
         replacing the computed initial values.
@@ -331,7 +339,7 @@ def run_calibration(
         )
     layout = layout_from_targets(targets)
     if merge_static:
-        board_dets = merge_static_detections(board_dets, layout)
+        board_dets = merge_still_platform(merge_static_detections(board_dets, layout), layout)
 
     # 2. intrinsics
     t0 = time.perf_counter()

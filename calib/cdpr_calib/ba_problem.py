@@ -118,6 +118,14 @@ class BAOptions:
     per_camera_sigma : bool
         Estimate the corner noise per camera (cameras differ: range, blur, resolution); a
         camera with fewer than ``min_corners_for_sigma`` inlier corners uses the global one.
+    static_sigma_floor_px : float
+        Extra corner noise [px] of the merged views of the fixed (base) boards, added in
+        quadrature: a static camera sees a fixed board identically in every frame, so the
+        detector's bias on that view never averages out, whatever the number of frames.
+        0.04 px: the per-corner bias of the pulley plates' repeated views measured on the
+        rendered sets (0.036-0.047 px RMS at full and half resolution, point-symmetry
+        corners); on the full-resolution set it took ``nees_mean`` from 2.6 to 0.95 and the
+        median errors from 0.0039 deg / 0.20 mm to 0.0035 deg / 0.14 mm.
     per_class_sigma : bool
         Within a camera, estimate the noise of each class of body apart (fixed boards,
         platform, carried boards; see :func:`noise_class`) when the class has at least
@@ -137,6 +145,7 @@ class BAOptions:
     per_camera_sigma: bool = True
     per_class_sigma: bool = True
     min_corners_for_sigma: int = 50
+    static_sigma_floor_px: float = 0.04
 
 
 @dataclass
@@ -319,7 +328,10 @@ def _solve_round(
             intr_const = problem.intrinsics[g.camera]
         else:
             fkeys.append(keys.intr[g.camera])
-        sig = np.repeat(sigma[_noise_key(g)] / np.sqrt(np.maximum(w[m], 1e-12)), 2)
+        s_g = sigma[_noise_key(g)]
+        if g.body == BASE_BODY and options.static_sigma_floor_px > 0:
+            s_g = float(np.hypot(s_g, options.static_sigma_floor_px))
+        sig = np.repeat(s_g / np.sqrt(np.maximum(w[m], 1e-12)), 2)
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
         graph.add(
             gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const))

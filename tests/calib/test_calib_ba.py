@@ -163,3 +163,16 @@ def test_noise_estimated_per_body_class() -> None:
     assert 0.4 < np.mean(nees(res, s)) < 2.0
     one = bundle_adjust(truth_problem(s), BAOptions(per_class_sigma=False))
     assert set(one.sigma_px_per_class.values()) <= set(one.sigma_px_per_camera.values())
+
+
+def test_static_sigma_floor_weights_down_the_fixed_boards() -> None:
+    """The fixed boards fix the gauge: a larger noise floor on their views makes every
+    camera's extrinsics less certain, and no floor gives the plain per-class weighting."""
+    from cdpr_calib.ba_problem import BAOptions
+
+    s = make_scene(n_frames=12, sigma_px=0.1, seed=8)
+    trace = {}
+    for floor in (0.0, 0.3, 1.0):
+        res = bundle_adjust(truth_problem(s), BAOptions(static_sigma_floor_px=floor))
+        trace[floor] = np.mean([np.trace(res.cov_T_base_cam[c][3:, 3:]) for c in s.cameras])
+    assert trace[0.0] < trace[0.3] < trace[1.0]

@@ -35,11 +35,19 @@ from .targets import BoardSpec, Targets, board_to_dict, cv_board
 DETECTOR_VERSION = 2
 
 
-def saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8) -> int:
+def saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8,
+                  rule: str = "margin") -> int:
     """Symmetry-disc radius (px) for a board whose corners are ``spacing_px`` apart in the
-    image: the white margin between a saddle and the markers plus 1 px, at most a quarter of
-    the spacing, in ``[lo, hi]`` (the markers' bits beyond the margin are not symmetric)."""
+    image, in ``[lo, hi]``. ``rule="margin"``: the white margin between a saddle and the
+    markers plus 1 px, at most a quarter of the spacing (the markers' bits beyond the margin
+    are not symmetric). ``rule="border"``: the margin plus the markers' black border (one bit
+    wide; the two marker squares of a saddle are point images of each other up to their
+    bits) minus 0.5 px."""
     margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m * spacing_px
+    if rule == "border":
+        bits = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary)).markerSize
+        border = spec.marker_m / (bits + 2) / spec.square_m * spacing_px
+        return int(np.clip(np.floor(margin + border - 0.5), lo, hi))
     return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
 
 
@@ -76,6 +84,8 @@ class DetectorParams:
     saddle_refine : bool
         Refine the ChArUco corners by point symmetry after ``cornerSubPix``
         (:func:`cdpr_calib.saddle_refine.refine_saddles`).
+    saddle_radius_rule, saddle_radius_max_px :
+        Disc radius of that refinement (:func:`saddle_radius`).
     used_ids_only : bool
         Identify the markers only against the first ``n`` markers of each dictionary, ``n``
         the largest id its boards use + 1 (OpenCV's predefined dictionaries of one marker size
@@ -91,6 +101,8 @@ class DetectorParams:
     marker_downscale_above_px: int = 2600
     min_marker_perimeter_rate: float = 0.03
     saddle_refine: bool = True
+    saddle_radius_rule: str = "margin"
+    saddle_radius_max_px: int = 8
     used_ids_only: bool = True
 
 
@@ -165,6 +177,8 @@ class _BoardDetector:
         self.min_corners = params.min_corners
         self.downscale_above = params.marker_downscale_above_px
         self.saddle_refine = params.saddle_refine
+        self.radius_rule = params.saddle_radius_rule
+        self.radius_max = params.saddle_radius_max_px
 
     def detect(
         self, gray: np.ndarray
@@ -209,7 +223,9 @@ class _BoardDetector:
                     continue
                 uv = np.asarray(ch_c, dtype=float).reshape(-1, 2)
                 if self.saddle_refine:
-                    uv = refine_saddles(gray, uv, saddle_radius(min_spacing_px(uv), spec))
+                    rad = saddle_radius(min_spacing_px(uv), spec, hi=self.radius_max,
+                                        rule=self.radius_rule)
+                    uv = refine_saddles(gray, uv, rad)
                 out[spec.name] = (np.asarray(ch_i, dtype=np.int64).ravel(), uv)
             unknown.update(int(i) for i in ids[~claimed])
         return out, sorted(unknown)

@@ -88,3 +88,17 @@ def test_saddle_refinement_is_more_accurate_and_keyed(tmp_path) -> None:
         assert len(e) > 50
         med[refine] = float(np.median(e))
     assert med[True] < 0.8 * med[False], med
+
+
+def test_saddle_radius_rules() -> None:
+    """The disc stays inside the symmetric part around a saddle: the white margin (+1 px,
+    at most a quarter of the spacing), or the margin and the markers' black border."""
+    from cdpr_calib.detect import saddle_radius
+    from cdpr_calib.targets import BoardSpec
+
+    spec = BoardSpec("w", "charuco", (6, 5), 0.2, 0.15, "DICT_5X5_1000")  # margin 1/8 square
+    assert saddle_radius(40.0, spec) == 6  # 5 px margin + 1
+    assert saddle_radius(200.0, spec) == 8  # capped
+    # border: 0.15 / 7 / 0.2 = 0.107 of the spacing -> (0.125 + 0.107) * 40 - 0.5 = 8.8
+    assert saddle_radius(40.0, spec, hi=12, rule="border") == 8
+    assert saddle_radius(8.0, spec, rule="border") == 2

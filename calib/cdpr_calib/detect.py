@@ -85,7 +85,10 @@ class DetectorParams:
         Refine the ChArUco corners by point symmetry after ``cornerSubPix``
         (:func:`cdpr_calib.saddle_refine.refine_saddles`).
     saddle_radius_rule, saddle_radius_max_px :
-        Disc radius of that refinement (:func:`saddle_radius`).
+        Disc radius of that refinement (:func:`saddle_radius`). ``"border"`` up to 12 px
+        (the disc also covers the markers' black border) against ``"margin"`` up to 8 px:
+        full-res rendered set 0.0035 -> 0.0032 deg / 0.14 -> 0.10 mm median, worst camera
+        0.0064 -> 0.0049 deg; half res 0.012 -> 0.011 deg, worst 0.98 -> 0.61 mm.
     used_ids_only : bool
         Identify the markers only against the first ``n`` markers of each dictionary, ``n``
         the largest id its boards use + 1 (OpenCV's predefined dictionaries of one marker size
@@ -101,8 +104,8 @@ class DetectorParams:
     marker_downscale_above_px: int = 2600
     min_marker_perimeter_rate: float = 0.03
     saddle_refine: bool = True
-    saddle_radius_rule: str = "margin"
-    saddle_radius_max_px: int = 8
+    saddle_radius_rule: str = "border"
+    saddle_radius_max_px: int = 12
     used_ids_only: bool = True
 
 

@@ -97,8 +97,8 @@ def test_saddle_radius_rules() -> None:
     from cdpr_calib.targets import BoardSpec
 
     spec = BoardSpec("w", "charuco", (6, 5), 0.2, 0.15, "DICT_5X5_1000")  # margin 1/8 square
-    assert saddle_radius(40.0, spec) == 6  # 5 px margin + 1
-    assert saddle_radius(200.0, spec) == 8  # capped
+    assert saddle_radius(40.0, spec, rule="margin") == 6  # 5 px margin + 1
+    assert saddle_radius(200.0, spec, rule="margin") == 8  # capped
     # border: 0.15 / 7 / 0.2 = 0.107 of the spacing -> (0.125 + 0.107) * 40 - 0.5 = 8.8
     assert saddle_radius(40.0, spec, hi=12, rule="border") == 8
     assert saddle_radius(8.0, spec, rule="border") == 2

@@ -29,35 +29,10 @@ import cv2
 import numpy as np
 
 from .observations import BoardDetection
-from .saddle_refine import refine_saddles
+from .saddle_refine import min_spacing_px, refine_saddles, saddle_radius
 from .targets import BoardSpec, Targets, board_to_dict, cv_board
 
 DETECTOR_VERSION = 2
-
-
-def saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8,
-                  rule: str = "margin") -> int:
-    """Symmetry-disc radius (px) for a board whose corners are ``spacing_px`` apart in the
-    image, in ``[lo, hi]``. ``rule="margin"``: the white margin between a saddle and the
-    markers plus 1 px, at most a quarter of the spacing (the markers' bits beyond the margin
-    are not symmetric). ``rule="border"``: the margin plus the markers' black border (one bit
-    wide; the two marker squares of a saddle are point images of each other up to their
-    bits) minus 0.5 px."""
-    margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m * spacing_px
-    if rule == "border":
-        bits = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary)).markerSize
-        border = spec.marker_m / (bits + 2) / spec.square_m * spacing_px
-        return int(np.clip(np.floor(margin + border - 0.5), lo, hi))
-    return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
-
-
-def min_spacing_px(uv: np.ndarray) -> float:
-    """Smallest distance (px) between the corners ``uv`` (n, 2); inf for fewer than 2."""
-    if len(uv) < 2:
-        return float("inf")
-    d = np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)
-    d[d == 0] = np.inf
-    return float(np.min(d))
 
 
 @dataclass(frozen=True)

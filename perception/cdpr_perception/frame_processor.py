@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_calib.saddle_refine import min_spacing_px
 from cdpr_calib.targets import Targets
 from cdpr_perception.cable_tangent import (
     CableCurve,
@@ -48,7 +49,6 @@ from cdpr_perception.target_detection import (
     DetectionResult,
     PlatformTarget,
     PlatformTargetDetector,
-    corner_spacing_px,
 )
 
 FloatArray = NDArray[np.float64]
@@ -289,8 +289,8 @@ class FrameProcessor:
         predicted corner within that distance of a decoded corner of another id (the lock
         slipped onto a neighbouring saddle: a whole spacing)."""
         tol = max(self.cfg.verify_tol_px,
-                  self.cfg.verify_tol_frac * min(corner_spacing_px(pred.uv),
-                                                 corner_spacing_px(markers.uv)))
+                  self.cfg.verify_tol_frac * min(min_spacing_px(pred.uv),
+                                                 min_spacing_px(markers.uv)))
         common, ip, im = np.intersect1d(pred.corner_id, markers.corner_id,
                                         return_indices=True)
         if len(common):

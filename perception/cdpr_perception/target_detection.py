@@ -20,7 +20,9 @@ from numpy.typing import NDArray
 from cdpr_calib.saddle_refine import (
     SaddleRefineOptions,
     is_saddle,
+    min_spacing_px,
     refine_saddles,
+    saddle_radius,
     symmetry_score,
 )
 from cdpr_calib.targets import BoardSpec, Targets, corner_points_board, cv_board
@@ -40,15 +42,6 @@ def sub_dictionary(name: str, n: int) -> cv2.aruco.Dictionary:
     if n >= full.bytesList.shape[0]:
         return full
     return cv2.aruco.Dictionary(full.bytesList[:n].copy(), full.markerSize, full.maxCorrectionBits)
-
-
-def _saddle_radius(spacing_px: float, spec: BoardSpec, lo: int = 2, hi: int = 8) -> int:
-    """Symmetry-disc radius for a board whose corners are ``spacing_px`` apart in the image:
-    the white margin around the saddle plus 1 px, at most a quarter of the spacing (the
-    markers' bits beyond the margin are not symmetric; at full resolution they are blurred
-    and small against the disc, on low-resolution images they are not)."""
-    margin = 0.5 * (spec.square_m - spec.marker_m) / spec.square_m * spacing_px
-    return int(np.clip(round(min(margin + 1.0, 0.25 * spacing_px)), lo, hi))
 
 
 #: Saddle refinement options of the detector: 4 damped Gauss-Newton iterations at most and a
@@ -154,15 +147,6 @@ class _Predicted:
     p_platform: FloatArray
     radius: NDArray[np.int64]
     max_shift: FloatArray
-
-
-def corner_spacing_px(uv: FloatArray) -> float:
-    """Smallest distance between the corners ``uv`` (n, 2) px (inf for fewer than 2)."""
-    if len(uv) < 2:
-        return float("inf")
-    d = np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)
-    d[d == 0] = np.inf
-    return float(np.min(d))
 
 
 @dataclass
@@ -333,7 +317,7 @@ class PlatformTargetDetector:
                 continue
             cid = np.asarray(ch_i, np.int64).ravel()
             uv_b = np.asarray(ch_c, float).reshape(-1, 2)
-            radii.append(np.full(len(cid), _saddle_radius(corner_spacing_px(uv_b), spec)))
+            radii.append(np.full(len(cid), saddle_radius(min_spacing_px(uv_b), spec)))
             boards.append(np.full(len(cid), b))
             ids_all.append(cid + self.target.id_offset[b])
             uvs.append(uv_b)
@@ -405,7 +389,7 @@ class PlatformTargetDetector:
             boards.append(np.full(len(idx), b))
             ids.append(idx + self.target.id_offset[b])
             pts.append(p[idx])
-            radii.append(np.full(len(idx), _saddle_radius(spacing, spec)))
+            radii.append(np.full(len(idx), saddle_radius(spacing, spec)))
             shift_max.append(np.full(len(idx), max_shift_frac * spacing))
         if not boards:
             return None

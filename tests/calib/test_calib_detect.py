@@ -93,7 +93,7 @@ def test_saddle_refinement_is_more_accurate_and_keyed(tmp_path) -> None:
 def test_saddle_radius_rules() -> None:
     """The disc stays inside the symmetric part around a saddle: the white margin (+1 px,
     at most a quarter of the spacing), or the margin and the markers' black border."""
-    from cdpr_calib.detect import saddle_radius
+    from cdpr_calib.saddle_refine import saddle_radius
     from cdpr_calib.targets import BoardSpec
 
     spec = BoardSpec("w", "charuco", (6, 5), 0.2, 0.15, "DICT_5X5_1000")  # margin 1/8 square

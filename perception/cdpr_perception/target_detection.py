@@ -51,19 +51,6 @@ def sub_dictionary(name: str, n: int) -> cv2.aruco.Dictionary:
 TRACKING_REFINE = SaddleRefineOptions(max_iterations=4, step_tol_px=1e-3)
 
 
-def refine_grouped(gray: NDArray[np.uint8], uv: FloatArray, radii: NDArray[np.int64],
-                   options: SaddleRefineOptions | None) -> FloatArray:
-    """:func:`cdpr_calib.saddle_refine.refine_saddles` of corners ``uv`` (n, 2) px with a disc
-    radius each (n,): one call per distinct radius (each corner's iteration is independent of
-    the others', so the result is the same as one call per board; the calls cost mostly
-    per-iteration overhead, not per corner)."""
-    out = np.array(uv, np.float64).reshape(-1, 2)
-    for r in np.unique(radii):
-        m = radii == r
-        out[m] = refine_saddles(gray, out[m], int(r), options)
-    return out
-
-
 def symmetry_grouped(gray: NDArray[np.uint8], uv: FloatArray, radii: NDArray[np.int64]
                      ) -> FloatArray:
     """:func:`cdpr_calib.saddle_refine.symmetry_score` (n,) of corners ``uv`` (n, 2) px, disc
@@ -83,52 +70,6 @@ def symmetry_grouped(gray: NDArray[np.uint8], uv: FloatArray, radii: NDArray[np.
         x1 = int(min(np.ceil(q[:, 0].max()) + r + 3, w))
         y1 = int(min(np.ceil(q[:, 1].max()) + r + 3, h))
         out[m] = symmetry_score(gray[y0:y1, x0:x1], q - np.array([x0, y0], float), int(r))
-    return out
-
-
-def refine_multi(grays: Sequence[NDArray[np.uint8]], uvs: Sequence[FloatArray],
-                 radii: Sequence[NDArray[np.int64]], options: SaddleRefineOptions | None
-                 ) -> list[FloatArray]:
-    """:func:`refine_grouped` of the corners ``uvs[i]`` (n_i, 2) px (radii (n_i,)) of several
-    images ``grays[i]`` in one call per disc radius: the region around each image's corners
-    (plus the largest radius and 8 px, edge-replicated beyond the image) is stacked into one
-    mosaic, the corners shifted onto it. Each corner's iteration is independent and reads
-    only its disc within the 3 px the steps can wander (``max_step_px`` times the
-    iterations of :data:`TRACKING_REFINE`), so the corners come out as from one call per
-    image."""
-    out = [np.array(u, np.float64).reshape(-1, 2) for u in uvs]
-    live = [i for i, u in enumerate(out) if len(u)]
-    if not live:
-        return out
-    pad = int(max(int(np.max(radii[i])) for i in live)) + 8
-    tiles, offs = [], []
-    y = 0
-    for i in live:
-        g, u = grays[i], out[i]
-        h, w = g.shape[:2]
-        x0 = int(np.floor(u[:, 0].min())) - pad
-        y0 = int(np.floor(u[:, 1].min())) - pad
-        x1 = int(np.ceil(u[:, 0].max())) + pad + 1
-        y1 = int(np.ceil(u[:, 1].max())) + pad + 1
-        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-        tile = cv2.copyMakeBorder(np.ascontiguousarray(g[cy0:cy1, cx0:cx1]), cy0 - y0,
-                                  y1 - cy1, cx0 - x0, x1 - cx1, cv2.BORDER_REPLICATE)
-        tiles.append(tile)
-        offs.append((x0, y0 - y))
-        y += tile.shape[0]
-    W = max(t.shape[1] for t in tiles)
-    mosaic = np.asarray(np.vstack([cv2.copyMakeBorder(t, 0, 0, 0, W - t.shape[1],
-                                                      cv2.BORDER_REPLICATE) for t in tiles]),
-                        np.uint8)
-    shift = [np.array(o, np.float64) for o in offs]
-    uv_m = np.concatenate([out[i] - s for i, s in zip(live, shift, strict=True)])
-    rad = np.concatenate([np.asarray(radii[i]) for i in live])
-    ref = refine_grouped(mosaic, uv_m, rad, options)
-    row = 0
-    for i, s in zip(live, shift, strict=True):
-        n = len(out[i])
-        out[i] = ref[row : row + n] + s
-        row += n
     return out
 
 
@@ -326,7 +267,7 @@ class PlatformTargetDetector:
             return None
         uv = np.concatenate(uvs)
         if self.symmetric_refine and refine:  # all boards at once, one call per disc radius
-            uv = refine_grouped(gray, uv, np.concatenate(radii), self.refine_options)
+            uv = refine_saddles(gray, uv, np.concatenate(radii), self.refine_options)
         return CameraCorners(cam_index, np.concatenate(boards), np.concatenate(ids_all),
                              uv + np.asarray(offset, float), np.concatenate(pts))
 
@@ -438,20 +379,18 @@ class PlatformTargetDetector:
         T_pred: FloatArray, min_cos: float = 0.3, max_shift_frac: float = 0.3,
         max_asymmetry: float = 0.2, subpix: bool = True) -> list[CameraCorners | None]:
         """:meth:`predicted_corners` of several cameras ``views`` (image, camera, camera
-        index) at one predicted pose, with ONE symmetry refinement per disc radius over all
-        of them (:func:`refine_multi`: the refinement's cost is per call, not per corner)."""
+        index) at one predicted pose (the compiled refinement takes a disc radius per corner
+        and reads each image in place)."""
         if not views:
             return []
         stage = [self._predict_stage(g, c, j, T_pred, min_cos, max_shift_frac, subpix)
                  for g, c, j in views]
         live = [k for k, pr in enumerate(stage) if pr is not None]
         if self.symmetric_refine and live:
-            refined = refine_multi([views[k][0] for k in live],
-                                   [stage[k].uv for k in live],  # type: ignore[union-attr]
-                                   [stage[k].radius for k in live],  # type: ignore[union-attr]
-                                   self.refine_options)
-            for k, uv in zip(live, refined, strict=True):
-                stage[k].uv = uv  # type: ignore[union-attr]
+            for k in live:
+                pr = stage[k]
+                assert pr is not None
+                pr.uv = refine_saddles(views[k][0], pr.uv, pr.radius, self.refine_options)
         return [None if pr is None else self._gate_stage(views[k][0], pr, max_asymmetry)
                 for k, pr in enumerate(stage)]
 

@@ -100,8 +100,10 @@ def align_to_truth(
     return {c: T_a @ T_est[c] for c in cams}
 
 
-def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60) -> dict[str, Any]:
-    """OpenCV 5 ``calibrateMultiview`` on our complete detections of the most-seen moving board.
+def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60,
+                         cameras: list[str] | None = None) -> dict[str, Any]:
+    """OpenCV 5 ``calibrateMultiview`` on our complete detections of the most-seen moving board,
+    over all cameras or the subset ``cameras`` (camera 0 = the first of them).
 
     Returns ``{"T_cam0_cam": {...}, "intrinsics": {...}, "runtime_s", "rms_px"}`` or
     ``{"error": msg}``.
@@ -122,10 +124,11 @@ def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60)
     # its sample does for ChArUco) made it diverge in our tests: only complete views are used,
     # also for its per-camera calibrateCamera (partial ones made that worse: 0.11 deg /
     # 17 mm instead of 0.014 deg / 1.6 mm on the projection-only cogiro-12 simulation)
-    dets = [d for d in moving if d.board == board and len(d.corner_ids) == n]
+    cams = list(cameras) if cameras else list(out.cameras)
+    dets = [d for d in moving
+            if d.board == board and len(d.corner_ids) == n and d.camera in cams]
     frames = sorted({d.frame_id for d in dets})
     fidx = {f: i for i, f in enumerate(frames)}
-    cams = out.cameras
     nC, nF = len(cams), len(frames)
     img = np.full((nC, nF, n, 2), -1.0, dtype=np.float32)
     mask = np.zeros((nC, nF), dtype=np.uint8)
@@ -196,6 +199,60 @@ def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60)
         "board": board,
         "frames": nF,
     }
+
+
+def opencv_pairs(out: CalibrationOutput, T_ours: dict[str, FloatArray],
+                 intr_ours: dict[str, FloatArray], T_true: dict[str, FloatArray],
+                 intr_true: dict[str, FloatArray], min_views: int = 3) -> dict[str, Any]:
+    """The OpenCV peer where the whole rig is out of its reach: ``calibrateMultiview`` on each
+    pair of cameras that share at least ``min_views`` complete views of the moving board (the
+    stereo pairs of cogiro-12), compared with ours on the pair's relative pose ``T_a_b`` (what
+    stereo triangulation uses) and the two cameras' focal lengths.
+
+    Returns per pair and summarised (median over pairs) ``rel_rot_err_deg``,
+    ``rel_trans_err_mm`` and ``focal_err_rel_max`` for ``ours`` and ``opencv`` with their
+    ratios, or ``{"error": msg}`` when no pair qualifies.
+    """
+    moving = [d for d in out.board_detections
+              if d.board not in out.layout.fixed and d.board not in out.layout.platform]
+    if not moving:
+        return {"error": "no moving board detections"}
+    board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
+    n = len(out.layout.board_points[board])
+    views: dict[str, set[int]] = {c: set() for c in out.cameras}
+    for d in moving:
+        if d.board == board and len(d.corner_ids) == n:
+            views[d.camera].add(d.frame_id)
+    pairs = [(a, b) for i, a in enumerate(out.cameras) for b in out.cameras[i + 1:]
+             if len(views[a]) >= min_views and len(views[b]) >= min_views
+             and len(views[a] & views[b]) >= min_views]
+    rows: dict[str, dict[str, float]] = {}
+    for a, b in pairs:
+        pr = run_opencv_multiview(out, cameras=[a, b])
+        if "error" in pr:
+            continue
+        T_ab_true = np.linalg.inv(T_true[a]) @ T_true[b]
+        T_ab_ours = np.linalg.inv(T_ours[a]) @ T_ours[b]
+        row: dict[str, float] = {}
+        for who, T_ab, intr in (("ours", T_ab_ours, intr_ours),
+                                ("opencv", pr["T_cam0_cam"][b], pr["intrinsics"])):
+            r, t = rotation_translation_error(T_ab, T_ab_true)
+            row[f"{who}_rel_rot_err_deg"] = float(np.degrees(r))
+            row[f"{who}_rel_trans_err_mm"] = 1e3 * t
+            row[f"{who}_focal_err_rel_max"] = float(max(
+                abs(intr[c][k] / intr_true[c][k] - 1) for c in (a, b) for k in (0, 1)))
+        row["views_shared"] = float(len(views[a] & views[b]))
+        rows[f"{a}-{b}"] = row
+    if not rows:
+        return {"error": f"no camera pair with >= {min_views} shared complete views of {board}"}
+    summary: dict[str, Any] = {"board": board, "pairs": rows}
+    for key in ("rel_rot_err_deg", "rel_trans_err_mm", "focal_err_rel_max"):
+        o = float(np.median([r[f"ours_{key}"] for r in rows.values()]))
+        p = float(np.median([r[f"opencv_{key}"] for r in rows.values()]))
+        summary[f"ours_{key}_median"] = o
+        summary[f"opencv_{key}_median"] = p
+        summary[f"{key}_ratio_opencv_over_ours"] = p / max(o, 1e-15)
+    return summary
 
 
 def _truth_bodies(reader: Any, out: CalibrationOutput) -> dict[BodyKey, FloatArray]:
@@ -355,6 +412,8 @@ def bench_calib(
         pr = run_opencv_multiview(out)
         if "error" in pr:
             report["opencv"] = {"error": pr["error"]}
+            report["opencv_pairs"] = opencv_pairs(out, res.T_base_cam, res.intrinsics, T_true,
+                                                  intr_true)
         else:
             peer_al = camera_errors(
                 align_to_truth(pr["T_cam0_cam"], T_true), pr["intrinsics"], T_true, intr_true

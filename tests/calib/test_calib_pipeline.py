@@ -204,3 +204,26 @@ def test_targets_without_fixed_board_and_bad_init_are_clear_errors(
         calibrate_set(
             root, root / "targets.yaml", tmp_path / "rig.yaml", init=bad, cache_dir=shared_cache
         )
+
+
+def test_opencv_peer_per_camera_pair_on_rendered_images(image_set, shared_cache) -> None:
+    """Where calibrateMultiview cannot take the whole rig, it runs per camera pair sharing
+    complete wand views; on these rendered images our relative poses beat it."""
+    from cdpr_calib.bench import opencv_pairs
+    from cdpr_calib.projection import K_dist_to_intrinsics
+
+    root, truth = image_set
+    out = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache)
+    T_true = {m.name: m.T_base_cam for m in truth["models"]}
+    intr_true = {m.name: K_dist_to_intrinsics(m.K, m.dist) for m in truth["models"]}
+    rep = opencv_pairs(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true)
+    assert "error" not in rep, rep
+    assert len(rep["pairs"]) >= 1
+    for row in rep["pairs"].values():
+        assert row["views_shared"] >= 3
+        assert np.isfinite(row["opencv_rel_rot_err_deg"])
+    assert rep["ours_rel_rot_err_deg_median"] < rep["opencv_rel_rot_err_deg_median"]
+    assert rep["ours_rel_trans_err_mm_median"] < rep["opencv_rel_trans_err_mm_median"]
+    none = opencv_pairs(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true,
+                        min_views=10_000)
+    assert "error" in none

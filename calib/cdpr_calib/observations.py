@@ -84,6 +84,18 @@ class TargetLayout:
         return body, pts @ T_body_board[:3, :3].T + T_body_board[:3, 3]
 
 
+def _median_view(camera: str, frame_id: int, board: str, ds: list[BoardDetection]
+                 ) -> BoardDetection:
+    """One detection of ``board`` in ``camera`` standing for the repeated views ``ds``: every
+    corner id seen in any of them, at the median of its pixels (px)."""
+    ids = np.unique(np.concatenate([d.corner_ids for d in ds]))
+    px = np.empty((len(ids), 2))
+    for k, cid in enumerate(ids):
+        sel = [d.pixels[d.corner_ids == cid][0] for d in ds if np.any(d.corner_ids == cid)]
+        px[k] = np.median(np.asarray(sel), axis=0)
+    return BoardDetection(camera, frame_id, board, ids.astype(np.int64), px)
+
+
 def body_label(body: BodyKey) -> str:
     """Human-readable name of a body (``base``, ``platform@12``, ``board3@12``)."""
     if body == BASE_BODY:
@@ -116,14 +128,7 @@ def merge_static_detections(
         if len(ds) == 1:
             out.append(ds[0])
             continue
-        ids = np.unique(np.concatenate([d.corner_ids for d in ds]))
-        px = np.empty((len(ids), 2))
-        for k, cid in enumerate(ids):
-            sel = [d.pixels[d.corner_ids == cid][0] for d in ds if np.any(d.corner_ids == cid)]
-            px[k] = np.median(np.asarray(sel), axis=0)
-        out.append(
-            BoardDetection(cam, min(d.frame_id for d in ds), board, ids.astype(np.int64), px)
-        )
+        out.append(_median_view(cam, min(d.frame_id for d in ds), board, ds))
     return out
 
 
@@ -189,10 +194,5 @@ def merge_still_platform(
             out.append(d if d.frame_id == lead else BoardDetection(
                 cam, lead, board, d.corner_ids, d.pixels))
             continue
-        ids = np.unique(np.concatenate([d.corner_ids for d in ds]))
-        px = np.empty((len(ids), 2))
-        for k, cid in enumerate(ids):
-            sel = [d.pixels[d.corner_ids == cid][0] for d in ds if np.any(d.corner_ids == cid)]
-            px[k] = np.median(np.asarray(sel), axis=0)
-        out.append(BoardDetection(cam, lead, board, ids.astype(np.int64), px))
+        out.append(_median_view(cam, lead, board, ds))
     return out

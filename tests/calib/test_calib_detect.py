@@ -12,6 +12,18 @@ from cdpr_datasets.dataset_io import DatasetReader
 from .calib_images import make_image_set
 
 
+def _corner_errors_px(dets, reader, truth) -> np.ndarray:
+    """Distances (px) of every detected corner to the projection of its true position."""
+    models = {m.name: m for m in truth["models"]}
+    errs = []
+    for d in dets:
+        for board, (ids, px) in d.boards.items():
+            T = (reader.targets().fixed[0].T_base_board if board == "fixed0"
+                 else truth["wand"][d.frame_id])
+            p = truth["points"][board][ids] @ T[:3, :3].T + T[:3, 3]
+            errs.append(np.linalg.norm(models[d.camera].project(p) - px, axis=1))
+    return np.concatenate(errs)
+
 def test_detection_accuracy_cache_and_parallel(tmp_path) -> None:
     root = tmp_path / "set"
     truth = make_image_set(root, n_cams=2, n_frames=3, seed=3)
@@ -19,19 +31,9 @@ def test_detection_accuracy_cache_and_parallel(tmp_path) -> None:
     images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
     cache = tmp_path / "cache"
     serial = detect_images(images, r.targets(), cache_dir=cache, jobs=1)
-    models = {m.name: m for m in truth["models"]}
-    errs = []
     for d in serial:
         assert d.error is None and not d.cached
-        for board, (ids, px) in d.boards.items():
-            T = (
-                r.targets().fixed[0].T_base_board
-                if board == "fixed0"
-                else truth["wand"][d.frame_id]
-            )
-            p = truth["points"][board][ids] @ T[:3, :3].T + T[:3, 3]
-            errs.append(np.linalg.norm(models[d.camera].project(p) - px, axis=1))
-    e = np.concatenate(errs)
+    e = _corner_errors_px(serial, r, truth)
     assert len(e) > 100 and np.median(e) < 0.2
     files = list(cache.glob("*.json"))
     assert len(files) == len(images)
@@ -67,24 +69,13 @@ def test_saddle_refinement_is_more_accurate_and_keyed(tmp_path) -> None:
     truth = make_image_set(root, n_cams=2, n_frames=2, seed=5)
     r = DatasetReader(root)
     images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
-    models = {m.name: m for m in truth["models"]}
     assert params_key(DetectorParams(), r.targets()) != params_key(
         DetectorParams(saddle_refine=False), r.targets()
     )
     med = {}
     for refine in (True, False):
         dets = detect_images(images, r.targets(), DetectorParams(saddle_refine=refine))
-        errs = []
-        for d in dets:
-            for board, (ids, px) in d.boards.items():
-                T = (
-                    r.targets().fixed[0].T_base_board
-                    if board == "fixed0"
-                    else truth["wand"][d.frame_id]
-                )
-                p = truth["points"][board][ids] @ T[:3, :3].T + T[:3, 3]
-                errs.append(np.linalg.norm(models[d.camera].project(p) - px, axis=1))
-        e = np.concatenate(errs)
+        e = _corner_errors_px(dets, r, truth)
         assert len(e) > 50
         med[refine] = float(np.median(e))
     assert med[True] < 0.8 * med[False], med

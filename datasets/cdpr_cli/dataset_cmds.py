@@ -150,7 +150,7 @@ def register(commands: Any, bench: Any) -> None:
         "--frames",
         type=int,
         default=None,
-        help="frames (default: 204 calibration, 150 sequence = 15 s at 10 Hz)",
+        help="frames (default: 300 calibration, 150 sequence = 15 s at 10 Hz)",
     )
     mk.add_argument(
         "--resolution-scale",

@@ -259,8 +259,9 @@ def _board_pose_facing(center: FloatArray, normal_out: FloatArray, x_dir: FloatA
 
 
 @dataclass(frozen=True)
-class PlatformLayout:
-    """One ChArUco board per platform face (4 sides and top), all alike.
+class BoardLayout:
+    """The design of a ChArUco board of the preset (the platform's five, the floor boards, the
+    pulley plates: all boards of one kind are alike).
 
     Attributes
     ----------
@@ -275,7 +276,7 @@ class PlatformLayout:
     dictionary: str
 
 
-PLATFORM_LAYOUT = PlatformLayout((3, 3), 0.33, 0.26, "DICT_4X4_1000")
+PLATFORM_LAYOUT = BoardLayout((3, 3), 0.33, 0.26, "DICT_4X4_1000")
 """The platform boards of the shipped preset: 3x3 squares of 0.33 m (the whole 1 m face) with
 0.26 m markers of a 4x4 dictionary: 6 bits across with the border, 43 mm = 6.1 px at 12.3 m (the
 farthest pose camera on the task), 35 mm white margins around each saddle. The marker outline
@@ -283,7 +284,7 @@ is that of the first preset's 5x5 markers (so detectors with OpenCV's default mi
 perimeter find them as before), with bigger bits. See ``docs/datasets.md``."""
 
 
-def platform_boards(bmin: FloatArray, bmax: FloatArray, layout: PlatformLayout | None = None
+def platform_boards(bmin: FloatArray, bmax: FloatArray, layout: BoardLayout | None = None
                     ) -> tuple[list[BoardSpec], list[PlatformBoard]]:  # fmt: skip
     """Board specs and ``T_platform_board`` of the platform target.
 
@@ -317,9 +318,25 @@ def platform_boards(bmin: FloatArray, bmax: FloatArray, layout: PlatformLayout |
     return specs, placed
 
 
+PULLEY_PLATE = BoardLayout((5, 4), 0.12, 0.09, DICTIONARY)
+"""The surveyed reference plate by each pulley block, facing its stereo pair."""
+
+FLOOR_BOARD = BoardLayout((6, 4), 0.25, 0.19, DICTIONARY)
+"""The surveyed boards on the floor around the workspace centre, seen by the pose cameras."""
+
+WAND_BOARD = BoardLayout((10, 8), 0.1, 0.075, "DICT_4X4_1000")
+"""The hand-carried calibration board (the wand): 1.0 x 0.8 m, 63 inner corners, markers of the
+platform's 4x4 dictionary after the platform's ids (12.5 mm bits: 6.0 px at 3.6 m in a pose
+camera). With the first preset's 6x5 board of 0.2 m squares (20 corners) the principal point,
+not the surveyed boards, limited the extrinsic rotation: on the projection-only simulation of
+the calibration set (``tests/calib/calib_synth.cogiro_plan_scene``, full resolution, 300
+frames) this board takes the predicted 1-sigma rotation (median over cameras) from 0.0042 to
+0.0025 deg; bigger floor boards or pulley plates changed it by less than 5 %."""
+
+
 def cogiro_site(
     robot: RobotModel | None = None, seed: int = 12,
-    platform_layout: PlatformLayout | None = None,
+    platform_layout: BoardLayout | None = None,
 ) -> tuple[Rig, Targets, SiteGeometry]:
     """Build the ``cogiro-12`` rig, targets and site geometry from the robot preset.
 
@@ -369,7 +386,9 @@ def cogiro_site(
     T_task = robot.T_base_task_matrix
     for k, (dx, dy, yaw) in enumerate(((-2.5, -1.5, 10.0), (2.5, -1.8, -25.0),
                                        (2.2, 2.0, 40.0), (-2.8, 1.7, 80.0))):  # fmt: skip
-        spec = BoardSpec(f"floor{k}", "charuco", (6, 4), 0.25, 0.19, DICTIONARY, False, next_id)
+        fl = FLOOR_BOARD
+        spec = BoardSpec(f"floor{k}", "charuco", fl.squares, fl.square_m, fl.marker_m,
+                         fl.dictionary, False, next_id)  # fmt: skip
         next_id += spec.n_markers
         boards.append(spec)
         c = np.array([T_task[0, 3] + dx, T_task[1, 3] + dy, 0.003])
@@ -380,7 +399,9 @@ def cogiro_site(
     # reference plates by the pulleys, facing each stereo pair, beside the cables in its view
     centre_xy = robot.T_base_task_matrix[:2, 3]
     for j, (left, right) in rig.stereo_pairs().items():
-        spec = BoardSpec(f"pulley{j}", "charuco", (5, 4), 0.12, 0.09, DICTIONARY, False, next_id)
+        pl = PULLEY_PLATE
+        spec = BoardSpec(f"pulley{j}", "charuco", pl.squares, pl.square_m, pl.marker_m,
+                         pl.dictionary, False, next_id)  # fmt: skip
         next_id += spec.n_markers
         boards.append(spec)
         M = 0.5 * (left.center_base + right.center_base)
@@ -394,7 +415,11 @@ def cogiro_site(
         x_dir = left.T_base_cam[:3, 0]
         fixed.append(FixedBoard(spec.name, _board_pose_facing(c, -v, x_dir, spec.size_m)))
     # the hand-carried calibration board (not fixed, moved through the views)
-    carried = BoardSpec("wand", "charuco", (6, 5), 0.2, 0.15, DICTIONARY, False, next_id)
+    wd = WAND_BOARD
+    first_id = max((b.first_marker_id + b.n_markers for b in boards
+                    if b.dictionary == wd.dictionary), default=0)  # fmt: skip
+    carried = BoardSpec(CARRIED_BOARD, "charuco", wd.squares, wd.square_m, wd.marker_m,
+                        wd.dictionary, False, first_id)  # fmt: skip
     boards.append(carried)
     targets = Targets(boards, platform, fixed)
     site = SiteGeometry(

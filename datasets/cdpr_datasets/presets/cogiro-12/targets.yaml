@@ -105,12 +105,12 @@ boards:
   first_marker_id: 98
 - name: wand
   type: charuco
-  squares: [6, 5]
-  square_m: 0.2
-  marker_m: 0.15
-  dictionary: DICT_5X5_1000
+  squares: [10, 8]
+  square_m: 0.1
+  marker_m: 0.075
+  dictionary: DICT_4X4_1000
   legacy: false
-  first_marker_id: 108
+  first_marker_id: 20
 platform:
 - board: plat_px
   T_platform_board:

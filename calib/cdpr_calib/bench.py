@@ -100,8 +100,9 @@ def align_to_truth(
     return {c: T_a @ T_est[c] for c in cams}
 
 
-def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60,
-                         cameras: list[str] | None = None) -> dict[str, Any]:
+def run_opencv_multiview(
+    out: CalibrationOutput, max_views_intrinsics: int = 60, cameras: list[str] | None = None
+) -> dict[str, Any]:
     """OpenCV 5 ``calibrateMultiview`` on our complete detections of the most-seen moving board,
     over all cameras or the subset ``cameras`` (camera 0 = the first of them).
 
@@ -125,8 +126,7 @@ def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60,
     # also for its per-camera calibrateCamera (partial ones made that worse: 0.11 deg /
     # 17 mm instead of 0.014 deg / 1.6 mm on the projection-only cogiro-12 simulation)
     cams = list(cameras) if cameras else list(out.cameras)
-    dets = [d for d in moving
-            if d.board == board and len(d.corner_ids) == n and d.camera in cams]
+    dets = [d for d in moving if d.board == board and len(d.corner_ids) == n and d.camera in cams]
     frames = sorted({d.frame_id for d in dets})
     fidx = {f: i for i, f in enumerate(frames)}
     nC, nF = len(cams), len(frames)
@@ -201,57 +201,115 @@ def run_opencv_multiview(out: CalibrationOutput, max_views_intrinsics: int = 60,
     }
 
 
-def opencv_pairs(out: CalibrationOutput, T_ours: dict[str, FloatArray],
-                 intr_ours: dict[str, FloatArray], T_true: dict[str, FloatArray],
-                 intr_true: dict[str, FloatArray], min_views: int = 3) -> dict[str, Any]:
-    """The OpenCV peer where the whole rig is out of its reach: ``calibrateMultiview`` on each
-    pair of cameras that share at least ``min_views`` complete views of the moving board (the
-    stereo pairs of cogiro-12), compared with ours on the pair's relative pose ``T_a_b`` (what
-    stereo triangulation uses) and the two cameras' focal lengths.
+def complete_view_groups(out: CalibrationOutput, min_views: int = 3
+                         ) -> tuple[str, list[list[str]], dict[str, set[int]]]:  # fmt: skip
+    """Cameras that ``calibrateMultiview`` can calibrate together: the connected groups of the
+    graph whose edges join two cameras sharing at least ``min_views`` complete views of the
+    most-seen moving board, among the cameras with at least ``min_views`` of them.
 
-    Returns per pair and summarised (median over pairs) ``rel_rot_err_deg``,
-    ``rel_trans_err_mm`` and ``focal_err_rel_max`` for ``ours`` and ``opencv`` with their
-    ratios, or ``{"error": msg}`` when no pair qualifies.
+    Returns
+    -------
+    board : the moving board used,
+    groups : lists of >= 2 cameras (in ``out.cameras`` order), largest first,
+    views : camera -> frame ids of its complete views.
     """
-    moving = [d for d in out.board_detections
-              if d.board not in out.layout.fixed and d.board not in out.layout.platform]
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    moving = [
+        d
+        for d in out.board_detections
+        if d.board not in out.layout.fixed and d.board not in out.layout.platform
+    ]
     if not moving:
-        return {"error": "no moving board detections"}
+        return "", [], {}
     board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
     n = len(out.layout.board_points[board])
     views: dict[str, set[int]] = {c: set() for c in out.cameras}
     for d in moving:
         if d.board == board and len(d.corner_ids) == n:
             views[d.camera].add(d.frame_id)
-    pairs = [(a, b) for i, a in enumerate(out.cameras) for b in out.cameras[i + 1:]
-             if len(views[a]) >= min_views and len(views[b]) >= min_views
-             and len(views[a] & views[b]) >= min_views]
-    rows: dict[str, dict[str, float]] = {}
-    for a, b in pairs:
-        pr = run_opencv_multiview(out, cameras=[a, b])
+    cams = [c for c in out.cameras if len(views[c]) >= min_views]
+    adj = np.array([[a != b and len(views[a] & views[b]) >= min_views for b in cams]
+                    for a in cams], dtype=bool).reshape(len(cams), len(cams))  # fmt: skip
+    _, label = connected_components(csr_matrix(adj), directed=False)
+    groups = [[c for c, lab in zip(cams, label, strict=True) if lab == k]
+              for k in range(int(label.max()) + 1 if len(cams) else 0)]  # fmt: skip
+    groups = sorted((g for g in groups if len(g) >= 2), key=len, reverse=True)
+    return board, groups, views
+
+
+def opencv_groups(
+    out: CalibrationOutput,
+    T_ours: dict[str, FloatArray],
+    intr_ours: dict[str, FloatArray],
+    T_true: dict[str, FloatArray],
+    intr_true: dict[str, FloatArray],
+    min_views: int = 3,
+) -> dict[str, Any]:
+    """The OpenCV peer where the whole rig is out of its reach: ``calibrateMultiview`` on each
+    group of cameras linked by shared complete views (:func:`complete_view_groups`; on the
+    cogiro-12 sets the stereo pairs, with their nearest pose camera when the bridge views are
+    complete in it), compared with ours camera by camera on the pose relative to the group's
+    reference camera (the one with the most complete views): ``T_ref_cam``, what stereo
+    triangulation and any use of the group's images together need, and on every camera's
+    focal length.
+
+    Returns per camera (``cameras``: ``group``, ``reference``, ``{ours,opencv}_rel_rot_err_deg``,
+    ``..._rel_trans_err_mm``, ``..._focal_err_rel``) and summarised (median and max over the
+    non-reference cameras; focal: max over all cameras of the groups) with the ratios
+    ``*_ratio_opencv_over_ours``, or ``{"error": msg}`` when no group qualifies.
+    """
+    board, groups, views = complete_view_groups(out, min_views)
+    if not board:
+        return {"error": "no moving board detections"}
+    rows: dict[str, dict[str, Any]] = {}
+    focal: dict[str, dict[str, float]] = {"ours": {}, "opencv": {}}
+    runs: list[dict[str, Any]] = []
+    for g in groups:
+        ref = max(g, key=lambda c: len(views[c]))
+        order = [ref] + [c for c in g if c != ref]
+        pr = run_opencv_multiview(out, cameras=order)
         if "error" in pr:
+            runs.append({"cameras": order, "error": pr["error"]})
             continue
-        T_ab_true = np.linalg.inv(T_true[a]) @ T_true[b]
-        T_ab_ours = np.linalg.inv(T_ours[a]) @ T_ours[b]
-        row: dict[str, float] = {}
-        for who, T_ab, intr in (("ours", T_ab_ours, intr_ours),
-                                ("opencv", pr["T_cam0_cam"][b], pr["intrinsics"])):
-            r, t = rotation_translation_error(T_ab, T_ab_true)
-            row[f"{who}_rel_rot_err_deg"] = float(np.degrees(r))
-            row[f"{who}_rel_trans_err_mm"] = 1e3 * t
-            row[f"{who}_focal_err_rel_max"] = float(max(
-                abs(intr[c][k] / intr_true[c][k] - 1) for c in (a, b) for k in (0, 1)))
-        row["views_shared"] = float(len(views[a] & views[b]))
-        rows[f"{a}-{b}"] = row
+        runs.append({"cameras": order, "rms_px": pr["rms_px"], "runtime_s": pr["runtime_s"],
+                     "frames": pr["frames"]})  # fmt: skip
+        for who, intr in (("ours", intr_ours), ("opencv", pr["intrinsics"])):
+            for c in order:
+                focal[who][c] = float(max(abs(intr[c][k] / intr_true[c][k] - 1) for k in (0, 1)))
+        for b in order[1:]:
+            T_rb_true = np.linalg.inv(T_true[ref]) @ T_true[b]
+            row: dict[str, Any] = {"group": "+".join(order), "reference": ref,
+                                   "views_shared": len(views[ref] & views[b])}  # fmt: skip
+            for who, T_rb in (("ours", np.linalg.inv(T_ours[ref]) @ T_ours[b]),
+                              ("opencv", pr["T_cam0_cam"][b])):  # fmt: skip
+                r, t = rotation_translation_error(T_rb, T_rb_true)
+                row[f"{who}_rel_rot_err_deg"] = float(np.degrees(r))
+                row[f"{who}_rel_trans_err_mm"] = 1e3 * t
+            rows[b] = row
     if not rows:
-        return {"error": f"no camera pair with >= {min_views} shared complete views of {board}"}
-    summary: dict[str, Any] = {"board": board, "pairs": rows}
-    for key in ("rel_rot_err_deg", "rel_trans_err_mm", "focal_err_rel_max"):
-        o = float(np.median([r[f"ours_{key}"] for r in rows.values()]))
-        p = float(np.median([r[f"opencv_{key}"] for r in rows.values()]))
-        summary[f"ours_{key}_median"] = o
-        summary[f"opencv_{key}_median"] = p
-        summary[f"{key}_ratio_opencv_over_ours"] = p / max(o, 1e-15)
+        return {"error": f"no camera group with >= {min_views} shared complete views of "
+                         f"{board}", "runs": runs}  # fmt: skip
+    summary: dict[str, Any] = {"board": board, "groups": runs, "cameras": rows,
+                               "n_cameras_compared": len(rows) + sum(
+                                   1 for r in runs if "error" not in r)}  # fmt: skip
+    for who in ("ours", "opencv"):
+        for key in ("rel_rot_err_deg", "rel_trans_err_mm"):
+            summary[f"{who}_{key}_median"], summary[f"{who}_{key}_max"] = _stats(
+                [r[f"{who}_{key}"] for r in rows.values()]
+            )
+        summary[f"{who}_focal_err_rel_max"] = max(focal[who].values())
+    for key in (
+        "rel_rot_err_deg_median",
+        "rel_rot_err_deg_max",
+        "rel_trans_err_mm_median",
+        "rel_trans_err_mm_max",
+        "focal_err_rel_max",
+    ):
+        summary[f"{key}_ratio_opencv_over_ours"] = summary[f"opencv_{key}"] / max(
+            summary[f"ours_{key}"], 1e-15
+        )
     return summary
 
 
@@ -412,8 +470,9 @@ def bench_calib(
         pr = run_opencv_multiview(out)
         if "error" in pr:
             report["opencv"] = {"error": pr["error"]}
-            report["opencv_pairs"] = opencv_pairs(out, res.T_base_cam, res.intrinsics, T_true,
-                                                  intr_true)
+            report["opencv_groups"] = opencv_groups(
+                out, res.T_base_cam, res.intrinsics, T_true, intr_true
+            )
         else:
             peer_al = camera_errors(
                 align_to_truth(pr["T_cam0_cam"], T_true), pr["intrinsics"], T_true, intr_true

@@ -156,6 +156,24 @@ def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path
     assert rig["cam01"].K[0, 0] > 100  # only the roles were copied
 
 
+def test_cli_corners_subpix_turns_the_saddle_refinement_off(image_set, tmp_path, capsys) -> None:
+    """``--corners subpix`` detects with cornerSubPix only (its own cache entries), and on
+    these rendered images the default saddle refinement fits the corners more tightly."""
+    root, _ = image_set
+    sigma = {}
+    for mode in ("subpix", "saddle"):
+        rc = main(["calibrate", str(root), "--targets", str(root / "targets.yaml"), "--out",
+                   str(tmp_path / f"rig_{mode}.yaml"), "--json", "--corners", mode])  # fmt: skip
+        captured = capsys.readouterr()
+        assert rc == 0, captured.err
+        sigma[mode] = json.loads(captured.out)["sigma_px"]
+    assert sigma["saddle"] < 0.9 * sigma["subpix"], sigma
+    with pytest.raises(SystemExit) as exc:  # argparse's usage error
+        main(["calibrate", str(root), "--targets", str(root / "targets.yaml"), "--out",
+              str(tmp_path / "rig.yaml"), "--corners", "harris"])  # fmt: skip
+    assert exc.value.code == 2 and "--corners" in capsys.readouterr().err
+
+
 def test_corrupt_wrong_size_and_missing_images_are_reported_not_fatal(
     image_set, tmp_path, shared_cache
 ) -> None:
@@ -206,24 +224,30 @@ def test_targets_without_fixed_board_and_bad_init_are_clear_errors(
         )
 
 
-def test_opencv_peer_per_camera_pair_on_rendered_images(image_set, shared_cache) -> None:
-    """Where calibrateMultiview cannot take the whole rig, it runs per camera pair sharing
-    complete wand views; on these rendered images our relative poses beat it."""
-    from cdpr_calib.bench import opencv_pairs
+def test_opencv_peer_per_camera_group_on_rendered_images(image_set, shared_cache) -> None:
+    """Where calibrateMultiview cannot take the whole rig, it runs on each group of cameras
+    linked by shared complete wand views; on these rendered images our poses relative to the
+    group's reference camera beat it."""
+    from cdpr_calib.bench import complete_view_groups, opencv_groups
     from cdpr_calib.projection import K_dist_to_intrinsics
 
     root, truth = image_set
     out = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache)
     T_true = {m.name: m.T_base_cam for m in truth["models"]}
     intr_true = {m.name: K_dist_to_intrinsics(m.K, m.dist) for m in truth["models"]}
-    rep = opencv_pairs(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true)
+    board, groups, views = complete_view_groups(out)
+    assert groups and all(len(g) >= 2 for g in groups)
+    for g in groups:  # every camera of a group shares >= 3 complete views with another one
+        for a in g:
+            assert any(len(views[a] & views[b]) >= 3 for b in g if b != a)
+    rep = opencv_groups(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true)
     assert "error" not in rep, rep
-    assert len(rep["pairs"]) >= 1
-    for row in rep["pairs"].values():
-        assert row["views_shared"] >= 3
+    assert rep["board"] == board
+    assert len(rep["cameras"]) == sum(len(g) - 1 for g in groups)
+    for row in rep["cameras"].values():
         assert np.isfinite(row["opencv_rel_rot_err_deg"])
     assert rep["ours_rel_rot_err_deg_median"] < rep["opencv_rel_rot_err_deg_median"]
     assert rep["ours_rel_trans_err_mm_median"] < rep["opencv_rel_trans_err_mm_median"]
-    none = opencv_pairs(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true,
-                        min_views=10_000)
+    none = opencv_groups(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true,
+                         min_views=10_000)
     assert "error" in none

@@ -543,8 +543,11 @@ def calibrate_set(
     allow_untrustworthy: bool = False,
     cache_dir: str | Path | None = None,
     roles_from: str | Path | None = None,
+    detector: DetectorParams | None = None,
 ) -> dict[str, Any]:
     """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
+
+    ``detector``: detection settings (default :class:`~cdpr_calib.detect.DetectorParams`).
 
     The detection cache lives in ``cache_dir`` if given, else ``<report_dir>/cache`` (or
     ``<out_rig>.cache/`` without a report). ``out_rig`` is written only when the calibration
@@ -584,6 +587,7 @@ def calibrate_set(
         roles_from=roles_from,
         progress=progress,
         log=log,
+        detector=detector,
     )
     summary = out.summary
     if report_dir is not None:

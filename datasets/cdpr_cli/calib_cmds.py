@@ -8,6 +8,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
+CORNER_MODES = ("saddle", "subpix")
+"""``--corners``: ``saddle`` = ``cornerSubPix`` then the point-symmetry saddle refinement
+(default), ``subpix`` = OpenCV's ``cornerSubPix`` only."""
+
+
+def _detector(args: argparse.Namespace) -> Any:
+    from cdpr_calib.detect import DetectorParams
+
+    return DetectorParams(saddle_refine=args.corners == "saddle")
+
+
+def _add_corners_option(p: Any) -> None:
+    p.add_argument(
+        "--corners",
+        choices=CORNER_MODES,
+        default="saddle",
+        help="corner refinement: saddle (cornerSubPix + point-symmetry saddle fit, default) or "
+        "subpix (cornerSubPix only)",
+    )
+
 
 def _calibrate(args: argparse.Namespace) -> int:
     from cdpr_calib.export import export_all
@@ -44,6 +64,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             roles_from=args.roles,
             progress=not args.json,
             log=log,
+            detector=_detector(args),
         )
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
@@ -89,6 +110,7 @@ def _bench_calib(args: argparse.Namespace) -> int:
             seed=args.seed,
             progress=True,
             cache_dir=args.cache,
+            detector=_detector(args),
         )
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
@@ -121,6 +143,7 @@ def register(commands: Any, bench: Any) -> None:
     )
     p.add_argument("--jobs", type=int, default=1, help="detection worker processes")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _add_corners_option(p)
     p.set_defaults(func=_calibrate)
 
     e = commands.add_parser(
@@ -139,4 +162,5 @@ def register(commands: Any, bench: Any) -> None:
     b.add_argument("--cache", default=None, help="detection cache folder (default: temporary)")
     b.add_argument("--per-camera", action="store_true", help="include per-camera figures")
     b.add_argument("--json", action="store_true")
+    _add_corners_option(b)
     b.set_defaults(func=_bench_calib)

@@ -358,7 +358,7 @@ def bench_calib(
 ) -> dict[str, Any]:
     """Run the benchmark; returns the JSON-ready dict (``detector``: detection settings,
     default :class:`DetectorParams`)."""
-    from cdpr_datasets.dataset_io import DatasetReader
+    from cdpr_calib.image_set import DatasetReader
 
     set_dir = Path(set_dir)
     targets_path = Path(targets) if targets else set_dir / "targets.yaml"

@@ -158,7 +158,7 @@ def layout_from_targets(targets: Targets) -> TargetLayout:
 
 
 def _open_set(set_dir: Path) -> Any:
-    from cdpr_datasets.dataset_io import DatasetError, DatasetReader
+    from cdpr_calib.image_set import DatasetError, DatasetReader
 
     try:
         return DatasetReader(set_dir, check_files=False)

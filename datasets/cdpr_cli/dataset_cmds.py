@@ -34,7 +34,7 @@ def _read_poses(path: Path) -> list[Any]:
     """Poses from a CSV ``x,y,z,qw,qx,qy,qz`` (T_base_platform, header optional)."""
     import numpy as np
 
-    from cdpr_datasets.dataset_io import row_to_pose
+    from cdpr_calib.image_set import row_to_pose
 
     try:
         lines = path.read_text().splitlines()
@@ -85,7 +85,7 @@ def _make(args: argparse.Namespace) -> int:
         raise _error(str(exc)) from None
     except OSError as exc:
         raise _error(f"cannot write the set {args.out}: {exc} (nothing was left behind)") from None
-    from cdpr_datasets.dataset_io import DatasetReader
+    from cdpr_calib.image_set import DatasetReader
 
     r = DatasetReader(out)
     _print({"set": str(out), "kind": r.kind, "frames": len(r.frames()),

@@ -20,9 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdpr_calib.camera_model import CameraModel
+from cdpr_calib.image_set import DatasetReader
 from cdpr_calib.targets import Targets, cv_board
 from cdpr_datasets.corner_check import auto_refine_window, true_corners_px
-from cdpr_datasets.dataset_io import DatasetReader
 from cdpr_datasets.make_sets import (
     SITE_PRESETS,
     cable_truth,

@@ -73,7 +73,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
 
     Raises PerceptionError when the set has no platform ground truth.
     """
-    from cdpr_datasets.dataset_io import DatasetError
+    from cdpr_calib.image_set import DatasetError
 
     reader, cams, targets, robot, warnings = open_set(set_dir, rig_path)
     try:

@@ -137,8 +137,8 @@ def open_set(set_dir: str | Path, rig_path: str | Path | None) -> tuple[Any, Any
     Raises PerceptionError when the set cannot be read, or when the rig and the set share no
     pose camera.
     """
+    from cdpr_calib.image_set import DatasetError, DatasetReader
     from cdpr_calib.rig_io import RigFileError, load_rig
-    from cdpr_datasets.dataset_io import DatasetError, DatasetReader
 
     warnings: list[str] = []
     try:
@@ -174,7 +174,7 @@ def load_frame(reader: Any, cams: list[Any], frame_id: int
                ) -> tuple[dict[str, NDArray[np.uint8] | None], int, dict[str, str]]:
     """Images of one frame (None where missing or unreadable), timestamp (ns) and per-camera
     load errors."""
-    from cdpr_datasets.dataset_io import DatasetError
+    from cdpr_calib.image_set import DatasetError
 
     imgs: dict[str, NDArray[np.uint8] | None] = {}
     errors: dict[str, str] = {}

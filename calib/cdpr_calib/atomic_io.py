@@ -3,7 +3,9 @@
 Every output of the project (rig files, reports, measurement tables, dataset files) goes
 through these helpers: the content is written to a temporary file in the same folder, flushed,
 then renamed over the target with ``os.replace`` (atomic on POSIX within one file system).
-An interrupted run leaves the previous file untouched and no half-written one.
+An interrupted run leaves the previous file untouched and no half-written one. The file gets
+the permissions an ordinary ``open(path, "w")`` would give it (``0o666`` less the umask), not
+the private ``0o600`` of the temporary file.
 """
 
 from __future__ import annotations
@@ -13,6 +15,13 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+
+def current_umask() -> int:
+    """The process's file-creation mask (``os.umask`` can only be read by setting it)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 @contextlib.contextmanager
@@ -33,7 +42,7 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
-        os.chmod(tmp, 0o644)
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

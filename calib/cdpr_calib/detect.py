@@ -19,7 +19,6 @@ import hashlib
 import json
 import multiprocessing
 import os
-import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -28,6 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .atomic_io import write_text_atomic
 from .observations import BoardDetection
 from .saddle_refine import min_spacing_px, refine_saddles, saddle_radius
 from .targets import BoardSpec, Targets, board_to_dict, cv_board
@@ -251,18 +251,6 @@ def _from_json(data: dict[str, Any], camera: str, frame_id: int, path: str) -> I
     )
 
 
-def _write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _detect_one(task: tuple[str, int, str, str | None, str]) -> ImageDetections:
     camera, frame_id, path, cache_dir, pkey = task
     try:
@@ -286,7 +274,7 @@ def _detect_one(task: tuple[str, int, str, str | None, str]) -> ImageDetections:
         )
     if cache_file is not None:
         try:
-            _write_json_atomic(cache_file, _to_json(res))
+            write_text_atomic(cache_file, json.dumps(_to_json(res)))
         except OSError:
             pass  # caching is an optimisation only
     return res

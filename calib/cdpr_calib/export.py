@@ -16,8 +16,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from .atomic_io import atomic_path, write_text_atomic
 from .observations import FloatArray
 from .rig_io import Rig, write_yaml_atomic
 
@@ -145,19 +144,6 @@ def read_camchain(path: str | Path) -> list[CamchainCamera]:
     return out
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_colmap(rig: Rig, folder: str | Path) -> tuple[Path, Path]:
     """Write COLMAP ``cameras.txt`` and ``rig_config.json`` into ``folder``."""
     folder = Path(folder)
@@ -196,8 +182,8 @@ def write_colmap(rig: Rig, folder: str | Path) -> tuple[Path, Path]:
         cams_json.append(entry)
     cam_path = folder / "cameras.txt"
     rig_path = folder / "rig_config.json"
-    _write_text_atomic(cam_path, "\n".join(lines) + "\n")
-    _write_text_atomic(rig_path, json.dumps([{"cameras": cams_json}], indent=2) + "\n")
+    write_text_atomic(cam_path, "\n".join(lines) + "\n")
+    write_text_atomic(rig_path, json.dumps([{"cameras": cams_json}], indent=2) + "\n")
     return cam_path, rig_path
 
 
@@ -220,10 +206,8 @@ def write_opencv_yaml(rig: Rig, folder: str | Path) -> list[Path]:
     paths = []
     for c in rig.cameras:
         final = folder / f"{c.name}.yaml"
-        fd, tmp = tempfile.mkstemp(prefix=f".{c.name}.", suffix=".yaml", dir=folder)
-        os.close(fd)
-        try:
-            fs = cv2.FileStorage(tmp, cv2.FILE_STORAGE_WRITE)
+        with atomic_path(final) as tmp:  # suffix .yaml: FileStorage picks the format from it
+            fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
             fs.write("camera_name", c.name)
             fs.write("image_width", int(c.resolution[0]))
             fs.write("image_height", int(c.resolution[1]))
@@ -231,11 +215,6 @@ def write_opencv_yaml(rig: Rig, folder: str | Path) -> list[Path]:
             fs.write("distortion_coefficients", np.asarray(c.dist, dtype=float).reshape(1, 5))
             fs.write("T_base_cam", np.asarray(c.T_base_cam, dtype=float))
             fs.release()
-            os.replace(tmp, final)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
         paths.append(final)
     return paths
 

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import html
-import os
 from collections import defaultdict
 from itertools import combinations
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import TYPE_CHECKING
 import matplotlib
 import numpy as np
 
+from .atomic_io import write_text_atomic
 from .observations import BASE_BODY
 from .rig_3d import write_rig_ply
 
@@ -179,7 +179,5 @@ def write_report(out: CalibrationOutput, folder: Path) -> Path:
 </body></html>
 """
     index = folder / "index.html"
-    tmp = folder / ".index.html.tmp"
-    tmp.write_text(page)
-    os.replace(tmp, index)
+    write_text_atomic(index, page)
     return index

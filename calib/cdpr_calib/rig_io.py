@@ -20,8 +20,6 @@ Other keys of a camera entry are kept in ``CameraModel.extra`` and written back.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +27,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cdpr_calib.atomic_io import write_text_atomic
 from cdpr_calib.camera_model import CameraModel, CameraModelError
 
 REQUIRED_CAMERA_KEYS = ("name", "role", "pair", "model", "resolution", "K", "dist", "T_base_cam")
@@ -199,28 +198,11 @@ def load_rig(path: str | Path) -> Rig:
     return rig_from_dict(data, str(path))
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_yaml_atomic(data: Any, path: str | Path) -> None:
     """Write ``data`` as YAML to ``path`` atomically (temp file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            yaml.safe_dump(data, fh, sort_keys=False, default_flow_style=None, width=120)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text_atomic(
+        path, yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
+    )
 
 
 def save_rig(rig: Rig, path: str | Path) -> None:

@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -44,6 +42,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_calib.atomic_io import atomic_path
 from cdpr_calib.camera_model import CameraModel, distort_normalized
 from cdpr_calib.rig_io import Rig, camera_to_dict
 from cdpr_datasets.scene import (
@@ -211,11 +210,8 @@ def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
         out[v0 + 1 : v0 + 1 + len(vs)] = xy.reshape(len(vs), w + 2, 2)
     _remember(mkey, out)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npy")
-        os.close(fd)
-        np.save(tmp, out, allow_pickle=False)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:  # suffix .npy: np.save adds none
+            np.save(tmp, out, allow_pickle=False)
     return out
 
 

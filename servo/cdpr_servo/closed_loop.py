@@ -28,8 +28,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -39,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_calib.atomic_io import atomic_path, write_text_atomic
 from cdpr_servo.cable_parabolic import CableModelError
 from cdpr_servo.estimator import PoseSmoother, SmootherOptions
 from cdpr_servo.kinematics import (
@@ -426,18 +425,6 @@ def table3_statistics(cfg: SimConfig, runs: list[dict[str, Any]]) -> dict[str, A
     }
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_result(result: SimResult, out_dir: Path, stem: str = "run") -> list[Path]:
     """Write ``<stem>_history.npz``, ``<stem>_history.csv`` and ``<stem>_summary.json``."""
     out_dir = Path(out_dir)
@@ -448,7 +435,8 @@ def save_result(result: SimResult, out_dir: Path, stem: str = "run") -> list[Pat
         with open(p, "wb") as fh:
             np.savez_compressed(fh, **h)  # type: ignore[arg-type]
 
-    _atomic_write(npz, write_npz)
+    with atomic_path(npz) as tmp:
+        write_npz(tmp)
     cols: list[tuple[str, FloatArray]] = []
     for key, arr in h.items():
         a = arr.reshape(arr.shape[0], -1) if arr.ndim > 1 else arr[:, None]
@@ -465,10 +453,11 @@ def save_result(result: SimResult, out_dir: Path, stem: str = "run") -> list[Pat
                 w.writerow([f"{v:.9g}" for v in row])
 
     csv_path = out_dir / f"{stem}_history.csv"
-    _atomic_write(csv_path, write_csv)
+    with atomic_path(csv_path) as tmp:
+        write_csv(tmp)
     js = out_dir / f"{stem}_summary.json"
     payload = {"summary": result.summary, "config": _config_dict(result.config)}
-    _atomic_write(js, lambda p: p.write_text(json.dumps(payload, indent=2)))
+    write_text_atomic(js, json.dumps(payload, indent=2))
     return [npz, csv_path, js]
 
 
@@ -503,5 +492,5 @@ def run_demo(
                 plots.plot_run(res, out_dir, f"{est}_seed0")
         summary[est] = table3_statistics(cfg, runs)
     path = out_dir / "summary.json"
-    _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2)))
+    write_text_atomic(path, json.dumps(summary, indent=2))
     return summary

@@ -27,7 +27,8 @@ from scipy.spatial.transform import Rotation
 
 from .atomic_io import atomic_path, write_text_atomic
 from .observations import FloatArray
-from .rig_io import Rig, write_yaml_atomic
+from .rig_io import Rig
+from .yaml_io import write_yaml_atomic
 
 COLMAP_PIXEL_SHIFT = 0.5
 

@@ -25,10 +25,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from cdpr_calib.atomic_io import write_text_atomic
 from cdpr_calib.camera_model import CameraModel, CameraModelError
+from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
 
 REQUIRED_CAMERA_KEYS = ("name", "role", "pair", "model", "resolution", "K", "dist", "T_base_cam")
 OPTIONAL_CAMERA_KEYS = ("cov_T_base_cam", "cov_intrinsics")
@@ -162,8 +161,7 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
 
 def rig_from_dict(data: Any, source: str = "<dict>") -> Rig:
     """Validate a parsed rig file."""
-    if not isinstance(data, dict):
-        raise RigFileError(f"{source}: top level must be a mapping")
+    data = top_level_mapping(data, source, RigFileError)
     cams = data.get("cameras")
     if not isinstance(cams, list) or not cams:
         raise RigFileError(f"{source}: field 'cameras' must be a non-empty list")
@@ -187,22 +185,7 @@ def load_rig(path: str | Path) -> Rig:
         file, the camera and the field).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise RigFileError(f"cannot read rig file {path}: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RigFileError(f"rig file {path} is not valid YAML: {exc}") from None
-    return rig_from_dict(data, str(path))
-
-
-def write_yaml_atomic(data: Any, path: str | Path) -> None:
-    """Write ``data`` as YAML to ``path`` atomically (temp file in the same folder, then rename)."""
-    write_text_atomic(
-        path, yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
-    )
+    return rig_from_dict(load_yaml_file(path, "rig file", RigFileError), str(path))
 
 
 def save_rig(rig: Rig, path: str | Path) -> None:

@@ -22,10 +22,9 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
-from cdpr_calib.rig_io import write_yaml_atomic
+from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
 
 FloatArray = NDArray[np.float64]
 BOARD_TYPES = ("charuco",)
@@ -247,8 +246,7 @@ def _board_from_dict(d: Any, source: str, i: int) -> BoardSpec:
 
 def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
     """Validate a parsed target file."""
-    if not isinstance(data, dict):
-        raise TargetFileError(f"{source}: top level must be a mapping")
+    data = top_level_mapping(data, source, TargetFileError)
     boards_raw = data.get("boards")
     if not isinstance(boards_raw, list) or not boards_raw:
         raise TargetFileError(f"{source}: field 'boards' must be a non-empty list")
@@ -279,15 +277,7 @@ def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
 def load_targets(path: str | Path) -> Targets:
     """Read and validate ``targets.yaml`` (errors name the file, board and field)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise TargetFileError(f"cannot read target file {path}: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise TargetFileError(f"target file {path} is not valid YAML: {exc}") from None
-    return targets_from_dict(data, str(path))
+    return targets_from_dict(load_yaml_file(path, "target file", TargetFileError), str(path))
 
 
 def save_targets(targets: Targets, path: str | Path) -> None:

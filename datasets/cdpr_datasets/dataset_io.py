@@ -24,6 +24,7 @@ import yaml
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_calib.atomic_io import current_umask, write_text_atomic
 from cdpr_calib.image_set import (
     BOARDS_HEADER,
     CABLES_HEADER,
@@ -73,27 +74,6 @@ def _fmt(x: float) -> str:
 
 
 # ---- writer -----------------------------------------------------------------------------
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write text to ``path`` through a temp file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 class DatasetWriter:
     """Write a set into a temporary folder beside ``out``, then rename it to ``out``.
 
@@ -132,7 +112,7 @@ class DatasetWriter:
     def __enter__(self) -> DatasetWriter:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
-        os.chmod(self.tmp, 0o777 & ~_umask())
+        os.chmod(self.tmp, 0o777 & ~current_umask())
         for c in self.cameras:
             (self.tmp / c / "data").mkdir(parents=True)
         (self.tmp / "groundtruth").mkdir()

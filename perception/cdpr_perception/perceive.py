@@ -16,9 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import multiprocessing as mp
-import os
 import sys
-import tempfile
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -28,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_calib.atomic_io import write_text_atomic
 from cdpr_perception.frame_processor import FrameExtras, FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import CableObservation, Measurement
 
@@ -110,21 +109,6 @@ def read_measurements_csv(path: str | Path) -> dict[int, Measurement]:
                 raise PerceptionError(f"{path} line {line}: {exc}") from None
             out[fid] = Measurement(int(r["timestamp_ns"]), T, cov, cables)
     return out
-
-
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # --------------------------------------------------------------------------- set access

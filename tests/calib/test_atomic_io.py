@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -27,3 +29,18 @@ def test_failed_writer_keeps_the_old_file(tmp_path: Path) -> None:
         raise RuntimeError("disk full")
     assert np.load(target)["x"].tolist() == [0, 1, 2]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["history.npz"]
+
+
+def test_file_gets_the_mode_of_an_ordinary_open(tmp_path: Path) -> None:
+    """0o666 less the umask, as ``open(path, "w")`` would give (not mkstemp's private 0o600)."""
+    old = os.umask(0o027)
+    try:
+        write_text_atomic(tmp_path / "a.txt", "x")
+        with atomic_path(tmp_path / "b.npy") as tmp:
+            np.save(tmp, np.zeros(2))
+        with open(tmp_path / "c.txt", "w") as fh:
+            fh.write("x")
+    finally:
+        os.umask(old)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in tmp_path.iterdir()}
+    assert modes == {"a.txt": 0o640, "b.npy": 0o640, "c.txt": 0o640}

@@ -50,13 +50,20 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
         raise
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
+def write_text_atomic(path: str | Path, text: str, *, durable: bool = True) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically.
+
+    ``durable``: flush the content to the disk (``fsync``) before the rename, so the file
+    survives a power loss too. False for caches, whose damaged entries are recomputed: the
+    rename stays atomic for every other process, and the ~5 ms per file is saved (the
+    detection cache writes one file per image).
+    """
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:

@@ -274,7 +274,7 @@ def _detect_one(task: tuple[str, int, str, str | None, str]) -> ImageDetections:
         )
     if cache_file is not None:
         try:
-            write_text_atomic(cache_file, json.dumps(_to_json(res)))
+            write_text_atomic(cache_file, json.dumps(_to_json(res)), durable=False)
         except OSError:
             pass  # caching is an optimisation only
     return res

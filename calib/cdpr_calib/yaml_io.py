@@ -38,10 +38,18 @@ def load_yaml_file(path: str | Path, what: str, error: type[Exception]) -> Any:
         text = path.read_text()
     except OSError as exc:
         raise error(f"cannot read {what} {path}: {exc}") from None
+    return parse_yaml_text(text, what, str(path), error)
+
+
+def parse_yaml_text(text: str, what: str, source: str, error: type[Exception]) -> Any:
+    """Parse ``text`` with ``yaml.safe_load``, for YAML that is not read from a file by name
+    (a packaged preset): ``error("<what> <source> is not valid YAML: <reason>")`` (``from
+    None``) when it does not parse, as :func:`load_yaml_file` words it.
+    """
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise error(f"{what} {path} is not valid YAML: {exc}") from None
+        raise error(f"{what} {source} is not valid YAML: {exc}") from None
 
 
 def top_level_mapping(data: Any, source: str, error: type[Exception]) -> dict[str, Any]:

@@ -22,10 +22,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
+
+from cdpr_calib.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
 
 GRAVITY_M_PER_S2 = 9.80665
 """Standard gravity g (m/s²)."""
@@ -270,8 +271,7 @@ def _format_validation(err: ValidationError, source: str) -> str:
 
 def robot_from_dict(data: Any, source: str = "<dict>") -> RobotModel:
     """Validate a parsed robot description; errors name the field and ``source``."""
-    if not isinstance(data, dict):
-        raise RobotFileError(f"invalid robot file {source}: top level must be a mapping")
+    top_level_mapping(data, f"invalid robot file {source}", RobotFileError)
     try:
         return RobotModel.model_validate(data)
     except ValidationError as err:
@@ -299,29 +299,19 @@ def load_robot(name_or_path: str | Path) -> RobotModel:
         When the file is missing, not YAML, or fails validation (the message names the
         file and the offending field).
     """
-    text: str
-    source: str
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") or path.exists():
-        source = str(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise RobotFileError(f"cannot read robot file {source}: {exc}") from None
-    else:
-        name = str(name_or_path)
-        if name not in preset_names():
-            raise RobotFileError(
-                f"unknown robot preset '{name}'; known presets: {', '.join(preset_names())}"
-            )
-        res = resources.files("cdpr_servo") / "presets" / f"{name}.yaml"
-        source = f"preset '{name}'"
-        text = res.read_text()
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RobotFileError(f"robot file {source} is not valid YAML: {exc}") from None
-    return robot_from_dict(data, source)
+        return robot_from_dict(load_yaml_file(path, "robot file", RobotFileError), str(path))
+    name = str(name_or_path)
+    if name not in preset_names():
+        raise RobotFileError(
+            f"unknown robot preset '{name}'; known presets: {', '.join(preset_names())}"
+        )
+    res = resources.files("cdpr_servo") / "presets" / f"{name}.yaml"
+    source = f"preset '{name}'"
+    return robot_from_dict(
+        parse_yaml_text(res.read_text(), "robot file", source, RobotFileError), source
+    )
 
 
 def robot_to_dict(robot: RobotModel) -> dict[str, Any]:

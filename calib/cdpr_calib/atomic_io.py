@@ -15,6 +15,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 
 def current_umask() -> int:
@@ -73,3 +74,11 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+
+
+def save_figure_atomic(fig: Any, path: str | Path, **savefig_kw: Any) -> None:
+    """``fig.savefig`` (a matplotlib ``Figure``) to ``path`` atomically; the format follows
+    ``path``'s suffix (the temporary file keeps it). ``savefig_kw``: ``dpi`` etc. The figure
+    is left open (the caller closes it)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **savefig_kw)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_calib.atomic_io import atomic_path, write_text_atomic
+from cdpr_calib.atomic_io import atomic_path, save_figure_atomic, write_text_atomic
 
 
 def test_write_replaces_and_leaves_no_temporary(tmp_path: Path) -> None:
@@ -44,3 +44,19 @@ def test_file_gets_the_mode_of_an_ordinary_open(tmp_path: Path) -> None:
         os.umask(old)
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in tmp_path.iterdir()}
     assert modes == {"a.txt": 0o640, "b.npy": 0o640, "c.txt": 0o640}
+
+
+def test_figure_format_follows_the_target_suffix(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.plot([0, 1], [1, 0])
+    save_figure_atomic(fig, tmp_path / "f.png", dpi=50)
+    save_figure_atomic(fig, tmp_path / "f.svg")
+    plt.close(fig)
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in (tmp_path / "f.svg").read_bytes()[:1000]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png", "f.svg"]

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import matplotlib
 import numpy as np
 
-from .atomic_io import write_text_atomic
+from .atomic_io import save_figure_atomic, write_text_atomic
 from .observations import BASE_BODY
 from .rig_3d import write_rig_ply
 
@@ -73,7 +73,7 @@ def _camera_figure(out: CalibrationOutput, cam: str, path: Path) -> None:
     ax[2].set_ylim(h, 0)
     fig.colorbar(im, ax=ax[2], label="corners per cell")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    save_figure_atomic(fig, path, dpi=80)
     plt.close(fig)
 
 
@@ -104,7 +104,7 @@ def _graph_figure(out: CalibrationOutput, path: Path) -> None:
         ax.text(float(p[0]), float(p[1]), name, ha="center", va="center", fontsize=8, zorder=4)
     ax.set_title("camera graph (edge: frames with a common body; base: fixed boards)")
     ax.set_axis_off()
-    fig.savefig(path, dpi=80)
+    save_figure_atomic(fig, path, dpi=80)
     plt.close(fig)
 
 
@@ -139,7 +139,7 @@ def _rig_figure(out: CalibrationOutput, path: Path) -> None:
     ax.set_ylabel("y base [m]")
     ax.set_zlabel("z base [m]")
     ax.set_title("rig in the robot base frame (axes: base x y z; green: optical axes)")
-    fig.savefig(path, dpi=80)
+    save_figure_atomic(fig, path, dpi=80)
     plt.close(fig)
 
 

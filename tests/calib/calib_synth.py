@@ -220,7 +220,7 @@ def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0) -> 
 
 
 def cogiro_plan_scene(
-    n_frames: int = 204,
+    n_frames: int = 300,
     resolution_scale: float = 0.5,
     sigma_px: tuple[float, float] = (0.08, 0.04),
     min_square_px: float = 22.0,

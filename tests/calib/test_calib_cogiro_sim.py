@@ -75,14 +75,17 @@ def figures(s, res) -> dict[str, float]:
 
 @pytest.mark.slow
 def test_calibration_set_view_plan_projection_only() -> None:
-    """The view plan of the rendered calibration sets (204 frames, half resolution, with a
-    detectability proxy): every camera calibrates, the covariance is honest, and the figures
-    stay near those measured when the plan was made (docs/calibration.md)."""
+    """The view plan of the rendered calibration sets (the default frame count, half
+    resolution, with a detectability proxy): every camera calibrates, the covariance is
+    honest, and the figures stay near those measured when the plan was made
+    (docs/calibration.md)."""
     from cdpr_calib.observations import merge_static_detections
+    from cdpr_datasets.make_sets import DEFAULT_CALIBRATION_FRAMES
 
-    s = cogiro_plan_scene(n_frames=204, resolution_scale=0.5, seed=0)
+    s = cogiro_plan_scene(n_frames=DEFAULT_CALIBRATION_FRAMES, resolution_scale=0.5, seed=0)
     s.detections = merge_static_detections(s.detections, s.layout)
     f = figures(s, calibrate(s, 0.5))
-    assert f["rot_med"] <= 0.025 and f["tr_med"] <= 0.7, f
-    assert f["rot_max"] <= 0.06 and f["tr_max"] <= 1.5, f
+    # measured with the 10x8 wand, 300 frames: 0.012 / 0.015 deg, 0.46 / 0.63 mm, nees 1.10
+    assert f["rot_med"] <= 0.018 and f["tr_med"] <= 0.7, f
+    assert f["rot_max"] <= 0.03 and f["tr_max"] <= 1.0, f
     assert 0.5 <= f["nees"] <= 2.0, f

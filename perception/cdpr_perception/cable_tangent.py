@@ -622,43 +622,41 @@ def _fit_result(p: FloatArray, data: CurveData, prior: CableCurve, fit_curvature
     return CableFit(cur, cov_full, u, cov_t, rms, int(inl.sum()), len(data))
 
 
-class _CurveProblem:
-    """Residuals and Jacobian of :func:`curve_residuals` / :func:`curve_jacobian` from one
-    ``cv2.projectPoints`` call per camera and evaluation (the Jacobian of the last evaluated
-    parameters is kept for scipy's ``jac`` call)."""
+def _curve_rows(R: NDArray[np.floating[Any]], t: NDArray[np.floating[Any]], K: FloatArray,
+                dist: FloatArray, A: FloatArray, cg: Any, sg: Any, a: Any, c: Any,
+                uv: FloatArray, nrm: FloatArray, x: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """Residuals (n,) px and Jacobian (n, 3) wrt ``(gamma, a, c)`` of n ridge points in one
+    camera (``p_cam = R p_base + t``, intrinsics ``K``, ``dist``): one ``cv2.projectPoints``
+    call. ``A`` (3,) or (n, 3), ``cg = cos(gamma)``, ``sg``, ``a``, ``c``: scalars or (n,)
+    (one value per point: several cables at once)."""
+    P = A + np.column_stack([cg * x, sg * x, a * x + c * x**2])
+    p_cam = P @ R.T + t
+    proj, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+    r = np.einsum("ij,ij->i", uv - proj.reshape(-1, 2), nrm)
+    nJ = np.einsum("ni,nij->nj", nrm, np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)) @ R
+    J = np.column_stack([nJ[:, 0] * sg * x - nJ[:, 1] * cg * x, -nJ[:, 2] * x,
+                         -nJ[:, 2] * x**2])
+    return r, J
 
-    def __init__(self, data: CurveData, A_base: FloatArray, c_fixed: float | None) -> None:
-        self.A, self.c_fixed = A_base, c_fixed
-        self.cams = []
-        for cam, uv, nrm, x in data:
-            T_cb = np.linalg.inv(cam_T_base_cam(cam))
-            self.cams.append((T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam_K(cam),
-                              cam_dist(cam), uv, nrm, x))
+
+class _CachedProblem:
+    """Residuals and Jacobian computed together (:meth:`_evaluate`) and kept for the last
+    parameters: scipy asks for ``jac`` at the point whose ``fun`` it has just evaluated."""
+
+    def __init__(self) -> None:
         self._key: bytes | None = None
         self._r = np.zeros(0)
         self._J = np.zeros((0, 0))
 
+    def _evaluate(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        raise NotImplementedError
+
     def _eval(self, p: FloatArray) -> None:
         key = np.asarray(p, float).tobytes()
-        if key == self._key:
-            return
-        g, a, c = _curve_params(p, self.c_fixed)
-        cg, sg = np.cos(g), np.sin(g)
-        rs, Js = [], []
-        for R, t, K, dist, uv, nrm, x in self.cams:
-            z = a * x + c * x**2
-            P = self.A + np.column_stack([cg * x, sg * x, z])
-            p_cam = P @ R.T + t
-            proj, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                          K, dist)
-            proj = proj.reshape(-1, 2)
-            rs.append(np.einsum("ij,ij->i", uv - proj, nrm))
-            Jt = np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)
-            nJ = np.einsum("ni,nij->nj", nrm, Jt) @ R  # (n, 3) base-frame gradient
-            Jp = np.column_stack([nJ[:, 0] * sg * x - nJ[:, 1] * cg * x, -nJ[:, 2] * x,
-                                  -nJ[:, 2] * x**2])
-            Js.append(Jp[:, : len(p)])
-        self._key, self._r, self._J = key, np.concatenate(rs), np.concatenate(Js)
+        if key != self._key:
+            self._r, self._J = self._evaluate(p)
+            self._key = key
 
     def fun(self, p: FloatArray) -> FloatArray:
         """Residuals (m,) px."""
@@ -671,9 +669,45 @@ class _CurveProblem:
         return self._J
 
 
+class _CurveProblem(_CachedProblem):
+    """Residuals and Jacobian of :func:`curve_residuals` / :func:`curve_jacobian` from one
+    ``cv2.projectPoints`` call per camera and evaluation (:func:`_curve_rows`)."""
+
+    def __init__(self, data: CurveData, A_base: FloatArray, c_fixed: float | None) -> None:
+        super().__init__()
+        self.A, self.c_fixed = A_base, c_fixed
+        self.cams = []
+        for cam, uv, nrm, x in data:
+            T_cb = np.linalg.inv(cam_T_base_cam(cam))
+            self.cams.append((T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam_K(cam),
+                              cam_dist(cam), uv, nrm, x))
+
+    def _evaluate(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        g, a, c = _curve_params(p, self.c_fixed)
+        cg, sg = np.cos(g), np.sin(g)
+        rs, Js = [], []
+        for R, t, K, dist, uv, nrm, x in self.cams:
+            r, J = _curve_rows(R, t, K, dist, self.A, cg, sg, a, c, uv, nrm, x)
+            rs.append(r)
+            Js.append(J[:, : len(p)])
+        return np.concatenate(rs), np.concatenate(Js)
+
+
 def _split(r: FloatArray, data: CurveData) -> list[FloatArray]:
     """Stacked residuals (m,) split per camera of ``data``."""
     return np.split(r, np.cumsum([len(d[3]) for d in data])[:-1])
+
+
+def _drop_outliers(r: FloatArray, data: CurveData) -> CurveData | None:
+    """``data`` without its outliers (another edge, a partly hidden cable): the points whose
+    residual (``r`` (m,) px, stacked as in ``data``) is beyond ``max(4 robust sigma, 0.25 px)``,
+    then the cameras left with fewer than 5 points. None when no point is an outlier."""
+    thr = max(4 * 1.4826 * float(np.median(np.abs(r))), 0.25)
+    keep = [np.abs(rc) < thr for rc in _split(r, data)]
+    if all(k.all() for k in keep):
+        return None
+    return [(c, uv[k], nrm[k], x[k]) for (c, uv, nrm, x), k in zip(data, keep, strict=True)
+            if k.sum() >= 5]
 
 
 def _slide_spans(data: CurveData, cur: CableCurve) -> CurveData:
@@ -735,12 +769,9 @@ def fit_cable_curve_sparse(
                             method="lm", x_scale=x_scale)
         # outliers (another edge, a partly hidden cable): drop beyond max(4 robust sigma,
         # 0.25 px), re-solve
-        r = sol.fun
-        thr = max(4 * 1.4826 * float(np.median(np.abs(r))), 0.25)
-        keep = [np.abs(rc) < thr for rc in _split(r, data)]
-        if not all(k.all() for k in keep):
-            data = [(c, uv[k], nrm[k], x[k]) for (c, uv, nrm, x), k in zip(data, keep, strict=True)
-                    if k.sum() >= 5]
+        kept = _drop_outliers(sol.fun, data)
+        if kept is not None:
+            data = kept
             if sum(len(d[1]) for d in data) < 10:
                 return None
             prob = _CurveProblem(data, A, c_fixed)
@@ -754,13 +785,14 @@ def fit_cable_curve_sparse(
     return _fit_result(sol.x, data, prior, fit_curvature, max(1.0, corr_px), prob)
 
 
-class _JointProblem:
+class _JointProblem(_CachedProblem):
     """Several cables' curve problems stacked: residuals (cable-major order, each cable's
     cameras in order) and a block-diagonal Jacobian (each cable's 3 parameters see only its
     own points), evaluated with one ``cv2.projectPoints`` call per camera for all the cables
     it sees."""
 
     def __init__(self, datas: Sequence[CurveData], A_bases: Sequence[FloatArray]) -> None:
+        super().__init__()
         groups: dict[int, list[tuple[Any, ...]]] = {}
         row = 0
         self.rows = [0]
@@ -782,40 +814,19 @@ class _JointProblem:
                 np.concatenate([it[2] for it in items]),
                 np.concatenate([it[3] for it in items]), np.concatenate([it[4] for it in items]),
                 np.concatenate([it[5] for it in items]), np.concatenate([it[6] for it in items])))
-        self._key: bytes | None = None
-        self._r = np.zeros(0)
-        self._J = np.zeros((0, 0))
 
-    def _eval(self, p: FloatArray) -> None:
-        key = np.asarray(p, float).tobytes()
-        if key == self._key:
-            return
+    def _evaluate(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         P3 = np.asarray(p, float).reshape(-1, 3)
         r = np.zeros(self.m)
         J = np.zeros((self.m, 3 * self.k))
         for R, t, K, dist, cj, rows, uv, nrm, x, A in self.groups:
             g, a, c = P3[cj, 0], P3[cj, 1], P3[cj, 2]
-            cg, sg = np.cos(g), np.sin(g)
-            P = A + np.column_stack([cg * x, sg * x, a * x + c * x**2])
-            p_cam = P @ R.T + t
-            proj, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                          K, dist)
-            r[rows] = np.einsum("ij,ij->i", uv - proj.reshape(-1, 2), nrm)
-            nJ = np.einsum("ni,nij->nj", nrm, np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)) @ R
-            J[rows, 3 * cj] = nJ[:, 0] * sg * x - nJ[:, 1] * cg * x
-            J[rows, 3 * cj + 1] = -nJ[:, 2] * x
-            J[rows, 3 * cj + 2] = -nJ[:, 2] * x**2
-        self._key, self._r, self._J = key, r, J
-
-    def fun(self, p: FloatArray) -> FloatArray:
-        """Stacked residuals (m,) px."""
-        self._eval(p)
-        return self._r
-
-    def jac(self, p: FloatArray) -> FloatArray:
-        """Block-diagonal Jacobian (m, 3 k)."""
-        self._eval(p)
-        return self._J
+            r_cam, J_cam = _curve_rows(R, t, K, dist, A, np.cos(g), np.sin(g), a, c, uv, nrm,
+                                       x)
+            r[rows] = r_cam
+            for k in range(3):
+                J[rows, 3 * cj + k] = J_cam[:, k]
+        return r, J
 
     def part(self, j: int) -> _CablePart:
         """Cable j's residuals and Jacobian at the last evaluated parameters."""
@@ -876,13 +887,10 @@ def fit_cables_sparse(
     rows = np.concatenate([[0], np.cumsum([sum(len(d[3]) for d in datas[i]) for i in idx])])
     changed = False
     for j, i in enumerate(idx):
-        ri = r[rows[j] : rows[j + 1]]
-        thr = max(4 * 1.4826 * float(np.median(np.abs(ri))), 0.25)
-        keep = [np.abs(rc) < thr for rc in _split(ri, datas[i])]
-        if not all(k.all() for k in keep):
+        kept = _drop_outliers(r[rows[j] : rows[j + 1]], datas[i])
+        if kept is not None:
             changed = True
-            datas[i] = [(c, uv[k], nrm[k], x[k])
-                        for (c, uv, nrm, x), k in zip(datas[i], keep, strict=True) if k.sum() >= 5]
+            datas[i] = kept
     if changed:
         bad = [i for i in idx if sum(len(d[1]) for d in datas[i]) < 10]
         keep_j = [j for j, i in enumerate(idx) if i not in bad]

@@ -1,4 +1,4 @@
-"""ChArUco corner detection over an image set, parallel and cached on disk.
+"""ChArUco and AprilGrid corner detection over an image set, parallel and cached on disk.
 
 Per image: ArUco markers are detected once per dictionary used by the targets
 (``cv2.aruco.ArucoDetector``, sub-pixel marker corners), then each board's markers go to its
@@ -6,6 +6,19 @@ Per image: ArUco markers are detected once per dictionary used by the targets
 and refines them with ``cornerSubPix``; by default the corners are then refined again by point
 symmetry (:func:`cdpr_calib.saddle_refine.refine_saddles`, disc radius from the corner
 spacing and the board's white margin). Corners are in OpenCV's pixel convention.
+
+AprilGrid boards (Kalibr's, :func:`cdpr_calib.targets.aprilgrid_corner_points`): their tags are
+found by a second ``ArucoDetector`` (``markerBorderBits = 2``, the AprilTag dictionaries of the
+grids, same candidate search), each tag's 4 corners map to the board's corner ids
+(:func:`~cdpr_calib.targets.aprilgrid_corner_ids`), and are refined by ``cv2.cornerSubPix`` on
+the full-resolution image with a window inside the tag corner's symmetric part (Kalibr's
+black corner squares make each tag corner an X-junction: the window stays within the tag's
+black border and the corner square, :func:`aprilgrid_window`). Kalibr drops a corner that
+moved more than ``sqrt(1.5)`` px in the refinement; OpenCV's marker corners of such tags are
+often 2-3 px off (the tag's contour runs into its corner squares) and ``cornerSubPix`` may stay
+on them, so here a refined corner is kept when it is point-symmetric
+(:data:`APRILGRID_MAX_ASYMMETRY`) and moved less than its window. Both tags of an id seen twice
+(a stray tag) and corners whose window leaves the image are dropped.
 
 Cache: one JSON file per image in ``<cache_dir>``, named by the SHA-1 of the image file's bytes
 and of the detector parameters plus the board definitions, so a rerun with other solver options
@@ -29,10 +42,16 @@ import numpy as np
 
 from .atomic_io import write_text_atomic
 from .observations import BoardDetection
-from .saddle_refine import min_spacing_px, refine_saddles, saddle_radius
-from .targets import BoardSpec, Targets, board_to_dict, cv_board
+from .saddle_refine import min_spacing_px, refine_saddles, saddle_radius, symmetry_score
+from .targets import BoardSpec, Targets, aprilgrid_corner_ids, board_to_dict, cv_board
 
 DETECTOR_VERSION = 2
+APRILGRID_MAX_ASYMMETRY = 0.3
+"""A refined tag corner whose :func:`~cdpr_calib.saddle_refine.symmetry_score` over the window
+exceeds this is dropped: it is not on the X-junction (good corners score < 0.1 on rendered
+grids, corners left on a stray seed ~1.4)."""
+APRILGRID_WIN_PX = (2, 8)
+"""Bounds of the ``cornerSubPix`` half window on AprilGrid corners (Kalibr: always 2)."""
 
 
 @dataclass(frozen=True)
@@ -120,37 +139,55 @@ def params_key(params: DetectorParams, targets: Targets) -> str:
         },
         sort_keys=True,
     )
+    if any(b.type == "aprilgrid" for b in targets.boards):  # keys of ChArUco sets unchanged
+        blob += json.dumps({"aprilgrid": [APRILGRID_MAX_ASYMMETRY, list(APRILGRID_WIN_PX)]})
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
+def aprilgrid_window(tag_corners_px: np.ndarray, spec: BoardSpec) -> int:
+    """``cornerSubPix`` half window (px) for the corners of one AprilGrid tag.
+
+    Around a tag corner the pattern is an X-junction only within ``min(2 border bits,
+    gap)``: beyond, the tag's data bits and the next tags begin. The window (``2 w + 1`` px)
+    stays within that radius less 1 px of blur, clipped to :data:`APRILGRID_WIN_PX`.
+
+    Parameters
+    ----------
+    tag_corners_px : (4, 2) the tag's corners, px.
+    spec : the AprilGrid.
+    """
+    side = float(np.min(np.linalg.norm(np.roll(tag_corners_px, -1, axis=0) - tag_corners_px,
+                                       axis=1)))  # fmt: skip
+    frac = min(spec.border_bits / spec.marker_bits, spec.tag_spacing)
+    lo, hi = APRILGRID_WIN_PX
+    return int(np.clip(np.floor(frac * side - 1.0), lo, hi))
+
+
 class _BoardDetector:
-    """Marker detectors per dictionary and one CharucoDetector per board."""
+    """Marker detectors per dictionary, one CharucoDetector per ChArUco board, the AprilGrids."""
 
     def __init__(self, boards: list[BoardSpec], params: DetectorParams) -> None:
-        self.specs = boards
+        self.specs = [b for b in boards if b.type == "charuco"]
+        self.grids = [b for b in boards if b.type == "aprilgrid"]
         dparams = cv2.aruco.DetectorParameters()
         if params.marker_refine:
             dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         dparams.minMarkerPerimeterRate = float(params.min_marker_perimeter_rate)
-        self.dict_names: list[str] = []
-        for b in boards:
-            if b.dictionary not in self.dict_names:
-                self.dict_names.append(b.dictionary)
-        dicts = []
-        for name in self.dict_names:
-            dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
-            if params.used_ids_only:
-                n = max(b.first_marker_id + b.n_markers for b in boards if b.dictionary == name)
-                dic = cv2.aruco.Dictionary(dic.bytesList[:n].copy(), dic.markerSize,
-                                           dic.maxCorrectionBits)
-            dicts.append(dic)
-        # one candidate search for all dictionaries, each candidate identified in each
-        self.markers = cv2.aruco.ArucoDetector(dicts[0], dparams)
-        self.markers.setDictionaries(dicts)
+        self.dict_names, self.markers = _marker_detector(self.specs, dparams,
+                                                         params.used_ids_only)
+        # AprilGrid tags: 2-bit border (one detector for all grids); corners refined below
+        gparams = cv2.aruco.DetectorParameters()
+        if params.marker_refine:  # seeds within Kalibr's max shift of the refined corners
+            gparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        gparams.minMarkerPerimeterRate = float(params.min_marker_perimeter_rate)
+        gparams.markerBorderBits = self.grids[0].border_bits if self.grids else 2
+        self.grid_dict_names, self.grid_markers = _marker_detector(self.grids, gparams,
+                                                                   params.used_ids_only)
+        self.grid_corner_ids = {b.name: aprilgrid_corner_ids(b) for b in self.grids}
         cparams = cv2.aruco.CharucoParameters()
         cparams.minMarkers = int(params.min_markers)
         self.charuco = {
-            b.name: cv2.aruco.CharucoDetector(cv_board(b), cparams, dparams) for b in boards
+            b.name: cv2.aruco.CharucoDetector(cv_board(b), cparams, dparams) for b in self.specs
         }
         self.min_corners = params.min_corners
         self.downscale_above = params.marker_downscale_above_px
@@ -168,16 +205,14 @@ class _BoardDetector:
             half = cv2.resize(
                 gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA
             )
-        if half is not None:
-            corners, ids_all, _, dict_idx = self.markers.detectMarkersMultiDict(half)
-            # centre of half-resolution pixel i is full-resolution coordinate 2 i + 0.5
-            corners = tuple(np.asarray(c, dtype=np.float32) * 2.0 + 0.5 for c in corners)
-        else:
-            corners, ids_all, _, dict_idx = self.markers.detectMarkersMultiDict(gray)
-        if ids_all is None or len(ids_all) == 0:
-            return out, []
-        ids_all = np.asarray(ids_all).ravel()
-        dict_idx = np.asarray(dict_idx).ravel()
+        if self.grid_markers is not None:
+            corners, ids_all, dict_idx = _find_markers(self.grid_markers, gray, half)
+            unknown.update(self._detect_grids(gray, corners, ids_all, dict_idx, out))
+        if self.markers is None:
+            return out, sorted(unknown)
+        corners, ids_all, dict_idx = _find_markers(self.markers, gray, half)
+        if len(ids_all) == 0:
+            return out, sorted(unknown)
         for k, dic_name in enumerate(self.dict_names):
             in_dict = np.flatnonzero(dict_idx == k)
             if len(in_dict) == 0:
@@ -207,6 +242,102 @@ class _BoardDetector:
                 out[spec.name] = (np.asarray(ch_i, dtype=np.int64).ravel(), uv)
             unknown.update(int(i) for i in ids[~claimed])
         return out, sorted(unknown)
+
+    def _detect_grids(
+        self,
+        gray: np.ndarray,
+        corners: tuple[np.ndarray, ...],
+        ids_all: np.ndarray,
+        dict_idx: np.ndarray,
+        out: dict[str, tuple[np.ndarray, np.ndarray]],
+    ) -> list[int]:
+        """AprilGrid corners into ``out``; returns the tag ids that are on no grid."""
+        unknown: list[int] = []
+        h, w = gray.shape[:2]
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3)
+        for k, dic_name in enumerate(self.grid_dict_names):
+            in_dict = np.flatnonzero(dict_idx == k)
+            ids = ids_all[in_dict]
+            claimed = np.zeros(len(ids), dtype=bool)
+            for spec in self.grids:
+                if spec.dictionary != dic_name:
+                    continue
+                tag = ids - spec.first_marker_id
+                sel = (tag >= 0) & (tag < spec.n_markers)
+                claimed |= sel
+                # an id seen twice: a stray tag, both ambiguous (Kalibr stops on these)
+                vals, counts = np.unique(tag[sel], return_counts=True)
+                sel &= ~np.isin(tag, vals[counts > 1])
+                cid_list, uv_list = [], []
+                for j in np.flatnonzero(sel):
+                    c0 = np.asarray(corners[int(in_dict[j])], dtype=np.float32).reshape(4, 2)
+                    win = aprilgrid_window(c0.astype(float), spec)
+                    keep = ((c0[:, 0] >= win + 1) & (c0[:, 0] <= w - 2 - win)
+                            & (c0[:, 1] >= win + 1) & (c0[:, 1] <= h - 2 - win))  # fmt: skip
+                    if not keep.any():
+                        continue
+                    c1 = cv2.cornerSubPix(gray, c0[keep].reshape(-1, 1, 2).copy(), (win, win),
+                                          (-1, -1), crit).reshape(-1, 2)  # fmt: skip
+                    ok = ((np.linalg.norm(c1 - c0[keep], axis=1) <= win)
+                          & (symmetry_score(gray, c1.astype(float), win)
+                             <= APRILGRID_MAX_ASYMMETRY))
+                    cid_list.append(self.grid_corner_ids[spec.name][int(tag[j])][keep][ok])
+                    uv_list.append(np.asarray(c1[ok], dtype=float))
+                if not cid_list:
+                    continue
+                cid = np.concatenate(cid_list)
+                if len(cid) < self.min_corners:
+                    continue
+                order = np.argsort(cid)
+                out[spec.name] = (cid[order].astype(np.int64), np.concatenate(uv_list)[order])
+            unknown.extend(int(i) for i in ids[~claimed])
+        return unknown
+
+
+def _marker_detector(
+    specs: list[BoardSpec], dparams: cv2.aruco.DetectorParameters, used_ids_only: bool
+) -> tuple[list[str], cv2.aruco.ArucoDetector | None]:
+    """One ``ArucoDetector`` for the dictionaries of ``specs`` (in order), None if no specs.
+
+    With ``used_ids_only`` each dictionary is cut to the ids its boards use (see
+    :class:`DetectorParams`).
+    """
+    names: list[str] = []
+    for b in specs:
+        if b.dictionary not in names:
+            names.append(b.dictionary)
+    if not names:
+        return names, None
+    dicts = []
+    for name in names:
+        dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+        if used_ids_only:
+            n = max(b.first_marker_id + b.n_markers for b in specs if b.dictionary == name)
+            dic = cv2.aruco.Dictionary(dic.bytesList[:n].copy(), dic.markerSize,
+                                       dic.maxCorrectionBits)
+        dicts.append(dic)
+    # one candidate search for all dictionaries, each candidate identified in each
+    det = cv2.aruco.ArucoDetector(dicts[0], dparams)
+    det.setDictionaries(dicts)
+    return names, det
+
+
+def _find_markers(
+    det: cv2.aruco.ArucoDetector, gray: np.ndarray, half: np.ndarray | None
+) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+    """Marker corners (full-resolution px), ids (n,) and dictionary indices (n,).
+
+    Searched in ``half`` (the image at half resolution) when given.
+    """
+    if half is not None:
+        corners, ids_all, _, dict_idx = det.detectMarkersMultiDict(half)
+        # centre of half-resolution pixel i is full-resolution coordinate 2 i + 0.5
+        corners = tuple(np.asarray(c, dtype=np.float32) * 2.0 + 0.5 for c in corners)
+    else:
+        corners, ids_all, _, dict_idx = det.detectMarkersMultiDict(gray)
+    if ids_all is None or len(ids_all) == 0:
+        return (), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return tuple(corners), np.asarray(ids_all).ravel(), np.asarray(dict_idx).ravel()
 
 
 _WORKER: dict[str, Any] = {}

@@ -5,6 +5,8 @@ Layout::
     boards:
       - {name, type: charuco, squares: [nx, ny], square_m, marker_m,
          dictionary: DICT_5X5_1000, legacy: false, first_marker_id: 0}
+      - {name, type: aprilgrid, tagCols, tagRows, tagSize, tagSpacing,      # Kalibr's keys
+         dictionary: DICT_APRILTAG_36h11, first_marker_id: 0}
     platform: [{board: <name>, T_platform_board: 4x4}]    # the platform target
     fixed:    [{board: <name>, T_base_board: 4x4}]        # surveyed reference boards
 
@@ -12,6 +14,13 @@ A board's points are those of OpenCV's ``cv2.aruco.CharucoBoard`` built from the
 in the board frame as OpenCV defines it (origin at the board's outer corner, ``x`` along the
 ``nx`` squares, ``y`` along the ``ny`` squares, ``z`` = x cross y, into the board), with marker
 ids ``first_marker_id .. first_marker_id + n_markers - 1``.
+
+An AprilGrid is Kalibr's (:func:`aprilgrid_corner_points`): ``tagCols`` x ``tagRows`` AprilTags
+of side ``tagSize`` (m, outer edge of the 2-bit black border) at a pitch of
+``tagSize * (1 + tagSpacing)``, a black square of side ``tagSpacing * tagSize`` at every tag
+corner, its points and frame those of Kalibr. In :class:`BoardSpec` it is ``squares = (tagCols,
+tagRows)`` (cells), ``square_m`` = the tag pitch (cell pitch), ``marker_m = tagSize`` (marker
+side), ``tag_spacing = tagSpacing``: the fields mean what they mean for a ChArUco board.
 """
 
 from __future__ import annotations
@@ -27,7 +36,11 @@ from numpy.typing import NDArray
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
 
 FloatArray = NDArray[np.float64]
-BOARD_TYPES = ("charuco",)
+BOARD_TYPES = ("charuco", "aprilgrid")
+APRILGRID_BORDER_BITS = 2
+"""Black border of an AprilGrid tag, bits (Kalibr's ``blackTagBorder`` / createTargetPDF)."""
+APRILGRID_KEYS = ("name", "type", "tagCols", "tagRows", "tagSize", "tagSpacing", "dictionary",
+                  "first_marker_id")
 
 
 class TargetFileError(ValueError):
@@ -48,7 +61,26 @@ def _rigid(value: Any, what: str) -> FloatArray:
 
 @dataclass(frozen=True)
 class BoardSpec:
-    """A ChArUco board: ``squares = (nx, ny)``, sizes in metres, cv2.aruco dictionary name."""
+    """A board: ChArUco (``type="charuco"``) or Kalibr AprilGrid (``type="aprilgrid"``).
+
+    Attributes
+    ----------
+    name, type :
+    squares : (nx, ny)
+        ChArUco: squares along x and y. AprilGrid: tags (``tagCols``, ``tagRows``).
+    square_m : float
+        ChArUco: square side, m. AprilGrid: tag pitch ``marker_m * (1 + tag_spacing)``, m.
+    marker_m : float
+        ChArUco: marker side, m. AprilGrid: tag side ``tagSize`` (outer edge of its border), m.
+    dictionary : str
+        cv2.aruco predefined dictionary (AprilGrid: a ``DICT_APRILTAG_*`` one).
+    legacy : bool
+        ChArUco only: OpenCV's legacy pattern.
+    first_marker_id : int
+        Id of the first marker (tag); the board uses ``n_markers`` consecutive ids.
+    tag_spacing : float
+        AprilGrid only: Kalibr's ``tagSpacing`` (gap between tags / tag side).
+    """
 
     name: str
     type: str
@@ -58,19 +90,41 @@ class BoardSpec:
     dictionary: str
     legacy: bool = False
     first_marker_id: int = 0
+    tag_spacing: float = 0.0
 
     def __post_init__(self) -> None:
         where = f"board '{self.name}'"
         if self.type not in BOARD_TYPES:
             raise TargetFileError(f"{where}: field 'type' must be one of {BOARD_TYPES}")
+        grid = self.type == "aprilgrid"
         nx, ny = (int(v) for v in self.squares)
-        if nx < 2 or ny < 2:
-            raise TargetFileError(f"{where}: field 'squares' must be >= 2 each")
+        if grid:
+            if nx < 1 or ny < 1:
+                raise TargetFileError(f"{where}: fields 'tagCols', 'tagRows' must be >= 1")
+            if not (np.isfinite(self.marker_m) and self.marker_m > 0):
+                raise TargetFileError(f"{where}: field 'tagSize' must be > 0 (m)")
+            if not (np.isfinite(self.tag_spacing) and self.tag_spacing > 0):
+                raise TargetFileError(f"{where}: field 'tagSpacing' must be > 0")
+            pitch = self.marker_m * (1.0 + self.tag_spacing)
+            if not np.isclose(self.square_m, pitch, rtol=1e-9, atol=0.0):
+                raise TargetFileError(
+                    f"{where}: square_m must be the tag pitch tagSize * (1 + tagSpacing) = "
+                    f"{pitch!r} m, got {self.square_m!r} (use aprilgrid_spec)"
+                )
+            if not self.dictionary.startswith("DICT_APRILTAG_"):
+                raise TargetFileError(
+                    f"{where}: field 'dictionary' {self.dictionary!r} is not an AprilTag "
+                    f"dictionary (one of {_apriltag_dictionaries()})"
+                )
+        else:
+            if nx < 2 or ny < 2:
+                raise TargetFileError(f"{where}: field 'squares' must be >= 2 each")
+            if not (0 < self.marker_m < self.square_m):
+                raise TargetFileError(f"{where}: need 0 < marker_m < square_m")
         object.__setattr__(self, "squares", (nx, ny))
-        if not (0 < self.marker_m < self.square_m):
-            raise TargetFileError(f"{where}: need 0 < marker_m < square_m")
         if not hasattr(cv2.aruco, self.dictionary) or not self.dictionary.startswith("DICT_"):
-            raise TargetFileError(f"{where}: unknown field 'dictionary' {self.dictionary!r}")
+            extra = f" (one of {_apriltag_dictionaries()})" if grid else ""
+            raise TargetFileError(f"{where}: unknown field 'dictionary' {self.dictionary!r}{extra}")
         dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         n_dict = int(dic.bytesList.shape[0])
         if self.first_marker_id < 0 or self.first_marker_id + self.n_markers > n_dict:
@@ -82,35 +136,126 @@ class BoardSpec:
 
     @property
     def n_markers(self) -> int:
-        """Number of ArUco markers on the board."""
+        """Number of ArUco markers (AprilGrid: tags) on the board."""
+        if self.type == "aprilgrid":
+            return self.squares[0] * self.squares[1]
         return (self.squares[0] * self.squares[1]) // 2
 
     @property
     def n_corners(self) -> int:
-        """Number of ChArUco (chessboard inner) corners."""
+        """Number of corners: ChArUco (chessboard inner) corners, AprilGrid 4 per tag."""
+        if self.type == "aprilgrid":
+            return 4 * self.n_markers
         return (self.squares[0] - 1) * (self.squares[1] - 1)
 
     @property
     def size_m(self) -> tuple[float, float]:
-        """Board extent (x, y), m."""
+        """Board extent (x, y), m (AprilGrid: the tags and corner squares, from ``origin_m``)."""
+        if self.type == "aprilgrid":
+            gap = self.square_m - self.marker_m
+            return (self.squares[0] * self.square_m + gap, self.squares[1] * self.square_m + gap)
         return (self.squares[0] * self.square_m, self.squares[1] * self.square_m)
 
     @property
+    def origin_m(self) -> tuple[float, float]:
+        """Board-frame (x, y) of the printed pattern's lower corner, m.
+
+        (0, 0) for ChArUco; ``(-gap, -gap)`` for an AprilGrid, whose corner squares of side
+        ``gap = tagSpacing * tagSize`` reach beyond its first tag's corner (the origin).
+        """
+        if self.type == "aprilgrid":
+            gap = self.square_m - self.marker_m
+            return (-gap, -gap)
+        return (0.0, 0.0)
+
+    @property
+    def border_bits(self) -> int:
+        """Black border of a marker, bits: 1 (ChArUco), :data:`APRILGRID_BORDER_BITS`."""
+        return APRILGRID_BORDER_BITS if self.type == "aprilgrid" else 1
+
+    @property
     def marker_ids(self) -> NDArray[np.int32]:
-        """Marker ids in OpenCV's board order."""
+        """Marker ids in OpenCV's board order (AprilGrid: tag ``i`` has id ``first + i``)."""
         return np.arange(
             self.first_marker_id, self.first_marker_id + self.n_markers, dtype=np.int32
         )
 
     @property
     def marker_bits(self) -> int:
-        """Bits across a marker, border included (e.g. 7 for 5x5 dictionaries)."""
+        """Bits across a marker, border included (7 for 5x5 ChArUco, 10 for AprilGrid 36h11)."""
         dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-        return int(dic.markerSize) + 2
+        return int(dic.markerSize) + 2 * self.border_bits
+
+
+def _apriltag_dictionaries() -> list[str]:
+    return sorted(n for n in dir(cv2.aruco) if n.startswith("DICT_APRILTAG_"))
+
+
+def aprilgrid_spec(
+    name: str,
+    tag_cols: int,
+    tag_rows: int,
+    tag_size_m: float,
+    tag_spacing: float,
+    dictionary: str = "DICT_APRILTAG_36h11",
+    first_marker_id: int = 0,
+) -> BoardSpec:
+    """The :class:`BoardSpec` of a Kalibr AprilGrid (``tagCols, tagRows, tagSize, tagSpacing``)."""
+    return BoardSpec(
+        name, "aprilgrid", (int(tag_cols), int(tag_rows)),
+        float(tag_size_m) * (1.0 + float(tag_spacing)), float(tag_size_m), dictionary,
+        False, int(first_marker_id), float(tag_spacing),
+    )  # fmt: skip
+
+
+def aprilgrid_corner_ids(spec: BoardSpec) -> NDArray[np.int64]:
+    """Corner ids (n_tags, 4) of each tag, in the order ``cv2.aruco`` returns its corners.
+
+    Row ``i`` is tag ``i`` (marker id ``first_marker_id + i``). Kalibr prints each tag as
+    the AprilTag image turned by 180 deg (createTargetPDF.py, ``rotation=2``): OpenCV's
+    marker corners (top-left, top-right, bottom-right, bottom-left of its marker image) are
+    the tag's Kalibr corners (+x), (0), (+y), (+x +y), i.e. ids ``base + 1, base,
+    base + 2 cols, base + 2 cols + 1`` with ``base = 4 cols (i // cols) + 2 (i % cols)``.
+    """
+    if spec.type != "aprilgrid":
+        raise ValueError(f"board '{spec.name}' is not an aprilgrid")
+    cols, rows = spec.squares
+    i = np.arange(cols * rows)
+    base = 4 * cols * (i // cols) + 2 * (i % cols)
+    return np.stack([base + 1, base, base + 2 * cols, base + 2 * cols + 1], axis=1).astype(
+        np.int64
+    )
+
+
+def aprilgrid_corner_points(spec: BoardSpec) -> FloatArray:
+    """AprilGrid corners (4 n_tags, 3) in the board frame, m: Kalibr's points and order.
+
+    As ``GridCalibrationTargetAprilgrid::createGridPoints`` (ethz-asl/kalibr,
+    aslam_cv/aslam_cameras_april/src/GridCalibrationTargetAprilgrid.cpp): a grid of
+    ``2 tagRows`` x ``2 tagCols`` points, row-major (x fastest); point ``r * 2 tagCols + c``
+    is at ``x = (c // 2) * pitch + (c % 2) * tagSize``, ``y = (r // 2) * pitch + (r % 2) *
+    tagSize``, ``z = 0``, ``pitch = tagSize * (1 + tagSpacing)``. Tag ``i`` sits at column
+    ``i % tagCols``, row ``i // tagCols``; its corners are points ``base, base + 1,
+    base + 2 tagCols + 1, base + 2 tagCols`` (``base`` as in :func:`aprilgrid_corner_ids`).
+
+    Frame (Kalibr's): origin at the outer corner of tag 0 (not of its corner square), ``x``
+    along the tag columns, ``y`` along the tag rows (up on Kalibr's printed page, tag 0 at
+    the bottom left), ``z = x cross y`` out of the printed side, toward the viewer (a ChArUco
+    board's ``z`` points into it).
+    """
+    cols, rows = spec.squares
+    c = np.arange(2 * cols)
+    r = np.arange(2 * rows)
+    x = (c // 2) * spec.square_m + (c % 2) * spec.marker_m
+    y = (r // 2) * spec.square_m + (r % 2) * spec.marker_m
+    xx, yy = np.meshgrid(x, y)
+    return np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)]).astype(float)
 
 
 def cv_board(spec: BoardSpec) -> cv2.aruco.CharucoBoard:
     """The OpenCV ``CharucoBoard`` of ``spec`` (ids offset by ``first_marker_id``)."""
+    if spec.type != "charuco":
+        raise ValueError(f"board '{spec.name}' is a {spec.type}, not a ChArUco board")
     dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
     board = cv2.aruco.CharucoBoard(
         spec.squares, float(spec.square_m), float(spec.marker_m), dic, spec.marker_ids
@@ -120,15 +265,20 @@ def cv_board(spec: BoardSpec) -> cv2.aruco.CharucoBoard:
 
 
 def corner_points_board(spec: BoardSpec) -> FloatArray:
-    """ChArUco corners (n, 3) in the board frame, m: ``board.getChessboardCorners()``.
+    """Corners (n, 3) in the board frame, m; row ``j`` is the corner with id ``j``.
 
-    Row ``j`` is the corner with ChArUco id ``j``.
+    ChArUco: ``board.getChessboardCorners()``; AprilGrid: :func:`aprilgrid_corner_points`.
     """
+    if spec.type == "aprilgrid":
+        return aprilgrid_corner_points(spec)
     return np.asarray(cv_board(spec).getChessboardCorners(), dtype=float).reshape(-1, 3)
 
 
 def marker_corners_board(spec: BoardSpec) -> dict[int, FloatArray]:
     """Marker corners per marker id, each (4, 3) in the board frame (OpenCV order)."""
+    if spec.type == "aprilgrid":
+        tags = aprilgrid_corner_points(spec)[aprilgrid_corner_ids(spec)]
+        return {int(i): p for i, p in zip(spec.marker_ids, tags, strict=True)}
     board = cv_board(spec)
     pts = board.getObjPoints()
     ids = np.asarray(board.getIds()).ravel()
@@ -188,7 +338,18 @@ class Targets:
 
 
 def board_to_dict(b: BoardSpec) -> dict[str, Any]:
-    """Plain-data form of a board."""
+    """Plain-data form of a board (an AprilGrid with Kalibr's keys)."""
+    if b.type == "aprilgrid":
+        return {
+            "name": b.name,
+            "type": b.type,
+            "tagCols": int(b.squares[0]),
+            "tagRows": int(b.squares[1]),
+            "tagSize": float(b.marker_m),
+            "tagSpacing": float(b.tag_spacing),
+            "dictionary": b.dictionary,
+            "first_marker_id": int(b.first_marker_id),
+        }
     return {
         "name": b.name,
         "type": b.type,
@@ -219,6 +380,8 @@ def _board_from_dict(d: Any, source: str, i: int) -> BoardSpec:
     if not isinstance(d, dict):
         raise TargetFileError(f"{source}: boards[{i}] must be a mapping")
     name = d.get("name", f"boards[{i}]")
+    if d.get("type") == "aprilgrid":
+        return _aprilgrid_from_dict(d, source, str(name))
     keys = ("name", "type", "squares", "square_m", "marker_m", "dictionary")
     missing = [k for k in keys if k not in d]
     if missing:
@@ -242,6 +405,52 @@ def _board_from_dict(d: Any, source: str, i: int) -> BoardSpec:
         if not msg.startswith("board '"):
             msg = f"board '{name}': {msg}"
         raise TargetFileError(f"{source}: {msg}") from None
+
+
+def _aprilgrid_from_dict(d: dict[str, Any], source: str, name: str) -> BoardSpec:
+    where = f"{source}: board '{name}'"
+    unknown = [k for k in d if k not in APRILGRID_KEYS]
+    if unknown:
+        raise TargetFileError(
+            f"{where}: unknown field(s) {unknown} for an aprilgrid (fields: {list(APRILGRID_KEYS)})"
+        )
+    missing = [k for k in ("name", "tagCols", "tagRows", "tagSize", "tagSpacing") if k not in d]
+    if missing:
+        raise TargetFileError(f"{where}: missing field(s) {missing}")
+    vals: dict[str, Any] = {}
+    for key, kind in (("tagCols", int), ("tagRows", int), ("first_marker_id", int),
+                      ("tagSize", float), ("tagSpacing", float)):  # fmt: skip
+        v = d.get(key, 0)
+        ok = isinstance(v, int) if kind is int else isinstance(v, int | float)
+        if not ok or isinstance(v, bool):
+            raise TargetFileError(f"{where}: field '{key}' must be a number ({kind.__name__})")
+        vals[key] = kind(v)
+    try:
+        return aprilgrid_spec(
+            str(d["name"]), vals["tagCols"], vals["tagRows"], vals["tagSize"],
+            vals["tagSpacing"], str(d.get("dictionary", "DICT_APRILTAG_36h11")),
+            vals["first_marker_id"],
+        )  # fmt: skip
+    except TargetFileError as exc:
+        raise TargetFileError(f"{source}: {exc}") from None
+
+
+def aprilgrid_from_kalibr_yaml(
+    path: str | Path, name: str, first_marker_id: int = 0
+) -> BoardSpec:
+    """The board of a Kalibr target file (``target_type: 'aprilgrid'``, tagCols, tagRows,
+    tagSize, tagSpacing); its tags are 36h11 (Kalibr's detector reads no other family)."""
+    path = Path(path)
+    data = top_level_mapping(
+        load_yaml_file(path, "Kalibr target file", TargetFileError), str(path), TargetFileError
+    )
+    if data.get("target_type") != "aprilgrid":
+        raise TargetFileError(
+            f"{path}: field 'target_type' must be 'aprilgrid', got {data.get('target_type')!r}"
+        )
+    entry = {k: v for k, v in data.items() if k != "target_type"}
+    entry.update(name=name, type="aprilgrid", first_marker_id=first_marker_id)
+    return _aprilgrid_from_dict(entry, str(path), name)
 
 
 def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:

@@ -1,10 +1,12 @@
-"""Surface textures of the synthetic site: exact ChArUco boards and smooth procedural noise.
+"""Surface textures of the synthetic site: exact ChArUco boards and AprilGrids, smooth noise.
 
 A texture maps local surface coordinates (m) to an albedo in [0, 1]. The ChArUco texture is
 evaluated analytically from OpenCV's own board description (square colours from the marker
 layout of ``CharucoBoard.getObjPoints()``, marker bits from ``generateImageMarker``), so it is
 exact at any magnification: a board seen from 1 m or from 15 m has its edges where OpenCV puts
-them, and anti-aliasing comes from supersampling the pixel.
+them, and anti-aliasing comes from supersampling the pixel. The AprilGrid texture is Kalibr's
+printed target (createTargetPDF.py): tags of 2-bit border turned by 180 deg, a black square of
+side ``tagSpacing * tagSize`` at every tag corner.
 """
 
 from __future__ import annotations
@@ -131,5 +133,61 @@ class CharucoTexture(Texture):
             val[in_marker] = self.bits[km[in_marker], by[in_marker], bx[in_marker]]
             white[m] = val
         return np.where(white, np.float32(WHITE_ALBEDO), np.float32(BLACK_ALBEDO)).astype(
+            np.float32
+        )
+
+
+class AprilGridTexture(Texture):
+    """The printed side of a Kalibr AprilGrid with a white margin of ``margin_m`` around it.
+
+    Local coordinates are board-frame ``(X, Y)`` (see ``aprilgrid_corner_points``)
+    shifted to the plate's corner: ``lx = X - spec.origin_m[0] + margin``, same for ``ly``. The
+    board is seen from its ``+z`` side. Tag ``i`` (column ``i % cols``, row ``i // cols``)
+    shows OpenCV's marker image of id ``first_marker_id + i`` (border 2 bits) turned by 180 deg,
+    its image row 0 toward ``-y``: at ``(u, v)`` from the tag's corner the bit is
+    ``image[floor(v / bit), n - 1 - floor(u / bit)]`` (Kalibr's ``rotation=2``).
+    """
+
+    def __init__(self, spec: BoardSpec, margin_m: float):
+        if spec.type != "aprilgrid":
+            raise ValueError(f"board '{spec.name}' is not an aprilgrid")
+        dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
+        self.spec = spec
+        self.margin = float(margin_m)
+        self.size = spec.size_m
+        self.nbits = spec.marker_bits
+        self.bit = spec.marker_m / self.nbits
+        self.bits = np.stack([
+            cv2.aruco.generateImageMarker(dic, int(mid), self.nbits, borderBits=spec.border_bits)
+            > 127
+            for mid in spec.marker_ids
+        ])  # fmt: skip
+
+    @property
+    def plate_size(self) -> tuple[float, float]:
+        """Plate extent including margins (m)."""
+        return (self.size[0] + 2 * self.margin, self.size[1] + 2 * self.margin)
+
+    def albedo(self, lx: F32, ly: F32) -> F32:
+        spec = self.spec
+        ox, oy = spec.origin_m
+        X = lx.astype(np.float64) - self.margin + ox
+        Y = ly.astype(np.float64) - self.margin + oy
+        pitch = spec.square_m
+        cols, rows = spec.squares
+        # cell (c, r) spans [c pitch - gap, (c + 1) pitch - gap): corner square, then the tag
+        c = np.floor((X - ox) / pitch).astype(np.int64)
+        r = np.floor((Y - oy) / pitch).astype(np.int64)
+        u = X - c * pitch  # in [-gap, tag)
+        v = Y - r * pitch
+        inside = (c >= 0) & (r >= 0) & (c <= cols) & (r <= rows)
+        black = inside & (u < 0) & (v < 0)  # the corner square of intersection (c, r)
+        in_tag = inside & (u >= 0) & (v >= 0) & (c < cols) & (r < rows)
+        if np.any(in_tag):
+            k = r[in_tag] * cols + c[in_tag]
+            by = np.clip(np.floor(v[in_tag] / self.bit).astype(np.int64), 0, self.nbits - 1)
+            bx = np.clip(np.floor(u[in_tag] / self.bit).astype(np.int64), 0, self.nbits - 1)
+            black[in_tag] = ~self.bits[k, by, self.nbits - 1 - bx]
+        return np.where(black, np.float32(BLACK_ALBEDO), np.float32(WHITE_ALBEDO)).astype(
             np.float32
         )

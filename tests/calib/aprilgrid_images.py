@@ -64,8 +64,8 @@ def make_grid_set(
         intrs[c] = intr
         K, dist = intrinsics_to_K_dist(intr)
         models.append(CameraModel(c, "pose", None, "opencv", (w, h), K, dist, T))
-    fixed = aprilgrid_spec("fixed0", 6, 5, 0.1, 0.3)
-    wand = aprilgrid_spec("wand", 6, 4, 0.09, 0.3, first_marker_id=100)
+    fixed = aprilgrid_spec("fixed0", 4, 3, 0.15, 0.3)
+    wand = aprilgrid_spec("wand", 4, 3, 0.12, 0.3, first_marker_id=100)
     mean_cam = np.mean([m.T_base_cam[:3, 3] for m in models], axis=0)
 
     def centred(T: np.ndarray, spec: BoardSpec) -> np.ndarray:

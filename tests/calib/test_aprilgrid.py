@@ -147,3 +147,56 @@ def test_min_corners_and_charuco_boards_alongside() -> None:
     n = len(out["g"][0])
     out2, _ = _BoardDetector([spec], DetectorParams(min_corners=n + 1)).detect(img)
     assert "g" not in out2
+
+
+def test_texture_is_kalibrs_printed_tag() -> None:
+    """Tag 0 of the texture against Kalibr's createTargetPDF.py drawing of its 36h11 code
+    0xd5d628584 (bit 6 i + j unset = black, matrix turned by rot90(., 2), row 0 at the top of
+    the page, i.e. toward +y), 2-bit border, and a black corner square at each tag corner."""
+    from cdpr_datasets.textures import AprilGridTexture
+
+    spec = aprilgrid_spec("g", 2, 1, 0.1, 0.3)
+    tex = AprilGridTexture(spec, 0.0)
+    code = 0xD5D628584
+    kal = np.array([[not code & (1 << (6 * i + j)) for j in range(6)] for i in range(6)])
+    kal = np.rot90(kal, 2)
+    bit = 0.01  # 0.1 m / (6 + 2 * 2) bits
+    # centre of data bit (row i from the page top, column j) of tag 0: x = (j + 2.5) bit,
+    # y = 0.1 - (i + 2.5) bit in the board frame; local = board - origin (no margin)
+    jj, ii = np.meshgrid(np.arange(6), np.arange(6))
+    X = (jj + 2.5) * bit - spec.origin_m[0]
+    Y = 0.1 - (ii + 2.5) * bit - spec.origin_m[1]
+    black = tex.albedo(X.astype(np.float32), Y.astype(np.float32)) < 0.5
+    assert np.array_equal(black, kal)
+    probe = np.array([[0.005, 0.05], [0.095, 0.015], [0.05, 0.5 * bit],  # border: black
+                      [-0.015, -0.015], [0.115, 0.115], [0.115, -0.015],  # corner squares
+                      [-0.015, 0.05], [0.115, 0.05], [0.05, -0.015]])  # gaps: white
+    v = tex.albedo(*(probe - spec.origin_m).T.astype(np.float32))
+    assert np.all(v[:6] < 0.5) and np.all(v[6:] > 0.5)
+
+
+@pytest.fixture(scope="module")
+def grid_set(tmp_path_factory: pytest.TempPathFactory):
+    from .aprilgrid_images import make_grid_set
+
+    root = tmp_path_factory.mktemp("gridset") / "set"
+    return root, make_grid_set(root, n_cams=3, n_frames=12, seed=0)
+
+
+def test_calibration_end_to_end_on_aprilgrids(grid_set, tmp_path) -> None:
+    """3 cameras, a fixed AprilGrid (the gauge) and a hand-carried one in 12 frames: the
+    pipeline runs unchanged on the AprilGrid detections and finds the rig (measured: 0.02-0.14
+    deg, 0.4-0.7 mm, focal 1e-4, sigma 0.043 px)."""
+    from cdpr_calib.ba_problem import rotation_translation_error
+    from cdpr_calib.pipeline import calibrate_set
+    from cdpr_calib.rig_io import load_rig
+
+    root, truth = grid_set
+    out = tmp_path / "rig.yaml"
+    summary = calibrate_set(root, root / "targets.yaml", out)
+    assert summary["trustworthy"] and summary["sigma_px"] < 0.1
+    rig = load_rig(out)
+    for m in truth["models"]:
+        rot, tr = rotation_translation_error(rig[m.name].T_base_cam, m.T_base_cam)
+        assert np.degrees(rot) < 0.4 and tr < 0.002, (m.name, np.degrees(rot), tr)
+        assert abs(rig[m.name].K[0, 0] / m.K[0, 0] - 1) < 1e-3

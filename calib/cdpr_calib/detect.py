@@ -18,7 +18,11 @@ moved more than ``sqrt(1.5)`` px in the refinement; OpenCV's marker corners of s
 often 2-3 px off (the tag's contour runs into its corner squares) and ``cornerSubPix`` may stay
 on them, so here a refined corner is kept when it is point-symmetric
 (:data:`APRILGRID_MAX_ASYMMETRY`) and moved less than its window. Both tags of an id seen twice
-(a stray tag) and corners whose window leaves the image are dropped.
+(a stray tag) and corners whose window leaves the image are dropped. Being X-junctions, the tag
+corners are then refined by point symmetry as the ChArUco saddles (``saddle_refine``; disc
+radius = window + 1): on rendered 5 x 4 grids (640 x 480, tags 27-75 px, tilt 10-60 deg,
+blur 0.7 px, noise 2) 0.030-0.038 px RMS, max 0.13 px, against 0.035-0.069 px RMS, max
+0.69 px with ``cornerSubPix`` alone.
 
 Cache: one JSON file per image in ``<cache_dir>``, named by the SHA-1 of the image file's bytes
 and of the detector parameters plus the board definitions, so a rerun with other solver options
@@ -46,6 +50,8 @@ from .saddle_refine import min_spacing_px, refine_saddles, saddle_radius, symmet
 from .targets import BoardSpec, Targets, aprilgrid_corner_ids, board_to_dict, cv_board
 
 DETECTOR_VERSION = 2
+APRILGRID_VERSION = 2
+"""Part of the cache key of sets with AprilGrids only (2: point-symmetry refinement)."""
 APRILGRID_MAX_ASYMMETRY = 0.3
 """A refined tag corner whose :func:`~cdpr_calib.saddle_refine.symmetry_score` over the window
 exceeds this is dropped: it is not on the X-junction (good corners score < 0.1 on rendered
@@ -76,7 +82,7 @@ class DetectorParams:
         (the marker corners only seed the ChArUco interpolation; the chessboard corners are
         refined on the full-resolution image). 0: never.
     saddle_refine : bool
-        Refine the ChArUco corners by point symmetry after ``cornerSubPix``
+        Refine the ChArUco (and AprilGrid) corners by point symmetry after ``cornerSubPix``
         (:func:`cdpr_calib.saddle_refine.refine_saddles`).
     saddle_radius_rule, saddle_radius_max_px :
         Disc radius of that refinement (:func:`saddle_radius`). ``"border"`` up to 12 px
@@ -140,7 +146,9 @@ def params_key(params: DetectorParams, targets: Targets) -> str:
         sort_keys=True,
     )
     if any(b.type == "aprilgrid" for b in targets.boards):  # keys of ChArUco sets unchanged
-        blob += json.dumps({"aprilgrid": [APRILGRID_MAX_ASYMMETRY, list(APRILGRID_WIN_PX)]})
+        blob += json.dumps(
+            {"aprilgrid": [APRILGRID_VERSION, APRILGRID_MAX_ASYMMETRY, list(APRILGRID_WIN_PX)]}
+        )
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
@@ -268,7 +276,7 @@ class _BoardDetector:
                 # an id seen twice: a stray tag, both ambiguous (Kalibr stops on these)
                 vals, counts = np.unique(tag[sel], return_counts=True)
                 sel &= ~np.isin(tag, vals[counts > 1])
-                cid_list, uv_list = [], []
+                cid_list, uv_list, rad_list = [], [], []
                 for j in np.flatnonzero(sel):
                     c0 = np.asarray(corners[int(in_dict[j])], dtype=np.float32).reshape(4, 2)
                     win = aprilgrid_window(c0.astype(float), spec)
@@ -283,13 +291,17 @@ class _BoardDetector:
                              <= APRILGRID_MAX_ASYMMETRY))
                     cid_list.append(self.grid_corner_ids[spec.name][int(tag[j])][keep][ok])
                     uv_list.append(np.asarray(c1[ok], dtype=float))
+                    rad_list.append(np.full(int(ok.sum()), win + 1, dtype=np.int64))
                 if not cid_list:
                     continue
                 cid = np.concatenate(cid_list)
                 if len(cid) < self.min_corners:
                     continue
+                uv = np.concatenate(uv_list)
+                if self.saddle_refine:  # tag corners are X-junctions (Kalibr's corner squares)
+                    uv = refine_saddles(gray, uv, np.concatenate(rad_list))
                 order = np.argsort(cid)
-                out[spec.name] = (cid[order].astype(np.int64), np.concatenate(uv_list)[order])
+                out[spec.name] = (cid[order].astype(np.int64), uv[order])
             unknown.extend(int(i) for i in ids[~claimed])
         return unknown
 

@@ -136,17 +136,42 @@ def test_detection_on_rendered_grid_is_accurate(distance_m, tilt_deg) -> None:
     assert np.array_equal(out["g"][0], ids)
 
 
+def test_symmetry_refinement_beats_cornersubpix_and_half_resolution_seeds() -> None:
+    """The point-symmetry refinement (default) against cornerSubPix alone on a steep view
+    (measured 0.034 vs 0.069 px RMS); seeds from the half-resolution marker search give the
+    same accuracy."""
+    rms = {}
+    for refine in (True, False):
+        e = []
+        for seed in (0, 1):
+            spec, img, cam, T_b = _scene(1.2, 60.0, seed)
+            det = _BoardDetector([spec], DetectorParams(saddle_refine=refine))
+            ids, px = det.detect(img)[0]["g"]
+            p = corner_points_board(spec)[ids] @ T_b[:3, :3].T + T_b[:3, 3]
+            e.append(np.linalg.norm(cam.project(p) - px, axis=1))
+        rms[refine] = float(np.sqrt(np.mean(np.concatenate(e) ** 2)))
+    assert rms[True] < 0.8 * rms[False] and rms[True] < 0.06, rms
+    spec, img, cam, T_b = _scene(1.0, 20.0, 0)
+    out, _ = _BoardDetector([spec], DetectorParams(marker_downscale_above_px=500)).detect(img)
+    ids, px = out["g"]
+    p = corner_points_board(spec)[ids] @ T_b[:3, :3].T + T_b[:3, 3]
+    err = np.linalg.norm(cam.project(p) - px, axis=1)
+    assert len(ids) >= 0.75 * spec.n_corners and np.sqrt(np.mean(err**2)) < 0.06
+
+
 def test_min_corners_and_charuco_boards_alongside() -> None:
     """A grid with fewer than ``min_corners`` corners is dropped; a ChArUco board in the same
     targets does not disturb the grid's detection."""
     from .calib_images import small_board
 
-    spec, img, cam, T_b = _scene(1.6, 20.0, seed=2)
-    det = _BoardDetector([spec, small_board("ch", 0)], DetectorParams())
-    out, _ = det.detect(img)
+    spec, img, _, _ = _scene(1.6, 20.0, seed=2)
+    out, _ = _BoardDetector([spec, small_board("ch", 0)], DetectorParams()).detect(img)
+    alone, _ = _BoardDetector([spec], DetectorParams()).detect(img)
+    assert set(out) == {"g"}
+    assert np.array_equal(out["g"][0], alone["g"][0]) and np.allclose(out["g"][1], alone["g"][1])
     n = len(out["g"][0])
-    out2, _ = _BoardDetector([spec], DetectorParams(min_corners=n + 1)).detect(img)
-    assert "g" not in out2
+    assert "g" in _BoardDetector([spec], DetectorParams(min_corners=n)).detect(img)[0]
+    assert "g" not in _BoardDetector([spec], DetectorParams(min_corners=n + 1)).detect(img)[0]
 
 
 def test_texture_is_kalibrs_printed_tag() -> None:
@@ -185,8 +210,8 @@ def grid_set(tmp_path_factory: pytest.TempPathFactory):
 
 def test_calibration_end_to_end_on_aprilgrids(grid_set, tmp_path) -> None:
     """3 cameras, a fixed AprilGrid (the gauge) and a hand-carried one in 12 frames: the
-    pipeline runs unchanged on the AprilGrid detections and finds the rig (measured: 0.02-0.14
-    deg, 0.4-0.7 mm, focal 1e-4, sigma 0.043 px)."""
+    pipeline runs unchanged on the AprilGrid detections and finds the rig (measured: 0.02-0.10
+    deg, 0.6-0.9 mm, focal 3e-4, sigma 0.025 px)."""
     from cdpr_calib.ba_problem import rotation_translation_error
     from cdpr_calib.pipeline import calibrate_set
     from cdpr_calib.rig_io import load_rig

@@ -255,7 +255,7 @@ def aprilgrid_corner_points(spec: BoardSpec) -> FloatArray:
 def cv_board(spec: BoardSpec) -> cv2.aruco.CharucoBoard:
     """The OpenCV ``CharucoBoard`` of ``spec`` (ids offset by ``first_marker_id``)."""
     if spec.type != "charuco":
-        raise ValueError(f"board '{spec.name}' is a {spec.type}, not a ChArUco board")
+        raise ValueError(f"board '{spec.name}' is of type {spec.type!r}, not a ChArUco board")
     dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
     board = cv2.aruco.CharucoBoard(
         spec.squares, float(spec.square_m), float(spec.marker_m), dic, spec.marker_ids

@@ -56,6 +56,8 @@ class ObservationGroup:
         Corners in the body frame [m].
     pixels : (n, 2)
         Measured corners [px], OpenCV convention.
+    n_views : int
+        Identical views merged into this one (``BoardDetection.n_views``).
     """
 
     camera: str
@@ -65,6 +67,7 @@ class ObservationGroup:
     corner_ids: IntArray
     p_body: FloatArray
     pixels: FloatArray
+    n_views: int = 1
 
 
 @dataclass
@@ -119,9 +122,11 @@ class BAOptions:
         Estimate the corner noise per camera (cameras differ: range, blur, resolution); a
         camera with fewer than ``min_corners_for_sigma`` inlier corners uses the global one.
     static_sigma_floor_px : float
-        Extra corner noise [px] of the merged views of the fixed (base) boards, added in
-        quadrature: a static camera sees a fixed board identically in every frame, so the
-        detector's bias on that view never averages out, whatever the number of frames.
+        Extra corner noise [px] of the merged views of the fixed (base) boards and of every
+        other view standing for several identical ones (``n_views > 1``: the still
+        platform), added in quadrature (:func:`group_sigma_px`): a static camera sees such a
+        board identically in every frame, so the detector's bias on that view never averages
+        out, whatever the number of frames.
         0.04 px: the per-corner bias of the pulley plates' repeated views measured on the
         rendered sets (0.036-0.047 px RMS at full and half resolution, point-symmetry
         corners); on the full-resolution set it took ``nees_mean`` from 2.6 to 0.95 and the
@@ -304,6 +309,17 @@ def check_problem(problem: BAProblem) -> None:
             raise BundleAdjustmentError(f"no initial pose for body {body_label(g.body)}")
 
 
+def group_sigma_px(group: ObservationGroup, sigma_class_px: float, options: BAOptions) -> float:
+    """Corner noise [px] of one observation group: its class's ``sigma_class_px``, with
+    ``options.static_sigma_floor_px`` added in quadrature for the views whose detector bias
+    never averages out: the fixed boards' and any view standing for several identical ones
+    (``n_views > 1``: a still platform seen in many frames)."""
+    repeated = group.body == BASE_BODY or group.n_views > 1
+    if repeated and options.static_sigma_floor_px > 0:
+        return float(np.hypot(sigma_class_px, options.static_sigma_floor_px))
+    return float(sigma_class_px)
+
+
 def _solve_round(
     problem: BAProblem,
     weights: list[FloatArray],
@@ -328,9 +344,7 @@ def _solve_round(
             intr_const = problem.intrinsics[g.camera]
         else:
             fkeys.append(keys.intr[g.camera])
-        s_g = sigma[_noise_key(g)]
-        if g.body == BASE_BODY and options.static_sigma_floor_px > 0:
-            s_g = float(np.hypot(s_g, options.static_sigma_floor_px))
+        s_g = group_sigma_px(g, sigma[_noise_key(g)], options)
         sig = np.repeat(s_g / np.sqrt(np.maximum(w[m], 1e-12)), 2)
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
         graph.add(

@@ -60,6 +60,7 @@ def build_groups(detections: list[BoardDetection], layout: TargetLayout) -> list
                 corner_ids=np.asarray(d.corner_ids, dtype=np.int64),
                 p_body=p_body,
                 pixels=np.asarray(d.pixels, dtype=float),
+                n_views=d.n_views,
             )
         )
     return groups

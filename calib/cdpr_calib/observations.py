@@ -42,6 +42,10 @@ class BoardDetection:
         Indices into the board's corner list (OpenCV's ChArUco corner ids).
     pixels : (n, 2) float
         Corner positions [px], OpenCV convention.
+    n_views : int
+        Identical views merged into this one (:func:`merge_static_detections`,
+        :func:`merge_still_platform`): 1 for a single image. The detector's bias on a
+        repeated view does not average out over its copies.
     """
 
     camera: str
@@ -49,6 +53,7 @@ class BoardDetection:
     board: str
     corner_ids: IntArray
     pixels: FloatArray
+    n_views: int = 1
 
 
 @dataclass
@@ -93,7 +98,8 @@ def _median_view(camera: str, frame_id: int, board: str, ds: list[BoardDetection
     for k, cid in enumerate(ids):
         sel = [d.pixels[d.corner_ids == cid][0] for d in ds if np.any(d.corner_ids == cid)]
         px[k] = np.median(np.asarray(sel), axis=0)
-    return BoardDetection(camera, frame_id, board, ids.astype(np.int64), px)
+    return BoardDetection(camera, frame_id, board, ids.astype(np.int64), px,
+                          n_views=sum(d.n_views for d in ds))  # fmt: skip
 
 
 def body_label(body: BodyKey) -> str:
@@ -192,7 +198,7 @@ def merge_still_platform(
         if len(ds) == 1:
             d = ds[0]
             out.append(d if d.frame_id == lead else BoardDetection(
-                cam, lead, board, d.corner_ids, d.pixels))
+                cam, lead, board, d.corner_ids, d.pixels, d.n_views))
             continue
         out.append(_median_view(cam, lead, board, ds))
     return out

@@ -176,3 +176,24 @@ def test_static_sigma_floor_weights_down_the_fixed_boards() -> None:
         res = bundle_adjust(truth_problem(s), BAOptions(static_sigma_floor_px=floor))
         trace[floor] = np.mean([np.trace(res.cov_T_base_cam[c][3:, 3:]) for c in s.cameras])
     assert trace[0.0] < trace[0.3] < trace[1.0]
+
+
+def test_repeated_views_of_a_moving_body_get_the_bias_floor() -> None:
+    """A view standing for several identical ones (``n_views > 1``, as a merged still-platform
+    view) gets the noise floor of the repeated views, like the fixed boards; the same view from
+    a single image does not; ``n_views`` goes from the detection to its group."""
+    from dataclasses import replace
+
+    from cdpr_calib.ba_problem import BAOptions, group_sigma_px
+
+    s = make_scene(n_frames=4, sigma_px=0.1, seed=8)
+    opts = BAOptions(static_sigma_floor_px=0.04)
+    groups = build_groups(s.detections, s.layout)
+    fixed = next(g for g in groups if g.body == BASE_BODY)
+    moving = next(g for g in groups if g.body != BASE_BODY)
+    assert group_sigma_px(fixed, 0.03, opts) == pytest.approx(0.05)
+    assert group_sigma_px(moving, 0.03, opts) == pytest.approx(0.03)
+    assert group_sigma_px(replace(moving, n_views=40), 0.03, opts) == pytest.approx(0.05)
+    assert group_sigma_px(fixed, 0.03, BAOptions(static_sigma_floor_px=0.0)) == 0.03
+    d = next(d for d in s.detections if d.board not in s.layout.fixed)
+    assert build_groups([replace(d, n_views=3)], s.layout)[0].n_views == 3

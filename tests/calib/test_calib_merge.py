@@ -25,6 +25,8 @@ def test_still_platform_frames_become_one_body() -> None:
     assert len(plat) == 6  # one detection per camera and platform pose
     merged = next(d for d in plat if d.frame_id == 0 and d.camera == "a")
     assert np.abs(merged.pixels - base["a"]).max() < 0.05  # the median of the still frames
+    assert merged.n_views == 5  # it stands for the 5 still frames
+    assert {d.n_views for d in plat if d.frame_id != 0} == {1}
     assert len([d for d in out if d.board == "w"]) == 7  # other boards untouched
     # a platform seen moved by one camera only is not merged
     dets2 = dets[:2] + [

@@ -25,7 +25,9 @@ def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
     assert summary["servo"]["none"]["steps"] == 50
     report = (out / "report.md").read_text()
     assert "2. rig calibration [FAILED]" in report
-    assert "cam0" in report  # the failure names the cameras
+    # the failure says why: here no board is found at all (the wand's 12.5 mm bits are
+    # 0.4 px at 1/10 resolution), else it would name the cameras it could not calibrate
+    assert "no board of" in report or "cam0" in report
     assert "4. closed-loop servo [ok]" in report
     assert (out / "index.html").exists()
     # an existing, non-empty output folder is refused without --overwrite

@@ -31,12 +31,25 @@ class IntrinsicsInitOptions:
         Fraction of the cells of a ``COVERAGE_GRID`` over the image that hold a corner.
     max_views : int
         At most this many views go to ``calibrateCamera`` (spread over the set).
+    max_rms_px : float
+        ``calibrateCamera`` must fit the views to this RMS [px]; above it, the views whose
+        own RMS is above the ``keep_quantile`` of the views' are dropped and it runs again, at
+        most ``max_retries`` times. A few views whose initial pose is far off (close, partial
+        views of a distorted lens) can make its Levenberg-Marquardt diverge for all: on the
+        projection-only cogiro-12 scene with the 10 x 8 wand a stereo camera's focal length
+        came out 38 000 px off at 38 px RMS, and 0.06 px off once its worst quarter of the
+        views was dropped.
+    keep_quantile : float
+    max_retries : int
     """
 
     min_views: int = 4
     min_corners_per_view: int = 8
     min_coverage: float = 0.25
     max_views: int = 40
+    max_rms_px: float = 2.0
+    keep_quantile: float = 0.75
+    max_retries: int = 3
 
 
 def coverage_fraction(pixels: FloatArray, resolution: tuple[int, int]) -> float:
@@ -105,19 +118,25 @@ def calibrate_intrinsics(
         # keep the views with most corners among an even spread over the sequence
         idx = np.linspace(0, len(views) - 1, opts.max_views).round().astype(int)
         views = [views[i] for i in sorted(set(idx.tolist()))]
-    obj = [layout.board_points[d.board][d.corner_ids].astype(np.float32) for d in views]
-    img = [d.pixels.astype(np.float32) for d in views]
     w, h = resolution
     f0 = 0.8 * max(w, h)
-    K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1]])
     flags = cv2.CALIB_USE_INTRINSIC_GUESS
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-10)
-    try:
-        rms, K, dist, _, _ = cv2.calibrateCamera(
-            obj, img, (w, h), K0, np.zeros(5), flags=flags, criteria=crit
-        )
-    except cv2.error as exc:
-        raise IntrinsicsInitError(f"{camera}: calibrateCamera failed ({exc.msg})") from exc
+    for attempt in range(opts.max_retries + 1):
+        obj = [layout.board_points[d.board][d.corner_ids].astype(np.float32) for d in views]
+        img = [d.pixels.astype(np.float32) for d in views]
+        K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1]])
+        try:
+            rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
+                obj, img, (w, h), K0, np.zeros(5), flags=flags, criteria=crit
+            )
+        except cv2.error as exc:
+            raise IntrinsicsInitError(f"{camera}: calibrateCamera failed ({exc.msg})") from exc
+        per_view = np.asarray(per_view, dtype=float).ravel()
+        keep = per_view <= np.quantile(per_view, opts.keep_quantile)
+        if rms <= opts.max_rms_px or attempt == opts.max_retries or keep.sum() < opts.min_views:
+            break
+        views = [d for d, k in zip(views, keep, strict=True) if k]
     intr = K_dist_to_intrinsics(np.asarray(K, dtype=float), np.asarray(dist, dtype=float))
     if not np.all(np.isfinite(intr)) or intr[0] <= 0 or intr[1] <= 0:
         raise IntrinsicsInitError(f"{camera}: calibrateCamera gave invalid intrinsics {intr}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -157,17 +158,18 @@ def make_scene(
     return SynthScene(cams, resolution, layout, dets, T_base_cam, intr, bodies, sigma_px)
 
 
-def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0) -> SynthScene:
+def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0,
+                 wand: Any = None) -> SynthScene:  # fmt: skip
     """Corner observations on the ``cogiro-12`` preset rig (projection only): the carried
     board placed in front of each camera in turn (1.5-7 m for pose cameras, 0.8-2.5 m for the
     stereo pairs, tilted up to 50 deg), seen by every camera that sees it; the fixed boards
     every 10th frame.
 
-    The carried board is this scene's own, the first preset's 6 x 5 wand of 0.2 m squares
+    The carried board is ``wand``, by default the first preset's 6 x 5 wand of 0.2 m squares
     (the figures in docs/calibration.md were measured with it). With the current preset's
-    10 x 8 wand of 0.1 m, ``cv2.calibrateCamera`` (the per-camera intrinsics initialisation)
-    diverges on the stereo cameras of this scene (focal off by 10^3-10^4 px), which the
-    rendered sets' view plan does not show; see the issue notes.
+    10 x 8 wand, ``cv2.calibrateCamera`` diverged on some stereo cameras of this scene until
+    the intrinsics initialisation learnt to drop its worst views
+    (``tests/calib/test_intrinsics_init.py``).
     """
     from cdpr_calib.projection import K_dist_to_intrinsics
     from cdpr_calib.rig_io import load_rig
@@ -176,7 +178,8 @@ def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0) -> 
 
     rig = load_rig(preset_dir() / "rig.yaml")
     targ = load_targets(preset_dir() / "targets.yaml")
-    first_wand = BoardSpec("wand", "charuco", (6, 5), 0.2, 0.15, "DICT_5X5_1000", False, 108)
+    first_wand = wand or BoardSpec("wand", "charuco", (6, 5), 0.2, 0.15, "DICT_5X5_1000",
+                                   False, 108)  # fmt: skip
     layout = TargetLayout(
         board_points={b.name: corner_points_board(first_wand if b.name == "wand" else b)
                       for b in targ.boards},  # fmt: skip

@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from .ba_problem import BAProblem, BAResult, bundle_adjust, pose_error, rotation_translation_error
 from .detect import DetectorParams
-from .observations import BASE_BODY, BodyKey, FloatArray
+from .observations import BASE_BODY, BoardDetection, BodyKey, FloatArray
 from .pipeline import CalibrationOutput, run_calibration
 from .projection import K_dist_to_intrinsics
 
@@ -100,6 +100,26 @@ def align_to_truth(
     return {c: T_a @ T_est[c] for c in cams}
 
 
+def complete_carried_views(out: CalibrationOutput) -> tuple[str, dict[str, list[BoardDetection]]]:
+    """The most-seen moving (carried) board and, per camera of ``out``, its complete views
+    (all the board's corners detected): what ``calibrateMultiview`` can take. ``("", {})``
+    when no moving board was detected."""
+    moving = [
+        d
+        for d in out.board_detections
+        if d.board not in out.layout.fixed and d.board not in out.layout.platform
+    ]
+    if not moving:
+        return "", {}
+    board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
+    n = len(out.layout.board_points[board])
+    views: dict[str, list[BoardDetection]] = {c: [] for c in out.cameras}
+    for d in moving:
+        if d.board == board and len(d.corner_ids) == n:
+            views[d.camera].append(d)
+    return board, views
+
+
 def run_opencv_multiview(
     out: CalibrationOutput, max_views_intrinsics: int = 60, cameras: list[str] | None = None
 ) -> dict[str, Any]:
@@ -110,14 +130,9 @@ def run_opencv_multiview(
     ``{"error": msg}``.
     """
     t0 = time.perf_counter()
-    moving = [
-        d
-        for d in out.board_detections
-        if d.board not in out.layout.fixed and d.board not in out.layout.platform
-    ]
-    if not moving:
+    board, complete = complete_carried_views(out)
+    if not board:
         return {"error": "no moving board detections for calibrateMultiview"}
-    board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
     pts = out.layout.board_points[board].astype(np.float32)
     n = len(pts)
     # calibrateMultiview takes one pattern (same object points) in every frame (per-frame
@@ -126,7 +141,7 @@ def run_opencv_multiview(
     # also for its per-camera calibrateCamera (partial ones made that worse: 0.11 deg /
     # 17 mm instead of 0.014 deg / 1.6 mm on the projection-only cogiro-12 simulation)
     cams = list(cameras) if cameras else list(out.cameras)
-    dets = [d for d in moving if d.board == board and len(d.corner_ids) == n and d.camera in cams]
+    dets = [d for c in cams for d in complete[c]]
     frames = sorted({d.frame_id for d in dets})
     fidx = {f: i for i, f in enumerate(frames)}
     nC, nF = len(cams), len(frames)
@@ -216,19 +231,10 @@ def complete_view_groups(out: CalibrationOutput, min_views: int = 3
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
-    moving = [
-        d
-        for d in out.board_detections
-        if d.board not in out.layout.fixed and d.board not in out.layout.platform
-    ]
-    if not moving:
+    board, complete = complete_carried_views(out)
+    if not board:
         return "", [], {}
-    board = max({d.board for d in moving}, key=lambda b: sum(d.board == b for d in moving))
-    n = len(out.layout.board_points[board])
-    views: dict[str, set[int]] = {c: set() for c in out.cameras}
-    for d in moving:
-        if d.board == board and len(d.corner_ids) == n:
-            views[d.camera].add(d.frame_id)
+    views = {c: {d.frame_id for d in ds} for c, ds in complete.items()}
     cams = [c for c in out.cameras if len(views[c]) >= min_views]
     adj = np.array([[a != b and len(views[a] & views[b]) >= min_views for b in cams]
                     for a in cams], dtype=bool).reshape(len(cams), len(cams))  # fmt: skip
@@ -255,9 +261,9 @@ def opencv_groups(
     triangulation and any use of the group's images together need, and on every camera's
     focal length.
 
-    Returns per camera (``cameras``: ``group``, ``reference``, ``{ours,opencv}_rel_rot_err_deg``,
-    ``..._rel_trans_err_mm``, ``..._focal_err_rel``) and summarised (median and max over the
-    non-reference cameras; focal: max over all cameras of the groups) with the ratios
+    Returns per camera (``cameras``: ``group``, ``reference``, ``views_shared``,
+    ``{ours,opencv}_rel_rot_err_deg``, ``..._rel_trans_err_mm``) and summarised (median and
+    max over the non-reference cameras; focal: max over all cameras of the groups) with the ratios
     ``*_ratio_opencv_over_ours``, or ``{"error": msg}`` when no group qualifies.
     """
     board, groups, views = complete_view_groups(out, min_views)

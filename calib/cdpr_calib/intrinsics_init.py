@@ -125,6 +125,7 @@ def calibrate_intrinsics(
     for attempt in range(opts.max_retries + 1):
         obj = [layout.board_points[d.board][d.corner_ids].astype(np.float32) for d in views]
         img = [d.pixels.astype(np.float32) for d in views]
+        # a fresh guess each attempt: calibrateCamera overwrites the array it is given
         K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1]])
         try:
             rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(

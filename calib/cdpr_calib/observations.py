@@ -14,7 +14,7 @@ depend on how the targets file is parsed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -195,10 +195,6 @@ def merge_still_platform(
         merged.setdefault((group_of[d.frame_id], d.camera, d.board), []).append(d)
     out = others
     for (lead, cam, board), ds in merged.items():
-        if len(ds) == 1:
-            d = ds[0]
-            out.append(d if d.frame_id == lead else BoardDetection(
-                cam, lead, board, d.corner_ids, d.pixels, d.n_views))
-            continue
-        out.append(_median_view(cam, lead, board, ds))
+        one = len(ds) == 1
+        out.append(replace(ds[0], frame_id=lead) if one else _median_view(cam, lead, board, ds))
     return out

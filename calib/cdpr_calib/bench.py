@@ -10,10 +10,19 @@ Figures per camera and summarised (median / max over cameras):
 for: our pipeline (``ours``), the same bundle adjustment started at the ground truth
 (``ba_from_truth``; ratio of the extrinsic errors), the bundle adjustment started from the
 truth perturbed by 5 deg / 0.3 m / 5 % focal (``perturbed``: difference to ours), and OpenCV 5's
-``cv2.calibrateMultiview`` on the same detections (``opencv``) after per-camera
-``calibrateCamera`` as its tutorial does. The peer gives poses relative to its first camera,
-so both it and ours are compared after the rigid alignment to the truth that is best for each
-(``*_aligned`` keys); ours is also compared in the base frame directly (no alignment).
+``cv2.calibrateMultiview`` on the same detections after per-camera ``calibrateCamera`` as its
+tutorial does:
+
+- ``opencv``: the whole rig (:func:`opencv_whole_rig`). Every rigid body is a pattern: each
+  carried-board view, each platform board per platform pose (platform frame), each fixed
+  board (base frame), on the corners all the frame's cameras see (:func:`whole_rig_frames`:
+  OpenCV 5.0.0 uses the "unseen" -1 points it documents). The fixed-board frames' poses give
+  ``T_cam0_base``, so the peer is compared in the base frame directly like ours, and also
+  after the best rigid alignment to the truth (``aligned``, against ``ours_aligned``), with
+  ``*_ratio_opencv_over_ours`` for every figure.
+- ``opencv_groups``: the tutorial's case, complete carried-board views only, per group of
+  cameras they link (the stereo pairs on the cogiro-12 sets), compared on the poses relative
+  to the group's reference camera (:func:`opencv_groups`).
 
 Only the ground truth files of the set are read here, never by the calibration itself.
 """
@@ -22,17 +31,26 @@ from __future__ import annotations
 
 import tempfile
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from .ba_problem import BAProblem, BAResult, bundle_adjust, pose_error, rotation_translation_error
 from .detect import DetectorParams
-from .observations import BASE_BODY, BoardDetection, BodyKey, FloatArray
+from .observations import (
+    BASE_BODY,
+    BoardDetection,
+    BodyKey,
+    FloatArray,
+    IntArray,
+    TargetLayout,
+    merge_static_detections,
+)
 from .pipeline import CalibrationOutput, run_calibration
 from .projection import K_dist_to_intrinsics
 
@@ -216,6 +234,309 @@ def run_opencv_multiview(
     }
 
 
+@dataclass
+class PeerFrames:
+    """The frames handed to ``calibrateMultiview`` for the whole rig (:func:`whole_rig_frames`).
+
+    Attributes
+    ----------
+    obj : list of (N, 3) float32
+        Per frame, the pattern's points in its body's frame [m] (carried board: board frame;
+        platform: platform frame; fixed boards: base frame), cycled to the common row count N.
+    img : (n_cameras, n_frames, N, 2) float32
+        Pixels (OpenCV convention), every row seen by every camera of the frame; ``-1`` for
+        the cameras not in the frame.
+    mask : (n_cameras, n_frames) uint8
+        1 for the cameras of the frame.
+    kinds : list of str
+        Per frame: ``"carried"``, ``"platform"`` or ``"base"``.
+    labels : list of str
+        Per frame: ``wand@12``, ``plat_px@40``, ``floor0@base``.
+    n_points : list of int
+        Per frame, the distinct corners (before cycling to N).
+    """
+
+    obj: list[NDArray[np.float32]]
+    img: NDArray[np.float32]
+    mask: NDArray[np.uint8]
+    kinds: list[str]
+    labels: list[str]
+    n_points: list[int]
+
+    def count(self, kind: str) -> int:
+        """Number of frames of ``kind``."""
+        return sum(k == kind for k in self.kinds)
+
+
+def _common_views(ds: list[BoardDetection], min_points: int
+                  ) -> list[tuple[IntArray, list[BoardDetection]]]:  # fmt: skip
+    """Split the views ``ds`` of one board instance into groups of >= 2 cameras that all see
+    the same >= ``min_points`` corners: greedily, the camera with the most corners first, each
+    next camera joining while the common corners stay >= ``min_points``. Returns the common
+    corner ids and the group's detections."""
+    left = sorted(ds, key=lambda d: -len(d.corner_ids))
+    groups = []
+    while len(left) >= 2:
+        first, rest = left[0], left[1:]
+        common, members, skipped = set(first.corner_ids.tolist()), [first], []
+        for d in rest:
+            c = common & set(d.corner_ids.tolist())
+            if len(c) >= min_points:
+                common, members = c, [*members, d]
+            else:
+                skipped.append(d)
+        if len(members) >= 2:
+            groups.append((np.array(sorted(common), dtype=np.int64), members))
+        left = skipped
+    return groups
+
+
+def whole_rig_frames(
+    cameras: list[str],
+    detections: list[BoardDetection],
+    layout: TargetLayout,
+    min_fraction: float = 0.5,
+) -> PeerFrames:
+    """Frames on which ``calibrateMultiview`` can calibrate the whole rig from every rigid body
+    of the set, without unseen points.
+
+    OpenCV 5.0.0's ``calibrateMultiview`` documents partial views (unseen pixels ``-1``), but
+    the installed build uses those points: a single unseen corner in every view of a stereo
+    pair put its relative rotation 9 deg off (complete views: 0.002 deg), the result moving
+    with the placeholder value. Every frame here therefore holds only corners that all its
+    cameras see:
+
+    - carried board: one frame per board view, on the corners its cameras share (the
+      tutorial's case when the views are complete),
+    - platform boards (one frame per board and platform pose, corners in the platform frame
+      through ``T_platform_board``) and fixed boards (one frame per board, corners in the
+      base frame; each camera's views of a board merged as
+      :func:`~cdpr_calib.observations.merge_static_detections` does): the cameras that
+      share >= ``min_fraction`` of the board's corners (and >= 4; :func:`_common_views`), on
+      those corners. Fewer made it diverge: with every shared partial view of the 300-frame
+      set's wand (down to 4 corners) a stereo pair came out 44 deg off, with >= 30 of its 63
+      corners 0.001 deg as with its 4 complete views alone.
+
+    A frame seen by one camera only constrains no extrinsics and is left out. OpenCV takes
+    the first frame's row count N for every frame (the object points may differ): a frame's
+    corners are cycled to N rows (a repeated corner weighs more in OpenCV's least squares;
+    it is the same observation, so nothing is biased). The rows OpenCV takes from the first
+    frame for a pattern normal (0, 1 and the last non-collinear one) are made non-collinear
+    in every frame where the corners allow it. Carried frames come first, so OpenCV's point
+    normalisation uses a board.
+    """
+    cam_index = {c: i for i, c in enumerate(cameras)}
+    carried: dict[tuple[str, int], list[BoardDetection]] = {}
+    platform: dict[tuple[str, int], list[BoardDetection]] = {}
+    fixed: list[BoardDetection] = []
+    for d in detections:
+        if d.camera not in cam_index:
+            continue
+        if d.board in layout.fixed:
+            fixed.append(d)
+        elif d.board in layout.platform:
+            platform.setdefault((d.board, d.frame_id), []).append(d)
+        else:
+            carried.setdefault((d.board, d.frame_id), []).append(d)
+    # (kind, label, points in the body frame (n, 3), [(camera, pixels (n, 2))])
+    pats: list[tuple[str, str, FloatArray, list[tuple[str, FloatArray]]]] = []
+
+    def groups(b: str, ds: list[BoardDetection]) -> list[tuple[IntArray, list[BoardDetection]]]:
+        n = len(layout.board_points[b])
+        return _common_views(ds, max(4, int(np.ceil(min_fraction * n))))
+
+    def add(kind: str, label: str, board: str, T_body_board: FloatArray,
+            ids: IntArray, ds: list[BoardDetection]) -> None:  # fmt: skip
+        pts = layout.board_points[board][ids] @ T_body_board[:3, :3].T + T_body_board[:3, 3]
+        views = []
+        for d in ds:
+            pos = {int(c): k for k, c in enumerate(d.corner_ids)}
+            views.append((d.camera, d.pixels[[pos[int(c)] for c in ids]]))
+        pats.append((kind, label, pts, views))
+
+    eye = np.eye(4)
+    for (b, f), ds in sorted(carried.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        for ids, members in groups(b, ds):
+            add("carried", f"{b}@{f}", b, eye, ids, members)
+    for (b, f), ds in sorted(platform.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        for ids, members in groups(b, ds):
+            add("platform", f"{b}@{f}", b, layout.platform[b], ids, members)
+    by_board: dict[str, list[BoardDetection]] = {}
+    for d in merge_static_detections(fixed, layout):
+        by_board.setdefault(d.board, []).append(d)
+    for b, ds in by_board.items():
+        for ids, members in groups(b, ds):
+            add("base", f"{b}@base", b, layout.fixed[b], ids, members)
+    n_rows = max((len(p[2]) for p in pats), default=0)
+    nC, nF = len(cameras), len(pats)
+    img = np.full((nC, nF, n_rows, 2), -1.0, dtype=np.float32)
+    mask = np.zeros((nC, nF), dtype=np.uint8)
+    obj: list[NDArray[np.float32]] = []
+    p3 = n_rows - 1  # OpenCV's third normal row: the last one unless collinear in frame 0
+    for fi, (_, _, pts, views) in enumerate(pats):
+        m = len(pts)
+        order = np.arange(m)
+        if fi == 0:
+            d01 = pts[1] - pts[0]
+            while p3 > 1 and np.linalg.norm(np.cross(d01, pts[p3 % m] - pts[0])) < 1e-9:
+                p3 -= 1
+        elif m > 2 and p3 % m > 1:
+            line = (pts[1] - pts[0]) / np.linalg.norm(pts[1] - pts[0])
+            far = int(np.argmax(np.linalg.norm(np.cross(pts - pts[0], line), axis=1)))
+            if far > 1:
+                order[[p3 % m, far]] = order[[far, p3 % m]]
+        rows = order[np.arange(n_rows) % m]
+        obj.append(pts[rows].astype(np.float32))
+        for cam, px in views:
+            img[cam_index[cam], fi] = px[rows]
+            mask[cam_index[cam], fi] = 1
+    return PeerFrames(obj, img, mask, [p[0] for p in pats], [p[1] for p in pats],
+                      [len(p[2]) for p in pats])  # fmt: skip
+
+
+def _peer_intrinsics(
+    out_resolution: dict[str, tuple[int, int]],
+    cams: list[str],
+    views: dict[str, list[tuple[NDArray[np.float32], NDArray[np.float32]]]],
+    max_views: int,
+) -> tuple[list[Any], list[Any]] | str:
+    """Per-camera ``cv2.calibrateCamera`` on ``views[c]`` (object points (n, 3), pixels
+    (n, 2)), evenly subsampled to ``max_views``: the tutorial's first step. Returns the
+    cameras' ``K`` (3, 3) and ``dist`` (1, 5), or an error message naming the camera."""
+    Ks: list[Any] = []
+    dists: list[Any] = []
+    for c in cams:
+        vs = views.get(c, [])
+        if len(vs) < 3:
+            return f"{c}: fewer than 3 complete views of the carried board for calibrateCamera"
+        if len(vs) > max_views:
+            vs = [vs[i] for i in np.linspace(0, len(vs) - 1, max_views).round().astype(int)]
+        _, K, dist, _, _ = cv2.calibrateCamera(
+            [o for o, _ in vs], [p for _, p in vs], out_resolution[c], None, None
+        )
+        Ks.append(K)
+        dists.append(dist.reshape(1, -1)[:, :5])
+    return Ks, dists
+
+
+def opencv_whole_rig(
+    cameras: list[str],
+    resolution: dict[str, tuple[int, int]],
+    detections: list[BoardDetection],
+    layout: TargetLayout,
+    max_views_intrinsics: int = 60,
+) -> dict[str, Any]:
+    """OpenCV 5's ``calibrateMultiview`` on the whole rig, fed every rigid body of the set
+    (:func:`whole_rig_frames`), after per-camera ``calibrateCamera`` on the complete views of
+    the carried board as its tutorial does (then ``CALIB_USE_INTRINSIC_GUESS``).
+
+    The peer estimates poses relative to camera 0 (``cameras[0]``) and each frame's pattern
+    pose in camera 0; the fixed-board frames' poses are ``T_cam0_base``: their mean (scipy
+    ``Rotation.mean`` and the mean translation, weighted by corners x cameras, over the
+    frames OpenCV kept) puts the peer's cameras in the base frame.
+
+    Returns
+    -------
+    dict
+        ``T_base_cam`` (camera -> (4, 4)), ``intrinsics`` (camera -> 9-vector), ``rms_px``
+        (overall, as OpenCV returns it), ``rms_px_camera`` (camera -> RMS over its frames),
+        ``runtime_s``, ``frames`` (per kind: offered, and kept by OpenCV, which drops views
+        of < 4 points or covering < 0.5 % of the image), ``views``, ``rows_per_frame``,
+        ``base_spread_deg`` / ``base_spread_mm`` (largest deviation of a fixed-board frame's
+        ``T_cam0_base`` from their mean), ``initialization_pairs`` (the camera pairs of its
+        spanning tree); or ``{"error": msg}`` naming what failed.
+    """
+    t0 = time.perf_counter()
+    fr = whole_rig_frames(cameras, detections, layout)
+    if "base" not in fr.kinds:
+        return {"error": "no fixed board seen by two cameras: the peer has no base frame"}
+    nC, nF = fr.mask.shape
+    views: dict[str, list[tuple[NDArray[np.float32], NDArray[np.float32]]]] = {}
+    for d in detections:
+        pts = layout.board_points.get(d.board)
+        if (d.board in layout.fixed or d.board in layout.platform or d.camera not in cameras
+                or pts is None or len(d.corner_ids) != len(pts)):  # fmt: skip
+            continue
+        views.setdefault(d.camera, []).append(
+            (pts[d.corner_ids].astype(np.float32), d.pixels.astype(np.float32))
+        )
+    intr0 = _peer_intrinsics(resolution, cameras, views, max_views_intrinsics)
+    if isinstance(intr0, str):
+        return {"error": intr0}
+    Ks, dists = intr0
+    try:
+        ret = cv2.calibrateMultiviewExtended(  # type: ignore[call-overload]
+            objPoints=fr.obj,
+            imagePoints=[[fr.img[ci, fi] for fi in range(nF)] for ci in range(nC)],
+            imageSize=[tuple(resolution[c]) for c in cameras],
+            detectionMask=fr.mask,
+            models=np.zeros(nC, dtype=np.uint8),
+            Ks=Ks,
+            distortions=dists,
+            Rs=None,
+            Ts=None,
+            flagsForIntrinsics=np.zeros(nC, dtype=np.int32),
+            flags=cv2.CALIB_USE_INTRINSIC_GUESS,
+        )
+    except cv2.error as exc:
+        return {"error": f"calibrateMultiview failed: {exc.msg.strip()}"}
+    rms, Ks_o, dists_o, Rs, Ts, pairs, rvecs0, tvecs0, per_frame = ret
+    errs = np.asarray(per_frame, dtype=float).reshape(nC, nF)
+    kept: NDArray[np.bool_] = np.asarray((errs >= 0).any(axis=0))
+    base = [fi for fi, k in enumerate(fr.kinds) if k == "base" and kept[fi]
+            and rvecs0[fi] is not None and np.asarray(rvecs0[fi]).size == 3]  # fmt: skip
+    if not base:
+        return {"error": "calibrateMultiview kept no fixed-board frame: no base pose"}
+    w = np.array([fr.n_points[fi] * int((errs[:, fi] >= 0).sum()) for fi in base], float)
+    rots = Rotation.from_rotvec(np.stack([np.asarray(rvecs0[fi], float).ravel() for fi in base]))
+    t_all = np.stack([np.asarray(tvecs0[fi], float).ravel() for fi in base])
+    r_mean = rots.mean(weights=w)
+    T_cam0_base = np.eye(4)
+    T_cam0_base[:3, :3] = r_mean.as_matrix()
+    T_cam0_base[:3, 3] = w @ t_all / w.sum()
+    T_base_cam0 = np.linalg.inv(T_cam0_base)
+    T_base_cam: dict[str, FloatArray] = {}
+    intr: dict[str, FloatArray] = {}
+    rms_cam: dict[str, float] = {}
+    for ci, c in enumerate(cameras):
+        R = np.asarray(Rs[ci], dtype=float)
+        if R.shape != (3, 3):
+            R = np.asarray(cv2.Rodrigues(R.reshape(3))[0], dtype=float)
+        T_c_c0 = np.eye(4)  # maps camera-0 coordinates to camera ci
+        T_c_c0[:3, :3] = R
+        T_c_c0[:3, 3] = np.asarray(Ts[ci], dtype=float).ravel()
+        T_base_cam[c] = T_base_cam0 @ np.linalg.inv(T_c_c0)
+        intr[c] = K_dist_to_intrinsics(np.asarray(Ks_o[ci], float), np.asarray(dists_o[ci], float))
+        seen = errs[ci] >= 0
+        rms_cam[c] = float(np.sqrt(np.mean(errs[ci, seen] ** 2))) if seen.any() else float("nan")
+    frames = {}
+    for kind in ("carried", "platform", "base"):
+        sel = np.array([k == kind for k in fr.kinds])
+        frames[kind] = {"offered": int(sel.sum()), "kept": int((sel & kept).sum())}
+    return {
+        "T_base_cam": T_base_cam,
+        "intrinsics": intr,
+        "rms_px": float(rms),
+        "rms_px_camera": rms_cam,
+        "runtime_s": time.perf_counter() - t0,
+        "frames": frames,
+        "views": {"offered": int(fr.mask.sum()), "kept": int((errs >= 0).sum())},
+        "rows_per_frame": int(fr.img.shape[2]),
+        "base_spread_deg": float(np.degrees((rots * r_mean.inv()).magnitude().max())),
+        "base_spread_mm": float(1e3 * np.linalg.norm(t_all - T_cam0_base[:3, 3], axis=1).max()),
+        "initialization_pairs": [
+            [cameras[int(a)], cameras[int(b)]] for a, b in np.asarray(pairs).reshape(-1, 2)
+        ],
+    }
+
+
+def run_opencv_whole_rig(out: CalibrationOutput, max_views_intrinsics: int = 60
+                         ) -> dict[str, Any]:  # fmt: skip
+    """:func:`opencv_whole_rig` on the detections of a calibration run (``out``)."""
+    return opencv_whole_rig(out.cameras, out.resolution, out.board_detections, out.layout,
+                            max_views_intrinsics)  # fmt: skip
+
+
 def complete_view_groups(out: CalibrationOutput, min_views: int = 3
                          ) -> tuple[str, list[list[str]], dict[str, set[int]]]:  # fmt: skip
     """Cameras that ``calibrateMultiview`` can calibrate together: the connected groups of the
@@ -317,6 +638,43 @@ def opencv_groups(
             summary[f"ours_{key}"], 1e-15
         )
     return summary
+
+
+def opencv_report(
+    pr: dict[str, Any],
+    ours: dict[str, Any],
+    ours_aligned: dict[str, Any],
+    T_true: dict[str, FloatArray],
+    intr_true: dict[str, FloatArray],
+) -> dict[str, Any]:
+    """The JSON figures of the whole-rig peer (:func:`opencv_whole_rig` result ``pr``): per
+    camera and summarised as ours (:func:`camera_errors`, :func:`summarise`), in the base
+    frame directly and (``aligned``) after the best rigid alignment to the truth, each with
+    ``<figure>_ratio_opencv_over_ours`` against ``ours`` / ``ours_aligned``; or
+    ``{"error": msg}``."""
+    if "error" in pr:
+        return {"error": pr["error"]}
+    per_cam = camera_errors(pr["T_base_cam"], pr["intrinsics"], T_true, intr_true)
+    for c in per_cam:
+        per_cam[c]["rms_px"] = pr["rms_px_camera"][c]
+    aligned = summarise(camera_errors(align_to_truth(pr["T_base_cam"], T_true),
+                                      pr["intrinsics"], T_true, intr_true))  # fmt: skip
+
+    def ratios(sp: dict[str, float], base: dict[str, Any]) -> dict[str, float]:
+        return {f"{k}_ratio_opencv_over_ours": v / max(float(base[k]), 1e-15)
+                for k, v in sp.items() if k in base}  # fmt: skip
+
+    sp = summarise(per_cam)
+    return {
+        **sp,
+        **ratios(sp, ours),
+        "aligned": {**aligned, **ratios(aligned, ours_aligned)},
+        "rms_px": pr["rms_px"],
+        "runtime_s": pr["runtime_s"],
+        **{k: pr[k] for k in ("frames", "views", "rows_per_frame", "base_spread_deg",
+                              "base_spread_mm", "initialization_pairs")},
+        "per_camera": per_cam,
+    }
 
 
 def _truth_bodies(reader: Any, out: CalibrationOutput) -> dict[BodyKey, FloatArray]:
@@ -473,27 +831,10 @@ def bench_calib(
     )
     report["ours_aligned"] = summarise(ours_al)
     if peer:
-        pr = run_opencv_multiview(out)
-        if "error" in pr:
-            report["opencv"] = {"error": pr["error"]}
-            report["opencv_groups"] = opencv_groups(
-                out, res.T_base_cam, res.intrinsics, T_true, intr_true
-            )
-        else:
-            peer_al = camera_errors(
-                align_to_truth(pr["T_cam0_cam"], T_true), pr["intrinsics"], T_true, intr_true
-            )
-            sp = summarise(peer_al)
-            ratios = {
-                f"{k}_ratio_opencv_over_ours": sp[k] / max(report["ours_aligned"][k], 1e-15)
-                for k in sp
-            }
-            report["opencv"] = {
-                **sp,
-                "rms_px": pr["rms_px"],
-                "runtime_s": pr["runtime_s"],
-                "board": pr["board"],
-                "frames": pr["frames"],
-                **ratios,
-            }
+        report["opencv"] = opencv_report(
+            run_opencv_whole_rig(out), report["ours"], report["ours_aligned"], T_true, intr_true
+        )
+        report["opencv_groups"] = opencv_groups(
+            out, res.T_base_cam, res.intrinsics, T_true, intr_true
+        )
     return report

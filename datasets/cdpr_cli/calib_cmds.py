@@ -115,7 +115,8 @@ def _bench_calib(args: argparse.Namespace) -> int:
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     if not args.per_camera:
-        report["ours"].pop("per_camera", None)
+        for key in ("ours", "opencv"):
+            report.get(key, {}).pop("per_camera", None)
     if args.json:
         print(json.dumps(report))
     else:

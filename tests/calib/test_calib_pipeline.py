@@ -251,3 +251,53 @@ def test_opencv_peer_per_camera_group_on_rendered_images(image_set, shared_cache
     none = opencv_groups(out, out.result.T_base_cam, out.result.intrinsics, T_true, intr_true,
                          min_views=10_000)
     assert "error" in none
+
+
+def test_opencv_peer_whole_rig_links_cameras_the_carried_board_does_not() -> None:
+    """calibrateMultiview on the whole cogiro-12 rig (projection-only view plan of the
+    calibration sets): the carried board's shared views alone leave the cameras in separate
+    groups; with the platform and fixed-board frames every camera gets a pose in the base
+    frame, with finite errors, and our bundle adjustment on the same detections is at least
+    as accurate on the median extrinsic errors."""
+    from dataclasses import replace
+
+    from scipy.sparse.csgraph import connected_components
+
+    from cdpr_calib.bench import camera_errors, opencv_whole_rig, summarise, whole_rig_frames
+    from cdpr_calib.observations import (
+        TargetLayout,
+        merge_static_detections,
+        merge_still_platform,
+    )
+    from cdpr_calib.rig_io import load_rig
+    from cdpr_datasets.site_presets import preset_dir
+
+    from .calib_synth import cogiro_plan_scene
+    from .test_calib_cogiro_sim import calibrate
+
+    s = cogiro_plan_scene(n_frames=40, resolution_scale=1.0)
+    dets = merge_still_platform(merge_static_detections(s.detections, s.layout), s.layout)
+    res = {c.name: c.resolution for c in load_rig(preset_dir() / "rig.yaml").cameras}
+    fr = whole_rig_frames(s.cameras, dets, s.layout)
+    assert fr.count("carried") and fr.count("platform") and fr.count("base")
+    # no frame holds a corner that one of its cameras does not see
+    for fi in range(len(fr.kinds)):
+        seen = fr.img[fr.mask[:, fi] == 1, fi, :, 0]
+        assert (seen >= 0).all()
+    carried = fr.mask[:, [i for i, k in enumerate(fr.kinds) if k == "carried"]].astype(int)
+    n_groups, _ = connected_components(carried @ carried.T > 0, directed=False)
+    assert n_groups > 1  # the carried board alone does not link the rig
+
+    pr = opencv_whole_rig(s.cameras, res, dets, s.layout)
+    assert "error" not in pr, pr
+    assert set(pr["T_base_cam"]) == set(s.cameras)
+    assert pr["frames"]["base"]["kept"] >= 1
+    peer = summarise(camera_errors(pr["T_base_cam"], pr["intrinsics"], s.T_base_cam, s.intrinsics))
+    assert all(np.isfinite(v) for v in peer.values())
+    ba = calibrate(replace(s, detections=dets))
+    ours = summarise(camera_errors(ba.T_base_cam, ba.intrinsics, s.T_base_cam, s.intrinsics))
+    assert ours["rot_err_deg_median"] <= peer["rot_err_deg_median"]
+    assert ours["trans_err_mm_median"] <= peer["trans_err_mm_median"]
+
+    no_fixed = TargetLayout(s.layout.board_points, {}, s.layout.platform)
+    assert "fixed board" in opencv_whole_rig(s.cameras, res, dets, no_fixed)["error"]

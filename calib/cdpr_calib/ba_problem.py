@@ -138,6 +138,22 @@ class BAOptions:
         rendered half-resolution sets the platform's small boards (4 corners, 23 px squares)
         are detected 2-3x less precisely than the carried board, and weighting them with the
         camera's noise made the extrinsic covariance 3x too optimistic (``nees_mean`` 10).
+    shared_bias_classes : tuple of str
+        Noise classes (:func:`noise_class`) whose corners a camera sees nearly the same way in
+        every frame, so that part of their detector error repeats instead of averaging out:
+        the platform, which the robot turns by a few degrees only (unlike the carried board,
+        which the crew holds at a new angle in every frame). For these, the repeated part
+        ``s`` of each camera's corner errors is estimated from the residuals
+        (:func:`shared_bias_px`) and a corner seen in ``n`` views is given the noise
+        ``sqrt(sigma^2 + n s^2)``: the mean of its ``n`` views then has the variance
+        ``sigma^2 / n + s^2`` it really has. On the 300-frame cogiro-12 set ``s`` is
+        0.0025-0.005 px (against 0.015 px per view) and the moving platform's views,
+        replaced by the projected truth plus independent noise, take ``nees_mean`` from 2.35
+        to 0.83: their repeated error was what made the covariance too small.
+    min_views_for_shared, min_corners_for_shared : int
+        A corner enters the estimate of ``s`` when it has at least ``min_views_for_shared``
+        inlier views; a camera's class needs ``min_corners_for_shared`` such corners, else
+        ``s = 0`` for it.
     """
 
     sigma_px_init: float = 1.0
@@ -151,6 +167,9 @@ class BAOptions:
     per_class_sigma: bool = True
     min_corners_for_sigma: int = 50
     static_sigma_floor_px: float = 0.04
+    shared_bias_classes: tuple[str, ...] = ("platform",)
+    min_views_for_shared: int = 4
+    min_corners_for_shared: int = 8
 
 
 @dataclass
@@ -174,6 +193,9 @@ class BAResult:
     sigma_px_per_class : dict[str, float]
         Corner noise each corner was weighted with, per ``"camera|class"``
         (:func:`noise_class`).
+    shared_bias_px : dict[str, float]
+        Repeated part of the corner errors per ``"camera|class"`` of
+        ``BAOptions.shared_bias_classes`` (:func:`shared_bias_px`) [px].
     variance_factor : float
         A-posteriori variance factor of the final weighted problem.
     residuals : list[(n, 2)]
@@ -198,6 +220,7 @@ class BAResult:
     iterations: int
     runtime_s: float
     sigma_px_per_class: dict[str, float] = field(default_factory=dict)
+    shared_bias_px: dict[str, float] = field(default_factory=dict)
 
     def camera_stats(self) -> dict[str, dict[str, float]]:
         """Per camera: frames used, corners used (inliers), rejected corners, RMS [px]."""
@@ -320,6 +343,81 @@ def group_sigma_px(group: ObservationGroup, sigma_class_px: float, options: BAOp
     return float(sigma_class_px)
 
 
+def _shared_corner_key(group: ObservationGroup, corner_id: int) -> tuple[str, str, int]:
+    return (_noise_key(group), group.board, int(corner_id))
+
+
+def _shares_bias(group: ObservationGroup, options: BAOptions) -> bool:
+    """Whether a group's views enter the repeated-error model (single views of the
+    ``shared_bias_classes``; merged views have the static floor instead)."""
+    return group.n_views == 1 and group.body != BASE_BODY and \
+        noise_class(group) in options.shared_bias_classes
+
+
+def shared_bias_px(problem: BAProblem, residuals: list[FloatArray],
+                   masks: list[NDArray[np.bool_]], options: BAOptions) -> dict[str, float]:
+    """Repeated part ``s`` [px, per axis] of the corner errors, per ``"camera|class"`` of
+    ``options.shared_bias_classes``, from the residuals (n, 2) of the inlier corners.
+
+    For each corner of a board seen by the camera in ``n_k >= min_views_for_shared`` views,
+    the mean ``m_k`` of its residuals over the views has ``E|m_k|^2 / 2 = s^2 +
+    sigma_k^2 / n_k`` with ``sigma_k^2`` the spread about that mean (per axis, unbiased), so
+
+    .. math::  s^2 = \\max\\Big(0, \\operatorname{mean}_k \\big(|m_k|^2 / 2 -
+               \\hat\\sigma_k^2 / n_k\\big)\\Big).
+
+    The camera and body poses absorb part of a repeated error, so ``s`` is a lower bound.
+    """
+    per: dict[tuple[str, str, int], list[FloatArray]] = {}
+    for g, r, m in zip(problem.groups, residuals, masks, strict=True):
+        if _shares_bias(g, options):
+            for cid, rr in zip(g.corner_ids[m], r[m], strict=True):
+                per.setdefault(_shared_corner_key(g, cid), []).append(rr)
+    terms: dict[str, list[float]] = {}
+    for (key, _, _), rs in per.items():
+        n = len(rs)
+        if n < max(options.min_views_for_shared, 2):
+            continue
+        a = np.asarray(rs)
+        mean = a.mean(axis=0)
+        spread2 = float(np.sum((a - mean) ** 2)) / (2.0 * (n - 1))
+        terms.setdefault(key, []).append(0.5 * float(mean @ mean) - spread2 / n)
+    return {
+        key: float(np.sqrt(max(float(np.mean(t)), 0.0))) if len(t) >= options.min_corners_for_shared
+        else 0.0
+        for key, t in terms.items()
+    }
+
+
+def corner_view_counts(problem: BAProblem, masks: list[NDArray[np.bool_]],
+                       options: BAOptions) -> list[FloatArray]:
+    """Per group (n,): how many inlier views its camera has of each of its corners (the same
+    corner of the same board over the frames) for the groups of
+    ``options.shared_bias_classes``; 0 elsewhere."""
+    counts: dict[tuple[str, str, int], int] = {}
+    for g, m in zip(problem.groups, masks, strict=True):
+        if _shares_bias(g, options):
+            for cid in g.corner_ids[m]:
+                k = _shared_corner_key(g, cid)
+                counts[k] = counts.get(k, 0) + 1
+    return [
+        np.array([counts.get(_shared_corner_key(g, c), 0) for c in g.corner_ids], dtype=float)
+        if _shares_bias(g, options) else np.zeros(len(g.corner_ids))
+        for g in problem.groups
+    ]
+
+
+def corner_sigmas(group: ObservationGroup, sigma_class_px: float, w: FloatArray,
+                  n_views: FloatArray, shared_px: float, options: BAOptions) -> FloatArray:
+    """Noise [px] (2 n,) of a group's corners, interleaved ``(u, v)``: the class's noise
+    ``sigma_class_px`` (with the static floor, :func:`group_sigma_px`) over the Huber weights
+    ``w`` (n,), and ``n_views * shared_px^2`` (:func:`shared_bias_px`, ``n_views`` (n,) from
+    :func:`corner_view_counts`) added in quadrature."""
+    s_g = group_sigma_px(group, sigma_class_px, options)
+    var = s_g**2 / np.maximum(w, 1e-12) + n_views * shared_px**2
+    return np.repeat(np.sqrt(var), 2)
+
+
 def _solve_round(
     problem: BAProblem,
     weights: list[FloatArray],
@@ -328,9 +426,13 @@ def _solve_round(
     values0: gtsam.Values,
     keys: _Keys,
     options: BAOptions,
+    shared: tuple[list[FloatArray], dict[str, float]] | None = None,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]:
+    """One weighted solve. ``shared``: per group the view counts of its corners
+    (:func:`corner_view_counts`) and the repeated error per ``"camera|class"``
+    (:func:`shared_bias_px`) [px]."""
     graph = gtsam.NonlinearFactorGraph()
-    for g, w, m in zip(problem.groups, weights, masks, strict=True):
+    for i, (g, w, m) in enumerate(zip(problem.groups, weights, masks, strict=True)):
         if m.sum() < 1:
             continue
         fkeys = [keys.cam[g.camera]]
@@ -344,8 +446,9 @@ def _solve_round(
             intr_const = problem.intrinsics[g.camera]
         else:
             fkeys.append(keys.intr[g.camera])
-        s_g = group_sigma_px(g, sigma[_noise_key(g)], options)
-        sig = np.repeat(s_g / np.sqrt(np.maximum(w[m], 1e-12)), 2)
+        n_views = shared[0][i][m] if shared is not None else np.zeros(int(m.sum()))
+        s_shared = shared[1].get(_noise_key(g), 0.0) if shared is not None else 0.0
+        sig = corner_sigmas(g, sigma[_noise_key(g)], w[m], n_views, s_shared, options)
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
         graph.add(
             gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const))
@@ -469,8 +572,10 @@ def bundle_adjust(
     graph: gtsam.NonlinearFactorGraph | None = None
     rounds = 0
     residuals: list[FloatArray] = []
+    shared: tuple[list[FloatArray], dict[str, float]] | None = None
     for rounds in range(1, opts.max_rounds + 1):  # noqa: B007
-        graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts)
+        graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts,
+                                         shared)
         total_iter += it
         T_c, intr, bodies = _unpack(problem, values, keys)
         residuals = _residuals(problem, T_c, intr, bodies)
@@ -499,18 +604,33 @@ def bundle_adjust(
                 f"round {rounds}: sigma {s_med:.4f} px (median over cameras), rejected {n_rej}, "
                 f"LM iterations {it}"
             )
+        new_shared = shared_bias_px(problem, residuals, new_masks, opts)
+        shared_change = max(
+            (abs(v - (shared[1] if shared else {}).get(k, 0.0)) / max(v, 1e-4)
+             for k, v in new_shared.items()),
+            default=0.0,
+        )
         masks, weights, sigma = new_masks, new_weights, new_sigma
-        if changed == 0 and sigma_change < 1e-2 and wchange < 2e-2 and rounds > 1:
+        shared = (corner_view_counts(problem, masks, opts), new_shared)
+        if changed == 0 and sigma_change < 1e-2 and wchange < 2e-2 and shared_change < 5e-2 \
+                and rounds > 1:
             break
     # Final solve with the converged weights so that the covariance belongs to this problem.
-    graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts)
+    graph, values, it = _solve_round(problem, weights, masks, sigma, values, keys, opts,
+                                     shared)
     total_iter += it
     T_c, intr, bodies = _unpack(problem, values, keys)
     residuals = _residuals(problem, T_c, intr, bodies)
     n_obs = 2 * sum(int(m.sum()) for m in masks)
     n_par = 6 * len(problem.cameras) + 6 * len(bodies_used)
     n_par += N_INTRINSICS * len([c for c in problem.cameras if c not in problem.fixed_intrinsics])
-    chi2 = 2.0 * graph.error(values)
+    # The variance factor scales the per-view noise: chi2 of the weighted residuals without the
+    # repeated part (which hardly shows in the residuals: it is common to a corner's views).
+    chi2 = sum(
+        float(np.sum(w[m] * np.sum(r[m] ** 2, axis=1)))
+        / group_sigma_px(g, sigma[_noise_key(g)], opts) ** 2
+        for g, r, w, m in zip(problem.groups, residuals, weights, masks, strict=True)
+    )
     dof = max(n_obs - n_par, 1)
     variance_factor = float(chi2 / dof)
 
@@ -541,6 +661,7 @@ def bundle_adjust(
         sigma_px=float(np.median([sigma[c] for c in problem.cameras])),
         sigma_px_per_camera={c: sigma[c] for c in problem.cameras},
         sigma_px_per_class={k: v for k, v in sigma.items() if "|" in k},
+        shared_bias_px=dict(shared[1]) if shared is not None else {},
         variance_factor=variance_factor,
         residuals=residuals,
         inliers=masks,

@@ -197,3 +197,73 @@ def test_repeated_views_of_a_moving_body_get_the_bias_floor() -> None:
     assert group_sigma_px(fixed, 0.03, BAOptions(static_sigma_floor_px=0.0)) == 0.03
     d = next(d for d in s.detections if d.board not in s.layout.fixed)
     assert build_groups([replace(d, n_views=3)], s.layout)[0].n_views == 3
+
+
+def _platform_scene_with_repeated_bias(bias_px: float, seed: int) -> SynthScene:
+    """:func:`make_scene` with its moving board mounted on the platform (one body per frame),
+    and a fixed error of ``bias_px`` per axis (drawn once per camera and corner) added to
+    every view of each corner on top of the scene's independent noise."""
+    from dataclasses import replace
+
+    s = make_scene(n_frames=24, sigma_px=0.1, seed=seed)
+    s.layout = replace(s.layout, platform={"wand": np.eye(4)})
+    s.body_poses = {
+        (("platform", k[2]) if k[0] == "board" else k): v for k, v in s.body_poses.items()
+    }
+    rng = np.random.default_rng(seed + 100)
+    bias = {c: rng.normal(0, bias_px, (len(s.layout.board_points["wand"]), 2)) for c in s.cameras}
+    s.detections = [
+        replace(d, pixels=d.pixels + bias[d.camera][d.corner_ids]) if d.board == "wand" else d
+        for d in s.detections
+    ]
+    return s
+
+
+def test_shared_bias_px_recovers_the_repeated_part_of_the_errors() -> None:
+    """Residuals = a per-corner constant (sd 0.03 px) + independent noise (sd 0.1 px) over 20
+    views: the estimate finds the constant's sd; without a constant it finds ~0."""
+    from cdpr_calib.ba_problem import BAOptions, ObservationGroup, shared_bias_px
+
+    rng = np.random.default_rng(0)
+    n_corners, n_views = 400, 20
+    ids = np.arange(n_corners)
+    for s_true in (0.03, 0.0):
+        b = rng.normal(0, s_true, (n_corners, 2))
+        groups, res = [], []
+        for f in range(n_views):
+            groups.append(ObservationGroup("cam00", ("platform", str(f)), f, "p0", ids,
+                                           np.zeros((n_corners, 3)), np.zeros((n_corners, 2))))
+            res.append(b + rng.normal(0, 0.1, (n_corners, 2)))
+        p = BAProblem(["cam00"], {}, {}, {}, groups)
+        masks = [np.ones(n_corners, dtype=bool)] * n_views
+        s_est = shared_bias_px(p, res, masks, BAOptions())["cam00|platform"]
+        # sampling sd of the estimate of s^2: ~0.1^2 / sqrt(20 * 400) per axis
+        assert s_est == pytest.approx(s_true, abs=0.006)
+        none = shared_bias_px(p, res, masks, BAOptions(shared_bias_classes=()))
+        assert none == {}
+
+
+def test_repeated_platform_bias_enters_the_covariance() -> None:
+    """A platform corner error that repeats in every view (0.08 px per axis, fixed per camera
+    and corner, against 0.1 px of independent noise): the BA estimates it from its residuals
+    and widens the extrinsic covariance of every camera over the plain weighting. The model
+    gives each view the whole repeated part, so with a repeated part this large against the
+    per-view noise it errs on the safe side (NEES below 1, not above)."""
+    from cdpr_calib.ba_problem import BAOptions
+
+    with_model, without = [], []
+    for seed in (3, 4):
+        s = _platform_scene_with_repeated_bias(0.08, seed)
+        res = bundle_adjust(truth_problem(s))
+        est = [v for k, v in res.shared_bias_px.items() if k.endswith("|platform")]
+        assert len(est) == len(s.cameras)
+        assert 0.6 * 0.08 < np.median(est) < 1.1 * 0.08
+        plain = bundle_adjust(truth_problem(s), BAOptions(shared_bias_classes=()))
+        assert plain.shared_bias_px == {}
+        for c in s.cameras:
+            assert np.trace(res.cov_T_base_cam[c][:3, :3]) > np.trace(
+                plain.cov_T_base_cam[c][:3, :3])
+        with_model += nees(res, s)
+        without += nees(plain, s)
+    assert 0.2 < np.mean(with_model) < np.mean(without)
+    assert np.mean(with_model) < 2.0

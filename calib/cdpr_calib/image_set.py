@@ -23,8 +23,10 @@ in the base frame. Tensions in N, lengths in m (the sagging cable's length). Ima
 returned as 8-bit grey (h, w), pixel convention of OpenCV.
 
 The reader lives in ``cdpr_calib`` because calibration and perception read sets; it depends
-only on ``cdpr_calib``'s rig and target files (``robot.yaml`` is parsed by ``cdpr_servo``,
-imported only when :meth:`DatasetReader.robot` is called).
+only on ``cdpr_calib``'s rig and target files. ``robot.yaml`` is the servo's file
+(``cdpr_servo.robot.load_robot`` reads it; DESIGN §2: calib does not import the servo): only its
+drawing points are read here (:meth:`DatasetReader.drawing_points`, to draw them in the
+calibration report).
 """
 
 from __future__ import annotations
@@ -264,18 +266,32 @@ class DatasetReader:
         except TargetFileError as exc:
             raise DatasetError(str(exc)) from None
 
-    def robot(self) -> Any:
-        """The robot of the set (``cdpr_servo.robot.RobotModel``)."""
-        # the one use of cdpr_servo here (robot.yaml's schema is the servo's); imported on call
-        from cdpr_servo.robot import RobotFileError, load_robot
+    def drawing_points(self) -> FloatArray:
+        """The robot's drawing points A_i (k, 3), base frame, m: ``cables[i].A_base`` of the
+        set's ``robot.yaml`` (DESIGN §4.1). Only this part of the file is read (the robot
+        model is ``cdpr_servo.robot.load_robot(<set>/robot.yaml)``, which validates it all).
 
+        Raises
+        ------
+        DatasetError
+            No ``robot.yaml``, not YAML, or no list of finite 3-vectors ``cables[*].A_base``.
+        """
         path = self.root / "robot.yaml"
         if not path.is_file():
             raise DatasetError(f"set {self.root} has no robot.yaml")
         try:
-            return load_robot(path)
-        except RobotFileError as exc:
-            raise DatasetError(str(exc)) from None
+            data = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise DatasetError(f"cannot read {path}: {exc}") from None
+        cables: Any = data.get("cables") if isinstance(data, dict) else None
+        try:
+            A = np.array([c["A_base"] for c in cables], dtype=np.float64)
+        except (TypeError, KeyError, ValueError):
+            raise DatasetError(f"{path}: 'cables' is not a list of {{A_base: [x, y, z]}}") from None
+        if A.ndim != 2 or A.shape[1] != 3 or len(A) == 0 or not np.all(np.isfinite(A)):
+            raise DatasetError(f"{path}: cables[*].A_base must be finite 3-vectors, got shape "
+                               f"{A.shape}")
+        return A
 
     # -- ground truth
     def groundtruth_platform(self) -> dict[int, FloatArray]:

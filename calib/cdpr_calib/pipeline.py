@@ -288,7 +288,7 @@ def run_calibration(
     robot_A_base = None
     if reader.has("robot.yaml"):
         try:
-            robot_A_base = np.asarray(reader.robot().A_base, dtype=float)
+            robot_A_base = np.asarray(reader.drawing_points(), dtype=float)
         except Exception:  # noqa: BLE001 - the robot only decorates the report
             robot_A_base = None
     cameras = list(reader.cameras)

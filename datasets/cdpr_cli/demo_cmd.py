@@ -147,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
     def perceive(st: StageReport) -> None:
         from cdpr_perception.bench import run_perception_bench
         from cdpr_perception.perceive import perceive_set
+        from cdpr_servo.perception_cable_prior import priors_of_set
 
         s = sets["sequence"]
         res: dict[str, Any] = {}
@@ -154,10 +155,10 @@ def run(args: argparse.Namespace) -> int:
         if rig_calibrated.exists():
             rigs.append(("calibrated rig", rig_calibrated))
             perceive_set(s, rig_calibrated, out / "perception" / "measurements.csv",
-                         jobs=args.jobs)
+                         jobs=args.jobs, priors=priors_of_set(s))
             st.links.append(("measurements.csv", out / "perception" / "measurements.csv"))
         for name, rig in rigs:
-            bench = run_perception_bench(s, rig)
+            bench = run_perception_bench(s, rig, priors=priors_of_set(s))
             res[name] = _jsonable(bench)
             for key, unit, target in [
                 ("pose_trans_err_mm_mean", "mm", "≤ 0.5 true rig, ≤ 2 calibrated"),

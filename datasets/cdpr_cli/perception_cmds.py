@@ -12,6 +12,7 @@ from typing import Any
 def _perceive(args: argparse.Namespace) -> int:
     from cdpr_cli.main import CliError
     from cdpr_perception.perceive import PerceptionError, perceive_set
+    from cdpr_servo.perception_cable_prior import priors_of_set
 
     if args.jobs < 1:
         raise CliError("--jobs must be >= 1")
@@ -20,7 +21,8 @@ def _perceive(args: argparse.Namespace) -> int:
     if args.rig is not None and not Path(args.rig).is_file():
         raise CliError(f"rig file {args.rig} does not exist")
     try:
-        summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs)
+        summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
+                               priors=priors_of_set(args.set))
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -35,13 +37,15 @@ def _bench(args: argparse.Namespace) -> int:
     from cdpr_cli.main import CliError
     from cdpr_perception.bench import run_perception_bench
     from cdpr_perception.perceive import PerceptionError
+    from cdpr_servo.perception_cable_prior import priors_of_set
 
     if not Path(args.set).exists():
         raise CliError(f"image set {args.set} does not exist")
     if args.rig is not None and not Path(args.rig).is_file():
         raise CliError(f"rig file {args.rig} does not exist")
     try:
-        out = run_perception_bench(args.set, args.rig, max_frames=args.max_frames)
+        out = run_perception_bench(args.set, args.rig, max_frames=args.max_frames,
+                                   priors=priors_of_set(args.set))
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

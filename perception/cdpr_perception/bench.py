@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import tangent_basis
 from cdpr_perception.perceive import (
@@ -68,28 +69,36 @@ def _angle_deg(u: Any, v: Any) -> float:
 
 def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None,
                          max_frames: int | None = None,
-                         config: ProcessorConfig | None = None) -> dict[str, Any]:
+                         config: ProcessorConfig | None = None,
+                         priors: PerceptionPriors | None = None) -> dict[str, Any]:
     """Benchmark perception on a sequence set (see module docstring); returns the JSON dict.
+
+    ``priors``: the robot's cable prior (None: no tangent figures), home pose and warnings
+    (listed after the set's own), e.g. ``cdpr_servo.perception_cable_prior.priors_of_set``.
+    The production and the baseline processors each work on their own copy of the prior.
 
     Raises PerceptionError when the set has no platform ground truth.
     """
     from cdpr_calib.image_set import DatasetError
 
-    reader, cams, targets, robot, warnings = open_set(set_dir, rig_path)
+    priors = priors or PerceptionPriors()
+    reader, cams, targets, warnings = open_set(set_dir, rig_path)
+    warnings += priors.warnings
+    prior = priors.cables
     try:
         gt_pose = reader.groundtruth_platform()
     except DatasetError as exc:
         raise PerceptionError(f"benchmark needs ground truth: {exc}") from None
     gt_cab: dict[int, Any] = {}
-    if robot is not None and reader.has("groundtruth/cables.csv"):
+    if prior is not None and reader.has("groundtruth/cables.csv"):
         gt_cab = reader.groundtruth_cables()
-    cfg = with_home_prior(config or ProcessorConfig(), robot)
+    cfg = with_home_prior(config or ProcessorConfig(), priors.home_T_base_platform)
     cfg_base = dataclasses.replace(cfg, baselines=True, threads=1)
     cfg = dataclasses.replace(cfg, baselines=False)
     t_init = time.perf_counter()
-    fp = FrameProcessor(cams, targets, robot, cfg)
+    fp = FrameProcessor(cams, targets, prior, cfg)
     init_ms = (time.perf_counter() - t_init) * 1e3
-    fp_base = FrameProcessor(cams, targets, robot, cfg_base)
+    fp_base = FrameProcessor(cams, targets, prior, cfg_base)
     fusion = PoseFusion(fp.pose_cams)
     frames = reader.frames()[: max_frames or None]
     tr, rot, nees, lat = [], [], [], []

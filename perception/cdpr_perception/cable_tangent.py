@@ -3,7 +3,8 @@
 Pipeline for cable i seen by the cameras of its stereo pair:
 
 1. **ROI**: the cable predicted from the robot model and the last pose (a parabola in the
-   vertical plane through A_i, :class:`CableCurve`) is projected into each image over the first
+   vertical plane through A_i, :class:`CableCurve`, from the caller's
+   :class:`~cdpr_perception.cable_prior.CablePrior`) is projected into each image over the first
    ``fit_length_m`` of horizontal span; the ROI is a band of ``half_width_px`` around it.
 2. **Ridge** (Steger): Gaussian derivatives of the image (scale ``sigma_px``), the normal is the
    Hessian eigenvector of largest |eigenvalue|, the sub-pixel centre is the zero of the first
@@ -73,18 +74,6 @@ class CableCurve:
     gamma: float
     a: float
     c: float
-
-    @classmethod
-    def from_state(cls, state: object, i: int) -> CableCurve:
-        """From a ``cdpr_servo.cable_parabolic.CableState`` (cable index i, 0-based)."""
-        st = state
-        Bx = float(st.B_cable[i, 0])  # type: ignore[attr-defined]
-        return cls(
-            np.asarray(st.A_base[i], np.float64),  # type: ignore[attr-defined]
-            float(st.gamma_rad[i]),  # type: ignore[attr-defined]
-            float(np.tan(st.alpha_rad[i])),  # type: ignore[attr-defined]
-            float(st.r[i] / (2 * Bx)),  # type: ignore[attr-defined]
-        )
 
     def points(self, x: FloatArray) -> FloatArray:
         """Points (n, 3), base frame, at horizontal spans x (n,) m."""

@@ -13,6 +13,7 @@ straight-line tangent baseline are computed on the same detections for the bench
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -25,6 +26,7 @@ from numpy.typing import NDArray
 
 from cdpr_calib.saddle_refine import min_spacing_px
 from cdpr_calib.targets import Targets
+from cdpr_perception.cable_prior import CablePrior
 from cdpr_perception.cable_tangent import (
     CableCurve,
     TangentConfig,
@@ -107,14 +109,6 @@ class ProcessorConfig:
         (e.g. the robot's parked home pose); None: none.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
         in the filters and projections).
-    tension_reuse_m : the cable priors reuse the tension distribution
-        (``cdpr_servo.statics.tension_distribution``, 3-6 ms) of an earlier pose within this
-        distance (and rotation-matrix entries within a tenth of it); it only sets the prior
-        sag, which the fit estimates (the real distribution of a redundant robot is unknown
-        anyway), but a prior sag too far off moves the far cross-sections off the cable: with
-        0.15 m one tangent in 240 on the full-resolution sequence came out 0.02 deg off
-        (mean 0.00183 deg against 0.00170 with 0.05 m, 14.3 against 14.8 ms of cable CPU).
-        0: recomputed when the pose moved more than 1 mm.
     """
 
     sigma_px: float = 0.05
@@ -124,7 +118,6 @@ class ProcessorConfig:
     cables: bool = True
     tangent: TangentConfig = field(default_factory=TangentConfig)
     cable_threads: int = 1
-    tension_reuse_m: float = 0.05
     marker_free_tracking: bool = True
     marker_retry_every: int = 10
     predicted_primary: bool = True
@@ -168,12 +161,15 @@ class FrameProcessor:
     ----------
     cameras : all cameras of the rig (roles ``pose`` and ``stereo``).
     targets : the set's targets (its ``platform`` list is the platform target).
-    robot : ``cdpr_servo.robot.RobotModel`` (drawing points, cable weight); None disables
-        cable measurement.
+    cable_prior : the predicted cables at a pose (e.g.
+        ``cdpr_servo.perception_cable_prior.RobotCablePrior`` of the robot); the processor
+        works on its own deep copy (its caches are per sequence). None disables cable
+        measurement.
+    config : tuning; default :class:`ProcessorConfig`.
     """
 
     def __init__(self, cameras: Sequence[PerceptionCamera], targets: Targets,
-                 robot: Any | None, config: ProcessorConfig | None = None) -> None:
+                 cable_prior: CablePrior | None, config: ProcessorConfig | None = None) -> None:
         self.cfg = config or ProcessorConfig()
         self.pose_cams = [c for c in cameras if c.role == "pose"]
         self.stereo_cams = [c for c in cameras if c.role == "stereo"]
@@ -184,21 +180,17 @@ class FrameProcessor:
         self.gpnp = GeneralizedPnP(self.pose_cams)
         self.fusion = PoseFusion(self.pose_cams, sigma_px=self.cfg.sigma_px,
                                  estimate_sigma=self.cfg.estimate_sigma)
-        self.robot = robot
+        self.cable_prior: CablePrior | None = copy.deepcopy(cable_prior)
         self.last_pose: FloatArray | None = None
         self.prev_pose: FloatArray | None = None
         self._mode: dict[str, str] = {}
         self._n_frames = 0
         self._verify_turn = 0
         self._pool: ThreadPoolExecutor | None = None
-        self._H_cache: tuple[FloatArray, FloatArray] | None = None
         from cdpr_calib.saddle_kernel import warm_up as warm_up_saddles
 
         warm_up_saddles()  # the compiled saddle refinement, from numba's cache
-        if robot is not None and self.cfg.cables:
-            # imported here, not on the first frame: cdpr_servo.statics pulls in numba (~0.4 s)
-            import cdpr_servo.cable_parabolic  # noqa: F401
-            import cdpr_servo.statics  # noqa: F401
+        if cable_prior is not None and self.cfg.cables:
             from cdpr_perception.ridge_kernel import warm_up
 
             warm_up()  # the compiled ridge kernels, from numba's cache
@@ -237,20 +229,6 @@ class FrameProcessor:
         if arr.dtype != np.uint8:
             arr = np.clip(arr, 0, 255).astype(np.uint8)
         return arr, ""
-
-    def _theta_bx(self, T: FloatArray) -> FloatArray:
-        from cdpr_servo.statics import tension_distribution
-
-        if self._H_cache is not None:
-            T0 = self._H_cache[0]
-            tol = self.cfg.tension_reuse_m
-            if (np.linalg.norm(T0[:3, 3] - T[:3, 3]) <= max(tol, 1e-3)
-                    and np.abs(T0[:3, :3] - T[:3, :3]).max() <= max(tol / 10, 1e-3)):
-                return self._H_cache[1]
-        assert self.robot is not None
-        H = np.asarray(tension_distribution(self.robot, T), dtype=np.float64)
-        self._H_cache = (np.array(T), H)
-        return H
 
     # ------------------------------------------------------------------ detection
     def _detect_camera(self, j: int, img: NDArray[np.uint8], T_pred: FloatArray | None,
@@ -414,7 +392,7 @@ class FrameProcessor:
         pool = self._executor()
         cable_job: Future[tuple[list[CableObservation], list[CameraDiagnostics],
                                 FrameExtras, float, float]] | None = None
-        cables_on = self.cfg.cables and self.robot is not None
+        cables_on = self.cfg.cables and self.cable_prior is not None
         if cables_on and pool is not None and tracking and T_pred is not None and \
                 self.cfg.concurrent_cables:
             cable_job = pool.submit(self._cables_timed, images, T_pred)
@@ -589,33 +567,30 @@ class FrameProcessor:
         earlier sequential pass); returns the observations and the stereo cameras' diagnostics.
         """
         diags: list[CameraDiagnostics] = []
-        if self.robot is None:
+        if self.cable_prior is None:
             return [], diags
         return self._cables(images, T_base_platform, FrameExtras(), diags), diags
 
     def _cables(self, images: Mapping[str, Any], T: FloatArray | None, extras: FrameExtras,
                 diags: list[CameraDiagnostics]) -> list[CableObservation]:
-        from cdpr_servo.cable_parabolic import cable_state
-
-        assert self.robot is not None
-        k = int(self.robot.n_cables)
+        assert self.cable_prior is not None
+        k = int(self.cable_prior.n_cables)
         extras.baseline_u_A = [None] * k
         if T is None:
             return [CableObservation(None, None, "no platform pose: cable ROI unknown")] * k
         try:
-            state = cable_state(self.robot, T, self._theta_bx(T))
+            priors = self.cable_prior.curves(T)
         except Exception as exc:  # infeasible pose, slack cable: report, do not crash
             return [CableObservation(None, None, f"cable model failed at this pose: {exc}")] * k
+        if len(priors) != k:
+            raise ValueError(f"the cable prior gave {len(priors)} curves for {k} cables")
         imgs: dict[str, NDArray[np.uint8] | None] = {}
         for cam in self.stereo_cams:
             img, msg = self._check_image(cam, images.get(cam.name))
             imgs[cam.name] = img
             diags.append(CameraDiagnostics(cam.name, message=msg))
         tc = self.cfg.tangent
-        assert self.robot is not None
-        diameter = float(self.robot.cable.diameter_m)
-
-        priors = [CableCurve.from_state(state, i) for i in range(k)]
+        diameter = float(self.cable_prior.diameter_m)
         cams_of = self._cameras_for_all(priors)
 
         sparse: dict[int, tuple[CableObservation, FloatArray | None]] = {}

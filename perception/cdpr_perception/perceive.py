@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.atomic_io import write_text_atomic
+from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.frame_processor import FrameExtras, FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import CableObservation, Measurement
 
@@ -114,9 +115,13 @@ def read_measurements_csv(path: str | Path) -> dict[int, Measurement]:
 # --------------------------------------------------------------------------- set access
 
 
-def open_set(set_dir: str | Path, rig_path: str | Path | None) -> tuple[Any, Any, Any, Any,
-                                                                          list[str]]:
-    """Reader, rig cameras present in the set, targets, robot (or None) and warnings.
+def open_set(set_dir: str | Path, rig_path: str | Path | None
+             ) -> tuple[Any, list[Any], Any, list[str]]:
+    """Reader, rig cameras present in the set, targets and warnings.
+
+    The set's ``robot.yaml`` is not read here: the robot's priors come from the caller
+    (:class:`~cdpr_perception.cable_prior.PerceptionPriors`, e.g.
+    ``cdpr_servo.perception_cable_prior.priors_of_set``).
 
     Raises PerceptionError when the set cannot be read, or when the rig and the set share no
     pose camera.
@@ -143,15 +148,7 @@ def open_set(set_dir: str | Path, rig_path: str | Path | None) -> tuple[Any, Any
         raise PerceptionError(
             f"{rig_name} does not match {set_dir}: no pose camera in common (rig: {rig.names}, "
             f"set: {reader.cameras})")
-    robot = None
-    if reader.has("robot.yaml"):
-        try:
-            robot = reader.robot()
-        except DatasetError as exc:
-            warnings.append(f"{exc}: cable tangents disabled")
-    else:
-        warnings.append(f"{set_dir} has no robot.yaml: cable tangents disabled")
-    return reader, cams, targets, robot, warnings
+    return reader, cams, targets, warnings
 
 
 def load_frame(reader: Any, cams: list[Any], frame_id: int
@@ -177,22 +174,34 @@ def load_frame(reader: Any, cams: list[Any], frame_id: int
     return imgs, ts, errors
 
 
-def with_home_prior(config: ProcessorConfig | None, robot: Any) -> ProcessorConfig:
-    """``config`` (or the default) with the robot's home pose as the first frame's prior for
-    marker-free tracking, unless one is set."""
+def with_home_prior(config: ProcessorConfig | None,
+                    home_T_base_platform: FloatArray | None) -> ProcessorConfig:
+    """``config`` (or the default) with the robot's home pose ``home_T_base_platform`` (4, 4,
+    base frame, m; None: none) as the first frame's prior for marker-free tracking, unless one
+    is set. ``config`` itself is modified and returned."""
     cfg = config or ProcessorConfig()
-    if cfg.initial_pose is None and robot is not None:
-        cfg.initial_pose = np.asarray(robot.home_T_base_platform, dtype=np.float64)
+    if cfg.initial_pose is None and home_T_base_platform is not None:
+        cfg.initial_pose = np.asarray(home_T_base_platform, dtype=np.float64)
     return cfg
+
+
+def _n_cables(priors: PerceptionPriors) -> int:
+    return 0 if priors.cables is None else int(priors.cables.n_cables)
 
 
 def iter_measurements(
     set_dir: str | Path, rig_path: str | Path | None, frames: list[int] | None = None,
-    config: ProcessorConfig | None = None,
+    config: ProcessorConfig | None = None, priors: PerceptionPriors | None = None,
 ) -> Iterator[tuple[int, Measurement, FrameExtras]]:
-    """Process frames in order with one tracking processor; yields (frame_id, meas, extras)."""
-    reader, cams, targets, robot, _ = open_set(set_dir, rig_path)
-    fp = FrameProcessor(cams, targets, robot, with_home_prior(config, robot))
+    """Process frames in order with one tracking processor; yields (frame_id, meas, extras).
+
+    ``priors``: the robot's cable prior (None: no cable tangents) and home pose (the first
+    frame's tracking prior unless ``config`` sets one).
+    """
+    priors = priors or PerceptionPriors()
+    reader, cams, targets, _ = open_set(set_dir, rig_path)
+    fp = FrameProcessor(cams, targets, priors.cables,
+                        with_home_prior(config, priors.home_T_base_platform))
     for fid in reader.frames() if frames is None else frames:
         imgs, ts, errors = load_frame(reader, cams, fid)
         m, ex = fp.process(imgs, ts)
@@ -202,21 +211,20 @@ def iter_measurements(
         yield fid, m, ex
 
 
-def _chunk_rows(args: tuple[str, str | None, list[int]]) -> list[list[str]]:
-    set_dir, rig_path, frames = args
-    _, _, _, robot, _ = open_set(set_dir, rig_path)
-    k = 0 if robot is None else int(robot.n_cables)
+def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors]) -> list[list[str]]:
+    set_dir, rig_path, frames, priors = args
+    k = _n_cables(priors)
     return [measurement_row(fid, m, k) for fid, m, _ in
-            iter_measurements(set_dir, rig_path, frames)]
+            iter_measurements(set_dir, rig_path, frames, priors=priors)]
 
 
-def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]]]
+def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]], PerceptionPriors]
                  ) -> list[list[str]]:
     """Rows of frames whose pose is already measured: only the cables are measured here."""
-    set_dir, rig_path, items = args
-    reader, cams, targets, robot, _ = open_set(set_dir, rig_path)
-    k = 0 if robot is None else int(robot.n_cables)
-    fp = FrameProcessor(cams, targets, robot, ProcessorConfig())
+    set_dir, rig_path, items, priors = args
+    reader, cams, targets, _ = open_set(set_dir, rig_path)
+    k = _n_cables(priors)
+    fp = FrameProcessor(cams, targets, priors.cables, ProcessorConfig())
     rows = []
     for fid, m in items:
         imgs, _, errors = load_frame(reader, cams, fid)
@@ -231,32 +239,39 @@ def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]]]
 
 
 def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
-                 jobs: int = 1, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+                 jobs: int = 1, log: Callable[[str], None] | None = None,
+                 priors: PerceptionPriors | None = None) -> dict[str, Any]:
     """Measure every frame of a set and write ``out_csv`` atomically.
 
-    ``jobs > 1``: the pose is tracked sequentially over all frames (tracking needs the
-    previous pose; a chunk starting cold could lock onto a wrong prior), then the cables, the
-    expensive part, are measured in ``jobs`` processes over contiguous chunks. Returns a
+    ``priors``: the robot's cable prior (None: no cable tangents, ``measurements.csv`` without
+    cable columns), home pose and warnings (logged and returned after the set's own), e.g.
+    ``cdpr_servo.perception_cable_prior.priors_of_set(set_dir)``. ``jobs > 1``: the pose is
+    tracked sequentially over all frames (tracking needs the previous pose; a chunk starting
+    cold could lock onto a wrong prior), then the cables, the expensive part, are measured in
+    ``jobs`` processes over contiguous chunks (the cable prior is pickled to them). Returns a
     summary (frames, poses, cables measured, warnings).
     """
     log = log or (lambda s: print(s, file=sys.stderr))
-    reader, _, _, robot, warnings = open_set(set_dir, rig_path)
+    priors = priors or PerceptionPriors()
+    reader, _, _, warnings = open_set(set_dir, rig_path)
+    warnings += priors.warnings
     for w in warnings:
         log(f"warning: {w}")
-    k = 0 if robot is None else int(robot.n_cables)
+    k = _n_cables(priors)
     frames = reader.frames()
     rig_s = None if rig_path is None else str(rig_path)
     if jobs <= 1 or len(frames) < 2:
-        rows = _chunk_rows((str(set_dir), rig_s, frames))
+        rows = _chunk_rows((str(set_dir), rig_s, frames, priors))
     else:
         poses = [(fid, m) for fid, m, _ in
-                 iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False))]
+                 iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False),
+                                   priors)]
         n = min(jobs, len(frames))
         chunks = [list(c) for c in np.array_split(np.arange(len(poses)), n)]
         # forkserver, not fork: a child forked from a process with OpenCV/BLAS threads can hang
         with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("forkserver")) as ex:
-            parts = list(ex.map(_cable_chunk, [(str(set_dir), rig_s, [poses[i] for i in c])
-                                               for c in chunks]))
+            parts = list(ex.map(_cable_chunk, [(str(set_dir), rig_s, [poses[i] for i in c],
+                                                priors) for c in chunks]))
         rows = [r for p in parts for r in p]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")

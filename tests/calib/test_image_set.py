@@ -1,8 +1,8 @@
-"""cdpr_calib.image_set: reads a hand-written set without cdpr_datasets; imports point down."""
+"""cdpr_calib.image_set: reads a hand-written set without cdpr_datasets (DESIGN §2: the
+import direction of all modules is checked in tests/perception/test_dependency_direction.py)."""
 
 from __future__ import annotations
 
-import ast
 import json
 import subprocess
 import sys
@@ -10,13 +10,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
+import yaml
 
 import cdpr_calib.image_set as image_set
 import cdpr_datasets.dataset_io as dataset_io
-
-REPO = Path(__file__).resolve().parents[2]
-# test-data generation: perception's synthetic sets are written with the datasets writer
-ALLOWED_UPWARD = {("perception/cdpr_perception/synthetic.py", "cdpr_datasets")}
 
 
 def _hand_written_set(root: Path) -> None:
@@ -73,28 +71,19 @@ def test_dataset_io_re_exports_the_reader() -> None:
         assert name in dataset_io.__all__
 
 
-def _imported_packages(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
-    out: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out.update(a.name.split(".")[0] for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module.split(".")[0])
-    return out
-
-
-def test_calib_and_perception_do_not_import_cdpr_datasets() -> None:
-    """DESIGN §2: cdpr_calib <- cdpr_perception; cdpr_datasets sits above both."""
-    offenders = []
-    for src in ("calib/cdpr_calib", "perception/cdpr_perception"):
-        for path in sorted((REPO / src).rglob("*.py")):
-            rel = path.relative_to(REPO).as_posix()
-            for pkg in _imported_packages(path):
-                if pkg == "cdpr_datasets" and (rel, pkg) not in ALLOWED_UPWARD:
-                    offenders.append(f"{rel} imports {pkg}")
-    assert offenders == []
-    calib_imports = set().union(
-        *(_imported_packages(p) for p in (REPO / "calib/cdpr_calib").rglob("*.py"))
-    )
-    assert "cdpr_perception" not in calib_imports
+def test_drawing_points_of_the_robot_file(tmp_path: Path) -> None:
+    """The report's drawing points are read from robot.yaml without the servo's model; a
+    missing or malformed file is a DatasetError naming it."""
+    _hand_written_set(tmp_path)
+    r = image_set.DatasetReader(tmp_path)
+    with pytest.raises(image_set.DatasetError, match="has no robot.yaml"):
+        r.drawing_points()
+    A = [[-7.0, -5.5, 5.0], [7.0, -5.5, 5.0], [7.0, 5.5, 5.5]]
+    cables = [{"A_base": a, "B_platform": [0.5, 0.5, 0.0]} for a in A]
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump({"name": "x", "cables": cables}))
+    np.testing.assert_array_equal(r.drawing_points(), A)
+    for bad in ({"name": "x"}, {"cables": [{"A_base": [1.0, 2.0]}]},
+                {"cables": [{"A_base": [1.0, 2.0, float("nan")]}]}):
+        (tmp_path / "robot.yaml").write_text(yaml.safe_dump(bad))
+        with pytest.raises(image_set.DatasetError, match="robot.yaml"):
+            r.drawing_points()

@@ -72,7 +72,9 @@ def test_round_trip(tmp_path: Path) -> None:
     np.testing.assert_allclose(boards[0]["b"], _pose(20), atol=1e-12)
     assert r.rig().names == ["cam00", "cam01"]
     assert r.targets().board("b").squares == (4, 3)
-    assert r.robot().name == "cogiro"
+    robot = load_robot(r.root / "robot.yaml")
+    assert robot.name == "cogiro"
+    np.testing.assert_array_equal(r.drawing_points(), robot.A_base)
     assert r.manifest["frame_count"] == 3
 
 

@@ -50,7 +50,9 @@ def test_sequence_truth_is_the_cable_model(tmp_path: Path) -> None:
         np.testing.assert_allclose(cables[f].length_m, st.length_m, atol=1e-12)
         np.testing.assert_allclose(cables[f].tension_B_N, st.tension_B_N, atol=1e-9)
     assert r.timestamp_ns("cam03", 2) == 200_000_000
-    assert r.robot().name == "cogiro"
+    set_robot = load_robot(r.root / "robot.yaml")
+    assert set_robot.name == "cogiro"
+    np.testing.assert_array_equal(r.drawing_points(), set_robot.A_base)
 
 
 def test_cli_make_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

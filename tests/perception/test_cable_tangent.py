@@ -10,6 +10,7 @@ from cdpr_perception import synthetic as S
 from cdpr_perception.cameras import project_base
 from cdpr_perception.measurement import tangent_basis
 from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
+from cdpr_servo.perception_cable_prior import curve_of_state
 from cdpr_servo.robot import load_robot
 from cdpr_servo.statics import tension_distribution
 
@@ -37,7 +38,7 @@ def test_orientation_matches_parabolic_model():
     T = robot.home_T_base_platform
     st = cable_state(robot, T, tension_distribution(robot, T))
     for i in range(robot.n_cables):
-        cur = C.CableCurve.from_state(st, i)
+        cur = curve_of_state(st, i)
         np.testing.assert_allclose(cur.u_A(), st.u_A_base[i], atol=1e-12)
         # the curve passes through B and matches the model's profile
         s = np.linspace(0, 1, 7)

@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from cdpr_cli.main import main as cdpr_main
-from cdpr_perception import synthetic as S
 from cdpr_perception.bench import run_perception_bench
 from cdpr_perception.perceive import (
     PerceptionError,
@@ -20,18 +19,22 @@ from cdpr_perception.perceive import (
     read_measurements_csv,
 )
 from cdpr_perception.pose_fusion import pose_error_base
+from cdpr_servo.perception_cable_prior import RobotCablePrior, priors_of_set
+from cdpr_servo.robot import load_robot
+
+from .sequence_set import write_sequence_set
 
 
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):
     out = tmp_path_factory.mktemp("perc") / "seq"
-    S.write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.5, stereo_scale=0.4)
+    write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.5, stereo_scale=0.4)
     return out
 
 
 def test_perceive_set_writes_readable_csv(seq, tmp_path):
     out = tmp_path / "m.csv"
-    summary = perceive_set(seq, None, out, log=lambda s: None)
+    summary = perceive_set(seq, None, out, log=lambda s: None, priors=priors_of_set(seq))
     assert summary["frames"] == 2 and summary["poses"] == 2
     assert summary["cable_tangents"] >= 12
     with open(out) as f:
@@ -53,7 +56,7 @@ def test_perceive_set_writes_readable_csv(seq, tmp_path):
 
 
 def test_bench_keys_and_baselines(seq):
-    r = run_perception_bench(seq)
+    r = run_perception_bench(seq, priors=priors_of_set(seq))
     for k in ["pose_trans_err_mm_mean", "pose_trans_err_mm_median", "pose_trans_err_mm_p95",
               "pose_rot_err_deg_mean", "tangent_err_deg_mean", "tangent_err_deg_p95",
               "pose_detect_rate", "tangent_detect_rate", "latency_ms_mean", "latency_ms_p95",
@@ -100,13 +103,13 @@ def test_missing_and_corrupt_images(seq, tmp_path):
     (broken / "cam01" / "data.csv").write_text("\n".join(rows[:-1]) + "\n")  # drop frame 1
     (broken / "cam01" / "data" / "000001.png").unlink()
     msgs = []
-    perceive_set(broken, None, tmp_path / "m.csv", log=msgs.append)
+    perceive_set(broken, None, tmp_path / "m.csv", log=msgs.append, priors=priors_of_set(broken))
     meas = read_measurements_csv(tmp_path / "m.csv")
     assert meas[0].pose_valid and meas[1].pose_valid
     from cdpr_perception.perceive import iter_measurements
 
     diags = {fid: {d.camera: d.message for d in m.cameras}
-             for fid, m, _ in iter_measurements(broken, None)}
+             for fid, m, _ in iter_measurements(broken, None, priors=priors_of_set(broken))}
     assert "cannot decode" in diags[0]["cam00"]
     assert diags[1]["cam01"] == "missing image"
 
@@ -129,10 +132,11 @@ def test_sparse_cable_path_agrees_with_full_path_on_rendered_set(seq):
     from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
     from cdpr_perception.perceive import load_frame, open_set
 
-    reader, cams, targets, robot, _ = open_set(seq, None)
+    reader, cams, targets, _ = open_set(seq, None)
+    prior = RobotCablePrior(load_robot(seq / "robot.yaml"))
     gt = DatasetReader(seq).groundtruth_platform()
     gtc = DatasetReader(seq).groundtruth_cables()
-    fps = {m: FrameProcessor(cams, targets, robot,
+    fps = {m: FrameProcessor(cams, targets, prior,
                              ProcessorConfig(tangent=TangentConfig(method=m)))
            for m in ("sparse", "full")}
     n_both = 0
@@ -160,13 +164,14 @@ def test_cables_at_the_predicted_pose_match_those_at_the_estimated_pose(seq):
     from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
     from cdpr_perception.perceive import load_frame, open_set
 
-    reader, cams, targets, robot, _ = open_set(seq, None)
+    reader, cams, targets, _ = open_set(seq, None)
+    prior = RobotCablePrior(load_robot(seq / "robot.yaml"))
     gtc = DatasetReader(seq).groundtruth_cables()
     frames = reader.frames()
     assert len(frames) == 2
     out = {}
     for threads in (1, 2):
-        fp = FrameProcessor(cams, targets, robot,
+        fp = FrameProcessor(cams, targets, prior,
                             ProcessorConfig(threads=threads, cable_repredict_m=1.0))
         for fid in frames:
             m, ex = fp.process(load_frame(reader, cams, fid)[0])
@@ -185,3 +190,46 @@ def test_cables_at_the_predicted_pose_match_those_at_the_estimated_pose(seq):
         truth = gtc[frames[1]].u_A_base[i]
         assert np.degrees(np.arccos(np.clip(b.u_A_base @ truth, -1, 1))) < 0.05, i
     assert n >= 6
+
+
+def test_cli_without_or_with_a_bad_robot_file_measures_the_pose_only(seq, tmp_path, capsys):
+    """The CLI builds the cable prior from the set's robot.yaml; without one, or with one that
+    does not load, the cables are disabled with a warning naming why."""
+    no_robot = tmp_path / "no_robot"
+    shutil.copytree(seq, no_robot)
+    (no_robot / "robot.yaml").unlink()
+    out = tmp_path / "a.csv"
+    assert cdpr_main(["perceive", str(no_robot), "--out", str(out), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["poses"] == 2 and got["cables"] == 0 and got["cable_tangents"] == 0
+    assert got["warnings"] == [f"{no_robot} has no robot.yaml: cable tangents disabled"]
+    with open(out) as f:
+        assert next(csv.reader(f)) == csv_header(0)
+    (no_robot / "robot.yaml").write_text("name: broken\n")
+    assert cdpr_main(["bench", "perception", str(no_robot), "--json", "--max-frames", "1"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["tangent_err_deg_mean"] is None and got["pose_trans_err_mm_mean"] is not None
+    (w,) = got["warnings"]
+    assert str(no_robot / "robot.yaml") in w and w.endswith(": cable tangents disabled")
+
+
+def test_cables_where_the_prior_cannot_predict_them_are_reported(seq):
+    """A pose where the robot's cable prior raises (no tension distribution far outside the
+    workspace): every cable is reported as not measured with the model's message, the pose
+    camera path is unaffected and the processor's own copy of the prior is used."""
+    from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
+    from cdpr_perception.perceive import load_frame, open_set
+
+    reader, cams, targets, _ = open_set(seq, None)
+    robot = load_robot(seq / "robot.yaml")
+    prior = RobotCablePrior(robot)
+    fp = FrameProcessor(cams, targets, prior, ProcessorConfig())
+    assert fp.cable_prior is not prior
+    imgs, _, _ = load_frame(reader, cams, reader.frames()[0])
+    T_far = robot.task_pose([6.5, 0.0, -1.0], [0.0, 0.0, 0.0])
+    obs, diags = fp.measure_cables(imgs, T_far)
+    assert len(obs) == robot.n_cables and diags == []
+    for o in obs:
+        assert o.u_A_base is None
+        assert o.reason.startswith("cable model failed at this pose:")
+        assert "position (6.500" in o.reason

@@ -138,6 +138,21 @@ def complete_carried_views(out: CalibrationOutput) -> tuple[str, dict[str, list[
     return board, views
 
 
+def _T_cam0_cam(Rs: Any, Ts: Any) -> list[FloatArray]:
+    """``T_cam0_cam`` (4, 4) of every camera from ``calibrateMultiview``'s ``Rs`` (3, 3) or
+    Rodrigues (3,) and ``Ts`` (3,), which map camera-0 coordinates to each camera [m]."""
+    out = []
+    for R_in, t in zip(Rs, Ts, strict=True):
+        R = np.asarray(R_in, dtype=float)
+        if R.shape != (3, 3):
+            R = np.asarray(cv2.Rodrigues(R.reshape(3))[0], dtype=float)
+        T_c_c0 = np.eye(4)
+        T_c_c0[:3, :3] = R
+        T_c_c0[:3, 3] = np.asarray(t, dtype=float).ravel()
+        out.append(np.asarray(np.linalg.inv(T_c_c0), dtype=float))
+    return out
+
+
 def run_opencv_multiview(
     out: CalibrationOutput, max_views_intrinsics: int = 60, cameras: list[str] | None = None
 ) -> dict[str, Any]:
@@ -213,17 +228,9 @@ def run_opencv_multiview(
             )
         return {"error": f"calibrateMultiview failed: {msg}"}
     rms, Ks_o, dists_o, Rs, Ts = ret[:5]
-    T_cam0_cam: dict[str, FloatArray] = {}
-    intr: dict[str, FloatArray] = {}
-    for ci, c in enumerate(cams):
-        R = np.asarray(Rs[ci], dtype=float)
-        if R.shape != (3, 3):
-            R = np.asarray(cv2.Rodrigues(R.reshape(3))[0], dtype=float)
-        T_c_c0 = np.eye(4)  # maps camera-0 coordinates to camera ci
-        T_c_c0[:3, :3] = R
-        T_c_c0[:3, 3] = np.asarray(Ts[ci], dtype=float).ravel()
-        T_cam0_cam[c] = np.asarray(np.linalg.inv(T_c_c0), dtype=float)
-        intr[c] = K_dist_to_intrinsics(np.asarray(Ks_o[ci], float), np.asarray(dists_o[ci], float))
+    T_cam0_cam = dict(zip(cams, _T_cam0_cam(Rs, Ts), strict=True))
+    intr = {c: K_dist_to_intrinsics(np.asarray(Ks_o[ci], float), np.asarray(dists_o[ci], float))
+            for ci, c in enumerate(cams)}  # fmt: skip
     return {
         "T_cam0_cam": T_cam0_cam,
         "intrinsics": intr,
@@ -498,14 +505,8 @@ def opencv_whole_rig(
     T_base_cam: dict[str, FloatArray] = {}
     intr: dict[str, FloatArray] = {}
     rms_cam: dict[str, float] = {}
-    for ci, c in enumerate(cameras):
-        R = np.asarray(Rs[ci], dtype=float)
-        if R.shape != (3, 3):
-            R = np.asarray(cv2.Rodrigues(R.reshape(3))[0], dtype=float)
-        T_c_c0 = np.eye(4)  # maps camera-0 coordinates to camera ci
-        T_c_c0[:3, :3] = R
-        T_c_c0[:3, 3] = np.asarray(Ts[ci], dtype=float).ravel()
-        T_base_cam[c] = T_base_cam0 @ np.linalg.inv(T_c_c0)
+    for ci, (c, T_cam0_c) in enumerate(zip(cameras, _T_cam0_cam(Rs, Ts), strict=True)):
+        T_base_cam[c] = T_base_cam0 @ T_cam0_c
         intr[c] = K_dist_to_intrinsics(np.asarray(Ks_o[ci], float), np.asarray(dists_o[ci], float))
         seen = errs[ci] >= 0
         rms_cam[c] = float(np.sqrt(np.mean(errs[ci, seen] ** 2))) if seen.any() else float("nan")

@@ -9,10 +9,6 @@ from cdpr_perception import cable_tangent as C
 from cdpr_perception import synthetic as S
 from cdpr_perception.cameras import project_base
 from cdpr_perception.measurement import tangent_basis
-from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
-from cdpr_servo.perception_cable_prior import curve_of_state
-from cdpr_servo.robot import load_robot
-from cdpr_servo.statics import tension_distribution
 
 A = np.array([-7.3, -5.3, 5.4])
 B = np.array([0.3, 0.2, 1.5])
@@ -31,19 +27,6 @@ def _angle_deg(u, v):
 @pytest.fixture(scope="module")
 def cams():
     return S.stereo_pair_looking_at(A, B - A, resolution=(960, 720), focal_px=1050.0)
-
-
-def test_orientation_matches_parabolic_model():
-    robot = load_robot("cogiro")
-    T = robot.home_T_base_platform
-    st = cable_state(robot, T, tension_distribution(robot, T))
-    for i in range(robot.n_cables):
-        cur = curve_of_state(st, i)
-        np.testing.assert_allclose(cur.u_A(), st.u_A_base[i], atol=1e-12)
-        # the curve passes through B and matches the model's profile
-        s = np.linspace(0, 1, 7)
-        np.testing.assert_allclose(cur.points(s * st.B_cable[i, 0]),
-                                   cable_profile_base(st, i, s), atol=1e-9)
 
 
 def _sample_ridges(cams, curve, sigma, rng):

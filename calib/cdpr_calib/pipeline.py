@@ -190,6 +190,20 @@ def _camera_resolutions(
     return res
 
 
+def _smallest_marker_hint(resolution: dict[str, tuple[int, int]], params: DetectorParams) -> str:
+    """What marker size the detector needs, per image size of ``resolution`` (camera ->
+    (w, h) px): ArUco skips candidates whose perimeter is below ``min_marker_perimeter_rate``
+    times the image's larger side."""
+    if not resolution:
+        return "no image could be read"
+    parts = []
+    for w, h in sorted(set(resolution.values())):
+        side = params.min_marker_perimeter_rate * max(w, h) / 4.0
+        parts.append(f"in {w}x{h} px images a marker under {side:.0f} px across is not found")
+    return "; ".join(parts) + " (DetectorParams.min_marker_perimeter_rate " \
+        f"{params.min_marker_perimeter_rate:g}), and its bits need ~2 px each to be decoded"
+
+
 def _tqdm(total: int, desc: str, enabled: bool) -> Any:
     from tqdm import tqdm
 
@@ -324,7 +338,9 @@ def run_calibration(
         hint = f" (markers seen with ids not on any board: {unknown[:10]})" if unknown else ""
         raise CalibrationError(
             f"no board of {targets_path} was detected in any image of {set_dir}: check the "
-            f"targets file (dictionary, squares, first_marker_id, legacy){hint}"
+            f"targets file (dictionary, squares, first_marker_id, legacy){hint}, and that "
+            f"the markers are large enough in the images: "
+            f"{_smallest_marker_hint(resolution, detector or DetectorParams())}"
         )
     n_det = Counter(d.camera for d in board_dets)
     say(
@@ -333,9 +349,11 @@ def run_calibration(
     )
     missing = [c for c in cameras if n_det[c] == 0]
     if missing:
+        sizes = {c: resolution[c] for c in missing if c in resolution}
         raise CalibrationError(
             f"no board detected in any image of {', '.join(missing)}: these cameras cannot be "
-            "calibrated (the camera graph does not reach them)"
+            "calibrated (the camera graph does not reach them); "
+            f"{_smallest_marker_hint(sizes, detector or DetectorParams())}"
         )
     layout = layout_from_targets(targets)
     if merge_static:

@@ -130,6 +130,8 @@ def test_cli_calibrate_json_and_out_replaced_only_on_success(image_set, tmp_path
     rc = main(["calibrate", str(root), "--targets", str(bad_targets), "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "no board of" in err and "Traceback" not in err
+    # the message also says how large a marker must be in these images
+    assert "px images a marker under" in err and "min_marker_perimeter_rate 0.03" in err
     assert out.read_text() == "sentinel"
     rc = main(
         [

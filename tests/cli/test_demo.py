@@ -28,6 +28,8 @@ def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
     # the failure says why: here no board is found at all (the wand's 12.5 mm bits are
     # 0.4 px at 1/10 resolution), else it would name the cameras it could not calibrate
     assert "no board of" in report or "cam0" in report
+    # and how large a marker must be at this resolution (410x300 px: 3 px across)
+    assert "410x300 px images a marker under 3 px across is not found" in report
     assert "4. closed-loop servo [ok]" in report
     assert (out / "index.html").exists()
     # an existing, non-empty output folder is refused without --overwrite

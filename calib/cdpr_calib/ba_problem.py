@@ -343,7 +343,7 @@ def group_sigma_px(group: ObservationGroup, sigma_class_px: float, options: BAOp
     return float(sigma_class_px)
 
 
-def _shared_corner_key(group: ObservationGroup, corner_id: int) -> tuple[str, str, int]:
+def _shared_corner_key(group: ObservationGroup, corner_id: int) -> CornerKey:
     return (_noise_key(group), group.board, int(corner_id))
 
 
@@ -354,27 +354,41 @@ def _shares_bias(group: ObservationGroup, options: BAOptions) -> bool:
         noise_class(group) in options.shared_bias_classes
 
 
-def shared_bias_px(problem: BAProblem, residuals: list[FloatArray],
-                   masks: list[NDArray[np.bool_]], options: BAOptions) -> dict[str, float]:
-    """Repeated part ``s`` [px, per axis] of the corner errors, per ``"camera|class"`` of
-    ``options.shared_bias_classes``, from the residuals (n, 2) of the inlier corners.
+CornerKey = tuple[str, str, int]
+"""``("camera|class", board, corner id)``: one corner of one board as one camera sees it."""
 
-    For each corner of a board seen by the camera in ``n_k >= min_views_for_shared`` views,
-    the mean ``m_k`` of its residuals over the views has ``E|m_k|^2 / 2 = s^2 +
-    sigma_k^2 / n_k`` with ``sigma_k^2`` the spread about that mean (per axis, unbiased), so
+
+def residuals_per_corner(problem: BAProblem, residuals: list[FloatArray],
+                         masks: list[NDArray[np.bool_]], options: BAOptions
+                         ) -> dict[CornerKey, list[FloatArray]]:  # fmt: skip
+    """The inlier residuals (2,) [px] of every corner over its views, for the groups of
+    ``options.shared_bias_classes`` (single views; :func:`group_sigma_px` floors the merged
+    ones)."""
+    per: dict[CornerKey, list[FloatArray]] = {}
+    for g, r, m in zip(problem.groups, residuals, masks, strict=True):
+        if _shares_bias(g, options):
+            for cid, rr in zip(g.corner_ids[m], r[m], strict=True):
+                per.setdefault(_shared_corner_key(g, cid), []).append(rr)
+    return per
+
+
+def repeated_part_px(per_corner: dict[CornerKey, list[FloatArray]], options: BAOptions
+                     ) -> dict[str, float]:  # fmt: skip
+    """Repeated part ``s`` [px, per axis] of the corner errors per ``"camera|class"``, from
+    the residuals of each corner over its views (:func:`residuals_per_corner`).
+
+    For each corner seen in ``n_k >= min_views_for_shared`` views, the mean ``m_k`` of its
+    residuals over the views has ``E|m_k|^2 / 2 = s^2 + sigma_k^2 / n_k`` with ``sigma_k^2``
+    the spread about that mean (per axis, unbiased), so
 
     .. math::  s^2 = \\max\\Big(0, \\operatorname{mean}_k \\big(|m_k|^2 / 2 -
                \\hat\\sigma_k^2 / n_k\\big)\\Big).
 
     The camera and body poses absorb part of a repeated error, so ``s`` is a lower bound.
+    A class with fewer than ``min_corners_for_shared`` such corners gets ``s = 0``.
     """
-    per: dict[tuple[str, str, int], list[FloatArray]] = {}
-    for g, r, m in zip(problem.groups, residuals, masks, strict=True):
-        if _shares_bias(g, options):
-            for cid, rr in zip(g.corner_ids[m], r[m], strict=True):
-                per.setdefault(_shared_corner_key(g, cid), []).append(rr)
     terms: dict[str, list[float]] = {}
-    for (key, _, _), rs in per.items():
+    for (key, _, _), rs in per_corner.items():
         n = len(rs)
         if n < max(options.min_views_for_shared, 2):
             continue
@@ -389,19 +403,22 @@ def shared_bias_px(problem: BAProblem, residuals: list[FloatArray],
     }
 
 
-def corner_view_counts(problem: BAProblem, masks: list[NDArray[np.bool_]],
+def shared_bias_px(problem: BAProblem, residuals: list[FloatArray],
+                   masks: list[NDArray[np.bool_]], options: BAOptions) -> dict[str, float]:
+    """Repeated part ``s`` [px, per axis] of the corner errors, per ``"camera|class"`` of
+    ``options.shared_bias_classes``, from the residuals (n, 2) of the inlier corners
+    (:func:`repeated_part_px` of :func:`residuals_per_corner`)."""
+    return repeated_part_px(residuals_per_corner(problem, residuals, masks, options), options)
+
+
+def corner_view_counts(problem: BAProblem, per_corner: dict[CornerKey, list[FloatArray]],
                        options: BAOptions) -> list[FloatArray]:
     """Per group (n,): how many inlier views its camera has of each of its corners (the same
-    corner of the same board over the frames) for the groups of
+    corner of the same board over the frames, :func:`residuals_per_corner`) for the groups of
     ``options.shared_bias_classes``; 0 elsewhere."""
-    counts: dict[tuple[str, str, int], int] = {}
-    for g, m in zip(problem.groups, masks, strict=True):
-        if _shares_bias(g, options):
-            for cid in g.corner_ids[m]:
-                k = _shared_corner_key(g, cid)
-                counts[k] = counts.get(k, 0) + 1
     return [
-        np.array([counts.get(_shared_corner_key(g, c), 0) for c in g.corner_ids], dtype=float)
+        np.array([len(per_corner.get(_shared_corner_key(g, c), ())) for c in g.corner_ids],
+                 dtype=float)
         if _shares_bias(g, options) else np.zeros(len(g.corner_ids))
         for g in problem.groups
     ]
@@ -604,14 +621,15 @@ def bundle_adjust(
                 f"round {rounds}: sigma {s_med:.4f} px (median over cameras), rejected {n_rej}, "
                 f"LM iterations {it}"
             )
-        new_shared = shared_bias_px(problem, residuals, new_masks, opts)
+        per_corner = residuals_per_corner(problem, residuals, new_masks, opts)
+        new_shared = repeated_part_px(per_corner, opts)
         shared_change = max(
             (abs(v - (shared[1] if shared else {}).get(k, 0.0)) / max(v, 1e-4)
              for k, v in new_shared.items()),
             default=0.0,
         )
         masks, weights, sigma = new_masks, new_weights, new_sigma
-        shared = (corner_view_counts(problem, masks, opts), new_shared)
+        shared = (corner_view_counts(problem, per_corner, opts), new_shared)
         if changed == 0 and sigma_change < 1e-2 and wchange < 2e-2 and shared_change < 5e-2 \
                 and rounds > 1:
             break

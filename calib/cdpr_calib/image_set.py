@@ -39,12 +39,12 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.rig_io import Rig, RigFileError, load_rig
 from cdpr_calib.targets import TargetFileError, Targets, load_targets
+from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping
 
 FloatArray = NDArray[np.float64]
 
@@ -155,14 +155,8 @@ class DatasetReader:
             raise DatasetError(f"image set {self.root} is not a folder")
         self._root_resolved = self.root.resolve()
         mpath = self.root / "manifest.yaml"
-        try:
-            manifest = yaml.safe_load(mpath.read_text())
-        except OSError as exc:
-            raise DatasetError(f"cannot read {mpath}: {exc}") from None
-        except yaml.YAMLError as exc:
-            raise DatasetError(f"{mpath} is not valid YAML: {exc}") from None
-        if not isinstance(manifest, dict):
-            raise DatasetError(f"{mpath}: top level must be a mapping")
+        manifest = top_level_mapping(load_yaml_file(mpath, "manifest", DatasetError),
+                                     str(mpath), DatasetError)
         kind = manifest.get("kind")
         if kind not in KINDS:
             raise DatasetError(f"{mpath}: field 'kind' must be one of {KINDS}, got {kind!r}")
@@ -279,10 +273,7 @@ class DatasetReader:
         path = self.root / "robot.yaml"
         if not path.is_file():
             raise DatasetError(f"set {self.root} has no robot.yaml")
-        try:
-            data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise DatasetError(f"cannot read {path}: {exc}") from None
+        data = load_yaml_file(path, "robot file", DatasetError)
         cables: Any = data.get("cables") if isinstance(data, dict) else None
         try:
             A = np.array([c["A_base"] for c in cables], dtype=np.float64)

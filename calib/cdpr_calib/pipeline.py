@@ -302,7 +302,7 @@ def run_calibration(
     robot_A_base = None
     if reader.has("robot.yaml"):
         try:
-            robot_A_base = np.asarray(reader.drawing_points(), dtype=float)
+            robot_A_base = reader.drawing_points()
         except Exception:  # noqa: BLE001 - the robot only decorates the report
             robot_A_base = None
     cameras = list(reader.cameras)

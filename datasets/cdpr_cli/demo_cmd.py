@@ -150,15 +150,16 @@ def run(args: argparse.Namespace) -> int:
         from cdpr_servo.perception_cable_prior import priors_of_set
 
         s = sets["sequence"]
+        priors = priors_of_set(s)  # each processor works on its own copy
         res: dict[str, Any] = {}
         rigs: list[tuple[str, Path | None]] = [("true rig", None)]
         if rig_calibrated.exists():
             rigs.append(("calibrated rig", rig_calibrated))
             perceive_set(s, rig_calibrated, out / "perception" / "measurements.csv",
-                         jobs=args.jobs, priors=priors_of_set(s))
+                         jobs=args.jobs, priors=priors)
             st.links.append(("measurements.csv", out / "perception" / "measurements.csv"))
         for name, rig in rigs:
-            bench = run_perception_bench(s, rig, priors=priors_of_set(s))
+            bench = run_perception_bench(s, rig, priors=priors)
             res[name] = _jsonable(bench)
             for key, unit, target in [
                 ("pose_trans_err_mm_mean", "mm", "≤ 0.5 true rig, ≤ 2 calibrated"),

@@ -6,17 +6,28 @@ import numpy as np
 
 from cdpr_calib.rig_io import rig_to_dict
 from cdpr_calib.targets import targets_to_dict
-from cdpr_datasets.site_presets import cogiro_site, corner_groups, load_site_preset
+from cdpr_datasets.site_presets import (
+    cogiro_site,
+    corner_groups,
+    load_site_preset,
+    site_to_dict,
+)
 from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
 from cdpr_servo.robot import load_robot
 from cdpr_servo.statics import tension_distribution
+from tests.tree_close import assert_tree_close
 
 
 def test_shipped_preset_matches_generator() -> None:
-    rig, targets, _ = load_site_preset()
-    rig2, targets2, _ = cogiro_site()
-    assert rig_to_dict(rig) == rig_to_dict(rig2)
-    assert targets_to_dict(targets) == targets_to_dict(targets2)
+    """The shipped files were written by the generator on another machine: its poses agree
+    with a recomputation here to rounding only (the last bits of trigonometric functions and
+    BLAS products differ between CPUs and builds), so floats are compared to 1e-12 relative
+    (1e-12 m / 1e-12 absolute near zero); names, sizes and integers exactly."""
+    rig, targets, site = load_site_preset()
+    rig2, targets2, site2 = cogiro_site()
+    assert_tree_close(rig_to_dict(rig), rig_to_dict(rig2), rtol=1e-12, atol=1e-12)
+    assert_tree_close(targets_to_dict(targets), targets_to_dict(targets2), rtol=1e-12, atol=1e-12)
+    assert_tree_close(site_to_dict(site), site_to_dict(site2), rtol=1e-12, atol=1e-12)
     assert rig.names == [f"cam{i:02d}" for i in range(12)]
     assert [c.role for c in rig.cameras] == ["pose"] * 4 + ["stereo"] * 8
     assert set(rig.stereo_pairs()) == {0, 1, 2, 3}

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Test against the newest releases that pyproject.toml allows, in .venv-latest, so that drift
+# in a dependency shows before a user meets it. Prints which versions differ from
+# constraints.txt, then runs the README's test command in that environment.
+#   ./scripts/test_latest.sh [pytest args]      (default: -q -n 2)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CDPR_DEPS=latest CDPR_VENV=.venv-latest ./scripts/setup.sh
+echo "test_latest: versions that differ from constraints.txt (tested -> newest):"
+.venv-latest/bin/python -m pip freeze --exclude-editable | grep -v '^#' | python3 -c '
+import sys
+pin = dict(l.strip().lower().split("==") for l in open("constraints.txt") if "==" in l and not l.startswith("#"))
+new = dict(l.strip().lower().split("==") for l in sys.stdin if "==" in l)
+diff = [f"  {k}: {pin.get(k, \"-\")} -> {v}" for k, v in sorted(new.items()) if pin.get(k) != v]
+print("\n".join(diff) if diff else "  none: the newest releases are the tested ones")
+'
+if [ $# -eq 0 ]; then set -- -q -n 2; fi
+.venv-latest/bin/pytest "$@"

@@ -45,8 +45,7 @@ if ! "$VENV/bin/python" -c "import cdpr_core, cdpr_servo, cdpr_calib, cdpr_perce
 fi
 if [ "$DEPS" = locked ]; then
   # a venv made by hand or by an older setup may hold other versions: say so, do not hide it
-  drift=$("$VENV/bin/python" -m pip freeze --exclude-editable 2>/dev/null \
-          | grep -v '^#' | sort | comm -23 - <(grep -v '^#' constraints.txt | sort) || true)
-  [ -z "$drift" ] || echo "setup: note: $VENV has packages or versions not in constraints.txt: $(echo $drift)"
+  drift=$("$VENV/bin/python" scripts/version_drift.py constraints.txt --quiet || true)
+  [ -z "$drift" ] || printf 'setup: note: %s differs from constraints.txt:\n%s\n' "$VENV" "$drift"
 fi
 echo "setup: ready ($VENV/bin/cdpr)"

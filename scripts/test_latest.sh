@@ -7,12 +7,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 CDPR_DEPS=latest CDPR_VENV=.venv-latest ./scripts/setup.sh
 echo "test_latest: versions that differ from constraints.txt (tested -> newest):"
-.venv-latest/bin/python -m pip freeze --exclude-editable | grep -v '^#' | python3 -c '
-import sys
-pin = dict(l.strip().lower().split("==") for l in open("constraints.txt") if "==" in l and not l.startswith("#"))
-new = dict(l.strip().lower().split("==") for l in sys.stdin if "==" in l)
-diff = [f"  {k}: {pin.get(k, \"-\")} -> {v}" for k, v in sorted(new.items()) if pin.get(k) != v]
-print("\n".join(diff) if diff else "  none: the newest releases are the tested ones")
-'
+.venv-latest/bin/python scripts/version_drift.py constraints.txt
 if [ $# -eq 0 ]; then set -- -q -n 2; fi
 .venv-latest/bin/pytest "$@"

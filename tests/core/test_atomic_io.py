@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdpr_calib.atomic_io import atomic_path, save_figure_atomic, write_text_atomic
+from cdpr_core.atomic_io import atomic_path, save_figure_atomic, write_text_atomic
 
 
 def test_write_replaces_and_leaves_no_temporary(tmp_path: Path) -> None:
@@ -60,3 +60,16 @@ def test_figure_format_follows_the_target_suffix(tmp_path: Path) -> None:
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert b"<svg" in (tmp_path / "f.svg").read_bytes()[:1000]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png", "f.svg"]
+
+
+def test_cdpr_calib_names_are_the_core_helpers() -> None:
+    """The older import paths keep working and are the same functions."""
+    import cdpr_calib.atomic_io as old_atomic
+    import cdpr_calib.yaml_io as old_yaml
+    import cdpr_core.atomic_io as atomic
+    import cdpr_core.yaml_io as yaml_io
+
+    for name in old_atomic.__all__:
+        assert getattr(old_atomic, name) is getattr(atomic, name)
+    for name in old_yaml.__all__:
+        assert getattr(old_yaml, name) is getattr(yaml_io, name)

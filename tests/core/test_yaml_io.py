@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cdpr_calib.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
+from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
 
 
 class _KindError(ValueError):

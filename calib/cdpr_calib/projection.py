@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_core.geometry import skew
+
 FloatArray = NDArray[np.float64]
 
 N_INTRINSICS = 9
@@ -41,20 +43,6 @@ def K_dist_to_intrinsics(K: FloatArray, dist: FloatArray) -> FloatArray:
     dd = np.asarray(dist, dtype=float).ravel()[:5]
     d[: dd.size] = dd
     return np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d])
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrices of vectors ``v`` (n, 3) -> (n, 3, 3)."""
-    v = np.atleast_2d(v)
-    z = np.zeros(len(v))
-    return np.stack(
-        [
-            np.stack([z, -v[:, 2], v[:, 1]], axis=-1),
-            np.stack([v[:, 2], z, -v[:, 0]], axis=-1),
-            np.stack([-v[:, 1], v[:, 0], z], axis=-1),
-        ],
-        axis=1,
-    )
 
 
 def project_cam(p_cam: FloatArray, intr: FloatArray) -> FloatArray:

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import skew
 from cdpr_perception.cameras import PerceptionCamera, cam_dist, cam_K, cam_T_base_cam
 from cdpr_perception.observations import CameraCorners
 
@@ -47,11 +48,6 @@ _X = gtsam.symbol("y", 0)
 
 def _L(i: int) -> int:
     return int(gtsam.symbol("l", int(i)))
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrix [v]x (3, 3)."""
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]], dtype=float)
 
 
 def cov_base_from_gtsam_inverse(T_base_platform: FloatArray, cov_eta: FloatArray) -> FloatArray:

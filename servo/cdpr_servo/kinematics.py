@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_core.geometry import skew
 from cdpr_servo.cable_parabolic import (
     MIN_HORIZONTAL_FRACTION,
     CableModelError,
@@ -52,16 +53,6 @@ DsSolver = Callable[[FloatArray, FloatArray], FloatArray]
 
 class KinematicsError(ValueError):
     """D_a cannot be formed from these measurements (vertical or slack cable, bad input)."""
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrices: (..., 3) -> (..., 3, 3) with ``skew(a) @ b = a × b``."""
-    v = np.asarray(v, dtype=float)
-    out = np.zeros((*v.shape[:-1], 3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
 
 
 def cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:

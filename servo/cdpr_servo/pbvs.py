@@ -43,18 +43,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import skew
+
 FloatArray = NDArray[np.float64]
 Feature = Literal["paper", "straight"]
 
 
 class ServoInputError(ValueError):
     """A pose or Jacobian given to the servo is not finite or has the wrong shape."""
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrix ``[v]_×`` (3, 3) of a 3-vector."""
-    x, y, z = (float(c) for c in v)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def _sinc(x: float) -> float:

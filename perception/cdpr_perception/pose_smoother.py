@@ -17,6 +17,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_core.geometry import move_by_twist
 from cdpr_perception.pose_fusion import cov_base_from_gtsam_right, cov_gtsam_right_from_base
 
 FloatArray = NDArray[np.float64]
@@ -31,10 +32,7 @@ def increment_from_twist(T_base_platform: FloatArray, twist_base: FloatArray,
     """Platform-frame increment ``T_k^-1 T_k+1`` (4, 4) of a constant base-frame twist
     ``(v_E (3, m/s), omega (3, rad/s))`` applied for ``dt_s`` (E moves by v dt, the frame turns
     by Exp(omega dt) about E)."""
-    tw = np.asarray(twist_base, float)
-    T1 = np.array(T_base_platform, float)
-    T1[:3, :3] = gtsam.Rot3.Expmap(tw[3:] * dt_s).matrix() @ T1[:3, :3]
-    T1[:3, 3] = T1[:3, 3] + tw[:3] * dt_s
+    T1 = move_by_twist(T_base_platform, twist_base, dt_s)
     return np.linalg.inv(T_base_platform) @ T1
 
 

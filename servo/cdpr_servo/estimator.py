@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import move_by_twist as integrate_twist
 from cdpr_perception.measurement import Measurement
 from cdpr_perception.pose_smoother import PoseSmoother as FrameSmoother
 
@@ -56,15 +56,6 @@ class SmootherOptions:
     process_rel: float = 0.02
     process_lever_m: float = 1.0
     min_meas_sigma: float = 1e-6
-
-
-def integrate_twist(T: FloatArray, twist_f: FloatArray, dt_s: float) -> FloatArray:
-    """Move pose ``T`` (4, 4) by the base-frame twist (v of the origin, ω) held for ``dt_s``."""
-    out = np.array(T, dtype=float)
-    tw = np.asarray(twist_f, dtype=float)
-    out[:3, :3] = Rotation.from_rotvec(tw[3:] * dt_s).as_matrix() @ out[:3, :3]
-    out[:3, 3] = out[:3, 3] + tw[:3] * dt_s
-    return out
 
 
 class PoseSmoother:

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import retract_base
 from cdpr_perception.measurement import CableObservation, Measurement, tangent_basis
 
 FloatArray = NDArray[np.float64]
@@ -151,9 +152,7 @@ class NoisySensor:
         T = np.array(T_base_platform, dtype=float)
         dt = sample_translation(self.rng, m)
         dr = sample_rotation_vector(self.rng, m.rotation_max_rad)
-        T_meas = np.eye(4)
-        T_meas[:3, :3] = Rotation.from_rotvec(dr).as_matrix() @ T[:3, :3]
-        T_meas[:3, 3] = T[:3, 3] + dt
+        T_meas = retract_base(T, np.concatenate([dr, dt]))
         cov_t = np.eye(2) * m.tangent_axis_variance_rad2
         u_meas = perturb_tangents(self.rng, np.asarray(u_A_base, dtype=float), m.tangent_max_rad)
         cables = [CableObservation(u, cov_t.copy()) for u in u_meas]

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from scipy.optimize import root
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import move_by_twist
 from cdpr_servo.cable_catenary import (
     CatenaryError,
     catenary_profile,
@@ -44,13 +45,6 @@ EA = 1e6 N, so a tighter tolerance would only chase round-off."""
 
 CHORD_NEWTON_ITER = 12
 """Chord-Newton iterations before falling back on ``scipy.optimize.root``."""
-
-
-def _pose_increment(T: FloatArray, x: FloatArray) -> FloatArray:
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_rotvec(x[3:]).as_matrix() @ T[:3, :3]
-    out[:3, 3] = T[:3, 3] + x[:3]
-    return out
 
 
 class CatenaryPlant:
@@ -229,7 +223,7 @@ class CatenaryPlant:
         x0 = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float)
 
         def fun(x: FloatArray) -> FloatArray:
-            return self._wrench(_pose_increment(T0, x)) / 1000.0
+            return self._wrench(move_by_twist(T0, x)) / 1000.0
 
         try:
             x = self._chord_newton(fun, x0)
@@ -245,7 +239,7 @@ class CatenaryPlant:
                 f"catenary plant: equilibrium not found at t = {self.time_s:.2f} s "
                 f"(residual {res:.3g} N)"
             )
-        self.T = _pose_increment(T0, x)
+        self.T = move_by_twist(T0, x)
         self.state = self._cable_state(self.T)
         return res
 

@@ -4,24 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from cdpr_servo.robot import RobotModel, load_robot, preset_names
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
 
 PAPER_PRESETS = [n for n in preset_names() if n.startswith("paper-")]
-
-
-def move_along_twist(T: np.ndarray, tau: np.ndarray, h: float) -> np.ndarray:
-    """Pose after moving for ``h`` seconds at constant twist (v_E, ω), both in the base frame.
-
-    The origin moves by ``h v``; the orientation turns by ``Exp(h ω)`` about E. The
-    displacement of B_i is second-order exact in h, as needed by central differences.
-    """
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_rotvec(h * tau[3:]).as_matrix() @ T[:3, :3]
-    out[:3, 3] = T[:3, 3] + h * tau[:3]
-    return out
 
 
 def random_feasible_poses(

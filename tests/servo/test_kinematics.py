@@ -7,6 +7,7 @@ import zlib
 import numpy as np
 import pytest
 
+from cdpr_core.geometry import move_by_twist as move_along_twist
 from cdpr_servo.cable_parabolic import cable_state, chord_geometry
 from cdpr_servo.kinematics import (
     KinematicsError,
@@ -17,7 +18,7 @@ from cdpr_servo.kinematics import (
 from cdpr_servo.robot import RobotModel, load_robot
 from cdpr_servo.statics import platform_wrench_residual, tension_distribution
 
-from .conftest import PAPER_PRESETS, move_along_twist, random_feasible_poses
+from .conftest import PAPER_PRESETS, random_feasible_poses
 
 H_STEP = 1e-5  # s, at unit-order twists: O(h²) truncation ~1e-10, roundoff ~1e-11 relative
 

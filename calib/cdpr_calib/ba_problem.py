@@ -28,7 +28,8 @@ from typing import Any
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
+
+from cdpr_core.geometry import rotation_translation_error
 
 from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label
 from .projection import N_INTRINSICS, observation_jacobians, transform_points
@@ -694,12 +695,6 @@ def pose_error(T_est: FloatArray, T_true: FloatArray) -> FloatArray:
     """Error ``xi = Log(T_est^-1 T_true)`` (6,) in GTSAM's chart ``(omega, v)``, matching the
     covariance of :attr:`BAResult.cov_T_base_cam`."""
     return np.asarray(_pose3(T_est).localCoordinates(_pose3(T_true)), dtype=float)
-
-
-def rotation_translation_error(T_est: FloatArray, T_true: FloatArray) -> tuple[float, float]:
-    """Rotation error [rad] and translation error of the camera centre [m]."""
-    ang = float(Rotation.from_matrix(T_est[:3, :3].T @ T_true[:3, :3]).magnitude())
-    return ang, float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
 
 
 __all__ = [

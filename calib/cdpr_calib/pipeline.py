@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from cdpr_core.geometry import cov_base_from_body
+
 from .ba_problem import (
     BAOptions,
     BAProblem,
@@ -212,19 +214,9 @@ def _tqdm(total: int, desc: str, enabled: bool) -> Any:
     )
 
 
-def _cov_base(T_base_cam: FloatArray, cov_right: FloatArray) -> FloatArray:
-    """Right-perturbation covariance (camera frame) -> base-frame left perturbation
-    ``(dtheta, dt)`` of :class:`CameraModel`: ``dtheta = R omega``, ``dt = R v``."""
-    R = T_base_cam[:3, :3]
-    J = np.zeros((6, 6))
-    J[:3, :3] = R
-    J[3:, 3:] = R
-    return J @ cov_right @ J.T
-
-
 def camera_sigmas(res: BAResult, cam: str) -> tuple[float, float]:
     """Largest 1-sigma of a camera's extrinsics: rotation [deg], translation [mm]."""
-    C = _cov_base(res.T_base_cam[cam], res.cov_T_base_cam[cam])
+    C = cov_base_from_body(res.T_base_cam[cam], res.cov_T_base_cam[cam])
     rot = float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(C[:3, :3])))))
     tr = float(1e3 * np.sqrt(np.max(np.linalg.eigvalsh(C[3:, 3:]))))
     return rot, tr
@@ -508,7 +500,7 @@ def build_rig(
                 K=K,
                 dist=dist,
                 T_base_cam=res.T_base_cam[c],
-                cov_T_base_cam=_cov_base(res.T_base_cam[c], res.cov_T_base_cam[c]),
+                cov_T_base_cam=cov_base_from_body(res.T_base_cam[c], res.cov_T_base_cam[c]),
                 cov_intrinsics=res.cov_intrinsics[c],
             )
         )

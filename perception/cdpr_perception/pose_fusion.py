@@ -35,8 +35,11 @@ import cv2
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import cov_base_from_body as cov_base_from_gtsam_right  # noqa: F401
+from cdpr_core.geometry import cov_base_from_inverse_body as cov_base_from_gtsam_inverse
+from cdpr_core.geometry import cov_body_from_base as cov_gtsam_right_from_base  # noqa: F401
+from cdpr_core.geometry import pose_error_base as pose_error_base
 from cdpr_core.geometry import skew
 from cdpr_perception.cameras import PerceptionCamera, cam_dist, cam_K, cam_T_base_cam
 from cdpr_perception.observations import CameraCorners
@@ -48,41 +51,6 @@ _X = gtsam.symbol("y", 0)
 
 def _L(i: int) -> int:
     return int(gtsam.symbol("l", int(i)))
-
-
-def cov_base_from_gtsam_inverse(T_base_platform: FloatArray, cov_eta: FloatArray) -> FloatArray:
-    """Measurement-convention covariance from the covariance of ``Y = T_platform_base``'s right
-    tangent ``eta`` (see module docstring)."""
-    M = np.eye(6)
-    M[3:, :3] = -skew(T_base_platform[:3, 3])
-    return M @ cov_eta @ M.T
-
-
-def cov_base_from_gtsam_right(T_base_platform: FloatArray, cov_body: FloatArray) -> FloatArray:
-    """Measurement-convention covariance from a right (body-frame) Pose3 tangent covariance of
-    ``T_base_platform`` itself: ``xi = blockdiag(R, R) xi_body``."""
-    A = np.zeros((6, 6))
-    R = T_base_platform[:3, :3]
-    A[:3, :3] = R
-    A[3:, 3:] = R
-    return A @ cov_body @ A.T
-
-
-def cov_gtsam_right_from_base(T_base_platform: FloatArray, cov_base: FloatArray) -> FloatArray:
-    """Inverse of :func:`cov_base_from_gtsam_right`."""
-    A = np.zeros((6, 6))
-    R = T_base_platform[:3, :3]
-    A[:3, :3] = R.T
-    A[3:, 3:] = R.T
-    return A @ cov_base @ A.T
-
-
-def pose_error_base(T_est: FloatArray, T_true: FloatArray) -> FloatArray:
-    """``xi = (dtheta_base, dt_base)`` (6,) with ``R_true = Exp(dtheta) R_est``,
-    ``t_true = t_est + dt`` (measurement.py convention)."""
-    dR = T_true[:3, :3] @ T_est[:3, :3].T
-    dtheta = Rotation.from_matrix(dR).as_rotvec()
-    return np.concatenate([dtheta, T_true[:3, 3] - T_est[:3, 3]])
 
 
 class _Cam:

@@ -17,8 +17,9 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_core.geometry import cov_base_from_body as cov_base_from_gtsam_right
+from cdpr_core.geometry import cov_body_from_base as cov_gtsam_right_from_base
 from cdpr_core.geometry import move_by_twist
-from cdpr_perception.pose_fusion import cov_base_from_gtsam_right, cov_gtsam_right_from_base
 
 FloatArray = NDArray[np.float64]
 

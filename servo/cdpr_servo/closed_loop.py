@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.atomic_io import atomic_path, write_text_atomic
+from cdpr_core.geometry import rotation_translation_error
 from cdpr_servo.cable_parabolic import CableModelError
 from cdpr_servo.estimator import PoseSmoother, SmootherOptions
 from cdpr_servo.kinematics import (
@@ -139,15 +140,9 @@ class SimResult:
     summary: dict[str, Any]
 
 
-def _rot_angle(R: FloatArray) -> float:
-    return float(Rotation.from_matrix(R).magnitude())
-
-
 def _pose_errors(T: FloatArray, T_goal: FloatArray) -> tuple[float, float]:
-    return (
-        float(np.linalg.norm(T[:3, 3] - T_goal[:3, 3])),
-        _rot_angle(T[:3, :3].T @ T_goal[:3, :3]),
-    )
+    rot_rad, trans_m = rotation_translation_error(T, T_goal)
+    return trans_m, rot_rad
 
 
 def path_deviation_m(p: FloatArray, start: FloatArray, goal: FloatArray) -> float:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import rotation_translation_error
 from cdpr_servo.estimator import PoseSmoother, SmootherOptions, integrate_twist
 from cdpr_servo.measurement_noise import NoiseModel, NoisySensor
 from cdpr_servo.robot import pose_matrix
@@ -15,8 +15,7 @@ TENS = np.full(8, 800.0)
 
 
 def _errors(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
-    dt = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
-    dr = float(Rotation.from_matrix(T_est[:3, :3].T @ T_true[:3, :3]).magnitude())
+    dr, dt = rotation_translation_error(T_est, T_true)
     return dt, dr
 
 

@@ -43,6 +43,7 @@ from cdpr_calib.targets import (
     load_targets,
     targets_to_dict,
 )
+from cdpr_core.geometry import look_at
 from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
 from cdpr_servo.robot import RobotModel, load_robot
 from cdpr_servo.statics import tension_distribution
@@ -119,20 +120,6 @@ def site_from_dict(d: dict[str, Any]) -> SiteGeometry:
 
 
 # ---- geometry helpers -------------------------------------------------------------------
-def look_at(center: FloatArray, target: FloatArray, x_hint: FloatArray) -> FloatArray:
-    """``T_base_cam`` of a camera at ``center`` with optical axis toward ``target``.
-
-    The camera ``x`` axis is the component of ``x_hint`` orthogonal to the optical axis.
-    """
-    z = np.asarray(target, float) - np.asarray(center, float)
-    z /= np.linalg.norm(z)
-    x = np.asarray(x_hint, float) - z * float(np.dot(x_hint, z))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = center
-    return T
 
 
 def corner_groups(robot: RobotModel) -> list[list[int]]:
@@ -191,7 +178,7 @@ def _pose_camera(robot: RobotModel, name: str, post_xy: FloatArray, rng: np.rand
     T_task = robot.T_base_task_matrix
     target = T_task[:3, 3] + np.array([0.6, 0.3, -0.3])
     x_hint = np.cross(target - center, [0.0, 0.0, 1.0])
-    T = look_at(center, target, x_hint)
+    T = look_at(center, target, x_hint=x_hint)
     K, dist = _jittered_intrinsics(rng, POSE_FOCAL_M / PIXEL_PITCH_M, POSE_RESOLUTION, 8.0,
                                    (-0.105, 0.005), (0.028, 0.002), 3e-4, -0.0035)
     return CameraModel(name, "pose", None, "opencv", POSE_RESOLUTION, K, dist, T)
@@ -231,7 +218,7 @@ def _stereo_pair(
     cams = []
     for side, sgn, name in (("left", -1.0, names[0]), ("right", 1.0, names[1])):
         C = M + sgn * 0.5 * STEREO_BASELINE_M * b
-        T = look_at(C, P, u)
+        T = look_at(C, P, x_hint=u)
         K, dist = _jittered_intrinsics(rng, STEREO_FOCAL_M / PIXEL_PITCH_M, STEREO_RESOLUTION,
                                        6.0, (-0.075, 0.004), (0.11, 0.005), 2e-4, -0.05)
         cams.append(

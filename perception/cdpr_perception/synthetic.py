@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.geometry import look_at
 from cdpr_perception.cameras import SimpleCamera, project_base
 from cdpr_perception.observations import CameraCorners
 
@@ -28,21 +29,6 @@ class SyntheticTarget:
     p_platform: FloatArray
     board: NDArray[np.int64]
     normals_platform: FloatArray
-
-
-def look_at(eye: FloatArray, target: FloatArray, up: FloatArray | None = None) -> FloatArray:
-    """``T_base_cam`` (4, 4) of a camera at ``eye`` looking at ``target`` (OpenCV axes: z forward,
-    y down)."""
-    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float)
-    z = np.asarray(target, float) - np.asarray(eye, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = eye
-    return T
 
 
 def pose_cameras(

@@ -11,27 +11,13 @@ from scipy.spatial.transform import Rotation
 
 from cdpr_calib.observations import BoardDetection, BodyKey, TargetLayout
 from cdpr_calib.projection import intrinsics_to_K_dist
+from cdpr_core.geometry import look_at
 
 
 def grid_points(nx: int = 9, ny: int = 7, square: float = 0.1) -> np.ndarray:
     """Inner corners of an nx x ny-square board, OpenCV ChArUco order (x fastest), z = 0."""
     xs, ys = np.meshgrid(np.arange(1, nx) * square, np.arange(1, ny) * square)
     return np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
-
-
-def look_at(center: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """T_base_cam of a camera at ``center`` looking at ``target`` (z forward, y down-ish)."""
-    z = target - center
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    if np.linalg.norm(x) < 1e-6:
-        x = np.array([1.0, 0.0, 0.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = center
-    return T
 
 
 def board_facing(origin: np.ndarray, toward: np.ndarray, tilt_rad: float, rng) -> np.ndarray:

@@ -24,7 +24,7 @@ def _camera(center: np.ndarray, target: np.ndarray, res: tuple[int, int] = (800,
     K = np.array([[700.0, 0, (w - 1) / 2 + 3.3], [0, 702.0, (h - 1) / 2 - 2.1], [0, 0, 1]])
     dist = np.array([-0.15, 0.05, 1e-3, -5e-4, 0.0])
     return CameraModel("cam00", "pose", None, "opencv", res, K, dist,
-                       look_at(center, target, np.array([1.0, 0.2, 0.0])))  # fmt: skip
+                       look_at(center, target, x_hint=np.array([1.0, 0.2, 0.0])))  # fmt: skip
 
 
 def _site() -> SiteGeometry:

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 ROLES = ("pose", "stereo")
 SIDES = ("left", "right")

@@ -45,8 +45,7 @@ from scipy.spatial.transform import Rotation
 from cdpr_calib.rig_io import Rig, RigFileError, load_rig
 from cdpr_calib.targets import TargetFileError, Targets, load_targets
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping
-
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 KINDS = ("calibration", "sequence")
 DATA_CSV_HEADER = ["frame_id", "timestamp_ns", "filename"]

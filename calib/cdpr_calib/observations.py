@@ -17,10 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from cdpr_core.types import FloatArray, IntArray
 
 BASE_BODY: tuple[str, ...] = ("base",)
 BodyKey = tuple[str, ...]

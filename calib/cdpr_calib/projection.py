@@ -20,11 +20,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_core.geometry import skew
-
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 N_INTRINSICS = 9
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")

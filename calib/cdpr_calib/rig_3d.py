@@ -14,12 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
-from numpy.typing import NDArray
 
 from cdpr_calib.atomic_io import atomic_path
 from cdpr_calib.camera_model import CameraModel
-
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 ROLE_COLOURS = {"pose": (0.85, 0.1, 0.1), "stereo": (0.1, 0.3, 0.85)}
 

@@ -32,8 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdpr_calib.targets import BoardSpec
-
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
+from cdpr_core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 BOARD_TYPES = ("charuco", "aprilgrid")
 APRILGRID_BORDER_BITS = 2
 """Black border of an AprilGrid tag, bits (Kalibr's ``blackTagBorder`` / createTargetPDF)."""

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.image_set import DatasetReader
 from cdpr_calib.targets import Targets, cv_board
+from cdpr_core.types import FloatArray
 from cdpr_datasets.corner_check import auto_refine_window, true_corners_px
 from cdpr_datasets.make_sets import (
     SITE_PRESETS,
@@ -35,8 +36,6 @@ from cdpr_datasets.scene import build_static_scene
 from cdpr_datasets.site_presets import load_site_preset
 from cdpr_servo.cable_parabolic import cable_profile_base
 from cdpr_servo.robot import load_robot
-
-FloatArray = NDArray[np.float64]
 
 
 def _roi_of(cam: CameraModel, pts: FloatArray, margin: int) -> list[Roi]:

@@ -13,8 +13,7 @@ from numpy.typing import NDArray
 
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.targets import BoardSpec, corner_points_board, cv_board
-
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 
 def auto_refine_window(corners: FloatArray, margin_fraction: float = 0.5) -> int:

@@ -39,6 +39,7 @@ from cdpr_calib.image_set import (
 )
 from cdpr_calib.rig_io import Rig, rig_to_dict
 from cdpr_calib.targets import Targets, targets_to_dict
+from cdpr_core.types import FloatArray
 
 __all__ = [
     "BOARDS_HEADER",
@@ -55,8 +56,6 @@ __all__ = [
     "row_to_pose",
     "write_text_atomic",
 ]
-
-FloatArray = NDArray[np.float64]
 
 
 # ---- pose rows --------------------------------------------------------------------------

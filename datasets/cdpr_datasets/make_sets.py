@@ -34,11 +34,11 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.targets import Targets
+from cdpr_core.types import FloatArray
 from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.scene import FrameState, build_static_scene
@@ -52,8 +52,6 @@ from cdpr_datasets.site_presets import (
 from cdpr_servo.cable_parabolic import CableState, cable_profile_base, cable_state
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot, robot_to_dict
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 GENERATOR = "cdpr_datasets.make_sets 0.1"
 SITE_PRESETS = {"cogiro": ("cogiro", "cogiro-12")}

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from cdpr_calib.atomic_io import atomic_path
 from cdpr_calib.camera_model import CameraModel, distort_normalized
 from cdpr_calib.rig_io import Rig, camera_to_dict
+from cdpr_core.types import FloatArray
 from cdpr_datasets.scene import (
     AMBIENT,
     CABLE_ALBEDO,
@@ -57,7 +58,6 @@ from cdpr_datasets.scene import (
 )
 
 F32 = NDArray[np.float32]
-FloatArray = NDArray[np.float64]
 RENDER_VERSION = "1"
 NEAR_M = 0.02
 BACK_ALBEDO = 0.35

@@ -18,13 +18,11 @@ import json
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_calib.targets import Targets, targets_to_dict
+from cdpr_core.types import FloatArray
 from cdpr_datasets.site_presets import SiteGeometry, site_to_dict
 from cdpr_datasets.textures import CharucoTexture, ConstantTexture, NoiseTexture, Texture
-
-FloatArray = NDArray[np.float64]
 
 BOARD_MARGIN_SQUARES = 0.35
 """White margin around every printed board, in squares."""

@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.camera_model import CameraModel
@@ -44,11 +43,10 @@ from cdpr_calib.targets import (
     targets_to_dict,
 )
 from cdpr_core.geometry import look_at
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
 from cdpr_servo.robot import RobotModel, load_robot
 from cdpr_servo.statics import tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 PRESET_NAME = "cogiro-12"
 PIXEL_PITCH_M = 3.45e-6

@@ -16,13 +16,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-import numpy as np
-from numpy.typing import NDArray
+from cdpr_core.types import FloatArray
 
 if TYPE_CHECKING:
     from cdpr_perception.cable_tangent import CableCurve
-
-FloatArray = NDArray[np.float64]
 
 
 class CablePrior(Protocol):

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
+from cdpr_core.types import FloatArray
 from cdpr_perception.cameras import (
     PerceptionCamera,
     cam_dist,
@@ -54,7 +55,6 @@ from cdpr_perception.ridge_kernel import (
     sample_profiles,
 )
 
-FloatArray = NDArray[np.float64]
 Z_UP = np.array([0.0, 0.0, 1.0])
 
 

@@ -16,9 +16,8 @@ from typing import Any, Protocol
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 
 class PerceptionCamera(Protocol):

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from cdpr_calib.saddle_refine import min_spacing_px
 from cdpr_calib.targets import Targets
+from cdpr_core.types import FloatArray
 from cdpr_perception.cable_prior import CablePrior
 from cdpr_perception.cable_tangent import (
     CableCurve,
@@ -53,7 +54,6 @@ from cdpr_perception.target_detection import (
     PlatformTargetDetector,
 )
 
-FloatArray = NDArray[np.float64]
 _R = TypeVar("_R")
 
 

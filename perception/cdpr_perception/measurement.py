@@ -20,9 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 
 def tangent_basis(u: FloatArray) -> FloatArray:

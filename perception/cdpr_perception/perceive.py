@@ -27,11 +27,11 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.atomic_io import write_text_atomic
+from cdpr_core.types import FloatArray
 from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.frame_processor import FrameExtras, FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import CableObservation, Measurement
 
-FloatArray = NDArray[np.float64]
 COV_INDEX = [(r, c) for r in range(6) for c in range(r, 6)]
 
 

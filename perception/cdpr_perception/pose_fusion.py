@@ -34,17 +34,15 @@ from dataclasses import dataclass
 import cv2
 import gtsam
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_core.geometry import cov_base_from_body as cov_base_from_gtsam_right  # noqa: F401
 from cdpr_core.geometry import cov_base_from_inverse_body as cov_base_from_gtsam_inverse
 from cdpr_core.geometry import cov_body_from_base as cov_gtsam_right_from_base  # noqa: F401
 from cdpr_core.geometry import pose_error_base as pose_error_base
 from cdpr_core.geometry import skew
+from cdpr_core.types import FloatArray
 from cdpr_perception.cameras import PerceptionCamera, cam_dist, cam_K, cam_T_base_cam
 from cdpr_perception.observations import CameraCorners
-
-FloatArray = NDArray[np.float64]
 
 _X = gtsam.symbol("y", 0)
 

@@ -18,6 +18,7 @@ import numpy as np
 import pycolmap
 from numpy.typing import NDArray
 
+from cdpr_core.types import FloatArray
 from cdpr_perception.cameras import (
     PerceptionCamera,
     cam_dist,
@@ -26,8 +27,6 @@ from cdpr_perception.cameras import (
     cam_T_base_cam,
 )
 from cdpr_perception.observations import CameraCorners, stack
-
-FloatArray = NDArray[np.float64]
 
 COLMAP_PIXEL_OFFSET = 0.5
 """COLMAP pixel coordinates = OpenCV pixel coordinates + 0.5."""

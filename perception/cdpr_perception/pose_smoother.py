@@ -15,13 +15,11 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_core.geometry import cov_base_from_body as cov_base_from_gtsam_right
 from cdpr_core.geometry import cov_body_from_base as cov_gtsam_right_from_base
 from cdpr_core.geometry import move_by_twist
-
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 
 def _X(k: int) -> int:

@@ -15,10 +15,9 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_core.geometry import look_at
+from cdpr_core.types import FloatArray
 from cdpr_perception.cameras import SimpleCamera, project_base
 from cdpr_perception.observations import CameraCorners
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass

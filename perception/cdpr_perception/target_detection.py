@@ -26,10 +26,9 @@ from cdpr_calib.saddle_refine import (
     symmetry_score,
 )
 from cdpr_calib.targets import BoardSpec, Targets, corner_points_board, cv_board
+from cdpr_core.types import FloatArray
 from cdpr_perception.cameras import PerceptionCamera, cam_resolution, project_base
 from cdpr_perception.observations import CameraCorners
-
-FloatArray = NDArray[np.float64]
 
 
 def sub_dictionary(name: str, n: int) -> cv2.aruco.Dictionary:

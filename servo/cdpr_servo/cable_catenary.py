@@ -24,10 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.optimize import brentq, root
 
-FloatArray = NDArray[np.float64]
+from cdpr_core.types import FloatArray
 
 
 class CatenaryError(ValueError):

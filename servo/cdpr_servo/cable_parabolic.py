@@ -32,11 +32,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cdpr_core.types import FloatArray
 from cdpr_servo.robot import RobotModel
-
-FloatArray = NDArray[np.float64]
 
 SMALL_R = 1e-2
 """Below this sag parameter r the series forms of eqs. (7)–(8) are used."""

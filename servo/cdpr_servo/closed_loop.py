@@ -34,11 +34,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.atomic_io import atomic_path, write_text_atomic
 from cdpr_core.geometry import rotation_translation_error
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import CableModelError
 from cdpr_servo.estimator import PoseSmoother, SmootherOptions
 from cdpr_servo.kinematics import (
@@ -54,8 +54,6 @@ from cdpr_servo.plant import ModelPlant, PlantLimitError
 from cdpr_servo.plant_catenary import CatenaryPlant
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 TABLE3_GAIN = 0.22
 """λ of the Table III settings, 1/s (see docs/servo.md: sets the noise floor with T)."""

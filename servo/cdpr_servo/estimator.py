@@ -25,13 +25,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_core.geometry import move_by_twist as integrate_twist
+from cdpr_core.types import FloatArray
 from cdpr_perception.measurement import Measurement
 from cdpr_perception.pose_smoother import PoseSmoother as FrameSmoother
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdpr_core.geometry import skew
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import (
     MIN_HORIZONTAL_FRACTION,
     CableModelError,
@@ -44,8 +45,6 @@ from cdpr_servo.cable_parabolic import (
 )
 from cdpr_servo.kinematics_kernel import blocks_kernel, min_norm_ds
 from cdpr_servo.robot import RobotModel
-
-FloatArray = NDArray[np.float64]
 
 DsSolver = Callable[[FloatArray, FloatArray], FloatArray]
 """``(W_theta (6, k), W_tau (6, 6)) -> D_s (k, 6)`` solving ``W_tau + W_theta D_s = 0``."""

@@ -29,13 +29,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_core.geometry import retract_base
+from cdpr_core.types import FloatArray
 from cdpr_perception.measurement import CableObservation, Measurement, tangent_basis
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

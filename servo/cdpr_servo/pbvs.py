@@ -40,12 +40,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_core.geometry import skew
+from cdpr_core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 Feature = Literal["paper", "straight"]
 
 

@@ -13,15 +13,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cdpr_core.types import FloatArray
 from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.cable_tangent import CableCurve
 from cdpr_servo.cable_parabolic import CableState, cable_state
 from cdpr_servo.robot import RobotFileError, RobotModel, load_robot
 from cdpr_servo.statics import tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 
 def curve_of_state(state: CableState, i: int) -> CableCurve:

@@ -28,17 +28,15 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.linalg import lu_factor, lu_solve
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import CableModelError, CableState, cable_state
 from cdpr_servo.estimator import integrate_twist
 from cdpr_servo.kinematics import KinematicsError, kinematic_blocks
 from cdpr_servo.robot import RobotModel
 from cdpr_servo.statics import wrench_residual_of_state as wrench_residual
-
-FloatArray = NDArray[np.float64]
 
 PROJECTION_MAX_ITER = 12
 """Chord-Newton iterations allowed in the projection before the step is declared failed."""

@@ -19,11 +19,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.optimize import root
 from scipy.spatial.transform import Rotation
 
 from cdpr_core.geometry import move_by_twist
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_catenary import (
     CatenaryError,
     catenary_profile,
@@ -35,8 +35,6 @@ from cdpr_servo.kinematics import massless_jacobian
 from cdpr_servo.plant import PlantLimitError, PlantStepInfo
 from cdpr_servo.robot import RobotModel
 from cdpr_servo.statics import gravity_wrench
-
-FloatArray = NDArray[np.float64]
 
 WRENCH_TOL_N = 1e-2
 """Equilibrium tolerance on the wrench residual, N and N m (1e-5 of CoGiRo's weight). The

@@ -22,16 +22,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
+from cdpr_core.types import FloatArray
 
 GRAVITY_M_PER_S2 = 9.80665
 """Standard gravity g (m/s²)."""
-
-FloatArray = NDArray[np.float64]
 
 
 class RobotFileError(ValueError):

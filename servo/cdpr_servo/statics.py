@@ -27,16 +27,14 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.optimize import linprog, minimize
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import CableState, cable_state, chord_geometry
 from cdpr_servo.kinematics import cross_rows
 from cdpr_servo.robot import GRAVITY_M_PER_S2, RobotModel
-
-FloatArray = NDArray[np.float64]
 
 
 class InfeasiblePoseError(ValueError):

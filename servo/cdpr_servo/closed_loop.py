@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cdpr_calib.atomic_io import atomic_path, write_text_atomic
+from cdpr_core.atomic_io import atomic_path, write_text_atomic
 from cdpr_core.geometry import rotation_translation_error
 from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import CableModelError

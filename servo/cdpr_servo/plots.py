@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cdpr_calib.atomic_io import save_figure_atomic  # noqa: E402
+from cdpr_core.atomic_io import save_figure_atomic  # noqa: E402
 
 if TYPE_CHECKING:
     from cdpr_servo.closed_loop import SimResult

@@ -25,8 +25,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
-from cdpr_calib.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
 from cdpr_core.types import FloatArray
+from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
 
 GRAVITY_M_PER_S2 = 9.80665
 """Standard gravity g (m/s²)."""

@@ -16,7 +16,6 @@ The set's own ``rig.yaml`` (ground truth of synthetic sets) is never read.
 from __future__ import annotations
 
 import datetime
-import sys
 import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_core.geometry import cov_base_from_body
+from cdpr_core.progress import progress_bar
 
 from .ba_problem import (
     BAOptions,
@@ -206,14 +206,6 @@ def _smallest_marker_hint(resolution: dict[str, tuple[int, int]], params: Detect
         f"{params.min_marker_perimeter_rate:g}), and its bits need ~2 px each to be decoded"
 
 
-def _tqdm(total: int, desc: str, enabled: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total, desc=desc, file=sys.stderr, disable=not enabled, leave=False, mininterval=1.0
-    )
-
-
 def camera_sigmas(res: BAResult, cam: str) -> tuple[float, float]:
     """Largest 1-sigma of a camera's extrinsics: rotation [deg], translation [mm]."""
     C = cov_base_from_body(res.T_base_cam[cam], res.cov_T_base_cam[cam])
@@ -304,7 +296,7 @@ def run_calibration(
     images = [(c, f, reader.entry(c, f).path) for c in cameras for f in reader.camera_frames(c)]
     if not images:
         raise CalibrationError(f"{set_dir}: the set lists no image")
-    bar = _tqdm(len(images), "detect", progress)
+    bar = progress_bar(total=len(images), desc="detect", enabled=progress)
     dets = detect_images(
         images,
         targets,

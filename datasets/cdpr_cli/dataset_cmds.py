@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
+
+from cdpr_core.progress import progress_bar
 
 
 def _error(msg: str) -> Exception:
@@ -21,12 +22,6 @@ def _print(obj: Any, as_json: bool) -> None:
     else:
         for key, val in obj.items():
             print(f"{key}: {val}")
-
-
-def _bar(total: int, desc: str, enabled: bool = True) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, file=sys.stderr, disable=not enabled, mininterval=1.0)
 
 
 # ---- dataset make ------------------------------------------------------------------------
@@ -102,7 +97,7 @@ def _bench_render(args: argparse.Namespace) -> int:
         raise _error(f"unknown noise preset '{args.noise}'; known: {sorted(NOISE_PRESETS)}")
     if not 0.02 <= args.resolution_scale <= 1.0 or args.frames < 1:
         raise _error("--resolution-scale must be in [0.02, 1] and --frames >= 1")
-    bar = _bar(args.frames, "bench render", not args.quiet)
+    bar = progress_bar(total=args.frames, desc="bench render", enabled=not args.quiet, leave=True)
     res = bench_render(args.resolution_scale, args.noise, args.frames, progress=bar)
     bar.close()
     _print(res, args.json)
@@ -126,7 +121,9 @@ def _bench_dataset(args: argparse.Namespace) -> int:
     bad = [n for n in noises if n not in NOISE_PRESETS]
     if bad:
         raise _error(f"unknown noise preset(s) {bad}; known: {sorted(NOISE_PRESETS)}")
-    bar = _bar(args.frames * len(noises), "bench dataset", not args.quiet)
+    bar = progress_bar(
+        total=args.frames * len(noises), desc="bench dataset", enabled=not args.quiet, leave=True
+    )
     res = bench_corners(noises, args.frames, args.resolution_scale, args.seed, progress=bar)
     bar.close()
     if not args.json:

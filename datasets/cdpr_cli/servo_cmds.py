@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from cdpr_core.progress import progress_bar
 
 
 def _error(msg: str) -> Exception:
@@ -137,17 +138,14 @@ def _sim(args: argparse.Namespace) -> int:
         cfg = replace(cfg, tension_gain_per_s=args.tension_gain)
     if args.translation_sampling is not None:
         cfg = replace(cfg, noise=replace(cfg.noise, translation_sampling=args.translation_sampling))
-    from tqdm import tqdm
-
     from cdpr_servo.plant import PlantLimitError
     from cdpr_servo.statics import InfeasiblePoseError
 
     runs = []
-    for s in tqdm(
+    for s in progress_bar(
         range(args.first_seed, args.first_seed + args.seeds),
         desc="servo sim",
-        file=sys.stderr,
-        disable=args.seeds < 2,
+        enabled=args.seeds >= 2,
     ):
         try:
             res = run(replace(cfg, seed=s), robot)

@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.targets import Targets
+from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
 from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
@@ -425,7 +426,8 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
                 p = ctx.Process(target=_run_job, args=(j, queue), daemon=True)
                 p.start()
                 procs.append(p)
-        bar = _progress(len(plans) * len(names), progress)
+        bar = progress_bar(total=len(plans) * len(names), desc="rendering", unit="img",
+                           enabled=progress)  # fmt: skip
         try:
             if _run_job_inline:
                 _run_inline(job_list[0], w, bar)
@@ -493,13 +495,6 @@ def _run_inline(job: _Job, w: DatasetWriter, bar: Any) -> None:
                 bar.update(1)
 
     _run_job(job, _Q())
-
-
-def _progress(total: int, enabled: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="rendering", unit="img", disable=not enabled, leave=False,
-                mininterval=1.0)  # fmt: skip
 
 
 def make_demo_sets(out_dir: str | Path, seed: int = 0, resolution_scale: float = 0.25,

@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation
 
 from cdpr_core.atomic_io import atomic_path, write_text_atomic
 from cdpr_core.geometry import rotation_translation_error
+from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import CableModelError
 from cdpr_servo.estimator import PoseSmoother, SmootherOptions
@@ -381,12 +382,7 @@ def run_seeds(cfg: SimConfig, seeds: list[int], progress: bool = False) -> dict[
     """Run ``cfg`` for each seed; return Table III statistics and per-run summaries."""
     robot = load_robot(cfg.robot)
     runs = []
-    iterator: Any = seeds
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(seeds, desc=f"servo sim ({cfg.estimator})", file=None)
-    for s in iterator:
+    for s in progress_bar(seeds, desc=f"servo sim ({cfg.estimator})", enabled=progress):
         runs.append(run(replace(cfg, seed=int(s)), robot).summary)
     return table3_statistics(cfg, runs)
 

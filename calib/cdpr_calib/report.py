@@ -8,7 +8,7 @@
 - ``rig3d.png``: the cameras (centre and optical axis) in the robot's base frame with the
   fixed boards,
 - a table of the per-camera figures in ``index.html``; ``rig.ply`` (camera frusta and drawing
-  points, written by open3d) for a 3D viewer.
+  points, a binary PLY line set) for a 3D viewer.
 """
 
 from __future__ import annotations

@@ -3,21 +3,24 @@
 Each camera contributes its centre, the four corners of its image plane back-projected to
 ``depth_m`` (through the pinhole part of K; distortion does not change a frustum's corners
 much and is ignored here) and the edges between them; an optional set of points (e.g. the
-robot's drawing points A_i) is added as isolated vertices joined to nothing. Written with
-``open3d.io.write_line_set`` through :mod:`cdpr_calib.atomic_io`.
+robot's drawing points A_i) is added as isolated vertices joined to nothing.
+
+The file is a binary little-endian PLY with a ``vertex`` element (``double x, y, z`` [m], base
+frame) and an ``edge`` element (``int vertex1, vertex2`` and ``uchar red, green, blue``), the
+layout MeshLab, CloudCompare and Open3D read as a line set; it is written atomically.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 
-from cdpr_calib.atomic_io import atomic_path
 from cdpr_calib.camera_model import CameraModel
-from cdpr_core.types import FloatArray
+from cdpr_core.atomic_io import write_bytes_atomic
+from cdpr_core.types import FloatArray, IntArray
 
 ROLE_COLOURS = {"pose": (0.85, 0.1, 0.1), "stereo": (0.1, 0.3, 0.85)}
 
@@ -33,12 +36,22 @@ def frustum_points_base(cam: CameraModel, depth_m: float) -> FloatArray:
     return np.asarray(p_cam @ T[:3, :3].T + T[:3, 3])
 
 
+@dataclass(frozen=True)
+class LineSet:
+    """Vertices (n, 3) [m, base frame], edges (m, 2) as vertex indices, edge colours (m, 3)
+    in [0, 1]."""
+
+    points: FloatArray
+    lines: IntArray
+    colors: FloatArray
+
+
 def rig_line_set(
     cameras: Sequence[CameraModel],
     depth_m: float = 0.5,
     extra_points_base: FloatArray | None = None,
-) -> o3d.geometry.LineSet:
-    """Open3D line set of the camera frusta (pose cameras red, stereo cameras blue)."""
+) -> LineSet:
+    """Line set of the camera frusta (pose cameras red, stereo cameras blue)."""
     points: list[FloatArray] = []
     lines: list[tuple[int, int]] = []
     colours: list[tuple[float, float, float]] = []
@@ -51,11 +64,28 @@ def rig_line_set(
     pts = np.vstack(points) if points else np.zeros((0, 3))
     if extra_points_base is not None and len(extra_points_base):
         pts = np.vstack([pts, np.asarray(extra_points_base, dtype=float)])
-    ls = o3d.geometry.LineSet()
-    ls.points = o3d.utility.Vector3dVector(pts)
-    ls.lines = o3d.utility.Vector2iVector(np.asarray(lines, dtype=np.int32).reshape(-1, 2))
-    ls.colors = o3d.utility.Vector3dVector(np.asarray(colours, dtype=float).reshape(-1, 3))
-    return ls
+    return LineSet(
+        points=np.asarray(pts, dtype=float).reshape(-1, 3),
+        lines=np.asarray(lines, dtype=np.int64).reshape(-1, 2),
+        colors=np.asarray(colours, dtype=float).reshape(-1, 3),
+    )
+
+
+def line_set_ply_bytes(ls: LineSet) -> bytes:
+    """The binary little-endian PLY encoding of ``ls`` (module docstring)."""
+    n, m = len(ls.points), len(ls.lines)
+    if m and (ls.lines.min() < 0 or ls.lines.max() >= n):
+        raise ValueError(f"line set: edge index outside the {n} vertices")
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment cdpr-vision rig frusta\n"
+        f"element vertex {n}\nproperty double x\nproperty double y\nproperty double z\n"
+        f"element edge {m}\nproperty int vertex1\nproperty int vertex2\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
+    edges = np.zeros(m, dtype=[("v", "<i4", 2), ("rgb", "u1", 3)])
+    edges["v"] = ls.lines
+    edges["rgb"] = np.clip(np.round(255.0 * ls.colors), 0, 255)
+    return header.encode("ascii") + ls.points.astype("<f8").tobytes() + edges.tobytes()
 
 
 def write_rig_ply(
@@ -66,8 +96,5 @@ def write_rig_ply(
 ) -> Path:
     """Write the rig's frusta (and ``extra_points_base``) to a PLY file atomically."""
     path = Path(path)
-    ls = rig_line_set(cameras, depth_m, extra_points_base)
-    with atomic_path(path) as tmp:
-        if not o3d.io.write_line_set(tmp, ls, write_ascii=False):
-            raise OSError(f"open3d could not write the rig line set to {path}")
+    write_bytes_atomic(path, line_set_ply_bytes(rig_line_set(cameras, depth_m, extra_points_base)))
     return path

@@ -17,7 +17,7 @@ Names are imported on first use, so ``import cdpr_calib`` stays light.
 
 Example
 -------
-``examples/calibrate_rig.py``: render a tiny synthetic set, calibrate it, compare with the
+``scripts/examples/calibrate_rig.py``: render a tiny synthetic set, calibrate it, compare with the
 truth.
 """
 

@@ -18,7 +18,7 @@ Names are imported on first use, so ``import cdpr_perception`` stays light.
 
 Example
 -------
-``examples/perceive_sequence.py``: render a tiny sequence, perceive it with the true rig,
+``scripts/examples/perceive_sequence.py``: render a tiny sequence, perceive it with the true rig,
 compare the poses with the truth.
 """
 

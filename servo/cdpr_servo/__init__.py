@@ -15,7 +15,8 @@ Names are imported on first use, so ``import cdpr_servo`` stays light.
 
 Example
 -------
-``examples/run_servo.py``: a short closed-loop run of the CoGiRo task under the paper's noise.
+``scripts/examples/run_servo.py``: a short closed-loop run of the CoGiRo task under the
+paper's noise.
 """
 
 from typing import TYPE_CHECKING

@@ -63,6 +63,10 @@ class CalibrationError(RuntimeError):
     """The calibration cannot be done or is not trustworthy; the message says why."""
 
 
+class UntrustworthyCalibrationError(CalibrationError):
+    """The calibration ran but fails its trust checks (:class:`TrustLimits`); nothing written."""
+
+
 @dataclass
 class TrustLimits:
     """Limits beyond which a calibration is reported as not trustworthy.
@@ -236,7 +240,7 @@ def run_calibration(
     Parameters
     ----------
     set_dir : path
-        Image set in the layout of DESIGN §4.4.
+        Image set folder (layout: ``docs/datasets.md``).
     targets_path : path
         ``targets.yaml``.
     init : path, optional
@@ -598,7 +602,7 @@ def calibrate_set(
         write_report(out, Path(report_dir))
         summary["report_dir"] = str(report_dir)
     if summary["problems"] and not allow_untrustworthy:
-        raise CalibrationError(
+        raise UntrustworthyCalibrationError(
             "calibration not trustworthy, "
             + str(out_rig)
             + " not written: "

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cdpr_cli.main import add_jobs_option
+
 CORNER_MODES = ("saddle", "subpix")
 """``--corners``: ``saddle`` = ``cornerSubPix`` then the point-symmetry saddle refinement
 (default), ``subpix`` = OpenCV's ``cornerSubPix`` only."""
@@ -31,9 +33,14 @@ def _add_corners_option(p: Any) -> None:
 
 def _calibrate(args: argparse.Namespace) -> int:
     from cdpr_calib.export import export_all
-    from cdpr_calib.pipeline import CalibrationError, calibrate_set, summary_table
+    from cdpr_calib.pipeline import (
+        CalibrationError,
+        UntrustworthyCalibrationError,
+        calibrate_set,
+        summary_table,
+    )
     from cdpr_calib.rig_io import load_rig
-    from cdpr_cli.main import CliError
+    from cdpr_cli.main import CliError, UntrustworthyError
 
     if args.jobs < 1:
         raise CliError("--jobs must be >= 1")
@@ -66,6 +73,8 @@ def _calibrate(args: argparse.Namespace) -> int:
             log=log,
             detector=_detector(args),
         )
+    except UntrustworthyCalibrationError as exc:
+        raise UntrustworthyError(str(exc)) from None
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     if args.report:
@@ -129,7 +138,7 @@ def register(commands: Any, bench: Any) -> None:
     p = commands.add_parser(
         "calibrate", help="calibrate the camera rig from an image set (writes rig.yaml)"
     )
-    p.add_argument("set", help="image set folder (DESIGN 4.4 layout)")
+    p.add_argument("set", help="image set folder (layout: docs/datasets.md)")
     p.add_argument("--targets", required=True, help="targets.yaml (boards, fixed boards)")
     p.add_argument("--out", required=True, help="rig.yaml to write (replaced only on success)")
     p.add_argument("--report", default=None, help="report folder (index.html, PNGs, exports)")
@@ -142,7 +151,7 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="rig.yaml whose camera roles / stereo pairs are copied (nothing else)",
     )
-    p.add_argument("--jobs", type=int, default=1, help="detection worker processes")
+    add_jobs_option(p, "detection worker processes")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _add_corners_option(p)
     p.set_defaults(func=_calibrate)
@@ -152,16 +161,18 @@ def register(commands: Any, bench: Any) -> None:
     )
     e.add_argument("rig", help="rig.yaml")
     e.add_argument("--out", required=True, help="output folder")
+    e.add_argument("--json", action="store_true",
+                   help="print the written files as one JSON object (the default output)")
     e.set_defaults(func=_rig_export)
 
     b = bench.add_parser("calib", help="calibration accuracy against a synthetic set's truth")
     b.add_argument("set", help="synthetic calibration set (with ground truth rig.yaml)")
     b.add_argument("--targets", default=None, help="targets.yaml (default: the set's)")
-    b.add_argument("--jobs", type=int, default=2)
+    add_jobs_option(b, "detection worker processes")
     b.add_argument("--seed", type=int, default=0, help="seed of the perturbed start")
     b.add_argument("--no-peer", action="store_true", help="skip cv2.calibrateMultiview")
     b.add_argument("--cache", default=None, help="detection cache folder (default: temporary)")
     b.add_argument("--per-camera", action="store_true", help="include per-camera figures")
-    b.add_argument("--json", action="store_true")
+    b.add_argument("--json", action="store_true", help="print one JSON object (else indented)")
     _add_corners_option(b)
     b.set_defaults(func=_bench_calib)

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from cdpr_cli.main import add_jobs_option
 from cdpr_core.progress import progress_bar
 
 
@@ -141,8 +142,9 @@ def register(commands: Any, bench: Any) -> None:
     sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
     mk = sub.add_parser("make", help="render a calibration set or a sequence with ground truth")
     mk.add_argument("--preset", default="cogiro", help="site preset (cogiro)")
-    mk.add_argument("--kind", choices=["calibration", "sequence"], default="calibration")
-    mk.add_argument("--seed", type=int, default=0)
+    mk.add_argument("--kind", choices=["calibration", "sequence"], default="calibration",
+                    help="a calibration set (boards) or a sequence of the paper's task")
+    mk.add_argument("--seed", type=int, default=0, help="seed of the poses and the noise")
     mk.add_argument(
         "--frames",
         type=int,
@@ -163,19 +165,20 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="sequence poses CSV x,y,z,qw,qx,qy,qz (default: the paper's task)",
     )
-    mk.add_argument("--jobs", type=int, default=2, help="processes (cameras are split)")
+    add_jobs_option(mk, "processes (cameras are split)")
     mk.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.add_argument("--json", action="store_true", help="print one JSON object")
-    mk.add_argument("out", metavar="OUT")
+    mk.add_argument("out", metavar="OUT", help="folder of the set to write")
     mk.set_defaults(func=_make)
 
     br = bench.add_parser("render", help="renderer speed: 12-camera frame set, one core")
-    br.add_argument("--resolution-scale", type=float, default=1.0)
-    br.add_argument("--noise", default="nominal")
-    br.add_argument("--frames", type=int, default=3)
-    br.add_argument("--quiet", action="store_true")
-    br.add_argument("--json", action="store_true")
+    br.add_argument("--resolution-scale", type=float, default=1.0,
+                    help="image size relative to the real cameras")
+    br.add_argument("--noise", default="nominal", help="clean | nominal | harsh")
+    br.add_argument("--frames", type=int, default=3, help="frame sets to render")
+    br.add_argument("--quiet", action="store_true", help="no progress bar")
+    br.add_argument("--json", action="store_true", help="print one JSON object")
     br.set_defaults(func=_bench_render)
 
     bd = bench.add_parser("dataset",
@@ -186,10 +189,12 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="measure this calibration set instead of rendering new views",
     )
-    bd.add_argument("--noise", default="clean,nominal,harsh")
-    bd.add_argument("--frames", type=int, default=24)
-    bd.add_argument("--resolution-scale", type=float, default=0.5)
-    bd.add_argument("--seed", type=int, default=0)
-    bd.add_argument("--quiet", action="store_true")
-    bd.add_argument("--json", action="store_true")
+    bd.add_argument("--noise", default="clean,nominal,harsh",
+                    help="comma-separated noise presets to compare")
+    bd.add_argument("--frames", type=int, default=24, help="frame sets per noise preset")
+    bd.add_argument("--resolution-scale", type=float, default=0.5,
+                    help="image size relative to the real cameras")
+    bd.add_argument("--seed", type=int, default=0, help="seed of the poses and the noise")
+    bd.add_argument("--quiet", action="store_true", help="no progress bar")
+    bd.add_argument("--json", action="store_true", help="print one JSON object")
     bd.set_defaults(func=_bench_dataset)

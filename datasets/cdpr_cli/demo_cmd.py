@@ -28,6 +28,7 @@ from typing import Any
 
 from cdpr_calib.atomic_io import write_text_atomic
 from cdpr_cli.demo_report import Figure, StageReport, write_report
+from cdpr_cli.main import add_jobs_option
 
 
 def register(commands: Any, bench: Any) -> None:
@@ -41,11 +42,11 @@ def register(commands: Any, bench: Any) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic site")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    add_jobs_option(p, "worker processes")
     p.add_argument(
         "--resolution-scale", type=float, default=0.5,
-        help="image resolution relative to the real cameras (default 0.5; at 0.25 the pose "
-        "cameras see too few board views to calibrate their intrinsics)",
+        help="image resolution relative to the real cameras (at 0.25 the pose cameras see too "
+        "few board views to calibrate their intrinsics)",
     )
     p.add_argument("--calib-frames", type=int, default=96, help="calibration frame sets")
     p.add_argument("--sequence-frames", type=int, default=40, help="sequence frame sets")
@@ -209,6 +210,8 @@ def run(args: argparse.Namespace) -> int:
     index, _ = write_report(out, stages, "cdpr-vision demo: synthetic CoGiRo site")
     failed = [s.title for s in stages if not s.ok]
     print(f"cdpr demo: report {index}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({**_jsonable(summary), "index": str(index), "failed_stages": failed}))
     if failed:
         print(f"cdpr demo: failed stages: {', '.join(failed)}", file=sys.stderr)
         return 1

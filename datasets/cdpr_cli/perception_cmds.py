@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cdpr_cli.main import add_jobs_option
+
 
 def _perceive(args: argparse.Namespace) -> int:
     from cdpr_cli.main import CliError
@@ -59,10 +61,10 @@ def _bench(args: argparse.Namespace) -> int:
 def register(commands: Any, bench: Any) -> None:
     """Register ``perceive`` and ``bench perception``."""
     p = commands.add_parser("perceive", help="measure platform pose and cable tangents of a set")
-    p.add_argument("set", help="image set folder (DESIGN §4.4 layout)")
+    p.add_argument("set", help="image set folder (layout: docs/datasets.md)")
     p.add_argument("--rig", help="rig.yaml (default: the set's own ground-truth rig)")
     p.add_argument("--out", required=True, help="measurements.csv to write")
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes (frame chunks)")
+    add_jobs_option(p, "parallel processes (frame chunks)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=_perceive)
     b = bench.add_parser("perception", help="perception accuracy and timing vs ground truth")

@@ -271,40 +271,48 @@ def register(commands: Any, bench: Any) -> None:
         metavar="T",
         help="horizontal tensions ϑ_Bx, N, one per cable (default: distribution)",
     )
-    p.add_argument("--tension-method", choices=["centroid", "min_norm"], default="centroid")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--tension-method", choices=["centroid", "min_norm"], default="centroid",
+                   help="tension distribution of the redundant cables")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_model)
 
     p = sub.add_parser("sim", help="closed-loop simulation (Table III settings by default)")
-    p.add_argument("--robot", default="cogiro")
-    p.add_argument("--measure", choices=["noise", "none", "render"], default="noise")
-    p.add_argument("--plant", choices=["model", "catenary"], default="model")
-    p.add_argument("--estimator", choices=["none", "smoother"], default="none")
-    p.add_argument("--control-law", choices=["sagging", "massless"], default="sagging")
+    p.add_argument("--robot", default="cogiro", help="preset name or robot.yaml")
+    p.add_argument("--measure", choices=["noise", "none", "render"], default="noise",
+                   help="measured pose: the paper's noise, the true pose, or rendered images")
+    p.add_argument("--plant", choices=["model", "catenary"], default="model",
+                   help="simulated robot: the controller's parabolic model or elastic catenaries")
+    p.add_argument("--estimator", choices=["none", "smoother"], default="none",
+                   help="pose fed to the control law: raw measurement or GTSAM smoother")
+    p.add_argument("--control-law", choices=["sagging", "massless"], default="sagging",
+                   help="D_a with the cables' weight, or the massless-cable model")
     p.add_argument("--seeds", type=int, default=1, help="number of seeds (runs)")
-    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--first-seed", type=int, default=0, help="seed of the first run")
     p.add_argument("--duration", type=float, default=None, help="run length, s")
     p.add_argument("--period", type=float, default=None, help="control period, s")
     p.add_argument("--gain", type=float, default=None, help="λ, 1/s")
-    p.add_argument("--feature", choices=["paper", "straight"], default=None)
+    p.add_argument("--feature", choices=["paper", "straight"], default=None,
+                   help="pose feature of the PBVS (None: the configuration's, paper)")
     p.add_argument(
         "--tension-gain",
         type=float,
         default=None,
         help="internal-force loop gain, 1/s (0: the paper's law alone)",
     )
-    p.add_argument("--translation-sampling", choices=["ball", "cube"], default=None)
+    p.add_argument("--translation-sampling", choices=["ball", "cube"], default=None,
+                   help="shape of the translation noise (None: the noise model's)")
     p.add_argument("--out", type=Path, default=None, help="folder for history and plots")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_sim)
 
     p = sub.add_parser("table2", help="dβ at the desired pose for the paper's four sizes")
-    p.add_argument("--tension-method", choices=["centroid", "min_norm"], default="centroid")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--tension-method", choices=["centroid", "min_norm"], default="centroid",
+                   help="tension distribution of the redundant cables")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_table2)
 
     p = bench.add_parser("servo", help="time D_a against a finite-difference Jacobian")
-    p.add_argument("--robot", default="cogiro")
-    p.add_argument("--repeat", type=int, default=2000)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--robot", default="cogiro", help="preset name or robot.yaml")
+    p.add_argument("--repeat", type=int, default=2000, help="timed evaluations")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_bench)

@@ -1,6 +1,6 @@
 """Write the shipped robot presets (servo/cdpr_servo/presets/*.yaml).
 
-``cogiro``: the CoGiRo geometry of the CASPR model files (DESIGN §6), platform 91.058 kg,
+``cogiro``: the CoGiRo geometry of the CASPR model files, platform 91.058 kg,
 tension limits 100-5000 N, and *assumed* cable data (CoGiRo's are not public): a 6 mm
 steel-cored rope, ρ0 = 0.10 kg/m, EA = 1.0e6 N, drum radius 0.10 m.
 

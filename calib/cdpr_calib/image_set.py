@@ -1,5 +1,5 @@
-"""Read image sets in the layout of DESIGN §4.4: validating reader (the writer is
-``cdpr_datasets.dataset_io.DatasetWriter``).
+"""Read image sets in the project's set layout (``docs/datasets.md``): validating reader (the
+writer is ``cdpr_datasets.dataset_io.DatasetWriter``).
 
 Layout::
 
@@ -24,7 +24,7 @@ returned as 8-bit grey (h, w), pixel convention of OpenCV.
 
 The reader lives in ``cdpr_calib`` because calibration and perception read sets; it depends
 only on ``cdpr_calib``'s rig and target files. ``robot.yaml`` is the servo's file
-(``cdpr_servo.robot.load_robot`` reads it; DESIGN §2: calib does not import the servo): only its
+(``cdpr_servo.robot.load_robot`` reads it; calibration does not import the servo): only its
 drawing points are read here (:meth:`DatasetReader.drawing_points`, to draw them in the
 calibration report).
 """
@@ -141,7 +141,7 @@ def _floats(values: list[str], path: Path, line: int, fields: list[str]) -> list
 
 
 class DatasetReader:
-    """Load and validate any set in the DESIGN §4.4 layout.
+    """Load and validate any set in the project's set layout.
 
     Validation on open: ``manifest.yaml`` (kind, cameras), every listed camera's ``data.csv``
     (header, integer ids, no duplicates, filenames that stay inside the set folder and exist).
@@ -261,7 +261,7 @@ class DatasetReader:
 
     def drawing_points(self) -> FloatArray:
         """The robot's drawing points A_i (k, 3), base frame, m: ``cables[i].A_base`` of the
-        set's ``robot.yaml`` (DESIGN §4.1). Only this part of the file is read (the robot
+        set's ``robot.yaml``. Only this part of the file is read (the robot
         model is ``cdpr_servo.robot.load_robot(<set>/robot.yaml)``, which validates it all).
 
         Raises

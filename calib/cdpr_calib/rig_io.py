@@ -1,4 +1,4 @@
-"""The rig file ``rig.yaml`` (DESIGN §4.3): a list of cameras and free metadata.
+"""The rig file ``rig.yaml``: a list of cameras and free metadata.
 
 Layout::
 
@@ -99,7 +99,7 @@ def _plain(value: Any) -> Any:
 
 
 def camera_to_dict(cam: CameraModel) -> dict[str, Any]:
-    """Plain-data form of one camera (keys of DESIGN §4.3)."""
+    """Plain-data form of one camera (the ``rig.yaml`` keys)."""
     d: dict[str, Any] = {
         "name": cam.name,
         "role": cam.role,

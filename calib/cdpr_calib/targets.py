@@ -1,4 +1,4 @@
-"""Fiducial boards and the target file ``targets.yaml`` (DESIGN §4.2).
+"""Fiducial boards and the target file ``targets.yaml``.
 
 Layout::
 

@@ -1,4 +1,4 @@
-"""Image sets in the layout of DESIGN §4.4: the writer.
+"""Image sets in the project's set layout (``docs/datasets.md``): the writer.
 
 The validating reader is :mod:`cdpr_calib.image_set` (calibration and perception read sets,
 and ``cdpr_calib`` may not import ``cdpr_datasets``); its names are re-exported here.

@@ -1,4 +1,4 @@
-"""Synthetic image sets of the CoGiRo site (issue 3 §3): calibration sets and sequences.
+"""Synthetic image sets of the CoGiRo site: calibration sets and sequences.
 
 - ``calibration``: the hand-carried board (``wand``, carried by a person or lifted by the
   robot, always inside the hall, clear of the posts) is brought in front of every camera in

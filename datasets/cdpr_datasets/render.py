@@ -1,4 +1,4 @@
-"""Physically exact renderer of the synthetic site (issue 3 §2).
+"""Physically exact renderer of the synthetic site.
 
 Geometry
 --------

@@ -4,7 +4,7 @@ The tangent measurement (:mod:`cdpr_perception.cable_tangent`) starts from each 
 cable's predicted shape at the platform pose: it places the ROI in the images and is the
 initial curve of the fit. Predicting it takes the robot's geometry and statics (tension
 distribution, parabolic cable model), which live in ``cdpr_servo``, above this package
-(DESIGN §2: ``cdpr_calib`` <- ``cdpr_perception`` <- ``cdpr_servo``). So perception asks for
+(``cdpr_calib`` <- ``cdpr_perception`` <- ``cdpr_servo``). So perception asks for
 a :class:`CablePrior`, and whoever owns the robot builds one: the servo's adapter is
 ``cdpr_servo.perception_cable_prior.RobotCablePrior``, and
 ``cdpr_servo.perception_cable_prior.priors_of_set`` builds the :class:`PerceptionPriors` of a

@@ -14,7 +14,7 @@ Pipeline for cable i seen by the cameras of its stereo pair:
    ``P(x) = A + x h(gamma) + (a x + c x^2) z`` (x horizontal span from A, the paper's parabola
    eq. 2 with ``a = tan(alpha)``, ``c = r / (2 B_x)``), parameters ``(gamma, a, c)`` fitted by
    robust least squares to the normal distances of the ridge points of every camera from the
-   projected curve. The tangent at A is ``t_A = normalize(h + a z)`` and, as DESIGN §5.1
+   projected curve. The tangent at A is ``t_A = normalize(h + a z)`` and, as the parabolic model
    defines it (the force of the cable at A points away from B, ``-H t_A``), ``u_A = -t_A``.
 4. **Covariance**: ``sigma^2 (J^T J)^-1`` of the fit (sigma from the residuals, inflated by the
    correlation length of the smoothed ridge), mapped to ``tangent_basis(u_A)``.
@@ -87,7 +87,7 @@ class CableCurve:
         return t / np.linalg.norm(t)
 
     def u_A(self) -> FloatArray:
-        """Unit direction of the cable force at A (DESIGN §5.1): ``-tangent_A``."""
+        """Unit direction of the cable force at A: ``-tangent_A``."""
         return -self.tangent_A()
 
 
@@ -905,9 +905,10 @@ def straight_line_tangent(
     spans: Sequence[FloatArray] | None = None,
 ) -> FloatArray | None:
     """Baseline: 2D line per image over the first ``length_m`` of span, back-projected planes
-    intersected. Returns ``u_A`` (3,) oriented as DESIGN §5.1, or None. ``spans``: the points'
-    known spans x (m) per camera (sparse path; their offsets are already gated), else each
-    point's span is that of its nearest sample of the projected prior."""
+    intersected. Returns ``u_A`` (3,) oriented as the cable force at A (``docs/model.md``), or
+    None. ``spans``: the points' known spans x (m) per camera (sparse path; their offsets are
+    already gated), else each point's span is that of its nearest sample of the projected
+    prior."""
     normals = []
     for k, (cam, rp) in enumerate(zip(cams, ridges, strict=True)):
         if rp.n == 0:

@@ -1,4 +1,4 @@
-"""The measurement that perception hands to the servo (DESIGN §4.5).
+"""The measurement that perception hands to the servo.
 
 One :class:`Measurement` per frame set: the platform pose ``T_base_platform`` with its 6x6
 covariance (or ``None`` when the target was lost), and per cable the unit direction ``u_A_base``
@@ -68,7 +68,7 @@ class CableObservation:
 
 @dataclass
 class Measurement:
-    """Perception output for one frame set (DESIGN §4.5).
+    """Perception output for one frame set.
 
     Attributes
     ----------

@@ -3,7 +3,7 @@ r"""Elastic catenary (Irvine, *Cable Structures*, 1981): the reference model of 
 Coordinates of one cable in its vertical plane, origin at the lower end B, the far end A at
 horizontal span ``x > 0`` and height ``z``; unstretched length ``L0``, weight per unstretched
 length ``w = ρ0 g``, axial stiffness ``EA``. ``H > 0`` and ``V`` are the horizontal and vertical
-components of the force applied on the cable at A (pulling toward A and up). Then (DESIGN §6)
+components of the force applied on the cable at A (pulling toward A and up). Then
 
 .. math::
 

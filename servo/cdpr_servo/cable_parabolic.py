@@ -1,4 +1,4 @@
-r"""Parabolic model of an inextensible hefty cable (paper §II, eqs. 1–7; DESIGN §5.1).
+r"""Parabolic model of an inextensible hefty cable (paper §II, eqs. 1–7).
 
 Cable i runs from its drawing point A_i (base frame) to its attachment point B_i on the
 platform. It lies in the vertical plane Π_i through A_i and B_i, with the cable frame
@@ -177,7 +177,8 @@ class LengthTerms:
 def length_terms(
     Bx: FloatArray, Bz: FloatArray, L: FloatArray, H: FloatArray, w: float
 ) -> LengthTerms:
-    """Sagging length l (eq. 7) and its partial derivatives N1..N4 (eq. 8, DESIGN errata).
+    """Sagging length l (eq. 7) and its partial derivatives N1..N4 (eq. 8, with the
+    erratum of ``docs/model.md``).
 
     Parameters
     ----------

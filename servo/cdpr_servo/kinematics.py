@@ -1,4 +1,4 @@
-r"""Instantaneous inverse kinematics with sagging cables: D_a (paper eqs. 8–34, DESIGN §5.2).
+r"""Instantaneous inverse kinematics with sagging cables: D_a (paper eqs. 8–34).
 
 Everything is computed from *measured* quantities only: the platform pose ``T_base_platform``,
 the cable tangents ``u_A_base`` at the drawing points and the tensions ``|ϑ_A|`` there, plus the

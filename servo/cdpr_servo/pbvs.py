@@ -1,4 +1,4 @@
-r"""3D-pose visual servo (PBVS) of the paper, §IV-A (eqs. 35–37; DESIGN §5.3).
+r"""3D-pose visual servo (PBVS) of the paper, §IV-A (eqs. 35–37).
 
 Frames: ``f`` fixed (= base here), ``m`` the mobile target frame on the platform, ``m*`` its
 desired location, ``e`` the end-effector frame (origin E, the reference point of the twist

@@ -2,7 +2,7 @@
 
 Perception measures each cable's tangent starting from its predicted shape at the platform
 pose; the prediction needs the robot's statics and the parabolic cable model, which live
-here, above perception (DESIGN §2). :class:`RobotCablePrior` adapts a
+here, above perception. :class:`RobotCablePrior` adapts a
 :class:`~cdpr_servo.robot.RobotModel` to perception's protocol; :func:`priors_of_set` reads a
 set's ``robot.yaml`` into the :class:`~cdpr_perception.cable_prior.PerceptionPriors` the
 perception drivers (``perceive_set``, ``iter_measurements``, ``run_perception_bench``) take.

@@ -3,7 +3,7 @@ r"""Simulated plant ``model``: the parabolic inextensible robot driven by winch 
 State: the platform pose ``T_base_platform`` and the horizontal cable tensions ``ϑ_Bx`` (k,).
 The winches pay out cable at ``l̇_cmd = r_c q̇`` (q̇ held constant over a control period). At
 the true state, the twist τ and the tension rates ϑ̇ that realise these length rates solve the
-square (6 + k) system of DESIGN §5.4 (k = 8: 14 × 14),
+square (6 + k) system (k = 8: 14 × 14),
 
 .. math::
 

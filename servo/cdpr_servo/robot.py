@@ -1,4 +1,4 @@
-"""Robot description (``robot.yaml``, DESIGN §4.1): geometry, platform, cable and limits.
+"""Robot description (``robot.yaml``): geometry, platform, cable and limits.
 
 Frames
 ------
@@ -138,7 +138,7 @@ class PoseSpec(_Strict):
 
 
 class RobotModel(_Strict):
-    """A cable-driven parallel robot (DESIGN §4.1). Load with :func:`load_robot`."""
+    """A cable-driven parallel robot. Load with :func:`load_robot`."""
 
     name: str
     cables: list[CableAttachment] = Field(min_length=6)

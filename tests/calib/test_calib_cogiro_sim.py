@@ -1,6 +1,6 @@
 """The issue's accuracy figures on the cogiro-12 rig, projection-only (no rendering).
 
-Corner noise 0.04 px (the ChArUco saddle precision of DESIGN §6); intrinsics from
+Corner noise 0.04 px (the ChArUco saddle precision of the detector); intrinsics from
 calibrateCamera, extrinsics from the camera graph, then the robust BA.
 """
 

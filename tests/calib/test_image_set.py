@@ -1,4 +1,4 @@
-"""cdpr_calib.image_set: reads a hand-written set without cdpr_datasets (DESIGN §2: the
+"""cdpr_calib.image_set: reads a hand-written set without cdpr_datasets (the
 import direction of all modules is checked in tests/perception/test_dependency_direction.py)."""
 
 from __future__ import annotations

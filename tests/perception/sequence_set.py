@@ -1,7 +1,7 @@
 """A small rendered sequence set for the perception tests (a stand-in for the dataset renderer).
 
 Test-data generation needs the site presets and writer of ``cdpr_datasets`` and the robot and
-cable models of ``cdpr_servo``: it lives here, not in ``cdpr_perception`` (DESIGN §2).
+cable models of ``cdpr_servo``: it lives here, not in ``cdpr_perception``.
 """
 
 from __future__ import annotations

@@ -150,7 +150,7 @@ def test_run_demo_writes_plots_and_summary(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_table3_goals_reached_with_documented_settings() -> None:
-    """Issue 2 §7: the paper's law within 3× of 8.2 mm / 0.051°, the smoother ≥ 5× better."""
+    """The paper's law within 3× of 8.2 mm / 0.051°, the smoother ≥ 5× better."""
     from cdpr_servo.closed_loop import run_seeds
 
     seeds = list(range(10))

@@ -1,4 +1,4 @@
-"""D_a and its intermediate matrices against central finite differences (issue 2 §4)."""
+"""D_a and its intermediate matrices against central finite differences ."""
 
 from __future__ import annotations
 

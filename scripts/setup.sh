@@ -17,4 +17,12 @@ if ! .venv/bin/python -c "import cdpr_servo, cdpr_calib, cdpr_perception, cdpr_d
   .venv/bin/python -m pip install -q -e ".[dev]"
   touch .venv/.installed
 fi
+# Optional: Debian's headless chromium, for the test that opens the calibration report in a
+# browser (tests/calib/test_report_browser.py; it skips without chromium). Opt in with
+# CDPR_INSTALL_CHROMIUM=1 (as root, through apt).
+if [ "${CDPR_INSTALL_CHROMIUM:-0}" = 1 ] && ! command -v chromium >/dev/null \
+   && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  echo "setup: installing chromium (optional, for the report browser test)"
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+fi
 echo "setup: ready (.venv/bin/cdpr)"

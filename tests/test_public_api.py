@@ -37,3 +37,12 @@ def test_importing_a_package_loads_none_of_its_heavy_modules() -> None:
     loaded = eval(out.stdout)  # a list of module names
     assert not {"cdpr_calib.pipeline", "cdpr_perception.frame_processor",
                 "cdpr_servo.closed_loop", "cdpr_datasets.make_sets"} & set(loaded), loaded
+
+
+def test_the_core_docstring_example_runs() -> None:
+    import doctest
+
+    import cdpr_core
+
+    result = doctest.testmod(cdpr_core)
+    assert result.attempted >= 5 and result.failed == 0

@@ -11,7 +11,8 @@ What it offers
 - ``cdpr_core.atomic_io``: files that appear complete or not at all.
 - ``cdpr_core.yaml_io``: YAML reading whose errors name the file, and atomic YAML writing.
 - ``cdpr_core.progress``: the progress bar of long loops.
-- ``cdpr_core.exports``: lazy package-level names for the packages above this one.
+- ``cdpr_core.exports``: lazy package-level names (this package's own too: ``import
+  cdpr_core`` loads nothing until a name is used).
 
 Example
 -------
@@ -23,50 +24,60 @@ Example
 True
 """
 
-from cdpr_core.atomic_io import (
-    atomic_path,
-    save_figure_atomic,
-    write_bytes_atomic,
-    write_text_atomic,
-)
-from cdpr_core.geometry import (
-    cov_base_from_body,
-    cov_base_from_inverse_body,
-    cov_body_from_base,
-    look_at,
-    move_by_twist,
-    pose_error_base,
-    retract_base,
-    rotation_angle,
-    rotation_translation_error,
-    skew,
-)
-from cdpr_core.progress import progress_bar
-from cdpr_core.types import BoolArray, FloatArray, ImageU8, IntArray
-from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping, write_yaml_atomic
+from typing import TYPE_CHECKING
 
-__all__ = [
-    "BoolArray",
-    "FloatArray",
-    "ImageU8",
-    "IntArray",
-    "atomic_path",
-    "cov_base_from_body",
-    "cov_base_from_inverse_body",
-    "cov_body_from_base",
-    "load_yaml_file",
-    "look_at",
-    "move_by_twist",
-    "parse_yaml_text",
-    "pose_error_base",
-    "progress_bar",
-    "retract_base",
-    "rotation_angle",
-    "rotation_translation_error",
-    "save_figure_atomic",
-    "skew",
-    "top_level_mapping",
-    "write_bytes_atomic",
-    "write_text_atomic",
-    "write_yaml_atomic",
-]
+from cdpr_core.exports import lazy_exports
+
+_EXPORTS = {
+    "atomic_path": "cdpr_core.atomic_io",
+    "save_figure_atomic": "cdpr_core.atomic_io",
+    "write_bytes_atomic": "cdpr_core.atomic_io",
+    "write_text_atomic": "cdpr_core.atomic_io",
+    "cov_base_from_body": "cdpr_core.geometry",
+    "cov_base_from_inverse_body": "cdpr_core.geometry",
+    "cov_body_from_base": "cdpr_core.geometry",
+    "look_at": "cdpr_core.geometry",
+    "move_by_twist": "cdpr_core.geometry",
+    "pose_error_base": "cdpr_core.geometry",
+    "retract_base": "cdpr_core.geometry",
+    "rotation_angle": "cdpr_core.geometry",
+    "rotation_translation_error": "cdpr_core.geometry",
+    "skew": "cdpr_core.geometry",
+    "progress_bar": "cdpr_core.progress",
+    "BoolArray": "cdpr_core.types",
+    "FloatArray": "cdpr_core.types",
+    "ImageU8": "cdpr_core.types",
+    "IntArray": "cdpr_core.types",
+    "load_yaml_file": "cdpr_core.yaml_io",
+    "parse_yaml_text": "cdpr_core.yaml_io",
+    "top_level_mapping": "cdpr_core.yaml_io",
+    "write_yaml_atomic": "cdpr_core.yaml_io",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+if TYPE_CHECKING:
+    from cdpr_core.atomic_io import atomic_path as atomic_path
+    from cdpr_core.atomic_io import save_figure_atomic as save_figure_atomic
+    from cdpr_core.atomic_io import write_bytes_atomic as write_bytes_atomic
+    from cdpr_core.atomic_io import write_text_atomic as write_text_atomic
+    from cdpr_core.geometry import cov_base_from_body as cov_base_from_body
+    from cdpr_core.geometry import cov_base_from_inverse_body as cov_base_from_inverse_body
+    from cdpr_core.geometry import cov_body_from_base as cov_body_from_base
+    from cdpr_core.geometry import look_at as look_at
+    from cdpr_core.geometry import move_by_twist as move_by_twist
+    from cdpr_core.geometry import pose_error_base as pose_error_base
+    from cdpr_core.geometry import retract_base as retract_base
+    from cdpr_core.geometry import rotation_angle as rotation_angle
+    from cdpr_core.geometry import rotation_translation_error as rotation_translation_error
+    from cdpr_core.geometry import skew as skew
+    from cdpr_core.progress import progress_bar as progress_bar
+    from cdpr_core.types import BoolArray as BoolArray
+    from cdpr_core.types import FloatArray as FloatArray
+    from cdpr_core.types import ImageU8 as ImageU8
+    from cdpr_core.types import IntArray as IntArray
+    from cdpr_core.yaml_io import load_yaml_file as load_yaml_file
+    from cdpr_core.yaml_io import parse_yaml_text as parse_yaml_text
+    from cdpr_core.yaml_io import top_level_mapping as top_level_mapping
+    from cdpr_core.yaml_io import write_yaml_atomic as write_yaml_atomic

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Set up a fresh clone: system libraries (Debian/Ubuntu, via apt when run as root), a
-# virtual environment, and the project with its dev tools (editable install).
+# Set up a fresh clone: a virtual environment, and the project with its dev tools (editable
+# install). No system package is needed (Debian's chromium optionally, see below).
 # Idempotent: a second run only checks.
 #
 #   ./scripts/setup.sh                  .venv with the tested versions (constraints.txt)
@@ -16,18 +16,6 @@ case "$DEPS" in
   latest) pip_args=(--upgrade --upgrade-strategy eager) ;;
   *) echo "setup: CDPR_DEPS must be 'locked' or 'latest', got '$DEPS'" >&2; exit 2 ;;
 esac
-
-need_apt=()
-ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need_apt+=(libusb-1.0-0)
-ldconfig -p 2>/dev/null | grep -q 'libgomp.so.1' || need_apt+=(libgomp1)
-if [ ${#need_apt[@]} -gt 0 ]; then
-  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    echo "setup: installing system packages: ${need_apt[*]}"
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}" >/dev/null
-  else
-    echo "setup: please install the system packages ${need_apt[*]} (needed by open3d)" >&2
-  fi
-fi
 
 PY=${PYTHON:-python3}
 if [ ! -x "$VENV/bin/python" ]; then
@@ -47,5 +35,13 @@ if [ "$DEPS" = locked ]; then
   # a venv made by hand or by an older setup may hold other versions: say so, do not hide it
   drift=$("$VENV/bin/python" scripts/version_drift.py constraints.txt --quiet || true)
   [ -z "$drift" ] || printf 'setup: note: %s differs from constraints.txt:\n%s\n' "$VENV" "$drift"
+fi
+# Optional: Debian's headless chromium, for the test that opens the calibration report in a
+# browser (tests/calib/test_report_browser.py; it skips without chromium). Opt in with
+# CDPR_INSTALL_CHROMIUM=1 (as root, through apt).
+if [ "${CDPR_INSTALL_CHROMIUM:-0}" = 1 ] && ! command -v chromium >/dev/null \
+   && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  echo "setup: installing chromium (optional, for the report browser test)"
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
 fi
 echo "setup: ready ($VENV/bin/cdpr)"

@@ -16,7 +16,6 @@ The set's own ``rig.yaml`` (ground truth of synthetic sets) is never read.
 from __future__ import annotations
 
 import datetime
-import sys
 import time
 from collections import Counter, defaultdict
 from collections.abc import Callable
@@ -25,6 +24,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from cdpr_core.geometry import cov_base_from_body
+from cdpr_core.progress import progress_bar
 
 from .ba_problem import (
     BAOptions,
@@ -59,6 +61,10 @@ TOOL_VERSION = "cdpr-calib 0.1"
 
 class CalibrationError(RuntimeError):
     """The calibration cannot be done or is not trustworthy; the message says why."""
+
+
+class UntrustworthyCalibrationError(CalibrationError):
+    """The calibration ran but fails its trust checks (:class:`TrustLimits`); nothing written."""
 
 
 @dataclass
@@ -204,27 +210,9 @@ def _smallest_marker_hint(resolution: dict[str, tuple[int, int]], params: Detect
         f"{params.min_marker_perimeter_rate:g}), and its bits need ~2 px each to be decoded"
 
 
-def _tqdm(total: int, desc: str, enabled: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total, desc=desc, file=sys.stderr, disable=not enabled, leave=False, mininterval=1.0
-    )
-
-
-def _cov_base(T_base_cam: FloatArray, cov_right: FloatArray) -> FloatArray:
-    """Right-perturbation covariance (camera frame) -> base-frame left perturbation
-    ``(dtheta, dt)`` of :class:`CameraModel`: ``dtheta = R omega``, ``dt = R v``."""
-    R = T_base_cam[:3, :3]
-    J = np.zeros((6, 6))
-    J[:3, :3] = R
-    J[3:, 3:] = R
-    return J @ cov_right @ J.T
-
-
 def camera_sigmas(res: BAResult, cam: str) -> tuple[float, float]:
     """Largest 1-sigma of a camera's extrinsics: rotation [deg], translation [mm]."""
-    C = _cov_base(res.T_base_cam[cam], res.cov_T_base_cam[cam])
+    C = cov_base_from_body(res.T_base_cam[cam], res.cov_T_base_cam[cam])
     rot = float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(C[:3, :3])))))
     tr = float(1e3 * np.sqrt(np.max(np.linalg.eigvalsh(C[3:, 3:]))))
     return rot, tr
@@ -252,7 +240,7 @@ def run_calibration(
     Parameters
     ----------
     set_dir : path
-        Image set in the layout of DESIGN §4.4.
+        Image set folder (layout: ``docs/datasets.md``).
     targets_path : path
         ``targets.yaml``.
     init : path, optional
@@ -312,7 +300,7 @@ def run_calibration(
     images = [(c, f, reader.entry(c, f).path) for c in cameras for f in reader.camera_frames(c)]
     if not images:
         raise CalibrationError(f"{set_dir}: the set lists no image")
-    bar = _tqdm(len(images), "detect", progress)
+    bar = progress_bar(total=len(images), desc="detect", enabled=progress)
     dets = detect_images(
         images,
         targets,
@@ -508,7 +496,7 @@ def build_rig(
                 K=K,
                 dist=dist,
                 T_base_cam=res.T_base_cam[c],
-                cov_T_base_cam=_cov_base(res.T_base_cam[c], res.cov_T_base_cam[c]),
+                cov_T_base_cam=cov_base_from_body(res.T_base_cam[c], res.cov_T_base_cam[c]),
                 cov_intrinsics=res.cov_intrinsics[c],
             )
         )
@@ -614,7 +602,7 @@ def calibrate_set(
         write_report(out, Path(report_dir))
         summary["report_dir"] = str(report_dir)
     if summary["problems"] and not allow_untrustworthy:
-        raise CalibrationError(
+        raise UntrustworthyCalibrationError(
             "calibration not trustworthy, "
             + str(out_rig)
             + " not written: "

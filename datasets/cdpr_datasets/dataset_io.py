@@ -1,4 +1,4 @@
-"""Image sets in the layout of DESIGN §4.4: the writer.
+"""Image sets in the project's set layout (``docs/datasets.md``): the writer.
 
 The validating reader is :mod:`cdpr_calib.image_set` (calibration and perception read sets,
 and ``cdpr_calib`` may not import ``cdpr_datasets``); its names are re-exported here.
@@ -39,6 +39,7 @@ from cdpr_calib.image_set import (
 )
 from cdpr_calib.rig_io import Rig, rig_to_dict
 from cdpr_calib.targets import Targets, targets_to_dict
+from cdpr_core.types import FloatArray
 
 __all__ = [
     "BOARDS_HEADER",
@@ -55,8 +56,6 @@ __all__ = [
     "row_to_pose",
     "write_text_atomic",
 ]
-
-FloatArray = NDArray[np.float64]
 
 
 # ---- pose rows --------------------------------------------------------------------------

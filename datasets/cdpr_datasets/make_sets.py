@@ -1,4 +1,4 @@
-"""Synthetic image sets of the CoGiRo site (issue 3 §3): calibration sets and sequences.
+"""Synthetic image sets of the CoGiRo site: calibration sets and sequences.
 
 - ``calibration``: the hand-carried board (``wand``, carried by a person or lifted by the
   robot, always inside the hall, clear of the posts) is brought in front of every camera in
@@ -34,11 +34,12 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.targets import Targets
+from cdpr_core.progress import progress_bar
+from cdpr_core.types import FloatArray
 from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.scene import FrameState, build_static_scene
@@ -52,8 +53,6 @@ from cdpr_datasets.site_presets import (
 from cdpr_servo.cable_parabolic import CableState, cable_profile_base, cable_state
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot, robot_to_dict
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 GENERATOR = "cdpr_datasets.make_sets 0.1"
 SITE_PRESETS = {"cogiro": ("cogiro", "cogiro-12")}
@@ -427,7 +426,8 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
                 p = ctx.Process(target=_run_job, args=(j, queue), daemon=True)
                 p.start()
                 procs.append(p)
-        bar = _progress(len(plans) * len(names), progress)
+        bar = progress_bar(total=len(plans) * len(names), desc="rendering", unit="img",
+                           enabled=progress)  # fmt: skip
         try:
             if _run_job_inline:
                 _run_inline(job_list[0], w, bar)
@@ -495,13 +495,6 @@ def _run_inline(job: _Job, w: DatasetWriter, bar: Any) -> None:
                 bar.update(1)
 
     _run_job(job, _Q())
-
-
-def _progress(total: int, enabled: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="rendering", unit="img", disable=not enabled, leave=False,
-                mininterval=1.0)  # fmt: skip
 
 
 def make_demo_sets(out_dir: str | Path, seed: int = 0, resolution_scale: float = 0.25,

@@ -34,10 +34,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from cdpr_calib.atomic_io import atomic_path, write_text_atomic
+from cdpr_core.atomic_io import atomic_path, write_text_atomic
+from cdpr_core.geometry import rotation_translation_error
+from cdpr_core.progress import progress_bar
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import CableModelError
 from cdpr_servo.estimator import PoseSmoother, SmootherOptions
 from cdpr_servo.kinematics import (
@@ -53,8 +55,6 @@ from cdpr_servo.plant import ModelPlant, PlantLimitError
 from cdpr_servo.plant_catenary import CatenaryPlant
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 TABLE3_GAIN = 0.22
 """λ of the Table III settings, 1/s (see docs/servo.md: sets the noise floor with T)."""
@@ -139,15 +139,9 @@ class SimResult:
     summary: dict[str, Any]
 
 
-def _rot_angle(R: FloatArray) -> float:
-    return float(Rotation.from_matrix(R).magnitude())
-
-
 def _pose_errors(T: FloatArray, T_goal: FloatArray) -> tuple[float, float]:
-    return (
-        float(np.linalg.norm(T[:3, 3] - T_goal[:3, 3])),
-        _rot_angle(T[:3, :3].T @ T_goal[:3, :3]),
-    )
+    rot_rad, trans_m = rotation_translation_error(T, T_goal)
+    return trans_m, rot_rad
 
 
 def path_deviation_m(p: FloatArray, start: FloatArray, goal: FloatArray) -> float:
@@ -388,12 +382,7 @@ def run_seeds(cfg: SimConfig, seeds: list[int], progress: bool = False) -> dict[
     """Run ``cfg`` for each seed; return Table III statistics and per-run summaries."""
     robot = load_robot(cfg.robot)
     runs = []
-    iterator: Any = seeds
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(seeds, desc=f"servo sim ({cfg.estimator})", file=None)
-    for s in iterator:
+    for s in progress_bar(seeds, desc=f"servo sim ({cfg.estimator})", enabled=progress):
         runs.append(run(replace(cfg, seed=int(s)), robot).summary)
     return table3_statistics(cfg, runs)
 

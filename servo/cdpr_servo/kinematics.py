@@ -1,4 +1,4 @@
-r"""Instantaneous inverse kinematics with sagging cables: D_a (paper eqs. 8–34, DESIGN §5.2).
+r"""Instantaneous inverse kinematics with sagging cables: D_a (paper eqs. 8–34).
 
 Everything is computed from *measured* quantities only: the platform pose ``T_base_platform``,
 the cable tangents ``u_A_base`` at the drawing points and the tensions ``|ϑ_A|`` there, plus the
@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_core.geometry import skew
+from cdpr_core.types import FloatArray
 from cdpr_servo.cable_parabolic import (
     MIN_HORIZONTAL_FRACTION,
     CableModelError,
@@ -44,24 +46,12 @@ from cdpr_servo.cable_parabolic import (
 from cdpr_servo.kinematics_kernel import blocks_kernel, min_norm_ds
 from cdpr_servo.robot import RobotModel
 
-FloatArray = NDArray[np.float64]
-
 DsSolver = Callable[[FloatArray, FloatArray], FloatArray]
 """``(W_theta (6, k), W_tau (6, 6)) -> D_s (k, 6)`` solving ``W_tau + W_theta D_s = 0``."""
 
 
 class KinematicsError(ValueError):
     """D_a cannot be formed from these measurements (vertical or slack cable, bad input)."""
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrices: (..., 3) -> (..., 3, 3) with ``skew(a) @ b = a × b``."""
-    v = np.asarray(v, dtype=float)
-    out = np.zeros((*v.shape[:-1], 3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
 
 
 def cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:

@@ -1,4 +1,4 @@
-r"""3D-pose visual servo (PBVS) of the paper, §IV-A (eqs. 35–37; DESIGN §5.3).
+r"""3D-pose visual servo (PBVS) of the paper, §IV-A (eqs. 35–37).
 
 Frames: ``f`` fixed (= base here), ``m`` the mobile target frame on the platform, ``m*`` its
 desired location, ``e`` the end-effector frame (origin E, the reference point of the twist
@@ -40,21 +40,16 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-FloatArray = NDArray[np.float64]
+from cdpr_core.geometry import skew
+from cdpr_core.types import FloatArray
+
 Feature = Literal["paper", "straight"]
 
 
 class ServoInputError(ValueError):
     """A pose or Jacobian given to the servo is not finite or has the wrong shape."""
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrix ``[v]_×`` (3, 3) of a 3-vector."""
-    x, y, z = (float(c) for c in v)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def _sinc(x: float) -> float:

@@ -2,7 +2,7 @@
 
 Perception measures each cable's tangent starting from its predicted shape at the platform
 pose; the prediction needs the robot's statics and the parabolic cable model, which live
-here, above perception (DESIGN §2). :class:`RobotCablePrior` adapts a
+here, above perception. :class:`RobotCablePrior` adapts a
 :class:`~cdpr_servo.robot.RobotModel` to perception's protocol; :func:`priors_of_set` reads a
 set's ``robot.yaml`` into the :class:`~cdpr_perception.cable_prior.PerceptionPriors` the
 perception drivers (``perceive_set``, ``iter_measurements``, ``run_perception_bench``) take.
@@ -13,15 +13,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
+from cdpr_core.types import FloatArray
 from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.cable_tangent import CableCurve
 from cdpr_servo.cable_parabolic import CableState, cable_state
 from cdpr_servo.robot import RobotFileError, RobotModel, load_robot
 from cdpr_servo.statics import tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 
 def curve_of_state(state: CableState, i: int) -> CableCurve:

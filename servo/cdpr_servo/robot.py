@@ -1,4 +1,4 @@
-"""Robot description (``robot.yaml``, DESIGN §4.1): geometry, platform, cable and limits.
+"""Robot description (``robot.yaml``): geometry, platform, cable and limits.
 
 Frames
 ------
@@ -22,16 +22,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
-from cdpr_calib.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
+from cdpr_core.types import FloatArray
+from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
 
 GRAVITY_M_PER_S2 = 9.80665
 """Standard gravity g (m/s²)."""
-
-FloatArray = NDArray[np.float64]
 
 
 class RobotFileError(ValueError):
@@ -140,7 +138,7 @@ class PoseSpec(_Strict):
 
 
 class RobotModel(_Strict):
-    """A cable-driven parallel robot (DESIGN §4.1). Load with :func:`load_robot`."""
+    """A cable-driven parallel robot. Load with :func:`load_robot`."""
 
     name: str
     cables: list[CableAttachment] = Field(min_length=6)

@@ -47,7 +47,14 @@ import numpy as np
 from .atomic_io import write_text_atomic
 from .observations import BoardDetection
 from .saddle_refine import min_spacing_px, refine_saddles, saddle_radius, symmetry_score
-from .targets import BoardSpec, Targets, aprilgrid_corner_ids, board_to_dict, cv_board
+from .targets import (
+    CODED_TYPES,
+    BoardSpec,
+    Targets,
+    aprilgrid_corner_ids,
+    board_to_dict,
+    cv_board,
+)
 
 DETECTOR_VERSION = 2
 APRILGRID_VERSION = 2
@@ -177,6 +184,7 @@ class _BoardDetector:
     def __init__(self, boards: list[BoardSpec], params: DetectorParams) -> None:
         self.specs = [b for b in boards if b.type == "charuco"]
         self.grids = [b for b in boards if b.type == "aprilgrid"]
+        self.plain = [b for b in boards if b.type not in CODED_TYPES]
         dparams = cv2.aruco.DetectorParameters()
         if params.marker_refine:
             dparams.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
@@ -213,6 +221,10 @@ class _BoardDetector:
             half = cv2.resize(
                 gray, (gray.shape[1] // 2, gray.shape[0] // 2), interpolation=cv2.INTER_AREA
             )
+        for spec in self.plain:
+            uv_plain = detect_plain_board(gray, spec)
+            if uv_plain is not None:
+                out[spec.name] = (np.arange(spec.n_corners, dtype=np.int64), uv_plain)
         if self.grid_markers is not None:
             corners, ids_all, dict_idx = _find_markers(self.grid_markers, gray, half)
             unknown.update(self._detect_grids(gray, corners, ids_all, dict_idx, out))
@@ -304,6 +316,32 @@ class _BoardDetector:
                 out[spec.name] = (cid[order].astype(np.int64), uv[order])
             unknown.extend(int(i) for i in ids[~claimed])
         return unknown
+
+
+def _blob_detector(gray: np.ndarray) -> Any:
+    """Blob detector of ``findCirclesGrid`` for circles of 3 px up to a third of the image
+    (OpenCV's default stops at 5000 px area, a 80 px circle)."""
+    p = cv2.SimpleBlobDetector.Params()
+    p.minArea = 7.0
+    p.maxArea = float(gray.shape[0] * gray.shape[1]) / 9.0
+    return cv2.SimpleBlobDetector.create(p)
+
+
+def detect_plain_board(gray: np.ndarray, spec: BoardSpec) -> np.ndarray | None:
+    """Points (n, 2) px of a checkerboard (``cv2.findChessboardCornersSB``, exhaustive and
+    accurate) or circle grid (``cv2.findCirclesGrid``) in the order of
+    :func:`cdpr_calib.targets.plain_grid_points`; None when the whole pattern is not found
+    (these boards have no markers: they are found whole or not at all)."""
+    if spec.type == "checkerboard":
+        ok, pts = cv2.findChessboardCornersSB(
+            gray, spec.squares, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+    else:
+        flags = cv2.CALIB_CB_ASYMMETRIC_GRID if spec.asymmetric else cv2.CALIB_CB_SYMMETRIC_GRID
+        ok, pts = cv2.findCirclesGrid(gray, spec.squares, flags=flags,
+                                      blobDetector=_blob_detector(gray))
+    if not ok or pts is None or len(pts) != spec.n_corners:
+        return None
+    return np.asarray(pts, dtype=float).reshape(-1, 2)
 
 
 def _marker_detector(

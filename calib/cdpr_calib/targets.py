@@ -7,6 +7,8 @@ Layout::
          dictionary: DICT_5X5_1000, legacy: false, first_marker_id: 0}
       - {name, type: aprilgrid, tagCols, tagRows, tagSize, tagSpacing,      # Kalibr's keys
          dictionary: DICT_APRILTAG_36h11, first_marker_id: 0}
+      - {name, type: checkerboard, squares: [cols, rows], square_m}      # inner corners
+      - {name, type: circlegrid, squares: [cols, rows], square_m, asymmetric: false}
     platform: [{board: <name>, T_platform_board: 4x4}]    # the platform target
     fixed:    [{board: <name>, T_base_board: 4x4}]        # surveyed reference boards
 
@@ -21,6 +23,12 @@ of side ``tagSize`` (m, outer edge of the 2-bit black border) at a pitch of
 corner, its points and frame those of Kalibr. In :class:`BoardSpec` it is ``squares = (tagCols,
 tagRows)`` (cells), ``square_m`` = the tag pitch (cell pitch), ``marker_m = tagSize`` (marker
 side), ``tag_spacing = tagSpacing``: the fields mean what they mean for a ChArUco board.
+
+Checkerboards and OpenCV circle grids (:func:`plain_grid_points`) have no markers: they are
+found whole (``cv2.findChessboardCornersSB``, ``cv2.findCirclesGrid``) or not at all, and a
+half turn of a symmetric one is not seen, so they serve as carried boards, not as the platform
+target. A Kalibr target file (``target_type: aprilgrid | checkerboard | circlegrid``) is read
+as it is by :func:`load_targets` (:func:`board_from_kalibr`).
 """
 
 from __future__ import annotations
@@ -36,7 +44,10 @@ from numpy.typing import NDArray
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
 
 FloatArray = NDArray[np.float64]
-BOARD_TYPES = ("charuco", "aprilgrid")
+BOARD_TYPES = ("charuco", "aprilgrid", "checkerboard", "circlegrid")
+CODED_TYPES = ("charuco", "aprilgrid")
+"""Boards whose markers identify each corner (the others are found whole or not at all)."""
+KALIBR_TARGET_TYPES = ("aprilgrid", "checkerboard", "circlegrid")
 APRILGRID_BORDER_BITS = 2
 """Black border of an AprilGrid tag, bits (Kalibr's ``blackTagBorder`` / createTargetPDF)."""
 APRILGRID_KEYS = ("name", "type", "tagCols", "tagRows", "tagSize", "tagSpacing", "dictionary",
@@ -91,6 +102,7 @@ class BoardSpec:
     legacy: bool = False
     first_marker_id: int = 0
     tag_spacing: float = 0.0
+    asymmetric: bool = False
 
     def __post_init__(self) -> None:
         where = f"board '{self.name}'"
@@ -98,6 +110,14 @@ class BoardSpec:
             raise TargetFileError(f"{where}: field 'type' must be one of {BOARD_TYPES}")
         grid = self.type == "aprilgrid"
         nx, ny = (int(v) for v in self.squares)
+        if self.type in ("checkerboard", "circlegrid"):
+            if nx < 2 or ny < 2:
+                raise TargetFileError(f"{where}: field 'squares' ([cols, rows] of inner corners "
+                                      "or circles) must be >= 2 each")
+            if not (np.isfinite(self.square_m) and self.square_m > 0):
+                raise TargetFileError(f"{where}: field 'square_m' (spacing, m) must be > 0")
+            object.__setattr__(self, "squares", (nx, ny))
+            return
         if grid:
             if nx < 1 or ny < 1:
                 raise TargetFileError(f"{where}: fields 'tagCols', 'tagRows' must be >= 1")
@@ -139,6 +159,8 @@ class BoardSpec:
         """Number of ArUco markers (AprilGrid: tags) on the board."""
         if self.type == "aprilgrid":
             return self.squares[0] * self.squares[1]
+        if self.type not in CODED_TYPES:
+            return 0
         return (self.squares[0] * self.squares[1]) // 2
 
     @property
@@ -146,6 +168,8 @@ class BoardSpec:
         """Number of corners: ChArUco (chessboard inner) corners, AprilGrid 4 per tag."""
         if self.type == "aprilgrid":
             return 4 * self.n_markers
+        if self.type not in CODED_TYPES:
+            return self.squares[0] * self.squares[1]
         return (self.squares[0] - 1) * (self.squares[1] - 1)
 
     @property
@@ -154,6 +178,11 @@ class BoardSpec:
         if self.type == "aprilgrid":
             gap = self.square_m - self.marker_m
             return (self.squares[0] * self.square_m + gap, self.squares[1] * self.square_m + gap)
+        if self.type == "checkerboard":  # the squares around the inner corners
+            return ((self.squares[0] + 1) * self.square_m, (self.squares[1] + 1) * self.square_m)
+        if self.type == "circlegrid":  # the circle centres
+            pts = plain_grid_points(self)
+            return (float(np.ptp(pts[:, 0])), float(np.ptp(pts[:, 1])))
         return (self.squares[0] * self.square_m, self.squares[1] * self.square_m)
 
     @property
@@ -166,6 +195,8 @@ class BoardSpec:
         if self.type == "aprilgrid":
             gap = self.square_m - self.marker_m
             return (-gap, -gap)
+        if self.type == "checkerboard":
+            return (-self.square_m, -self.square_m)
         return (0.0, 0.0)
 
     @property
@@ -185,6 +216,19 @@ class BoardSpec:
         """Bits across a marker, border included (7 for 5x5 ChArUco, 10 for AprilGrid 36h11)."""
         dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return int(dic.markerSize) + 2 * self.border_bits
+
+
+def plain_grid_points(spec: BoardSpec) -> FloatArray:
+    """Points (n, 3) of a checkerboard or circle grid in the board frame, m, in the order of
+    ``cv2.findChessboardCornersSB`` / ``cv2.findCirclesGrid`` with ``patternSize = squares``:
+    point ``r * cols + c`` at ``(c s, r s, 0)``; an asymmetric circle grid at
+    ``((2 c + r % 2) s, r s, 0)`` (OpenCV's calibration sample; ``s = square_m`` is the
+    distance between neighbouring rows, Kalibr's ``spacingMeters``)."""
+    cols, rows = spec.squares
+    r, c = np.divmod(np.arange(cols * rows), cols)
+    s = float(spec.square_m)
+    x = (2 * c + r % 2) * s if spec.asymmetric else c * s
+    return np.column_stack([x, r * s, np.zeros(cols * rows)]).astype(float)
 
 
 def _apriltag_dictionaries() -> list[str]:
@@ -271,11 +315,15 @@ def corner_points_board(spec: BoardSpec) -> FloatArray:
     """
     if spec.type == "aprilgrid":
         return aprilgrid_corner_points(spec)
+    if spec.type not in CODED_TYPES:
+        return plain_grid_points(spec)
     return np.asarray(cv_board(spec).getChessboardCorners(), dtype=float).reshape(-1, 3)
 
 
 def marker_corners_board(spec: BoardSpec) -> dict[int, FloatArray]:
     """Marker corners per marker id, each (4, 3) in the board frame (OpenCV order)."""
+    if spec.type not in CODED_TYPES:
+        return {}
     if spec.type == "aprilgrid":
         tags = aprilgrid_corner_points(spec)[aprilgrid_corner_ids(spec)]
         return {int(i): p for i, p in zip(spec.marker_ids, tags, strict=True)}
@@ -311,6 +359,12 @@ class Targets:
 
     def __post_init__(self) -> None:
         names = [b.name for b in self.boards]
+        for p in self.platform:
+            spec = next((b for b in self.boards if b.name == p.board), None)
+            if spec is not None and spec.type not in CODED_TYPES:
+                raise TargetFileError(
+                    f"platform board '{p.board}' is a {spec.type}: the platform target needs "
+                    f"coded boards ({', '.join(CODED_TYPES)}), whose markers name each corner")
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise TargetFileError(f"duplicate board names: {dup}")
@@ -350,6 +404,13 @@ def board_to_dict(b: BoardSpec) -> dict[str, Any]:
             "dictionary": b.dictionary,
             "first_marker_id": int(b.first_marker_id),
         }
+    if b.type not in CODED_TYPES:
+        d: dict[str, Any] = {"name": b.name, "type": b.type,
+                             "squares": [int(b.squares[0]), int(b.squares[1])],
+                             "square_m": float(b.square_m)}
+        if b.type == "circlegrid":
+            d["asymmetric"] = bool(b.asymmetric)
+        return d
     return {
         "name": b.name,
         "type": b.type,
@@ -382,6 +443,8 @@ def _board_from_dict(d: Any, source: str, i: int) -> BoardSpec:
     name = d.get("name", f"boards[{i}]")
     if d.get("type") == "aprilgrid":
         return _aprilgrid_from_dict(d, source, str(name))
+    if d.get("type") in ("checkerboard", "circlegrid"):
+        return _plain_from_dict(d, source, str(name))
     keys = ("name", "type", "squares", "square_m", "marker_m", "dictionary")
     missing = [k for k in keys if k not in d]
     if missing:
@@ -405,6 +468,77 @@ def _board_from_dict(d: Any, source: str, i: int) -> BoardSpec:
         if not msg.startswith("board '"):
             msg = f"board '{name}': {msg}"
         raise TargetFileError(f"{source}: {msg}") from None
+
+
+def _plain_from_dict(d: dict[str, Any], source: str, name: str) -> BoardSpec:
+    where = f"{source}: board '{name}'"
+    allowed = ["name", "type", "squares", "square_m"] + (
+        ["asymmetric"] if d.get("type") == "circlegrid" else [])
+    unknown = [k for k in d if k not in allowed]
+    if unknown:
+        raise TargetFileError(f"{where}: unknown field(s) {unknown} for a {d.get('type')} "
+                              f"(fields: {allowed})")
+    missing = [k for k in ("name", "squares", "square_m") if k not in d]
+    if missing:
+        raise TargetFileError(f"{where}: missing field(s) {missing}")
+    sq = d["squares"]
+    if (not isinstance(sq, list | tuple) or len(sq) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in sq)):
+        raise TargetFileError(f"{where}: field 'squares' must be [cols, rows] (integers)")
+    sm = d["square_m"]
+    if not isinstance(sm, int | float) or isinstance(sm, bool):
+        raise TargetFileError(f"{where}: field 'square_m' must be a number (m)")
+    try:
+        return BoardSpec(str(d["name"]), str(d["type"]), (int(sq[0]), int(sq[1])), float(sm),
+                         0.0, "", asymmetric=bool(d.get("asymmetric", False)))
+    except TargetFileError as exc:
+        raise TargetFileError(f"{source}: {exc}") from None
+
+
+def _kalibr_number(data: dict[str, Any], key: str, kind: type, where: str) -> Any:
+    if key not in data:
+        raise TargetFileError(f"{where}: missing field '{key}'")
+    v = data[key]
+    ok = isinstance(v, int) if kind is int else isinstance(v, int | float)
+    if not ok or isinstance(v, bool):
+        raise TargetFileError(f"{where}: field '{key}' must be a number ({kind.__name__})")
+    return kind(v)
+
+
+def board_from_kalibr(data: dict[str, Any], source: str, name: str = "target",
+                      first_marker_id: int = 0) -> BoardSpec:
+    """The board of a parsed Kalibr target file, as Kalibr defines it.
+
+    ``aprilgrid`` (tagCols, tagRows, tagSize, tagSpacing), ``checkerboard`` (targetCols,
+    targetRows = inner corners, rowSpacingMeters, colSpacingMeters; equal spacings only) and
+    ``circlegrid`` (targetCols, targetRows, spacingMeters, asymmetricGrid).
+    """
+    where = f"{source} (Kalibr target)"
+    ttype = data.get("target_type")
+    if ttype not in KALIBR_TARGET_TYPES:
+        raise TargetFileError(
+            f"{where}: field 'target_type' is {ttype!r}; Kalibr target types read here: "
+            f"{', '.join(KALIBR_TARGET_TYPES)}")
+    if ttype == "aprilgrid":
+        entry = {k: v for k, v in data.items() if k != "target_type"}
+        entry.update(name=name, type="aprilgrid", first_marker_id=first_marker_id)
+        return _aprilgrid_from_dict(entry, source, name)
+    cols = _kalibr_number(data, "targetCols", int, where)
+    rows = _kalibr_number(data, "targetRows", int, where)
+    if ttype == "checkerboard":
+        rs = _kalibr_number(data, "rowSpacingMeters", float, where)
+        cs = _kalibr_number(data, "colSpacingMeters", float, where)
+        if not np.isclose(rs, cs, rtol=1e-9, atol=0.0):
+            raise TargetFileError(f"{where}: rowSpacingMeters {rs} != colSpacingMeters {cs}: "
+                                  "only square checkerboards are supported")
+        spacing, asym = cs, False
+    else:
+        spacing = _kalibr_number(data, "spacingMeters", float, where)
+        asym = bool(data.get("asymmetricGrid", False))
+    try:
+        return BoardSpec(name, str(ttype), (cols, rows), spacing, 0.0, "", asymmetric=asym)
+    except TargetFileError as exc:
+        raise TargetFileError(f"{where}: {exc}") from None
 
 
 def _aprilgrid_from_dict(d: dict[str, Any], source: str, name: str) -> BoardSpec:
@@ -484,9 +618,14 @@ def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
 
 
 def load_targets(path: str | Path) -> Targets:
-    """Read and validate ``targets.yaml`` (errors name the file, board and field)."""
+    """Read and validate ``targets.yaml`` (errors name the file, board and field), or a Kalibr
+    target file as it is (``target_type: aprilgrid | checkerboard | circlegrid``: one board
+    named ``target``, no platform or fixed board)."""
     path = Path(path)
-    return targets_from_dict(load_yaml_file(path, "target file", TargetFileError), str(path))
+    data = load_yaml_file(path, "target file", TargetFileError)
+    if isinstance(data, dict) and "target_type" in data and "boards" not in data:
+        return Targets([board_from_kalibr(data, str(path))])
+    return targets_from_dict(data, str(path))
 
 
 def save_targets(targets: Targets, path: str | Path) -> None:

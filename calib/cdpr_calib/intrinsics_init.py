@@ -18,6 +18,15 @@ class IntrinsicsInitError(ValueError):
     """A camera has too few views, or too little coverage, to estimate its intrinsics."""
 
 
+class LowCoverageError(IntrinsicsInitError):
+    """The board corners cover less of the image than ``min_coverage``: the full lens model
+    is poorly determined from this camera alone (``coverage``: the fraction)."""
+
+    def __init__(self, message: str, coverage: float) -> None:
+        super().__init__(message)
+        self.coverage = coverage
+
+
 @dataclass
 class IntrinsicsInitOptions:
     """Requirements for estimating one camera's intrinsics from its board views.
@@ -69,6 +78,8 @@ def calibrate_intrinsics(
     layout: TargetLayout,
     resolution: tuple[int, int],
     options: IntrinsicsInitOptions | None = None,
+    *,
+    reduced: bool = False,
 ) -> tuple[FloatArray, float]:
     """Intrinsics of one camera by ``cv2.calibrateCamera`` from its board views.
 
@@ -80,6 +91,10 @@ def calibrate_intrinsics(
     layout : TargetLayout
     resolution : (w, h)
     options : IntrinsicsInitOptions, optional
+    reduced : bool
+        Skip the coverage requirement and fit a reduced lens model (``k1, k2``; no
+        tangential terms, no ``k3``) that few, central views determine: an initial value for a
+        bundle adjustment that estimates the full model with the help of other cameras.
 
     Returns
     -------
@@ -90,7 +105,8 @@ def calibrate_intrinsics(
     Raises
     ------
     IntrinsicsInitError
-        Too few views or too little image coverage (names the camera and the numbers).
+        Too few views, or :class:`LowCoverageError` (too little image coverage; not with
+        ``reduced``); the message names the camera and the numbers.
     """
     opts = options or IntrinsicsInitOptions()
     views = [d for d in detections if len(d.corner_ids) >= opts.min_corners_per_view]
@@ -109,10 +125,10 @@ def calibrate_intrinsics(
         )
     allpix = np.concatenate([d.pixels for d in views])
     cov = coverage_fraction(allpix, resolution)
-    if cov < opts.min_coverage:
-        raise IntrinsicsInitError(
+    if cov < opts.min_coverage and not reduced:
+        raise LowCoverageError(
             f"{camera}: board corners cover {cov:.0%} of the image "
-            f"(at least {opts.min_coverage:.0%} needed to estimate its intrinsics)"
+            f"(at least {opts.min_coverage:.0%} needed to estimate its intrinsics alone)", cov
         )
     if len(views) > opts.max_views:
         # keep the views with most corners among an even spread over the sequence
@@ -121,6 +137,8 @@ def calibrate_intrinsics(
     w, h = resolution
     f0 = 0.8 * max(w, h)
     flags = cv2.CALIB_USE_INTRINSIC_GUESS
+    if reduced:
+        flags |= cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-10)
     for attempt in range(opts.max_retries + 1):
         obj = [layout.board_points[d.board][d.corner_ids].astype(np.float32) for d in views]
@@ -193,6 +211,7 @@ def solve_pnp(
 
 __all__ = [
     "IntrinsicsInitError",
+    "LowCoverageError",
     "IntrinsicsInitOptions",
     "calibrate_intrinsics",
     "coverage_fraction",

@@ -42,7 +42,12 @@ from .camera_graph import (
 )
 from .camera_model import CameraModel
 from .detect import DetectorParams, ImageDetections, detect_images, to_board_detections
-from .intrinsics_init import IntrinsicsInitError, calibrate_intrinsics
+from .intrinsics_init import (
+    IntrinsicsInitError,
+    IntrinsicsInitOptions,
+    LowCoverageError,
+    calibrate_intrinsics,
+)
 from .observations import (
     BoardDetection,
     FloatArray,
@@ -157,13 +162,49 @@ def layout_from_targets(targets: Targets) -> TargetLayout:
     )
 
 
-def _open_set(set_dir: Path) -> Any:
-    from cdpr_calib.image_set import DatasetError, DatasetReader
+def _open_set(set_dir: Path, recording: Any = None, scratch: Path | None = None) -> Any:
+    """Any recording (:func:`cdpr_calib.recordings.open_recording`; ``recording``: its
+    :class:`~cdpr_calib.recordings.RecordingOptions`)."""
+    from cdpr_calib.image_set import DatasetError
+    from cdpr_calib.recordings import RecordingOptions, open_recording
 
+    opts = recording or RecordingOptions()
     try:
-        return DatasetReader(set_dir, check_files=False)
+        return open_recording(set_dir, fmt=opts.fmt, topics=opts.topics, sync=opts.sync,
+                              scratch=scratch, check_files=False)
     except DatasetError as exc:
         raise CalibrationError(str(exc)) from None
+
+
+def check_init_names(init: str | Path, guess: InitialGuess, cameras: list[str]) -> None:
+    """An ``--init`` whose cameras are not those of the recording is an error listing both."""
+    names = set(guess.intrinsics) | set(guess.T_base_cam)
+    if names == set(cameras):
+        return
+    only_init = sorted(names - set(cameras))
+    only_rec = sorted(set(cameras) - names)
+    raise CalibrationError(
+        f"--init {init} does not match the recording: its cameras are {sorted(names)}, the "
+        f"recording's are {list(cameras)} (only in --init: {only_init or 'none'}; only in the "
+        f"recording: {only_rec or 'none'}); rename the cameras of one side (bags: --topics "
+        "name=/topic)")
+
+
+def _role_warning(cameras: list[str], guess: InitialGuess, board_dets: list[BoardDetection],
+                  layout: TargetLayout) -> str | None:
+    """The explicit warning for cameras whose role nobody gave (they become pose cameras)."""
+    unset = [c for c in cameras if c not in guess.roles]
+    if not unset:
+        return None
+    saw_platform = {d.camera for d in board_dets if d.board in layout.platform}
+    blind = [c for c in unset if c not in saw_platform]
+    msg = (f"no role given for camera(s) {', '.join(unset)} (--roles, or roles in --init): "
+           "they are written as 'pose' cameras, and no cable tangent will be measured with "
+           "them")
+    if layout.platform and blind:
+        msg += (f"; {', '.join(blind)} never saw the platform target in this recording: if "
+                "they are cable stereo cameras, give --roles rig.yaml naming their pairs")
+    return msg
 
 
 def _camera_resolutions(
@@ -246,13 +287,16 @@ def run_calibration(
     initial_override: dict[str, Any] | None = None,
     roles_from: str | Path | None = None,
     merge_static: bool = True,
+    recording: Any = None,
+    intrinsics_options: IntrinsicsInitOptions | None = None,
 ) -> CalibrationOutput:
     """Calibrate the rig of an image set (no file is written except the detection cache).
 
     Parameters
     ----------
     set_dir : path
-        Image set in the layout of DESIGN §4.4.
+        A recording in any format of :mod:`cdpr_calib.recordings` (the project's layout,
+        EuRoC, image folders, videos, ROS bags, detections files).
     targets_path : path
         ``targets.yaml``.
     init : path, optional
@@ -273,6 +317,14 @@ def run_calibration(
     initial_override : dict, optional
         For benchmarks: ``{"intrinsics": {...}, "T_base_cam": {...}, "body_poses": {...}}``
         replacing the computed initial values.
+    recording : RecordingOptions, optional
+        Format, bag topics and frame grouping of ``set_dir``
+        (:class:`cdpr_calib.recordings.RecordingOptions`).
+    intrinsics_options : IntrinsicsInitOptions, optional
+        Requirements of the per-camera intrinsics initialisation. A camera whose board corners
+        cover less of its image than ``min_coverage`` is not refused: it is initialised with
+        a reduced lens model, refined in the bundle adjustment with the other cameras, and
+        flagged (``weak_intrinsics`` and the intrinsics' 1-sigma in the summary).
 
     Raises
     ------
@@ -291,8 +343,11 @@ def run_calibration(
         raise CalibrationError(
             f"{targets_path}: no fixed surveyed board ('fixed'): the base frame cannot be set"
         )
-    reader = _open_set(set_dir)
+    reader = _open_set(set_dir, recording, Path(cache_dir) / "frames" if cache_dir else None)
+    warnings.extend(getattr(reader, "warnings", []))
     guess = load_initial_guess(init) if init is not None else InitialGuess()
+    if init is not None:
+        check_init_names(init, guess, list(reader.cameras))
     if roles_from is not None:
         try:
             for cam in load_rig(roles_from).cameras:
@@ -312,20 +367,29 @@ def run_calibration(
     images = [(c, f, reader.entry(c, f).path) for c in cameras for f in reader.camera_frames(c)]
     if not images:
         raise CalibrationError(f"{set_dir}: the set lists no image")
-    bar = _tqdm(len(images), "detect", progress)
-    dets = detect_images(
-        images,
-        targets,
-        detector,
-        Path(cache_dir) if cache_dir else None,
-        jobs,
-        progress=bar.update,
-    )
-    bar.close()
+    if hasattr(reader, "detections"):  # precomputed detections files
+        try:
+            dets = reader.detections(targets)
+        except ValueError as exc:
+            raise CalibrationError(str(exc)) from None
+    else:
+        bar = _tqdm(len(images), "detect", progress)
+        dets = detect_images(
+            images,
+            targets,
+            detector,
+            Path(cache_dir) if cache_dir else None,
+            jobs,
+            progress=bar.update,
+        )
+        bar.close()
     timings["detect_s"] = time.perf_counter() - t0
+    origin = getattr(reader, "origin", None)
     for d in dets:
         if d.error is not None:
-            warnings.append(f"{d.path}: {d.error}: image skipped")
+            where = origin(d.camera, d.frame_id) if origin else d.path
+            warnings.append(f"camera {d.camera} frame {d.frame_id} {where}: {d.error}: "
+                            "image skipped")
     resolution = _camera_resolutions(dets, guess, warnings)
     unknown = sorted({i for d in dets for i in d.unknown_marker_ids})
     board_dets = to_board_detections(dets)
@@ -363,14 +427,28 @@ def run_calibration(
     t0 = time.perf_counter()
     intr: dict[str, FloatArray] = {}
     failures = []
+    weak: dict[str, str] = {}
     for c in cameras:
         if c in guess.intrinsics:
             intr[c] = guess.intrinsics[c].copy()
             continue
+        views_c = [d for d in board_dets if d.camera == c]
         try:
-            intr[c], _ = calibrate_intrinsics(
-                c, [d for d in board_dets if d.camera == c], layout, resolution[c]
-            )
+            intr[c], _ = calibrate_intrinsics(c, views_c, layout, resolution[c],
+                                              intrinsics_options)
+        except LowCoverageError as exc:
+            # a heuristic of the initialisation does not veto the calibration: a reduced
+            # lens model to start, then the BA estimates all with the other cameras' help
+            try:
+                intr[c], _ = calibrate_intrinsics(c, views_c, layout, resolution[c],
+                                                  intrinsics_options, reduced=True)
+            except IntrinsicsInitError as exc2:
+                failures.append(str(exc2))
+                continue
+            weak[c] = str(exc)
+            warnings.append(f"{exc}: initialised with a reduced lens model (k1, k2) and "
+                            "estimated in the bundle adjustment with the other cameras; weakly "
+                            "observed intrinsics, see their 1-sigma in the report")
         except IntrinsicsInitError as exc:
             failures.append(str(exc))
     if failures:
@@ -454,6 +532,15 @@ def run_calibration(
         tot = s["corners"] + s["rejected"]
         if tot > 0 and s["rejected"] / tot > lim.max_rejected_fraction:
             problems.append(f"{c}: {s['rejected'] / tot:.0%} of its corners rejected as outliers")
+        sig = np.sqrt(np.clip(np.diag(res.cov_intrinsics[c]), 0.0, None))
+        per_cam[c]["weak_intrinsics"] = float(c in weak)
+        per_cam[c]["sigma_fx_px"] = float(sig[0])
+        per_cam[c]["sigma_cx_px"] = float(sig[2])
+        per_cam[c]["sigma_cy_px"] = float(sig[3])
+        per_cam[c]["sigma_k1"] = float(sig[4])
+    role_warning = _role_warning(cameras, guess, board_dets, layout)
+    if role_warning:
+        warnings.append(role_warning)
     rig = build_rig(cameras, resolution, res, guess, per_cam)
     timings["total_s"] = time.perf_counter() - t_start
     summary = {
@@ -467,6 +554,11 @@ def run_calibration(
         "n_corners": int(sum(len(g.pixels) for g in used)),
         "n_rejected": int(sum(int((~m).sum()) for m in res.inliers)),
         "warnings": warnings,
+        "weak_intrinsics": {c: {"why": weak[c],
+                                "sigma_intrinsics": np.sqrt(np.clip(np.diag(
+                                    res.cov_intrinsics[c]), 0.0, None)).tolist()}
+                            for c in weak},
+        "recording": getattr(reader, "sync_report", {"format": "project"}),
         "problems": problems,
         "trustworthy": not problems,
         **{k: v for k, v in timings.items()},
@@ -562,10 +654,13 @@ def calibrate_set(
     cache_dir: str | Path | None = None,
     roles_from: str | Path | None = None,
     detector: DetectorParams | None = None,
+    recording: Any = None,
 ) -> dict[str, Any]:
     """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
 
-    ``detector``: detection settings (default :class:`~cdpr_calib.detect.DetectorParams`).
+    ``detector``: detection settings (default :class:`~cdpr_calib.detect.DetectorParams`);
+    ``recording``: format, topics and frame grouping of ``set_dir``
+    (:class:`cdpr_calib.recordings.RecordingOptions`).
 
     The detection cache lives in ``cache_dir`` if given, else ``<report_dir>/cache`` (or
     ``<out_rig>.cache/`` without a report). ``out_rig`` is written only when the calibration
@@ -606,6 +701,7 @@ def calibrate_set(
         progress=progress,
         log=log,
         detector=detector,
+        recording=recording,
     )
     summary = out.summary
     if report_dir is not None:

@@ -34,10 +34,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     from cdpr_calib.pipeline import CalibrationError, calibrate_set, summary_table
     from cdpr_calib.rig_io import load_rig
     from cdpr_cli.main import CliError
+    from cdpr_cli.recording_args import recording_options
 
     if args.jobs < 1:
         raise CliError("--jobs must be >= 1")
-    for p, what in ((args.set, "image set"), (args.targets, "targets file")):
+    for p, what in ((args.set, "recording"), (args.targets, "targets file")):
         if not Path(p).exists():
             raise CliError(f"{what} {p} does not exist")
     if args.init is not None and not Path(args.init).is_file():
@@ -65,6 +66,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             progress=not args.json,
             log=log,
             detector=_detector(args),
+            recording=recording_options(args),
         )
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
@@ -126,11 +128,17 @@ def _bench_calib(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register this group's commands on the top-level and ``bench`` sub-parsers."""
+    from cdpr_cli.recording_args import add_recording_options
+
     p = commands.add_parser(
         "calibrate", help="calibrate the camera rig from an image set (writes rig.yaml)"
     )
-    p.add_argument("set", help="image set folder (DESIGN 4.4 layout)")
-    p.add_argument("--targets", required=True, help="targets.yaml (boards, fixed boards)")
+    p.add_argument("set", metavar="SOURCE",
+                   help="the recording: an image set (the project's layout), a EuRoC folder, a "
+                        "folder of image folders or of videos (one per camera), a ROS 1/2 bag "
+                        "or .mcap, or a folder of OpenCV detections files")
+    p.add_argument("--targets", required=True,
+                   help="targets.yaml (boards, fixed boards) or a Kalibr target yaml")
     p.add_argument("--out", required=True, help="rig.yaml to write (replaced only on success)")
     p.add_argument("--report", default=None, help="report folder (index.html, PNGs, exports)")
     p.add_argument("--init", default=None, help="initial guess: Kalibr camchain.yaml or rig.yaml")
@@ -145,6 +153,7 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--jobs", type=int, default=1, help="detection worker processes")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _add_corners_option(p)
+    add_recording_options(p)
     p.set_defaults(func=_calibrate)
 
     e = commands.add_parser(

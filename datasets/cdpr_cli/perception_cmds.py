@@ -11,18 +11,21 @@ from typing import Any
 
 def _perceive(args: argparse.Namespace) -> int:
     from cdpr_cli.main import CliError
+    from cdpr_cli.recording_args import recording_options
     from cdpr_perception.perceive import PerceptionError, perceive_set
     from cdpr_servo.perception_cable_prior import priors_of_set
 
     if args.jobs < 1:
         raise CliError("--jobs must be >= 1")
     if not Path(args.set).exists():
-        raise CliError(f"image set {args.set} does not exist")
-    if args.rig is not None and not Path(args.rig).is_file():
-        raise CliError(f"rig file {args.rig} does not exist")
+        raise CliError(f"recording {args.set} does not exist")
+    for p, what in ((args.rig, "rig file"), (args.targets, "targets file")):
+        if p is not None and not Path(p).is_file():
+            raise CliError(f"{what} {p} does not exist")
     try:
         summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
-                               priors=priors_of_set(args.set))
+                               priors=priors_of_set(args.set), targets_path=args.targets,
+                               recording=recording_options(args))
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -58,12 +61,19 @@ def _bench(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register ``perceive`` and ``bench perception``."""
+    from cdpr_cli.recording_args import add_recording_options
+
     p = commands.add_parser("perceive", help="measure platform pose and cable tangents of a set")
-    p.add_argument("set", help="image set folder (DESIGN §4.4 layout)")
+    p.add_argument("set", metavar="SOURCE",
+                   help="the recording: an image set (the project's layout), a EuRoC folder, a "
+                        "folder of image folders or videos, a ROS 1/2 bag or .mcap")
     p.add_argument("--rig", help="rig.yaml (default: the set's own ground-truth rig)")
+    p.add_argument("--targets", default=None,
+                   help="targets.yaml (default: the set's own; needed for other recordings)")
     p.add_argument("--out", required=True, help="measurements.csv to write")
     p.add_argument("--jobs", type=int, default=1, help="parallel processes (frame chunks)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_recording_options(p)
     p.set_defaults(func=_perceive)
     b = bench.add_parser("perception", help="perception accuracy and timing vs ground truth")
     b.add_argument("set", help="synthetic sequence set with ground truth")

@@ -8,7 +8,13 @@ the dataset's ``groundtruth/cables.csv``):
   ``(dtheta_base (rad), dt_base (m))`` (convention of :mod:`cdpr_perception.measurement`);
 - per cable i: ``u{i}x,u{i}y,u{i}z`` (``u_A_base``), ``u{i}_cov00,u{i}_cov01,u{i}_cov11`` (rad²,
   in ``tangent_basis(u)``) and ``u{i}_reason`` (why it is missing);
-- ``pose_message``: per-camera diagnostics of frames without a pose.
+- ``pose_message``: per-camera diagnostics of frames without a pose;
+- ``skipped_images``: every image of the frame that could not be used (camera, frame, file and
+  why: unreadable, truncated, wrong size), also when the pose was measured without it.
+
+The set is any recording of :mod:`cdpr_calib.recordings` (the project's layout, EuRoC, image
+folders, videos, ROS bags); recordings other than the project's need ``rig_path`` and
+``targets_path``.
 """
 
 from __future__ import annotations
@@ -47,7 +53,27 @@ def csv_header(n_cables: int) -> list[str]:
         h += [f"u{i}x", f"u{i}y", f"u{i}z", f"u{i}_cov00", f"u{i}_cov01", f"u{i}_cov11",
               f"u{i}_reason"]
     h.append("pose_message")
+    h.append("skipped_images")
     return h
+
+
+SourceArgs = tuple[Any, Any, Any]
+"""(targets_path, recording options, scratch folder) of :func:`open_set`."""
+
+
+SKIPPED = "skipped image "
+"""Prefix of a camera diagnostic whose image was not used (see ``load_frame``)."""
+
+
+def skipped_images(frame_id: int, m: Measurement) -> list[str]:
+    """The frame's skipped images, ``"<camera> frame <id>: skipped image <file>: <why>"``."""
+    out: list[str] = []
+    for d in m.cameras:
+        if d.message.startswith(SKIPPED):
+            e = f"{d.camera} frame {frame_id}: {d.message}"
+            if e not in out:
+                out.append(e)
+    return out
 
 
 def _g(v: float) -> str:
@@ -75,6 +101,7 @@ def measurement_row(frame_id: int, m: Measurement, n_cables: int) -> list[str]:
             row += [""] * 6 + [c.reason]
     msgs = "; ".join(f"{d.camera}: {d.message}" for d in m.cameras if d.message)
     row.append("" if m.pose_valid else msgs)
+    row.append("; ".join(skipped_images(frame_id, m)))
     return row
 
 
@@ -115,9 +142,14 @@ def read_measurements_csv(path: str | Path) -> dict[int, Measurement]:
 # --------------------------------------------------------------------------- set access
 
 
-def open_set(set_dir: str | Path, rig_path: str | Path | None
-             ) -> tuple[Any, list[Any], Any, list[str]]:
+def open_set(set_dir: str | Path, rig_path: str | Path | None,
+             targets_path: str | Path | None = None, recording: Any = None,
+             scratch: str | Path | None = None) -> tuple[Any, list[Any], Any, list[str]]:
     """Reader, rig cameras present in the set, targets and warnings.
+
+    ``targets_path``: the targets file (default: the set's ``targets.yaml``); ``recording``:
+    :class:`cdpr_calib.recordings.RecordingOptions` of ``set_dir``; ``scratch``: where bags and
+    videos are decoded.
 
     The set's ``robot.yaml`` is not read here: the robot's priors come from the caller
     (:class:`~cdpr_perception.cable_prior.PerceptionPriors`, e.g.
@@ -126,16 +158,20 @@ def open_set(set_dir: str | Path, rig_path: str | Path | None
     Raises PerceptionError when the set cannot be read, or when the rig and the set share no
     pose camera.
     """
-    from cdpr_calib.image_set import DatasetError, DatasetReader
+    from cdpr_calib.image_set import DatasetError
+    from cdpr_calib.recordings import RecordingOptions, open_recording
     from cdpr_calib.rig_io import RigFileError, load_rig
+    from cdpr_calib.targets import TargetFileError, load_targets
 
-    warnings: list[str] = []
+    opts = recording or RecordingOptions()
     try:
-        reader = DatasetReader(set_dir)
+        reader = open_recording(set_dir, fmt=opts.fmt, topics=opts.topics, sync=opts.sync,
+                                scratch=scratch)
         rig = reader.rig() if rig_path is None else load_rig(rig_path)
-        targets = reader.targets()
-    except (DatasetError, RigFileError) as exc:
+        targets = reader.targets() if targets_path is None else load_targets(targets_path)
+    except (DatasetError, RigFileError, TargetFileError) as exc:
         raise PerceptionError(str(exc)) from None
+    warnings: list[str] = list(getattr(reader, "warnings", []))
     rig_name = "the set's rig.yaml" if rig_path is None else str(rig_path)
     missing = [n for n in rig.names if n not in reader.cameras]
     extra = [n for n in reader.cameras if n not in rig.names]
@@ -153,24 +189,37 @@ def open_set(set_dir: str | Path, rig_path: str | Path | None
 
 def load_frame(reader: Any, cams: list[Any], frame_id: int
                ) -> tuple[dict[str, NDArray[np.uint8] | None], int, dict[str, str]]:
-    """Images of one frame (None where missing or unreadable), timestamp (ns) and per-camera
-    load errors."""
+    """Images of one frame (None where missing or unusable), timestamp (ns) and per-camera
+    load errors: ``"missing image"``, or ``"skipped image <file>: <why>"`` for an image that
+    cannot be decoded (truncated, not an image) or is not of the rig's size."""
     from cdpr_calib.image_set import DatasetError
+    from cdpr_perception.cameras import cam_resolution
 
     imgs: dict[str, NDArray[np.uint8] | None] = {}
     errors: dict[str, str] = {}
     ts = 0
+    origin = getattr(reader, "origin", None)
     for c in cams:
         if not reader.has_image(c.name, frame_id):
             imgs[c.name] = None
             errors[c.name] = "missing image"
             continue
+        where = origin(c.name, frame_id) if origin else str(reader.entry(c.name, frame_id).path)
         try:
-            imgs[c.name] = reader.image(c.name, frame_id)
+            img = reader.image(c.name, frame_id)
             ts = ts or reader.timestamp_ns(c.name, frame_id)
-        except DatasetError as exc:
+        except DatasetError:
             imgs[c.name] = None
-            errors[c.name] = str(exc)
+            errors[c.name] = (f"{SKIPPED}{where}: cannot decode the image (truncated or not "
+                              "an image)")
+            continue
+        w, h = cam_resolution(c)
+        if img.shape[:2] != (h, w):
+            imgs[c.name] = None
+            errors[c.name] = (f"{SKIPPED}{where}: it is {img.shape[1]}x{img.shape[0]} px, the "
+                              f"rig says {w}x{h}")
+            continue
+        imgs[c.name] = img
     return imgs, ts, errors
 
 
@@ -192,14 +241,16 @@ def _n_cables(priors: PerceptionPriors) -> int:
 def iter_measurements(
     set_dir: str | Path, rig_path: str | Path | None, frames: list[int] | None = None,
     config: ProcessorConfig | None = None, priors: PerceptionPriors | None = None,
+    source: SourceArgs | None = None,
 ) -> Iterator[tuple[int, Measurement, FrameExtras]]:
     """Process frames in order with one tracking processor; yields (frame_id, meas, extras).
 
     ``priors``: the robot's cable prior (None: no cable tangents) and home pose (the first
-    frame's tracking prior unless ``config`` sets one).
+    frame's tracking prior unless ``config`` sets one). ``source``: targets file, recording
+    options and scratch folder of a recording that is not in the project's layout.
     """
     priors = priors or PerceptionPriors()
-    reader, cams, targets, _ = open_set(set_dir, rig_path)
+    reader, cams, targets, _ = open_set(set_dir, rig_path, *(source or ()))
     fp = FrameProcessor(cams, targets, priors.cables,
                         with_home_prior(config, priors.home_T_base_platform))
     for fid in reader.frames() if frames is None else frames:
@@ -211,18 +262,19 @@ def iter_measurements(
         yield fid, m, ex
 
 
-def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors]) -> list[list[str]]:
-    set_dir, rig_path, frames, priors = args
+def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors, SourceArgs | None]
+                ) -> list[list[str]]:
+    set_dir, rig_path, frames, priors, source = args
     k = _n_cables(priors)
     return [measurement_row(fid, m, k) for fid, m, _ in
-            iter_measurements(set_dir, rig_path, frames, priors=priors)]
+            iter_measurements(set_dir, rig_path, frames, priors=priors, source=source)]
 
 
-def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]], PerceptionPriors]
-                 ) -> list[list[str]]:
+def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]], PerceptionPriors,
+                             SourceArgs | None]) -> list[list[str]]:
     """Rows of frames whose pose is already measured: only the cables are measured here."""
-    set_dir, rig_path, items, priors = args
-    reader, cams, targets, _ = open_set(set_dir, rig_path)
+    set_dir, rig_path, items, priors, source = args
+    reader, cams, targets, _ = open_set(set_dir, rig_path, *(source or ()))
     k = _n_cables(priors)
     fp = FrameProcessor(cams, targets, priors.cables, ProcessorConfig())
     rows = []
@@ -240,7 +292,9 @@ def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]], Per
 
 def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
                  jobs: int = 1, log: Callable[[str], None] | None = None,
-                 priors: PerceptionPriors | None = None) -> dict[str, Any]:
+                 priors: PerceptionPriors | None = None, *,
+                 targets_path: str | Path | None = None,
+                 recording: Any = None) -> dict[str, Any]:
     """Measure every frame of a set and write ``out_csv`` atomically.
 
     ``priors``: the robot's cable prior (None: no cable tangents, ``measurements.csv`` without
@@ -249,11 +303,26 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
     tracked sequentially over all frames (tracking needs the previous pose; a chunk starting
     cold could lock onto a wrong prior), then the cables, the expensive part, are measured in
     ``jobs`` processes over contiguous chunks (the cable prior is pickled to them). Returns a
-    summary (frames, poses, cables measured, warnings).
+    summary (frames, poses, cables measured, warnings, skipped images). Every skipped image
+    (camera, frame, file, why) is logged and written in the ``skipped_images`` column.
+
+    ``targets_path`` and ``recording`` (:class:`cdpr_calib.recordings.RecordingOptions`): for
+    recordings in another layout than the project's; bags and videos are decoded once into a
+    temporary folder.
     """
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="cdpr-perceive-") as scratch:
+        return _perceive_set(set_dir, rig_path, out_csv, jobs, log, priors,
+                             (targets_path, recording, scratch))
+
+
+def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
+                  jobs: int, log: Callable[[str], None] | None, priors: PerceptionPriors | None,
+                  source: SourceArgs) -> dict[str, Any]:
     log = log or (lambda s: print(s, file=sys.stderr))
     priors = priors or PerceptionPriors()
-    reader, _, _, warnings = open_set(set_dir, rig_path)
+    reader, _, _, warnings = open_set(set_dir, rig_path, *source)
     warnings += priors.warnings
     for w in warnings:
         log(f"warning: {w}")
@@ -261,24 +330,29 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
     frames = reader.frames()
     rig_s = None if rig_path is None else str(rig_path)
     if jobs <= 1 or len(frames) < 2:
-        rows = _chunk_rows((str(set_dir), rig_s, frames, priors))
+        rows = _chunk_rows((str(set_dir), rig_s, frames, priors, source))
     else:
         poses = [(fid, m) for fid, m, _ in
                  iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False),
-                                   priors)]
+                                   priors, source)]
         n = min(jobs, len(frames))
         chunks = [list(c) for c in np.array_split(np.arange(len(poses)), n)]
         # forkserver, not fork: a child forked from a process with OpenCV/BLAS threads can hang
         with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("forkserver")) as ex:
             parts = list(ex.map(_cable_chunk, [(str(set_dir), rig_s, [poses[i] for i in c],
-                                                priors) for c in chunks]))
+                                                priors, source) for c in chunks]))
         rows = [r for p in parts for r in p]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(csv_header(k))
     writer.writerows(rows)
     write_text_atomic(out_csv, buf.getvalue())
+    skipped = [e for r in rows if r[-1] for e in r[-1].split("; ")]
+    for e in skipped:
+        log(f"warning: {e}")
     n_pose = sum(1 for r in rows if r[2])
     n_cab = sum(1 for r in rows for i in range(k) if r[2 + 7 + len(COV_INDEX) + 7 * i])
     return {"frames": len(rows), "poses": n_pose, "cable_tangents": n_cab,
-            "cables": k, "warnings": warnings, "out": str(out_csv)}
+            "cables": k, "warnings": warnings, "skipped_images": skipped,
+            "recording": getattr(reader, "sync_report", {"format": "project"}),
+            "out": str(out_csv)}

@@ -281,3 +281,31 @@ def test_format_forced_and_unknown_layout(formats, tmp_path: Path) -> None:
     r = open_recording(sources["euroc"] / "mav0", fmt="euroc")
     assert r.cameras == ["cam00", "cam01", "cam02"]
     assert RecordingOptions().sync.mode == "timestamp"
+
+
+def test_cli_calibrate_a_bag_with_kalibr_topics(formats, tmp_path: Path, capsys) -> None:
+    import json
+
+    from cdpr_cli.main import main
+
+    root, sources = formats
+    targets = str(root / "set" / "targets.yaml")
+    rig = tmp_path / "rig.yaml"
+    rc = main(["calibrate", str(sources["rosbag1"]), "--targets", targets, "--out", str(rig),
+               "--topics", "/cam00/image_raw", "/cam01/image_raw", "/cam02/image_raw",
+               "--sync-tolerance-ms", "0.0005", "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    summary = json.loads(captured.out)
+    assert summary["recording"]["format"] == "rosbag"
+    assert summary["recording"]["tolerance_ns"] == 500
+    assert summary["recording"]["frame_sets_with_all_cameras"] == 8
+    assert rig.is_file()
+    rc = main(["calibrate", str(sources["rosbag1"]), "--targets", targets, "--out", str(rig),
+               "--topics", "/cam7/image_raw"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no topic /cam7/image_raw in the bag" in err and "Traceback" not in err
+    rc = main(["calibrate", str(sources["folders"]), "--targets", targets, "--out", str(rig),
+               "--format", "euroc"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no EuRoC camera folder" in err

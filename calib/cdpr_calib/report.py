@@ -143,6 +143,25 @@ def _rig_figure(out: CalibrationOutput, path: Path) -> None:
     plt.close(fig)
 
 
+def _recording_section(rec: dict[str, object]) -> str:
+    """How the recording was read and grouped into frame sets (HTML)."""
+    cams = rec.get("cameras")
+    if not isinstance(cams, dict):
+        return f"<h2>Recording</h2><p>format {html.escape(str(rec.get('format', '?')))}</p>"
+    tol = rec.get("tolerance_ns", 0)
+    rows = "".join(
+        f"<tr><td>{html.escape(str(c))}</td><td>{r['images']}</td><td>{r['matched']}</td>"
+        f"<td>{r['unmatched']}</td><td>{r['dropped']}</td></tr>" for c, r in cams.items())
+    return (f"<h2>Recording</h2><p>{html.escape(str(rec.get('source', '')))}, format "
+            f"{html.escape(str(rec.get('format')))}; frame sets by {rec.get('mode')}"
+            f"{f' within {float(str(tol)) / 1e6:g} ms' if rec.get('mode') == 'timestamp' else ''}"
+            f": {rec.get('frame_sets')} frame sets, {rec.get('frame_sets_with_all_cameras')} "
+            "with every camera. Unmatched images had no image of another camera within the "
+            "tolerance and were used alone, never paired.</p><table><tr><th>camera</th>"
+            "<th>images</th><th>matched</th><th>unmatched</th><th>dropped</th></tr>"
+            f"{rows}</table>")
+
+
 def write_report(out: CalibrationOutput, folder: Path) -> Path:
     """Write the report into ``folder``; returns the path of ``index.html``."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -158,8 +177,10 @@ def write_report(out: CalibrationOutput, folder: Path) -> Path:
             f"<tr><td>{c}</td><td>{int(v['frames'])}</td><td>{int(v['corners'])}</td>"
             f"<td>{int(v['rejected'])}</td><td>{v['rms_px']:.3f}</td>"
             f"<td>{v['rot_sigma_deg']:.4f}</td><td>{v['trans_sigma_mm']:.2f}</td>"
-            f"<td>{v['fx_px']:.2f}</td></tr>"
+            f"<td>{v['fx_px']:.2f}</td><td>{v.get('sigma_fx_px', float('nan')):.2f}"
+            f"{' (weak)' if v.get('weak_intrinsics') else ''}</td></tr>"
         )
+    recording = _recording_section(s.get("recording", {}))
     warn = "".join(f"<li>{html.escape(w)}</li>" for w in s["warnings"][:200])
     prob = "".join(f"<li>{html.escape(p)}</li>" for p in s["problems"])
     cams = "".join(f'<h3>{c}</h3><img src="cam_{c}.png">' for c in out.cameras)
@@ -170,7 +191,12 @@ def write_report(out: CalibrationOutput, folder: Path) -> Path:
 <p>corner noise {s["sigma_px"]:.3f} px, variance factor {s["variance_factor"]:.3f},
 {s["n_corners"]} corners, {s["n_rejected"]} rejected, {s["total_s"]:.1f} s.</p>
 <table><tr><th>camera</th><th>frames</th><th>corners</th><th>rejected</th><th>RMS px</th>
-<th>1&sigma; rot deg</th><th>1&sigma; trans mm</th><th>fx px</th></tr>{"".join(rows)}</table>
+<th>1&sigma; rot deg</th><th>1&sigma; trans mm</th><th>fx px</th><th>1&sigma; fx px</th></tr>
+{"".join(rows)}</table>
+<p>(weak): the board corners covered too little of this camera's image to estimate its lens
+alone; its intrinsics were estimated in the bundle adjustment with the other cameras and the
+fixed boards, with the 1&sigma; shown (full covariance in rig.yaml, cov_intrinsics).</p>
+{recording}
 <h2>Problems</h2><ul>{prob or "<li>none</li>"}</ul>
 <h2>Warnings</h2><ul>{warn or "<li>none</li>"}</ul>
 <h2>Camera graph</h2><img src="camera_graph.png">

@@ -245,7 +245,7 @@ def test_init_with_other_camera_names_is_an_error_listing_both(formats, tmp_path
         run_calibration(root / "set", root / "set" / "targets.yaml", init=p)
 
 
-def test_low_coverage_does_not_veto_the_calibration(formats) -> None:
+def test_low_coverage_does_not_veto_the_calibration(formats, tmp_path: Path) -> None:
     root, _ = formats
     opts = IntrinsicsInitOptions(min_coverage=0.99)  # no camera reaches it
     out = run_calibration(root / "set", root / "set" / "targets.yaml", intrinsics_options=opts,
@@ -260,6 +260,21 @@ def test_low_coverage_does_not_veto_the_calibration(formats) -> None:
         # the BA's own sigma bounds the error to the truth
         assert abs(fx - truth[c].K[0, 0]) < 5 * w["sigma_intrinsics"][0] + 0.5
     assert any("reduced lens model" in w for w in out.warnings)
+    from cdpr_calib.report import write_report
+
+    page = write_report(out, tmp_path / "report").read_text()
+    assert page.count(" (weak)</td>") == 3 and "format project" in page
+
+
+def test_report_shows_how_the_recording_was_grouped(formats, tmp_path: Path) -> None:
+    from cdpr_calib.report import write_report
+
+    root, sources = formats
+    out = run_calibration(sources["folders"], root / "set" / "targets.yaml",
+                          cache_dir=root / "cache-project")
+    page = write_report(out, tmp_path / "report").read_text()
+    assert "format folders; frame sets by timestamp within 5 ms: 8 frame sets, 8 with every" in page
+    assert "<tr><td>cam01</td><td>8</td><td>8</td><td>0</td><td>0</td></tr>" in page
 
 
 def test_missing_roles_are_an_explicit_warning(formats) -> None:

@@ -190,6 +190,27 @@ def check_init_names(init: str | Path, guess: InitialGuess, cameras: list[str]) 
         "name=/topic)")
 
 
+def _infer_roles(reader: Any, cameras: list[str], guess: InitialGuess, res: BAResult,
+                 resolution: dict[str, tuple[int, int]], board_dets: list[BoardDetection],
+                 layout: TargetLayout) -> str | None:
+    """When no camera has a role and the recording has a ``robot.yaml``: the roles inferred
+    from what each calibrated camera sees (:mod:`cdpr_calib.roles`), set in ``guess``; returns
+    the warning that lists them (None when nothing was inferred)."""
+    from .roles import RobotGeometryError, cable_starts, infer_roles
+
+    if any(c in guess.roles for c in cameras) or not reader.has("robot.yaml"):
+        return None
+    try:
+        A, d = cable_starts(Path(reader.root) / "robot.yaml")
+    except RobotGeometryError:
+        return None
+    saw = {b.camera for b in board_dets if b.board in layout.platform}
+    roles, reasons = infer_roles(cameras, res.T_base_cam, res.intrinsics, resolution, A, d, saw)
+    guess.roles.update(roles)
+    return ("no --roles: camera roles inferred from what each camera sees (check them, or give "
+            "--roles rig.yaml): " + "; ".join(reasons))
+
+
 def _role_warning(cameras: list[str], guess: InitialGuess, board_dets: list[BoardDetection],
                   layout: TargetLayout) -> str | None:
     """The explicit warning for cameras whose role nobody gave (they become pose cameras)."""
@@ -538,9 +559,13 @@ def run_calibration(
         per_cam[c]["sigma_cx_px"] = float(sig[2])
         per_cam[c]["sigma_cy_px"] = float(sig[3])
         per_cam[c]["sigma_k1"] = float(sig[4])
-    role_warning = _role_warning(cameras, guess, board_dets, layout)
-    if role_warning:
-        warnings.append(role_warning)
+    inferred = _infer_roles(reader, cameras, guess, res, resolution, board_dets, layout)
+    if inferred:
+        warnings.append(inferred)
+    else:
+        role_warning = _role_warning(cameras, guess, board_dets, layout)
+        if role_warning:
+            warnings.append(role_warning)
     rig = build_rig(cameras, resolution, res, guess, per_cam)
     timings["total_s"] = time.perf_counter() - t_start
     summary = {

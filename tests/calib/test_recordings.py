@@ -324,3 +324,17 @@ def test_cli_calibrate_a_bag_with_kalibr_topics(formats, tmp_path: Path, capsys)
                "--format", "euroc"])
     err = capsys.readouterr().err
     assert rc == 2 and "no EuRoC camera folder" in err
+
+
+def test_roles_are_inferred_when_the_recording_has_a_robot_file(formats, tmp_path) -> None:
+    root, _ = formats
+    src = tmp_path / "set"
+    shutil.copytree(root / "set", src)
+    (src / "robot.yaml").write_text(
+        "cables:\n- {A_base: [5.0, 5.0, 3.0], B_platform: [0.0, 0.0, 0.0]}\n"
+        "home_pose: {position_m: [0.0, 0.0, 0.5], rotvec_rad: [0, 0, 0]}\n")
+    out = run_calibration(src, src / "targets.yaml", cache_dir=root / "cache-project")
+    w = [x for x in out.warnings if "camera roles inferred from what each camera sees" in x]
+    assert len(w) == 1 and "cam00: pose (saw neither the platform nor a cable's first" in w[0]
+    assert not any("no role given" in x for x in out.warnings)
+    assert [c.role for c in out.rig.cameras] == ["pose"] * 3

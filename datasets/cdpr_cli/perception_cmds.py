@@ -13,7 +13,6 @@ def _perceive(args: argparse.Namespace) -> int:
     from cdpr_cli.main import CliError
     from cdpr_cli.recording_args import recording_options
     from cdpr_perception.perceive import PerceptionError, perceive_set
-    from cdpr_servo.perception_cable_prior import priors_of_set
 
     if args.jobs < 1:
         raise CliError("--jobs must be >= 1")
@@ -24,7 +23,7 @@ def _perceive(args: argparse.Namespace) -> int:
             raise CliError(f"{what} {p} does not exist")
     try:
         summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
-                               priors=priors_of_set(args.set), targets_path=args.targets,
+                               priors=_priors(args), targets_path=args.targets,
                                recording=recording_options(args))
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
@@ -34,6 +33,20 @@ def _perceive(args: argparse.Namespace) -> int:
         print(f"wrote {args.out}: {summary['frames']} frames, {summary['poses']} poses, "
               f"{summary['cable_tangents']} cable tangents", file=sys.stderr)
     return 0
+
+
+def _priors(args: argparse.Namespace) -> Any:
+    """Perception priors from ``--robot``, else from the set's own ``robot.yaml``."""
+    from cdpr_cli.main import CliError
+    from cdpr_servo.perception_cable_prior import priors_of_robot, priors_of_set
+    from cdpr_servo.robot import RobotFileError, load_robot
+
+    if args.robot is None:
+        return priors_of_set(args.set)
+    try:
+        return priors_of_robot(load_robot(args.robot))
+    except RobotFileError as exc:
+        raise CliError(str(exc)) from None
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -70,6 +83,9 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--rig", help="rig.yaml (default: the set's own ground-truth rig)")
     p.add_argument("--targets", default=None,
                    help="targets.yaml (default: the set's own; needed for other recordings)")
+    p.add_argument("--robot", default=None,
+                   help="robot.yaml or preset name for the cable tangents (default: the set's "
+                        "own robot.yaml)")
     p.add_argument("--out", required=True, help="measurements.csv to write")
     p.add_argument("--jobs", type=int, default=1, help="parallel processes (frame chunks)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")

@@ -69,3 +69,20 @@ def test_perceive_reads_a_euroc_recording(seq, tmp_path) -> None:
     for fid in a:
         assert a[fid].T_base_platform is not None and b[fid].T_base_platform is not None
         np.testing.assert_allclose(b[fid].T_base_platform, a[fid].T_base_platform, atol=1e-12)
+
+
+def test_cli_perceive_recording_with_robot_option(seq, tmp_path, capsys) -> None:
+    import json
+
+    src = write_euroc(DatasetReader(seq), tmp_path / "euroc")
+    base = ["perceive", str(src), "--rig", str(seq / "rig.yaml"), "--targets",
+            str(seq / "targets.yaml"), "--json"]
+    assert main([*base, "--out", str(tmp_path / "a.csv")]) == 0
+    no_robot = json.loads(capsys.readouterr().out)
+    assert no_robot["cable_tangents"] == 0  # the EuRoC folder has no robot.yaml
+    assert main([*base, "--robot", str(seq / "robot.yaml"), "--out", str(tmp_path / "b.csv")]) == 0
+    with_robot = json.loads(capsys.readouterr().out)
+    assert with_robot["cable_tangents"] >= 12 and with_robot["poses"] == 2
+    assert main([*base, "--robot", str(tmp_path / "none.yaml"), "--out",
+                 str(tmp_path / "c.csv")]) == 2
+    assert "none.yaml" in capsys.readouterr().err

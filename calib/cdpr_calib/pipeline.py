@@ -656,6 +656,10 @@ def summary_table(summary: dict[str, Any]) -> str:
             f"{s['rms_px']:7.3f} {s['rot_sigma_deg']:8.4f} {s['trans_sigma_mm']:7.2f} "
             f"{s['fx_px']:9.2f}"
         )
+    for c, w in summary.get("weak_intrinsics", {}).items():
+        sig = w["sigma_intrinsics"]
+        lines.append(f"{c}: weak intrinsics (estimated with the other cameras' help), 1-sigma "
+                     f"fx {sig[0]:.2f} px, cx {sig[2]:.2f} px, cy {sig[3]:.2f} px, k1 {sig[4]:.4f}")
     lines.append(
         f"corner noise {summary['sigma_px']:.3f} px, variance factor "
         f"{summary['variance_factor']:.3f}, {summary['n_rejected']} corners rejected, "

@@ -260,6 +260,10 @@ def test_low_coverage_does_not_veto_the_calibration(formats, tmp_path: Path) -> 
         # the BA's own sigma bounds the error to the truth
         assert abs(fx - truth[c].K[0, 0]) < 5 * w["sigma_intrinsics"][0] + 0.5
     assert any("reduced lens model" in w for w in out.warnings)
+    from cdpr_calib.pipeline import summary_table
+
+    assert "cam02: weak intrinsics (estimated with the other cameras' help), 1-sigma fx" in \
+        summary_table(out.summary)
     from cdpr_calib.report import write_report
 
     page = write_report(out, tmp_path / "report").read_text()

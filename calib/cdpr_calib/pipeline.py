@@ -361,8 +361,13 @@ def run_calibration(
     except TargetFileError as exc:
         raise CalibrationError(str(exc)) from None
     if not targets.fixed:
+        hint = ""
+        if [b.name for b in targets.boards] == ["target"]:  # read from a Kalibr target file
+            hint = (" (a Kalibr target file defines the carried board only: put it in a "
+                    "targets.yaml under 'boards' with a surveyed board under 'fixed')")
         raise CalibrationError(
-            f"{targets_path}: no fixed surveyed board ('fixed'): the base frame cannot be set"
+            f"{targets_path}: no fixed surveyed board ('fixed'): the base frame cannot be "
+            f"set{hint}"
         )
     reader = _open_set(set_dir, recording, Path(cache_dir) / "frames" if cache_dir else None)
     warnings.extend(getattr(reader, "warnings", []))

@@ -141,7 +141,47 @@ def _floats(values: list[str], path: Path, line: int, fields: list[str]) -> list
     return out
 
 
-class DatasetReader:
+class FrameIndex:
+    """Frame ids and image entries per camera (``_entries``: camera -> frame id ->
+    :class:`ImageEntry`), shared by every reader of image sets and recordings."""
+
+    root: Path
+    cameras: list[str]
+    _entries: dict[str, dict[int, ImageEntry]]
+
+    def frames(self) -> list[int]:
+        """Sorted frame ids present in at least one camera."""
+        ids: set[int] = set()
+        for e in self._entries.values():
+            ids.update(e)
+        return sorted(ids)
+
+    def camera_frames(self, camera: str) -> list[int]:
+        """Sorted frame ids that ``camera`` has."""
+        return sorted(self._camera(camera))
+
+    def _camera(self, camera: str) -> dict[int, ImageEntry]:
+        if camera not in self._entries:
+            raise DatasetError(f"set {self.root} has no camera '{camera}' (has {self.cameras})")
+        return self._entries[camera]
+
+    def has_image(self, camera: str, frame_id: int) -> bool:
+        """Whether ``camera`` has an image at ``frame_id``."""
+        return int(frame_id) in self._camera(camera)
+
+    def entry(self, camera: str, frame_id: int) -> ImageEntry:
+        """The entry (file, timestamp) of ``camera``'s image at ``frame_id``."""
+        entries = self._camera(camera)
+        if int(frame_id) not in entries:
+            raise DatasetError(f"set {self.root}: camera {camera} has no frame {frame_id}")
+        return entries[int(frame_id)]
+
+    def timestamp_ns(self, camera: str, frame_id: int) -> int:
+        """Timestamp (ns) of ``camera``'s image at ``frame_id``."""
+        return self.entry(camera, frame_id).timestamp_ns
+
+
+class DatasetReader(FrameIndex):
     """Load and validate any set in the DESIGN §4.4 layout.
 
     Validation on open: ``manifest.yaml`` (kind, cameras), every listed camera's ``data.csv``
@@ -198,38 +238,7 @@ class DatasetReader:
             out[fid] = ImageEntry(fid, ts, img)
         return out
 
-    # -- frames and images
-    def frames(self) -> list[int]:
-        """Sorted frame ids present in at least one camera."""
-        ids: set[int] = set()
-        for e in self._entries.values():
-            ids.update(e)
-        return sorted(ids)
-
-    def camera_frames(self, camera: str) -> list[int]:
-        """Sorted frame ids that ``camera`` has."""
-        return sorted(self._camera(camera))
-
-    def _camera(self, camera: str) -> dict[int, ImageEntry]:
-        if camera not in self._entries:
-            raise DatasetError(f"set {self.root} has no camera '{camera}' (has {self.cameras})")
-        return self._entries[camera]
-
-    def has_image(self, camera: str, frame_id: int) -> bool:
-        """Whether ``camera`` has an image at ``frame_id``."""
-        return int(frame_id) in self._camera(camera)
-
-    def entry(self, camera: str, frame_id: int) -> ImageEntry:
-        """The ``data.csv`` row of ``camera`` at ``frame_id``."""
-        entries = self._camera(camera)
-        if int(frame_id) not in entries:
-            raise DatasetError(f"set {self.root}: camera {camera} has no frame {frame_id}")
-        return entries[int(frame_id)]
-
-    def timestamp_ns(self, camera: str, frame_id: int) -> int:
-        """Timestamp (ns) of ``camera``'s image at ``frame_id``."""
-        return self.entry(camera, frame_id).timestamp_ns
-
+    # -- frames and images: FrameIndex
     def image(self, camera: str, frame_id: int) -> NDArray[np.uint8]:
         """The image of ``camera`` at ``frame_id`` as 8-bit grey (h, w)."""
         path = self.entry(camera, frame_id).path

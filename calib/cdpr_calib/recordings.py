@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .frame_sync import DEFAULT_TOLERANCE_NS, FrameSets, group_by_index, group_by_timestamp
-from .image_set import DatasetError, DatasetReader, ImageEntry
+from .image_set import DatasetError, DatasetReader, FrameIndex, ImageEntry
 from .rig_io import Rig
 from .targets import Targets
 from .yaml_io import parse_yaml_text, top_level_mapping
@@ -88,7 +88,7 @@ class CameraStream:
     timestamps_known: bool = True
 
 
-class RecordingReader:
+class RecordingReader(FrameIndex):
     """A recording grouped into frame sets, with the reading interface of
     :class:`~cdpr_calib.image_set.DatasetReader`.
 
@@ -147,43 +147,12 @@ class RecordingReader:
                                            if c in m)}
                         for c in streams}
 
-    # -- frames and images (DatasetReader's interface)
-    def frames(self) -> list[int]:
-        """Sorted frame ids present in at least one camera."""
-        ids: set[int] = set()
-        for e in self._entries.values():
-            ids.update(e)
-        return sorted(ids)
-
-    def camera_frames(self, camera: str) -> list[int]:
-        """Sorted frame ids that ``camera`` has."""
-        return sorted(self._camera(camera))
-
-    def _camera(self, camera: str) -> dict[int, ImageEntry]:
-        if camera not in self._entries:
-            raise DatasetError(f"{self.root} has no camera '{camera}' (has {self.cameras})")
-        return self._entries[camera]
-
-    def has_image(self, camera: str, frame_id: int) -> bool:
-        """Whether ``camera`` has an image at ``frame_id``."""
-        return int(frame_id) in self._camera(camera)
-
-    def entry(self, camera: str, frame_id: int) -> ImageEntry:
-        """The image of ``camera`` at ``frame_id`` (its file and timestamp)."""
-        entries = self._camera(camera)
-        if int(frame_id) not in entries:
-            raise DatasetError(f"{self.root}: camera {camera} has no frame {frame_id}")
-        return entries[int(frame_id)]
-
+    # -- frames and images: FrameIndex, plus where each image comes from
     def origin(self, camera: str, frame_id: int) -> str:
         """Where the image of ``camera`` at ``frame_id`` comes from (file, or bag topic and
         message index), for messages."""
         self.entry(camera, frame_id)
         return self._origin[camera][int(frame_id)]
-
-    def timestamp_ns(self, camera: str, frame_id: int) -> int:
-        """Timestamp (ns) of ``camera``'s image at ``frame_id``."""
-        return self.entry(camera, frame_id).timestamp_ns
 
     def image(self, camera: str, frame_id: int) -> NDArray[np.uint8]:
         """The image of ``camera`` at ``frame_id`` as 8-bit grey (h, w)."""

@@ -342,3 +342,27 @@ def test_roles_are_inferred_when_the_recording_has_a_robot_file(formats, tmp_pat
     assert len(w) == 1 and "cam00: pose (saw neither the platform nor a cable's first" in w[0]
     assert not any("no role given" in x for x in out.warnings)
     assert [c.role for c in out.rig.cameras] == ["pose"] * 3
+
+
+def test_folders_without_timestamps_go_by_index_and_missing_euroc_images_are_named(
+    formats, tmp_path: Path
+) -> None:
+    _, sources = formats
+    src = tmp_path / "named"
+    for cam in ("left", "right"):
+        (src / cam).mkdir(parents=True)
+        for i in range(3 if cam == "left" else 2):
+            cv2.imwrite(str(src / cam / f"img_{i:03d}.png"), np.full((4, 6), i, np.uint8))
+    r = open_recording(src)
+    assert r.format == "folders" and r.sync_report["mode"] == "index"
+    assert any("have no timestamps (files not named by ns): frames grouped by index" in w
+               for w in r.warnings)
+    assert any("different numbers of images" in w for w in r.warnings)
+    assert int(r.image("right", 1)[0, 0]) == 1 and not r.has_image("right", 2)
+    euroc = tmp_path / "euroc"
+    shutil.copytree(sources["euroc"], euroc)
+    gone = sorted((euroc / "mav0" / "cam01" / "data").iterdir())[2]
+    gone.unlink()
+    r = open_recording(euroc)
+    assert any(f"image {gone} does not exist: skipped (camera cam01)" in w for w in r.warnings)
+    assert len(r.camera_frames("cam01")) == 7

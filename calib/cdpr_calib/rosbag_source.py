@@ -108,6 +108,8 @@ def _open_reader(path: Path) -> Any:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
+    if path.suffix == ".db3" and (path.parent / "metadata.yaml").is_file():
+        path = path.parent  # a ROS 2 bag is its folder
     try:
         reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()

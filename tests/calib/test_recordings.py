@@ -300,6 +300,8 @@ def test_format_forced_and_unknown_layout(formats, tmp_path: Path) -> None:
     r = open_recording(sources["euroc"] / "mav0", fmt="euroc")
     assert r.cameras == ["cam00", "cam01", "cam02"]
     assert RecordingOptions().sync.mode == "timestamp"
+    db3 = next(sources["rosbag2"].glob("*.db3"))  # a ROS 2 bag's database file: its folder
+    assert open_recording(db3, scratch=tmp_path / "s").cameras == ["cam00", "cam01", "cam02"]
 
 
 def test_cli_calibrate_a_bag_with_kalibr_topics(formats, tmp_path: Path, capsys) -> None:

@@ -1,9 +1,11 @@
 """Bundle adjustment of camera extrinsics, intrinsics and target poses (GTSAM).
 
-Unknowns: ``T_base_cam`` (Pose3) and the 9 intrinsics ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)``
-of every camera, and the pose ``T_base_body`` (Pose3) of every moving body (a hand-carried
-board in a frame, the platform in a frame). The base body (fixed surveyed boards) is a
-constant: it fixes the gauge, so the cameras come out in the robot's base frame.
+Unknowns: ``T_base_cam`` (Pose3) and the intrinsics ``(fx, fy, cx, cy, *dist)`` of every
+camera (9 for the radtan lens ``k1 k2 p1 p2 k3``, 12 for rational, 8 for equidistant; see
+:mod:`cdpr_calib.lens` and ``BAProblem.lens``), and the pose ``T_base_body`` (Pose3) of
+every moving body (a hand-carried board in a frame, the platform in a frame). The base body
+(fixed surveyed boards) is a constant: it fixes the gauge, so the cameras come out in the
+robot's base frame.
 
 Each factor is one detection (one camera, one body, one frame): a GTSAM ``CustomFactor``
 whose error is the stacked pixel residuals of its corners and whose Jacobians are the
@@ -30,8 +32,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from .lens import RADTAN, LensModel, lens_model
 from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label
-from .projection import N_INTRINSICS, observation_jacobians, transform_points
+from .projection import observation_jacobians, transform_points
 
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))  # median of |r| / sigma for 2D Gaussian r
 
@@ -77,8 +80,8 @@ class BAProblem:
     Attributes
     ----------
     cameras : list[str]
-    intrinsics : dict[str, (9,)]
-        Initial (or fixed) intrinsics per camera.
+    intrinsics : dict[str, (n_intrinsics,)]
+        Initial (or fixed) intrinsics per camera, ``(fx, fy, cx, cy, *dist)`` of its lens.
     T_base_cam : dict[str, (4, 4)]
         Initial extrinsics.
     body_poses : dict[body, (4, 4)]
@@ -86,8 +89,10 @@ class BAProblem:
     groups : list[ObservationGroup]
     fixed_intrinsics : set[str]
         Cameras whose intrinsics stay constant.
-    intrinsics_prior_sigma : dict[str, (9,)]
+    intrinsics_prior_sigma : dict[str, (n_intrinsics,)]
         Optional Gaussian prior (around the initial intrinsics) per camera.
+    lens : dict[str, LensModel | str]
+        Lens model per camera (:func:`cdpr_calib.lens.lens_model` names); radtan where absent.
     """
 
     cameras: list[str]
@@ -97,6 +102,11 @@ class BAProblem:
     groups: list[ObservationGroup]
     fixed_intrinsics: set[str] = field(default_factory=set)
     intrinsics_prior_sigma: dict[str, FloatArray] = field(default_factory=dict)
+    lens: dict[str, LensModel | str] = field(default_factory=dict)
+
+    def lens_of(self, camera: str) -> LensModel:
+        """The lens model of ``camera`` (radtan unless :attr:`lens` names another)."""
+        return lens_model(self.lens.get(camera, RADTAN))
 
 
 @dataclass
@@ -179,12 +189,12 @@ class BAResult:
     Attributes
     ----------
     T_base_cam : dict[str, (4, 4)]
-    intrinsics : dict[str, (9,)]
+    intrinsics : dict[str, (n_intrinsics,)]
     body_poses : dict[body, (4, 4)]
     cov_T_base_cam : dict[str, (6, 6)]
         Covariance in GTSAM's right-perturbation chart of ``T_base_cam``: ``(omega, v)`` in
         the camera frame [rad, m].
-    cov_intrinsics : dict[str, (9, 9)]
+    cov_intrinsics : dict[str, (n_intrinsics, n_intrinsics)]
         Covariance of the intrinsics (zero for fixed intrinsics).
     sigma_px : float
         Estimated corner noise (robust; median over cameras) [px].
@@ -274,6 +284,7 @@ def _make_error(
     keys: list[int],
     body_const: FloatArray | None,
     intr_const: FloatArray | None,
+    lens: LensModel = RADTAN,
 ) -> Callable[[Any, gtsam.Values, Any], FloatArray]:
     """Error function of one group's CustomFactor (closure over the group's data)."""
     p_body = np.ascontiguousarray(group.p_body[mask])
@@ -287,7 +298,7 @@ def _make_error(
         T_b = values.atPose3(k_body).matrix() if k_body is not None else body_const
         intr = values.atVector(k_intr) if k_intr is not None else intr_const
         assert T_b is not None and intr is not None
-        uv, J_c, J_b, J_i = observation_jacobians(T_c, T_b, p_body, intr)
+        uv, J_c, J_b, J_i = observation_jacobians(T_c, T_b, p_body, intr, lens)
         if jacobians is not None:
             i = 0
             jacobians[i] = J_c.reshape(-1, 6)
@@ -296,7 +307,7 @@ def _make_error(
                 jacobians[i] = J_b.reshape(-1, 6)
                 i += 1
             if k_intr is not None:
-                jacobians[i] = J_i.reshape(-1, N_INTRINSICS)
+                jacobians[i] = J_i.reshape(-1, lens.n_intrinsics)
         return uv.reshape(-1) - meas
 
     return error
@@ -311,7 +322,8 @@ def _residuals(
     out = []
     for g in problem.groups:
         T_b = np.eye(4) if g.body == BASE_BODY else bodies[g.body]
-        uv, _, _, _ = observation_jacobians(T_base_cam[g.camera], T_b, g.p_body, intr[g.camera])
+        uv, _, _, _ = observation_jacobians(T_base_cam[g.camera], T_b, g.p_body, intr[g.camera],
+                                            problem.lens_of(g.camera))
         out.append(uv - g.pixels)
     return out
 
@@ -330,6 +342,17 @@ def check_problem(problem: BAProblem) -> None:
     for g in problem.groups:
         if g.body != BASE_BODY and g.body not in problem.body_poses:
             raise BundleAdjustmentError(f"no initial pose for body {body_label(g.body)}")
+    for c in problem.cameras:
+        try:
+            lens = problem.lens_of(c)
+        except ValueError as exc:
+            raise BundleAdjustmentError(f"{c}: {exc}") from None
+        n = np.asarray(problem.intrinsics[c]).size
+        if n != lens.n_intrinsics:
+            raise BundleAdjustmentError(
+                f"{c}: the {lens.rig_model} lens has {lens.n_intrinsics} intrinsics "
+                f"({' '.join(lens.intrinsic_names)}), the initial values have {n}"
+            )
 
 
 def group_sigma_px(group: ObservationGroup, sigma_class_px: float, options: BAOptions) -> float:
@@ -468,7 +491,8 @@ def _solve_round(
         sig = corner_sigmas(g, sigma[_noise_key(g)], w[m], n_views, s_shared, options)
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
         graph.add(
-            gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const))
+            gtsam.CustomFactor(noise, fkeys, _make_error(g, m, fkeys, body_const, intr_const,
+                                                         problem.lens_of(g.camera)))
         )
     for cam, s in problem.intrinsics_prior_sigma.items():
         if cam in problem.fixed_intrinsics:
@@ -641,7 +665,8 @@ def bundle_adjust(
     residuals = _residuals(problem, T_c, intr, bodies)
     n_obs = 2 * sum(int(m.sum()) for m in masks)
     n_par = 6 * len(problem.cameras) + 6 * len(bodies_used)
-    n_par += N_INTRINSICS * len([c for c in problem.cameras if c not in problem.fixed_intrinsics])
+    n_par += sum(problem.lens_of(c).n_intrinsics for c in problem.cameras
+                 if c not in problem.fixed_intrinsics)
     # The variance factor scales the per-view noise: chi2 of the weighted residuals without the
     # repeated part (which hardly shows in the residuals: it is common to a corner's views).
     chi2 = sum(
@@ -665,7 +690,8 @@ def bundle_adjust(
             try:
                 cov_cam[c] = variance_factor * marg.marginalCovariance(keys.cam[c])
                 if c in problem.fixed_intrinsics:
-                    cov_intr[c] = np.zeros((N_INTRINSICS, N_INTRINSICS))
+                    n_i = problem.lens_of(c).n_intrinsics
+                    cov_intr[c] = np.zeros((n_i, n_i))
                 else:
                     cov_intr[c] = variance_factor * marg.marginalCovariance(keys.intr[c])
             except RuntimeError as exc:

@@ -1,12 +1,17 @@
-"""One camera of the rig: OpenCV pinhole model with k1 k2 p1 p2 k3 distortion and its pose.
+"""One camera of the rig: its lens model, intrinsics and pose, used by calibration, perception
+and the renderer alike.
 
 Conventions
 -----------
 - Pixels follow OpenCV: the centre of the top-left pixel is (0, 0), ``u`` to the right,
   ``v`` down. The camera frame has ``z`` forward along the optical axis, ``x`` right, ``y`` down.
 - ``T_base_cam`` maps camera coordinates to the base frame: ``p_base = T_base_cam @ p_cam``.
-- Distortion ``dist = (k1, k2, p1, p2, k3)`` acts on normalised coordinates
-  ``(x, y) = (X/Z, Y/Z)`` exactly as in ``cv2.projectPoints``.
+- ``model`` names the lens (:mod:`cdpr_calib.lens`): ``opencv`` (radtan, ``dist = k1 k2 p1
+  p2 k3``), ``rational`` (``k1 k2 p1 p2 k3 k4 k5 k6``) or ``equidistant`` (fisheye, ``k1 k2 k3
+  k4``); the aliases of :data:`cdpr_calib.lens.ALIASES` (``radtan``, ``fisheye``,
+  ``pinhole-equi`` ...) are accepted and stored under these names. Each acts on normalised
+  coordinates ``(x, y) = (X/Z, Y/Z)`` exactly as OpenCV's ``projectPoints`` or
+  ``fisheye.projectPoints``.
 """
 
 from __future__ import annotations
@@ -14,15 +19,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from .lens import (
+    RIG_MODELS,
+    LensModel,
+    LensModelError,
+    distort_radtan,
+    distort_radtan_jacobian,
+    lens_model,
+)
 
 FloatArray = NDArray[np.float64]
 
 ROLES = ("pose", "stereo")
 SIDES = ("left", "right")
-MODELS = ("opencv",)
+MODELS = RIG_MODELS
 
 
 class CameraModelError(ValueError):
@@ -38,42 +51,11 @@ def _as_matrix(value: Any, shape: tuple[int, ...], what: str) -> FloatArray:
     return arr
 
 
-def distort_normalized(xy: FloatArray, dist: FloatArray) -> FloatArray:
-    """Apply OpenCV's k1 k2 p1 p2 k3 distortion to normalised coordinates.
-
-    Parameters
-    ----------
-    xy : (n, 2) undistorted normalised coordinates ``(X/Z, Y/Z)``.
-    dist : (5,) ``k1, k2, p1, p2, k3``.
-
-    Returns
-    -------
-    (n, 2) distorted normalised coordinates (multiply by K to get pixels).
-    """
-    k1, k2, p1, p2, k3 = (float(v) for v in dist)
-    x = xy[:, 0]
-    y = xy[:, 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return np.stack([xd, yd], axis=1)
-
-
-def distort_jacobian(xy: FloatArray, dist: FloatArray) -> FloatArray:
-    """Jacobian of :func:`distort_normalized` with respect to ``xy``, shape (n, 2, 2)."""
-    k1, k2, p1, p2, k3 = (float(v) for v in dist)
-    x = xy[:, 0]
-    y = xy[:, 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    dradial_dr2 = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)
-    J = np.empty((len(xy), 2, 2))
-    J[:, 0, 0] = radial + x * dradial_dr2 * 2.0 * x + 2.0 * p1 * y + p2 * 6.0 * x
-    J[:, 0, 1] = x * dradial_dr2 * 2.0 * y + 2.0 * p1 * x + p2 * 2.0 * y
-    J[:, 1, 0] = y * dradial_dr2 * 2.0 * x + p1 * 2.0 * x + 2.0 * p2 * y
-    J[:, 1, 1] = radial + y * dradial_dr2 * 2.0 * y + p1 * 6.0 * y + 2.0 * p2 * x
-    return J
+distort_normalized = distort_radtan
+"""OpenCV's k1 k2 p1 p2 k3 distortion of normalised coordinates (:func:`cdpr_calib.lens.
+distort_radtan`)."""
+distort_jacobian = distort_radtan_jacobian
+"""Jacobian (n, 2, 2) of :func:`distort_normalized` with respect to the coordinates."""
 
 
 @dataclass
@@ -85,16 +67,17 @@ class CameraModel:
     name : ``cam00`` .. ``cam11``.
     role : ``pose`` (watches the platform) or ``stereo`` (one side of a cable stereo pair).
     pair : ``None`` for pose cameras, else ``{"index": int, "side": "left" | "right"}``.
-    model : ``opencv`` (k1 k2 p1 p2 k3).
+    model : lens model, ``opencv`` (radtan), ``rational`` or ``equidistant`` (aliases are
+        stored under these names).
     resolution : ``(w, h)`` in pixels.
     K : (3, 3) intrinsic matrix, pixels.
-    dist : (5,) ``k1, k2, p1, p2, k3``.
+    dist : (n_dist,) distortion of the lens model (5, 8 or 4 values, see :mod:`cdpr_calib.lens`).
     T_base_cam : (4, 4) camera pose in the base frame.
     cov_T_base_cam : optional (6, 6) covariance of ``T_base_cam`` over the base-frame left
         perturbation ``(dtheta (3, rad), dt (3, m))``: ``R_true = Exp(dtheta) R``,
         ``t_true = t + dt`` (same convention as the perception Measurement).
-    cov_intrinsics : optional (9, 9) covariance over ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)``
-        in pixels and unitless distortion.
+    cov_intrinsics : optional covariance over the intrinsics vector ``(fx, fy, cx, cy, *dist)``
+        (:attr:`intrinsics`; 9 x 9 for radtan) in pixels and unitless distortion.
     """
 
     name: str
@@ -115,10 +98,10 @@ class CameraModel:
             raise CameraModelError(
                 f"{where}: field 'role' must be one of {ROLES}, got {self.role!r}"
             )
-        if self.model not in MODELS:
-            raise CameraModelError(
-                f"{where}: field 'model' must be one of {MODELS}, got {self.model!r}"
-            )
+        try:
+            self.model = lens_model(self.model).rig_model
+        except LensModelError as exc:
+            raise CameraModelError(f"{where}: field 'model': {exc}") from None
         if self.pair is not None:
             if not isinstance(self.pair, dict) or set(self.pair) != {"index", "side"}:
                 raise CameraModelError(f"{where}: field 'pair' must be null or {{index, side}}")
@@ -136,12 +119,16 @@ class CameraModel:
         self.resolution = (w, h)
         try:
             self.K = _as_matrix(self.K, (3, 3), "K")
-            self.dist = _as_matrix(self.dist, (5,), "dist")
+            n_dist = self.lens.n_dist
+            self.dist = _as_matrix(np.asarray(self.dist, dtype=float).ravel(), (n_dist,),
+                                   f"'dist' ({self.model} lens: "
+                                   f"{' '.join(self.lens.dist_names)})")
             self.T_base_cam = _as_matrix(self.T_base_cam, (4, 4), "T_base_cam")
             if self.cov_T_base_cam is not None:
                 self.cov_T_base_cam = _as_matrix(self.cov_T_base_cam, (6, 6), "cov_T_base_cam")
             if self.cov_intrinsics is not None:
-                self.cov_intrinsics = _as_matrix(self.cov_intrinsics, (9, 9), "cov_intrinsics")
+                n = self.lens.n_intrinsics
+                self.cov_intrinsics = _as_matrix(self.cov_intrinsics, (n, n), "cov_intrinsics")
         except CameraModelError as exc:
             raise CameraModelError(f"{where}: field {exc}") from None
         R = self.T_base_cam[:3, :3]
@@ -151,6 +138,17 @@ class CameraModel:
             raise CameraModelError(f"{where}: field 'T_base_cam' last row must be [0, 0, 0, 1]")
         if self.K[0, 0] <= 0 or self.K[1, 1] <= 0 or not np.allclose(self.K[2], [0, 0, 1]):
             raise CameraModelError(f"{where}: field 'K' must have fx, fy > 0 and last row 0 0 1")
+
+    # ---- lens ---------------------------------------------------------------------------
+    @property
+    def lens(self) -> LensModel:
+        """The lens model (:mod:`cdpr_calib.lens`)."""
+        return lens_model(self.model)
+
+    @property
+    def intrinsics(self) -> FloatArray:
+        """Intrinsics vector ``(fx, fy, cx, cy, *dist)`` (:attr:`LensModel.n_intrinsics`,)."""
+        return self.lens.pack(self.K, self.dist)
 
     # ---- geometry ---------------------------------------------------------------------
     @property
@@ -187,72 +185,43 @@ class CameraModel:
         return np.asarray(self.to_cam(np.atleast_2d(p_base))[:, 2] > 0.0)
 
     def project(self, p_base: FloatArray) -> FloatArray:
-        """Project base-frame points (n, 3) to pixels (n, 2) with ``cv2.projectPoints``.
+        """Project base-frame points (n, 3) to pixels (n, 2) through the lens model.
 
         Points behind the camera give meaningless pixels: filter them with
         :meth:`points_in_front`.
         """
-        p = np.ascontiguousarray(np.atleast_2d(np.asarray(p_base, dtype=float)))
+        p = np.atleast_2d(np.asarray(p_base, dtype=float))
         if p.shape[0] == 0:
             return np.zeros((0, 2))
-        T = self.T_cam_base
-        rvec, _ = cv2.Rodrigues(T[:3, :3])
-        uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), rvec, T[:3, 3], self.K, self.dist)
-        return np.asarray(uv.reshape(-1, 2), dtype=float)
+        return self.project_cam(self.to_cam(p))
 
     def project_cam(self, p_cam: FloatArray) -> FloatArray:
         """Project camera-frame points (n, 3) (z > 0) to pixels (n, 2)."""
         p = np.ascontiguousarray(np.atleast_2d(np.asarray(p_cam, dtype=float)))
         if p.shape[0] == 0:
             return np.zeros((0, 2))
-        uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.dist)
-        return np.asarray(uv.reshape(-1, 2), dtype=float)
+        return self.lens.project(p, self.K, self.dist)
+
+    def project_cam_with_jacobians(
+        self, p_cam: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Pixels (n, 2) of camera-frame points (n, 3), with d uv / d p_cam (n, 2, 3) and
+        d uv / d :attr:`intrinsics` (n, 2, n_intrinsics)."""
+        return self.lens.project_with_jacobians(np.atleast_2d(p_cam), self.K, self.dist)
 
     def undistort_normalized(self, uv: FloatArray, newton_steps: int = 3) -> FloatArray:
         """Undistorted normalised coordinates (n, 2) of pixels (n, 2).
 
-        Starts from ``cv2.undistortPoints`` (iterative, with termination criteria) and polishes
-        with Newton steps on the forward model, so that re-projecting gives back ``uv`` to
-        ~1e-9 px wherever the distortion is invertible (inside the image of a sane lens).
+        Starts from OpenCV's ``undistortPoints`` (``fisheye.undistortPoints`` for the
+        equidistant lens; iterative, with termination criteria) and polishes with Newton steps
+        on the forward model, so that re-projecting gives back ``uv`` to ~1e-9 px wherever the
+        distortion is invertible (inside the image of a sane lens).
         """
-        uv = np.ascontiguousarray(np.atleast_2d(np.asarray(uv, dtype=float)))
-        if uv.shape[0] == 0:
-            return np.zeros((0, 2))
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-        xy_cv = cv2.undistortPoints(
-            uv.reshape(-1, 1, 2), self.K, self.dist, None, None, None, criteria
-        )
-        xy: FloatArray = np.asarray(xy_cv, dtype=np.float64).reshape(-1, 2)
-        fx, fy = self.K[0, 0], self.K[1, 1]
-        cx, cy, skew = self.K[0, 2], self.K[1, 2], self.K[0, 1]
-        yd_t = (uv[:, 1] - cy) / fy
-        xd_t = (uv[:, 0] - cx - skew * yd_t) / fx
-        target = np.stack([xd_t, yd_t], axis=1)
-        res = np.linalg.norm(distort_normalized(xy, self.dist) - target, axis=1)
-        for _ in range(newton_steps):
-            todo = res > 1e-13
-            if not np.any(todo):
-                break
-            sub = xy[todo]
-            r = distort_normalized(sub, self.dist) - target[todo]
-            J = distort_jacobian(sub, self.dist)
-            det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-            ok = np.abs(det) > 1e-12
-            step = np.zeros_like(sub)
-            step[ok] = np.linalg.solve(J[ok], r[ok][:, :, None])[:, :, 0]
-            cand = sub - step
-            new_res = np.linalg.norm(distort_normalized(cand, self.dist) - target[todo], axis=1)
-            better = new_res < res[todo]
-            idx = np.flatnonzero(todo)[better]
-            xy[idx] = cand[better]
-            res[idx] = new_res[better]
-        return xy
+        return self.lens.undistort(uv, self.K, self.dist, newton_steps)
 
     def pixel_rays_cam(self, uv: FloatArray) -> FloatArray:
         """Unit viewing rays (n, 3) in the camera frame of pixels ``uv`` (n, 2)."""
-        xy = self.undistort_normalized(uv)
-        rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-        return np.asarray(rays / np.linalg.norm(rays, axis=1, keepdims=True))
+        return self.lens.rays(uv, self.K, self.dist)
 
     def pixel_rays_base(self, uv: FloatArray) -> FloatArray:
         """Unit viewing rays (n, 3) in the base frame (directions; origin :attr:`center_base`)."""

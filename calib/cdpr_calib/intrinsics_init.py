@@ -1,17 +1,23 @@
-"""Per-camera intrinsics initialisation (``cv2.calibrateCamera``) and single-view board poses
-(PnP), both on the detections of one camera."""
+"""Per-camera intrinsics initialisation (``cv2.calibrateCamera``, ``cv2.fisheye.calibrate`` for
+the equidistant lens) and single-view board poses (PnP), both on the detections of one
+camera."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
+from .lens import EQUIDISTANT, RADTAN, RATIONAL, LensModel, camera_matrix, lens_for_intrinsics
 from .observations import BoardDetection, FloatArray, TargetLayout
 from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
 
 COVERAGE_GRID = (8, 6)
+FISHEYE_FOCAL_FRACTIONS = (0.5, 0.4, 0.6, 0.3)
+"""Initial focal lengths of ``cv2.fisheye.calibrate``, as fractions of the larger image side."""
 
 
 class IntrinsicsInitError(ValueError):
@@ -69,8 +75,11 @@ def calibrate_intrinsics(
     layout: TargetLayout,
     resolution: tuple[int, int],
     options: IntrinsicsInitOptions | None = None,
+    lens: LensModel = RADTAN,
 ) -> tuple[FloatArray, float]:
-    """Intrinsics of one camera by ``cv2.calibrateCamera`` from its board views.
+    """Intrinsics of one camera by ``cv2.calibrateCamera`` from its board views
+    (``CALIB_RATIONAL_MODEL`` for the rational lens, ``cv2.fisheye.calibrate`` for the
+    equidistant one).
 
     Parameters
     ----------
@@ -80,10 +89,12 @@ def calibrate_intrinsics(
     layout : TargetLayout
     resolution : (w, h)
     options : IntrinsicsInitOptions, optional
+    lens : LensModel
+        The camera's lens model (radtan by default).
 
     Returns
     -------
-    intrinsics : (9,)
+    intrinsics : (lens.n_intrinsics,)
     rms_px : float
         RMS reprojection error of OpenCV's fit.
 
@@ -128,9 +139,14 @@ def calibrate_intrinsics(
         # a fresh guess each attempt: calibrateCamera overwrites the array it is given
         K0 = np.array([[f0, 0, (w - 1) / 2], [0, f0, (h - 1) / 2], [0, 0, 1]])
         try:
-            rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
-                obj, img, (w, h), K0, np.zeros(5), flags=flags, criteria=crit
-            )
+            if lens is EQUIDISTANT:
+                rms, K, dist, per_view = _fisheye_calibrate(obj, img, (w, h), K0, crit)
+            else:
+                rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(  # type: ignore[assignment]
+                    obj, img, (w, h), K0, np.zeros(lens.n_dist),
+                    flags=flags | (cv2.CALIB_RATIONAL_MODEL if lens is RATIONAL else 0),
+                    criteria=crit,
+                )
         except cv2.error as exc:
             raise IntrinsicsInitError(f"{camera}: calibrateCamera failed ({exc.msg})") from exc
         per_view = np.asarray(per_view, dtype=float).ravel()
@@ -138,10 +154,58 @@ def calibrate_intrinsics(
         if rms <= opts.max_rms_px or attempt == opts.max_retries or keep.sum() < opts.min_views:
             break
         views = [d for d, k in zip(views, keep, strict=True) if k]
-    intr = K_dist_to_intrinsics(np.asarray(K, dtype=float), np.asarray(dist, dtype=float))
+    d_out = np.asarray(dist, dtype=float).ravel()
+    if lens is RADTAN:
+        intr = K_dist_to_intrinsics(np.asarray(K, dtype=float), d_out)
+    else:
+        intr = lens.pack(np.asarray(K, dtype=float), d_out[: lens.n_dist])
     if not np.all(np.isfinite(intr)) or intr[0] <= 0 or intr[1] <= 0:
         raise IntrinsicsInitError(f"{camera}: calibrateCamera gave invalid intrinsics {intr}")
     return intr, float(rms)
+
+
+def _fisheye_calibrate(
+    obj: list[NDArray[np.float32]], img: list[NDArray[np.float32]], size: tuple[int, int],
+    K0: FloatArray, crit: tuple[int, int, float],
+) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+    """``cv2.fisheye.calibrate`` (no skew, extrinsics recomputed at each step) with the
+    per-view RMS [px] that ``calibrateCameraExtended`` gives for the pinhole lenses.
+
+    Its initial board poses come from undistorting the corners with the initial ``K``: a
+    focal length far off leaves too few corners undistortable (the cogiro-12 stereo cameras
+    with a 128 deg equidistant lens failed from ``0.8 max(w, h)``, and from ``0.3 max(w, h)``,
+    and converged from 0.4-0.6), so the focal lengths ``FISHEYE_FOCAL_FRACTIONS x max(w, h)``
+    are tried in turn, then ``K0``'s; the first fit under 2 px RMS is kept, else the best.
+    """
+    o = [np.asarray(p, np.float64).reshape(-1, 1, 3) for p in obj]
+    i = [np.asarray(p, np.float64).reshape(-1, 1, 2) for p in img]
+    flags = (cv2.fisheye.CALIB_USE_INTRINSIC_GUESS | cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
+             | cv2.fisheye.CALIB_FIX_SKEW)
+    best: tuple[float, Any, Any, Any, Any] | None = None
+    last_error: cv2.error | None = None
+    for f0 in [fr * max(size) for fr in FISHEYE_FOCAL_FRACTIONS] + [float(K0[0, 0])]:
+        K_init = K0.copy()
+        K_init[0, 0] = K_init[1, 1] = f0
+        try:
+            fit = cv2.fisheye.calibrate(o, i, size, K_init, np.zeros(4), None, None, flags,
+                                        crit)
+        except cv2.error as exc:
+            last_error = exc
+            continue
+        if np.isfinite(fit[0]) and (best is None or fit[0] < best[0]):
+            best = fit
+        if best is not None and best[0] <= 2.0:
+            break
+    if best is None:
+        assert last_error is not None
+        raise last_error
+    rms, K, D, rvecs, tvecs = best
+    per_view = np.array([
+        np.sqrt(np.mean(np.sum((cv2.fisheye.projectPoints(p, r, t, K, D)[0] - q) ** 2,
+                               axis=2)))
+        for p, q, r, t in zip(o, i, rvecs, tvecs, strict=True)
+    ])
+    return float(rms), np.asarray(K, float), np.asarray(D, float).ravel(), per_view
 
 
 def solve_pnp(
@@ -158,8 +222,15 @@ def solve_pnp(
     (T_cam_obj, rms_px, ambiguity) or None
         ``ambiguity`` = best error / second error (near 1: ambiguous). None when PnP fails.
     """
-    K, dist = intrinsics_to_K_dist(intr)
+    lens = lens_for_intrinsics(intr)
+    K, dist = intrinsics_to_K_dist(intr, lens)
     obj = np.ascontiguousarray(p_obj, dtype=float).reshape(-1, 1, 3)
+    if lens is not RADTAN:
+        # other lenses: PnP on the undistorted pixels of an ideal pinhole camera with K
+        xy = lens.undistort(pixels, K, dist)
+        pixels_lens = pixels
+        pixels = xy * np.diag(K)[:2] + K[:2, 2]
+        K, dist = camera_matrix(*intr[:4]), np.zeros(5)
     img = np.ascontiguousarray(pixels, dtype=float).reshape(-1, 1, 2)
     if len(obj) < 4:
         return None
@@ -184,7 +255,11 @@ def solve_pnp(
     T_cam_obj = np.eye(4)
     T_cam_obj[:3, :3] = cv2.Rodrigues(rvec)[0]
     T_cam_obj[:3, 3] = np.asarray(tvec).ravel()
-    uv, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    if lens is RADTAN:
+        uv, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+    else:
+        uv = lens.project(p_obj @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3], *lens.split(intr))
+        pixels = pixels_lens
     rms = float(np.sqrt(np.mean(np.sum((uv.reshape(-1, 2) - pixels) ** 2, axis=1))))
     if not np.all(np.isfinite(T_cam_obj)):
         return None

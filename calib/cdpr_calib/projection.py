@@ -6,10 +6,13 @@ board, the platform, or the base itself) is seen by a camera. With the body's po
 
     p_cam = T_base_cam^-1 @ T_base_body @ p_body,      uv = project(p_cam; intrinsics),
 
-where ``project`` is OpenCV's pinhole model with distortion ``k1 k2 p1 p2 k3`` (pixel
-convention of OpenCV: the centre of the top-left pixel is (0, 0)).
+where ``project`` is the camera's lens model (:mod:`cdpr_calib.lens`: radtan, rational or
+equidistant, each exactly OpenCV's; pixel convention of OpenCV: the centre of the top-left
+pixel is (0, 0)).
 
-Intrinsics are a 9-vector ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)``.
+Intrinsics are the lens model's vector ``(fx, fy, cx, cy, *dist)``: 9 values for radtan
+``(fx, fy, cx, cy, k1, k2, p1, p2, k3)`` (the default everywhere), 12 for rational, 8 for
+equidistant.
 
 Pose Jacobians are with respect to GTSAM's local coordinates of ``Pose3`` at the current value:
 a perturbation ``xi = (omega, v)`` (rotation first) acts on the right, ``T <- T @ Exp(xi)``
@@ -18,25 +21,33 @@ a perturbation ``xi = (omega, v)`` (rotation first) acts on the right, ``T <- T 
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .lens import RADTAN, LensModel, lens_for_intrinsics
+
 FloatArray = NDArray[np.float64]
 
-N_INTRINSICS = 9
-INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+N_INTRINSICS = RADTAN.n_intrinsics
+"""Length of the radtan intrinsics vector (other lenses: :attr:`LensModel.n_intrinsics`)."""
+INTRINSIC_NAMES = RADTAN.intrinsic_names
 
 
-def intrinsics_to_K_dist(intr: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Split a 9-vector of intrinsics into ``K`` (3, 3) and ``dist`` (5,)."""
-    fx, fy, cx, cy = (float(v) for v in intr[:4])
-    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-    return K, np.asarray(intr[4:9], dtype=float).copy()
+def intrinsics_to_K_dist(
+    intr: FloatArray, lens: LensModel | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Split an intrinsics vector into ``K`` (3, 3) and ``dist`` (n_dist,); without ``lens``
+    the model is the one with that many intrinsics (9 radtan, 12 rational, 8 equidistant)."""
+    return (lens or lens_for_intrinsics(intr)).split(intr)
 
 
-def K_dist_to_intrinsics(K: FloatArray, dist: FloatArray) -> FloatArray:
-    """Pack ``K`` (3, 3) and ``dist`` (>= 5 values, k1 k2 p1 p2 k3 first) into the 9-vector."""
+def K_dist_to_intrinsics(
+    K: FloatArray, dist: FloatArray, lens: LensModel | None = None
+) -> FloatArray:
+    """Pack ``K`` (3, 3) and ``dist`` into the intrinsics vector of ``lens``; without ``lens``
+    the radtan 9-vector (``dist`` zero-padded or cut to ``k1 k2 p1 p2 k3``)."""
+    if lens is not None:
+        return lens.pack(K, dist)
     d = np.zeros(5)
     dd = np.asarray(dist, dtype=float).ravel()[:5]
     d[: dd.size] = dd
@@ -57,42 +68,17 @@ def skew(v: FloatArray) -> FloatArray:
     )
 
 
-def project_cam(p_cam: FloatArray, intr: FloatArray) -> FloatArray:
+def project_cam(p_cam: FloatArray, intr: FloatArray, lens: LensModel = RADTAN) -> FloatArray:
     """Project camera-frame points ``p_cam`` (n, 3) [m] to pixels (n, 2)."""
-    K, dist = intrinsics_to_K_dist(intr)
-    uv, _ = cv2.projectPoints(
-        np.ascontiguousarray(p_cam, dtype=float).reshape(-1, 1, 3),
-        np.zeros(3),
-        np.zeros(3),
-        K,
-        dist,
-    )
-    return np.asarray(uv, dtype=float).reshape(-1, 2)
+    return lens.project(p_cam, *lens.split(intr))
 
 
 def project_cam_with_jacobians(
-    p_cam: FloatArray, intr: FloatArray
+    p_cam: FloatArray, intr: FloatArray, lens: LensModel = RADTAN
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Project ``p_cam`` (n, 3) and return ``uv`` (n, 2), d uv / d p_cam (n, 2, 3) and
-    d uv / d intrinsics (n, 2, 9)."""
-    K, dist = intrinsics_to_K_dist(intr)
-    uv, J = cv2.projectPoints(
-        np.ascontiguousarray(p_cam, dtype=float).reshape(-1, 1, 3),
-        np.zeros(3),
-        np.zeros(3),
-        K,
-        dist,
-    )
-    n = len(p_cam)
-    J = J.reshape(n, 2, -1)
-    # OpenCV's columns: rvec (3), tvec (3), f (2), c (2), dist (5).
-    J_p = J[:, :, 3:6]
-    J_intr = J[:, :, 6:15]
-    return (
-        np.asarray(uv, dtype=float).reshape(n, 2),
-        np.ascontiguousarray(J_p, dtype=float),
-        np.ascontiguousarray(J_intr, dtype=float),
-    )
+    d uv / d intrinsics (n, 2, lens.n_intrinsics)."""
+    return lens.project_with_jacobians(p_cam, *lens.split(intr))
 
 
 def transform_points(T: FloatArray, p: FloatArray) -> FloatArray:
@@ -105,6 +91,7 @@ def observation_jacobians(
     T_base_body: FloatArray,
     p_body: FloatArray,
     intr: FloatArray,
+    lens: LensModel = RADTAN,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Predicted pixels of body points and their Jacobians.
 
@@ -114,8 +101,10 @@ def observation_jacobians(
         Camera and body poses in the base frame.
     p_body : (n, 3)
         Points in the body frame [m].
-    intr : (9,)
-        Intrinsics ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)``.
+    intr : (lens.n_intrinsics,)
+        Intrinsics ``(fx, fy, cx, cy, *dist)`` of ``lens``.
+    lens : LensModel
+        The camera's lens model (radtan by default).
 
     Returns
     -------
@@ -125,14 +114,14 @@ def observation_jacobians(
         d uv / d xi_cam, right perturbation of ``T_base_cam``, ``xi = (omega, v)``.
     J_body : (n, 2, 6)
         d uv / d xi_body, right perturbation of ``T_base_body``.
-    J_intr : (n, 2, 9)
+    J_intr : (n, 2, lens.n_intrinsics)
         d uv / d intrinsics.
     """
     R_b = T_base_body[:3, :3]
     R_c = T_base_cam[:3, :3]
     p_base = transform_points(T_base_body, p_body)
     p_cam = (p_base - T_base_cam[:3, 3]) @ R_c
-    uv, J_p, J_intr = project_cam_with_jacobians(p_cam, intr)
+    uv, J_p, J_intr = project_cam_with_jacobians(p_cam, intr, lens)
     n = len(p_body)
     # camera: p_cam' = p_cam - omega x p_cam - v
     dpc_dcam = np.empty((n, 3, 6))

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from cdpr_calib.lens import lens_for_intrinsics
 from cdpr_calib.observations import BoardDetection, BodyKey, TargetLayout
 from cdpr_calib.projection import intrinsics_to_K_dist
 
@@ -64,8 +65,13 @@ class SynthScene:
 
 
 def project(T_base_cam, intr, p_base):
+    """Pixels (n, 2) and camera-frame points (n, 3); the lens is the one with ``len(intr)``
+    intrinsics (radtan 9, rational 12, equidistant 8)."""
     K, dist = intrinsics_to_K_dist(intr)
     T_cam_base = np.linalg.inv(T_base_cam)
+    if len(intr) != 9:
+        p_cam = p_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+        return lens_for_intrinsics(intr).project(p_cam, K, dist), p_cam
     rvec, _ = cv2.Rodrigues(T_cam_base[:3, :3])
     uv, _ = cv2.projectPoints(p_base.reshape(-1, 1, 3), rvec, T_cam_base[:3, 3], K, dist)
     p_cam = p_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
@@ -159,7 +165,7 @@ def make_scene(
 
 
 def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0,
-                 wand: Any = None) -> SynthScene:  # fmt: skip
+                 wand: Any = None, stereo_intrinsics: Any = None) -> SynthScene:  # fmt: skip
     """Corner observations on the ``cogiro-12`` preset rig (projection only): the carried
     board placed in front of each camera in turn (1.5-7 m for pose cameras, 0.8-2.5 m for the
     stereo pairs, tilted up to 50 deg), seen by every camera that sees it; the fixed boards
@@ -170,6 +176,9 @@ def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0,
     10 x 8 wand, ``cv2.calibrateCamera`` diverged on some stereo cameras of this scene until
     the intrinsics initialisation learnt to drop its worst views
     (``tests/calib/test_intrinsics_init.py``).
+
+    ``stereo_intrinsics``: intrinsics vector given to every stereo camera instead of the
+    preset's (its length picks the lens: 8 for an equidistant lens).
     """
     from cdpr_calib.projection import K_dist_to_intrinsics
     from cdpr_calib.rig_io import load_rig
@@ -189,6 +198,9 @@ def cogiro_scene(n_frames: int = 300, sigma_px: float = 0.04, seed: int = 0,
     rng = np.random.default_rng(seed)
     cams = rig.names
     intr = {c.name: K_dist_to_intrinsics(c.K, c.dist) for c in rig.cameras}
+    if stereo_intrinsics is not None:
+        intr.update({c.name: np.asarray(stereo_intrinsics, float).copy()
+                     for c in rig.cameras if c.role == "stereo"})  # fmt: skip
     T = {c.name: c.T_base_cam for c in rig.cameras}
     res = {c.name: c.resolution for c in rig.cameras}
     dets: list[BoardDetection] = []

@@ -39,7 +39,6 @@ from scipy.spatial import cKDTree
 
 from cdpr_perception.cameras import (
     PerceptionCamera,
-    cam_dist,
     cam_K,
     cam_resolution,
     cam_T_base_cam,
@@ -495,9 +494,7 @@ def curve_jacobian(p: FloatArray, data: CurveData, A_base: FloatArray,
         T_cb = np.linalg.inv(cam_T_base_cam(cam))
         P = cur.points(x)
         p_cam = P @ T_cb[:3, :3].T + T_cb[:3, 3]
-        _, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                   cam_K(cam), cam_dist(cam))
-        Jt = np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)  # d uv / d p_cam
+        Jt = cam.project_cam_with_jacobians(p_cam)[1]  # d uv / d p_cam (n, 2, 3)
         dP = np.zeros((len(x), 3, 3))
         dP[:, 0, 0] = -np.sin(g) * x
         dP[:, 1, 0] = np.cos(g) * x
@@ -611,19 +608,20 @@ def _fit_result(p: FloatArray, data: CurveData, prior: CableCurve, fit_curvature
     return CableFit(cur, cov_full, u, cov_t, rms, int(inl.sum()), len(data))
 
 
-def _curve_rows(R: NDArray[np.floating[Any]], t: NDArray[np.floating[Any]], K: FloatArray,
-                dist: FloatArray, A: FloatArray, cg: Any, sg: Any, a: Any, c: Any,
+def _curve_rows(R: NDArray[np.floating[Any]], t: NDArray[np.floating[Any]],
+                cam: PerceptionCamera, A: FloatArray, cg: Any, sg: Any, a: Any, c: Any,
                 uv: FloatArray, nrm: FloatArray, x: FloatArray
                 ) -> tuple[FloatArray, FloatArray]:
     """Residuals (n,) px and Jacobian (n, 3) wrt ``(gamma, a, c)`` of n ridge points in one
-    camera (``p_cam = R p_base + t``, intrinsics ``K``, ``dist``): one ``cv2.projectPoints``
-    call. ``A`` (3,) or (n, 3), ``cg = cos(gamma)``, ``sg``, ``a``, ``c``: scalars or (n,)
+    camera (``p_cam = R p_base + t``, the camera's lens model): one projection call
+    (``cv2.projectPoints`` or ``cv2.fisheye.projectPoints``). ``A`` (3,) or (n, 3),
+    ``cg = cos(gamma)``, ``sg``, ``a``, ``c``: scalars or (n,)
     (one value per point: several cables at once)."""
     P = A + np.column_stack([cg * x, sg * x, a * x + c * x**2])
     p_cam = P @ R.T + t
-    proj, jac = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
-    r = np.einsum("ij,ij->i", uv - proj.reshape(-1, 2), nrm)
-    nJ = np.einsum("ni,nij->nj", nrm, np.asarray(jac)[:, 3:6].reshape(-1, 2, 3)) @ R
+    proj, J_p, _ = cam.project_cam_with_jacobians(p_cam)
+    r = np.einsum("ij,ij->i", uv - proj, nrm)
+    nJ = np.einsum("ni,nij->nj", nrm, J_p) @ R
     J = np.column_stack([nJ[:, 0] * sg * x - nJ[:, 1] * cg * x, -nJ[:, 2] * x,
                          -nJ[:, 2] * x**2])
     return r, J
@@ -668,15 +666,14 @@ class _CurveProblem(_CachedProblem):
         self.cams = []
         for cam, uv, nrm, x in data:
             T_cb = np.linalg.inv(cam_T_base_cam(cam))
-            self.cams.append((T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam_K(cam),
-                              cam_dist(cam), uv, nrm, x))
+            self.cams.append((T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam, uv, nrm, x))
 
     def _evaluate(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         g, a, c = _curve_params(p, self.c_fixed)
         cg, sg = np.cos(g), np.sin(g)
         rs, Js = [], []
-        for R, t, K, dist, uv, nrm, x in self.cams:
-            r, J = _curve_rows(R, t, K, dist, self.A, cg, sg, a, c, uv, nrm, x)
+        for R, t, cam, uv, nrm, x in self.cams:
+            r, J = _curve_rows(R, t, cam, self.A, cg, sg, a, c, uv, nrm, x)
             rs.append(r)
             Js.append(J[:, : len(p)])
         return np.concatenate(rs), np.concatenate(Js)
@@ -797,8 +794,7 @@ class _JointProblem(_CachedProblem):
         for items in groups.values():
             T_cb = np.linalg.inv(cam_T_base_cam(items[0][0]))
             self.groups.append((
-                T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), cam_K(items[0][0]),
-                cam_dist(items[0][0]),
+                T_cb[:3, :3].copy(), T_cb[:3, 3].copy(), items[0][0],
                 np.concatenate([np.full(len(it[5]), it[1]) for it in items]),
                 np.concatenate([it[2] for it in items]),
                 np.concatenate([it[3] for it in items]), np.concatenate([it[4] for it in items]),
@@ -808,10 +804,9 @@ class _JointProblem(_CachedProblem):
         P3 = np.asarray(p, float).reshape(-1, 3)
         r = np.zeros(self.m)
         J = np.zeros((self.m, 3 * self.k))
-        for R, t, K, dist, cj, rows, uv, nrm, x, A in self.groups:
+        for R, t, cam, cj, rows, uv, nrm, x, A in self.groups:
             g, a, c = P3[cj, 0], P3[cj, 1], P3[cj, 2]
-            r_cam, J_cam = _curve_rows(R, t, K, dist, A, np.cos(g), np.sin(g), a, c, uv, nrm,
-                                       x)
+            r_cam, J_cam = _curve_rows(R, t, cam, A, np.cos(g), np.sin(g), a, c, uv, nrm, x)
             r[rows] = r_cam
             for k in range(3):
                 J[rows, 3 * cj + k] = J_cam[:, k]

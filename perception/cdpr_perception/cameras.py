@@ -1,49 +1,40 @@
-"""The camera interface perception needs, and OpenCV projection helpers on it.
+"""The camera perception uses, and projection helpers on it.
 
-Perception uses only these attributes of a calibrated camera (``cdpr_calib.camera_model.
-CameraModel`` has them): ``name``, ``role`` (``'pose'`` | ``'stereo'``), ``K`` (3, 3),
-``dist`` (5,) OpenCV ``k1 k2 p1 p2 k3``, ``resolution`` (w, h) px and ``T_base_cam`` (4, 4).
-:class:`SimpleCamera` is a minimal value type with the same attributes, used by the synthetic
-generators of :mod:`cdpr_perception.synthetic`.
+Perception works on the rig's own camera type, :class:`cdpr_calib.camera_model.CameraModel`
+(``PerceptionCamera`` is that class): ``name``, ``role`` (``'pose'`` | ``'stereo'``), ``K``
+(3, 3), ``dist`` and ``model`` (its lens, :mod:`cdpr_calib.lens`: radtan, rational or
+equidistant), ``resolution`` (w, h) px and ``T_base_cam`` (4, 4). Every projection and
+back-projection below goes through the camera's lens model, so the equidistant (fisheye)
+cameras are measured exactly as the pinhole ones. :func:`simple_camera` builds one from the
+few values the synthetic generators of :mod:`cdpr_perception.synthetic` have.
 
 Pixels follow the OpenCV convention: the centre of the top-left pixel is (0, 0).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cdpr_calib.camera_model import CameraModel
+from cdpr_calib.lens import RADTAN, RATIONAL
+
 FloatArray = NDArray[np.float64]
 
-
-class PerceptionCamera(Protocol):
-    """What perception reads from a calibrated camera."""
-
-    name: str
-    role: str
-    K: Any
-    dist: Any
-    resolution: Any
-    T_base_cam: Any
+PerceptionCamera = CameraModel
+"""What perception reads from a calibrated camera: the rig's :class:`CameraModel`."""
 
 
-@dataclass
-class SimpleCamera:
-    """A calibrated pinhole camera with OpenCV distortion (see module docstring)."""
-
-    name: str
-    K: FloatArray
-    dist: FloatArray
-    resolution: tuple[int, int]
-    T_base_cam: FloatArray
-    role: str = "pose"
-    pair: Any = None
-    extra: dict[str, Any] = field(default_factory=dict)
+def simple_camera(name: str, K: FloatArray, dist: FloatArray, resolution: tuple[int, int],
+                  T_base_cam: FloatArray, role: str = "pose", pair: dict[str, Any] | None = None,
+                  model: str = "opencv") -> CameraModel:  # fmt: skip
+    """A :class:`CameraModel` from its intrinsics and pose; a stereo camera without ``pair``
+    gets ``{"index": 0, "side": "left"}``."""
+    if role == "stereo" and pair is None:
+        pair = {"index": 0, "side": "left"}
+    return CameraModel(name, role, pair, model, resolution, K, dist, T_base_cam)
 
 
 def cam_K(cam: PerceptionCamera) -> FloatArray:
@@ -52,7 +43,18 @@ def cam_K(cam: PerceptionCamera) -> FloatArray:
 
 
 def cam_dist(cam: PerceptionCamera) -> FloatArray:
-    """Distortion ``k1 k2 p1 p2 k3`` (5,), zero-padded when shorter."""
+    """Distortion for OpenCV's pinhole functions (``projectPoints``, ``solvePnP``...):
+    ``k1 k2 p1 p2 k3`` (5,) of a radtan camera, the 8 coefficients of a rational one.
+
+    Raises
+    ------
+    ValueError
+        For an equidistant camera, which those functions cannot model: use the camera's
+        lens (:meth:`CameraModel.project_cam`, :func:`ideal_pixels`) instead.
+    """
+    if cam.lens not in (RADTAN, RATIONAL):
+        raise ValueError(f"camera '{cam.name}': the {cam.model} lens has no OpenCV pinhole "
+                         "distortion; project through the camera's lens model")
     d = np.asarray(cam.dist if cam.dist is not None else [], dtype=float).ravel()
     out = np.zeros(max(5, d.size))
     out[: d.size] = d
@@ -70,41 +72,47 @@ def cam_resolution(cam: PerceptionCamera) -> tuple[int, int]:
     return w, h
 
 
-_PROJ_CACHE: dict[tuple[int, bytes], tuple[FloatArray, FloatArray, FloatArray]] = {}
+_ProjKey = tuple[str, bytes, bytes, bytes]
+_PROJ_CACHE: dict[_ProjKey, FloatArray] = {}
+
+
+def _cam_from_base(cam: PerceptionCamera) -> FloatArray:
+    """``T_cam_base`` (4, 4), cached on the camera's pose, intrinsics and lens (values, not
+    the object's identity: a camera whose K or distortion changed is not served stale)."""
+    T_base_cam = cam_T_base_cam(cam)
+    key = (cam.model, T_base_cam.tobytes(), cam_K(cam).tobytes(),
+           np.asarray(cam.dist, float).tobytes())
+    cached = _PROJ_CACHE.get(key)
+    if cached is None:
+        if len(_PROJ_CACHE) > 256:
+            _PROJ_CACHE.clear()
+        cached = np.asarray(np.linalg.inv(T_base_cam), dtype=np.float64)
+        _PROJ_CACHE[key] = cached
+    return cached
 
 
 def project_base(cam: PerceptionCamera, p_base: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Project base-frame points (n, 3) to pixels (n, 2); also return depths (n,) in m."""
+    """Project base-frame points (n, 3) to pixels (n, 2) through the camera's lens; also return
+    depths (n,) in m (along the optical axis; pixels of points with depth <= 0 are
+    meaningless)."""
     p_base = np.asarray(p_base, dtype=float).reshape(-1, 3)
-    T_base_cam = cam_T_base_cam(cam)
-    key = (id(cam), T_base_cam.tobytes())
-    cached = _PROJ_CACHE.get(key)
-    if cached is None:
-        T_inv = np.asarray(np.linalg.inv(T_base_cam), dtype=np.float64)
-        if len(_PROJ_CACHE) > 256:
-            _PROJ_CACHE.clear()
-        cached = (T_inv, cam_K(cam), cam_dist(cam))
-        _PROJ_CACHE[key] = cached
-    T_cam_base, K, dist = cached
+    T_cam_base = _cam_from_base(cam)
     p_cam = p_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
-    uv, _ = cv2.projectPoints(p_cam.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+    uv = cam.lens.project(p_cam, cam_K(cam), np.asarray(cam.dist, float))
     return np.asarray(uv, dtype=np.float64).reshape(-1, 2), np.asarray(p_cam[:, 2], np.float64)
 
 
 def undistort_to_normalized(cam: PerceptionCamera, uv: FloatArray) -> FloatArray:
     """Pixels (n, 2) to normalised image coordinates (n, 2) (z = 1 in the camera frame)."""
-    uv = np.asarray(uv, dtype=float).reshape(-1, 1, 2)
-    xy = cv2.undistortPoints(
-        uv, cam_K(cam), cam_dist(cam),
-        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
-    )
-    return np.asarray(xy, dtype=float).reshape(-1, 2)
+    return cam.lens.undistort(np.asarray(uv, dtype=float).reshape(-1, 2), cam_K(cam),
+                              np.asarray(cam.dist, float))
 
 
-def pixel_rays_base(cam: PerceptionCamera, uv: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Back-project pixels (n, 2): camera centre (3,) and unit ray directions (n, 3), base frame."""
+def ideal_pixels(cam: PerceptionCamera, uv: FloatArray) -> FloatArray:
+    """Pixels (n, 2) of the same rays in the distortion-free pinhole camera with the same
+    ``K``: what OpenCV's pinhole functions (PnP) take, with zero distortion, for any lens."""
     xy = undistort_to_normalized(cam, uv)
-    d_cam = np.column_stack([xy, np.ones(len(xy))])
-    d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
-    T = cam_T_base_cam(cam)
-    return T[:3, 3].copy(), d_cam @ T[:3, :3].T
+    K = cam_K(cam)
+    return np.column_stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2],
+                            K[1, 1] * xy[:, 1] + K[1, 2]])
+

@@ -20,8 +20,9 @@ body = the base frame. Then ``T_base_platform_true = Y_true^-1 = Exp(-eta) @ T_e
 (see :mod:`cdpr_perception.measurement`) is ``xi = -M eta`` with
 ``M = [[I, 0], [-[t]x, I]]`` and ``cov_xi = M cov_eta M^T``.
 
-Distortion: ``Cal3DS2`` has ``k1 k2 p1 p2`` only. When a camera's ``k3`` is not zero, its
-corners are first undistorted to ideal pinhole pixels (``cv2.undistortPoints`` with ``P = K``)
+Distortion: ``Cal3DS2`` has ``k1 k2 p1 p2`` only. When a camera's ``k3`` is not zero, or its
+lens is not radtan (rational, equidistant), its corners are first undistorted to ideal pinhole
+pixels (``cv2.undistortPoints`` with ``P = K``, or the lens model's undistortion)
 and fused through ``Cal3DS2`` with zero distortion, the noise mapped through the 2x2 Jacobian
 of the undistortion.
 """
@@ -37,7 +38,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from cdpr_perception.cameras import PerceptionCamera, cam_dist, cam_K, cam_T_base_cam
+from cdpr_calib.lens import RADTAN, RATIONAL
+from cdpr_perception.cameras import (
+    PerceptionCamera,
+    cam_dist,
+    cam_K,
+    cam_T_base_cam,
+    ideal_pixels,
+)
 from cdpr_perception.observations import CameraCorners
 
 FloatArray = NDArray[np.float64]
@@ -93,13 +101,15 @@ class _Cam:
     """Per-camera GTSAM calibration and the undistortion mapping when needed."""
 
     def __init__(self, cam: PerceptionCamera) -> None:
+        self.cam = cam
         self.K = cam_K(cam)
-        self.d = cam_dist(cam)
+        self.pinhole = cam.lens is RADTAN or cam.lens is RATIONAL
+        self.d = cam_dist(cam) if self.pinhole else np.zeros(5)
         self.T_base_cam = cam_T_base_cam(cam)
         self.pose_sensor = gtsam.Pose3(self.T_base_cam)
         cov = getattr(cam, "cov_T_base_cam", None)
         self.cov_T_base_cam = None if cov is None else np.asarray(cov, float).reshape(6, 6)
-        self.needs_undistort = bool(np.any(np.abs(self.d[4:]) > 0))
+        self.needs_undistort = not self.pinhole or bool(np.any(np.abs(self.d[4:]) > 0))
         k = self.K
         dd = np.zeros(4) if self.needs_undistort else self.d[:4]
         self.cal = gtsam.Cal3DS2(k[0, 0], k[1, 1], k[0, 1], k[0, 2], k[1, 2], *dd)
@@ -111,6 +121,8 @@ class _Cam:
             return uv, None
 
         def f(p: FloatArray) -> FloatArray:
+            if not self.pinhole:
+                return ideal_pixels(self.cam, p)
             out = cv2.undistortPoints(
                 p.reshape(-1, 1, 2), self.K, self.d, P=self.K,
                 criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
@@ -306,6 +318,9 @@ class PoseFusion:
     @staticmethod
     def _residuals_px(c: _Cam, T_base_platform: FloatArray, o: CameraCorners) -> FloatArray:
         T_cam_platform = np.linalg.inv(c.T_base_cam) @ T_base_platform
+        if not c.pinhole:
+            p_cam = o.p_platform @ T_cam_platform[:3, :3].T + T_cam_platform[:3, 3]
+            return c.cam.project_cam(p_cam) - o.uv
         rvec = cv2.Rodrigues(T_cam_platform[:3, :3])[0]
         uv, _ = cv2.projectPoints(o.p_platform.reshape(-1, 1, 3), rvec, T_cam_platform[:3, 3],
                                   c.K, c.d)

@@ -6,6 +6,11 @@ extrinsics are the calibrated ``T_base_cam``. pycolmap's convention is used only
 :func:`generalized_pnp`: its "rig" is the base frame (the fixed cameras), its "world" is the
 platform frame, so ``rig_from_world = T_base_platform`` and ``cams_from_rig[j] = T_cam_base``;
 its pixel origin is +0.5 px from OpenCV's.
+
+Lenses: OpenCV's PnP takes the radtan and rational cameras' distortion as it is; the corners
+of an equidistant (fisheye) camera are first undistorted to the pixels of the distortion-free
+pinhole camera with the same ``K`` (:func:`cdpr_perception.cameras.ideal_pixels`). pycolmap
+gets each camera in its own model (``OPENCV``... ``FULL_OPENCV``, ``OPENCV_FISHEYE``).
 """
 
 from __future__ import annotations
@@ -18,12 +23,14 @@ import numpy as np
 import pycolmap
 from numpy.typing import NDArray
 
+from cdpr_calib.lens import EQUIDISTANT, RADTAN, RATIONAL
 from cdpr_perception.cameras import (
     PerceptionCamera,
     cam_dist,
     cam_K,
     cam_resolution,
     cam_T_base_cam,
+    ideal_pixels,
 )
 from cdpr_perception.observations import CameraCorners, stack
 
@@ -63,13 +70,25 @@ def reprojection_residuals(
     Points behind the camera get a residual of 1e6 px.
     """
     T_cam_platform = np.linalg.inv(cam_T_base_cam(cam)) @ T_base_platform
-    rvec, tvec = _rt_from_T(T_cam_platform)
-    uv, _ = cv2.projectPoints(obs.p_platform.reshape(-1, 1, 3), rvec, tvec, cam_K(cam),
-                              cam_dist(cam))
+    if cam.lens in (RADTAN, RATIONAL):
+        rvec, tvec = _rt_from_T(T_cam_platform)
+        uv, _ = cv2.projectPoints(obs.p_platform.reshape(-1, 1, 3), rvec, tvec, cam_K(cam),
+                                  cam_dist(cam))
+    else:
+        uv = cam.project_cam(obs.p_platform @ T_cam_platform[:3, :3].T + T_cam_platform[:3, 3])
     r = uv.reshape(-1, 2) - obs.uv
     depth = obs.p_platform @ T_cam_platform[2, :3] + T_cam_platform[2, 3]
     r[depth <= 0] = 1e6
     return r
+
+
+def pnp_inputs(cam: PerceptionCamera, uv: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Pixels (n, 2), ``K`` (3, 3) and distortion for OpenCV's PnP functions: the camera's own
+    for the radtan and rational lenses, the undistorted pinhole pixels with zero distortion
+    for the others (the RMS PnP reports is then in those pixels)."""
+    if cam.lens in (RADTAN, RATIONAL):
+        return np.asarray(uv, float), cam_K(cam), cam_dist(cam)
+    return ideal_pixels(cam, uv), cam_K(cam), np.zeros(5)
 
 
 def ippe_candidates(cam: PerceptionCamera, obs: CameraCorners) -> list[PoseCandidate]:
@@ -77,7 +96,7 @@ def ippe_candidates(cam: PerceptionCamera, obs: CameraCorners) -> list[PoseCandi
 
     Returns up to 2 candidates per board, with their RMS on that board's corners.
     """
-    K, d = cam_K(cam), cam_dist(cam)
+    uv_pnp, K, d = pnp_inputs(cam, obs.uv)
     T_base_cam = cam_T_base_cam(cam)
     out: list[PoseCandidate] = []
     for b in np.unique(obs.board):
@@ -86,7 +105,7 @@ def ippe_candidates(cam: PerceptionCamera, obs: CameraCorners) -> list[PoseCandi
             continue
         try:
             n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
-                obs.p_platform[m].reshape(-1, 1, 3), obs.uv[m].reshape(-1, 1, 2), K, d,
+                obs.p_platform[m].reshape(-1, 1, 3), uv_pnp[m].reshape(-1, 1, 2), K, d,
                 flags=cv2.SOLVEPNP_IPPE,
             )
         except cv2.error:
@@ -119,8 +138,9 @@ def refine_single_camera(
     """Levenberg-Marquardt PnP refinement (OpenCV) over all of one camera's corners."""
     T_base_cam = cam_T_base_cam(cam)
     rvec, tvec = _rt_from_T(np.linalg.inv(T_base_cam) @ T_init)
+    uv_pnp, K, d = pnp_inputs(cam, obs.uv)
     rvec_r, tvec_r = cv2.solvePnPRefineLM(
-        obs.p_platform.reshape(-1, 1, 3), obs.uv.reshape(-1, 1, 2), cam_K(cam), cam_dist(cam),
+        obs.p_platform.reshape(-1, 1, 3), uv_pnp.reshape(-1, 1, 2), K, d,
         rvec.reshape(3, 1).copy(), tvec.reshape(3, 1).copy(),
     )
     return T_base_cam @ _T_from_rt(np.asarray(rvec_r, np.float64), np.asarray(tvec_r, np.float64))
@@ -154,12 +174,21 @@ def disambiguate(
 
 
 def colmap_camera(cam: PerceptionCamera) -> pycolmap.Camera:
-    """pycolmap FULL_OPENCV camera of an OpenCV-calibrated camera (principal point +0.5 px)."""
-    K, d = cam_K(cam), cam_dist(cam)
+    """pycolmap camera of a calibrated camera (principal point +0.5 px): ``FULL_OPENCV`` for
+    the radtan and rational lenses (radtan: ``k4 = k5 = k6 = 0``), ``OPENCV_FISHEYE`` for the
+    equidistant one."""
+    K = cam_K(cam)
     w, h = cam_resolution(cam)
-    params = [K[0, 0], K[1, 1], K[0, 2] + COLMAP_PIXEL_OFFSET, K[1, 2] + COLMAP_PIXEL_OFFSET,
-              d[0], d[1], d[2], d[3], d[4], 0.0, 0.0, 0.0]
-    return pycolmap.Camera(model="FULL_OPENCV", width=w, height=h, params=params)
+    head = [K[0, 0], K[1, 1], K[0, 2] + COLMAP_PIXEL_OFFSET, K[1, 2] + COLMAP_PIXEL_OFFSET]
+    if cam.lens is EQUIDISTANT:
+        return pycolmap.Camera(model="OPENCV_FISHEYE", width=w, height=h,
+                               params=head + [float(v) for v in cam.dist])
+    d = np.zeros(8)
+    d[:5] = cam_dist(cam)[:5]
+    if cam.lens is RATIONAL:
+        d[5:] = cam.dist[5:8]
+    return pycolmap.Camera(model="FULL_OPENCV", width=w, height=h,
+                           params=head + [float(v) for v in d])
 
 
 def _rigid3d(T: NDArray[np.floating]) -> pycolmap.Rigid3d:

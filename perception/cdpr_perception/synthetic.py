@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from cdpr_perception.cameras import SimpleCamera, project_base
+from cdpr_perception.cameras import PerceptionCamera, project_base, simple_camera
 from cdpr_perception.observations import CameraCorners
 
 FloatArray = NDArray[np.float64]
@@ -54,8 +54,10 @@ def pose_cameras(
     focal_px: float = 2400.0,
     dist: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0),
     rng: np.random.Generator | None = None,
-) -> list[SimpleCamera]:
-    """``n`` pose cameras on a circle of ``radius_m`` around the workspace, ``height_m`` up."""
+    model: str = "opencv",
+) -> list[PerceptionCamera]:
+    """``n`` pose cameras on a circle of ``radius_m`` around the workspace, ``height_m`` up,
+    with the lens ``model`` (``dist`` its coefficients)."""
     rng = np.random.default_rng(0) if rng is None else rng
     cams = []
     w, h = resolution
@@ -68,7 +70,8 @@ def pose_cameras(
              [0, focal_px, (h - 1) / 2 + rng.normal(0, 5)],
              [0, 0, 1]]
         )
-        cams.append(SimpleCamera(f"cam{j:02d}", K, np.asarray(dist, float), (w, h), T))
+        cams.append(simple_camera(f"cam{j:02d}", K, np.asarray(dist, float), (w, h), T,
+                                  model=model))
     return cams
 
 
@@ -108,7 +111,7 @@ def random_platform_pose(rng: np.random.Generator, spread_m: float = 1.5,
 
 
 def observe(
-    cams: list[SimpleCamera],
+    cams: list[PerceptionCamera],
     target: SyntheticTarget,
     T_base_platform: FloatArray,
     sigma_px: float,
@@ -144,10 +147,12 @@ def observe(
 def stereo_pair_looking_at(
     A_base: FloatArray, direction: FloatArray, distance_m: float = 3.0,
     resolution: tuple[int, int] = (1280, 960), focal_px: float = 1400.0,
-    along_m: float = 1.0,
-) -> list[SimpleCamera]:
+    along_m: float = 1.0, model: str = "opencv",
+    dist: tuple[float, ...] = (-0.03, 0.005, 0.0, 0.0, 0.0),
+) -> list[PerceptionCamera]:
     """Two cameras ~``distance_m`` from the point ``along_m`` down the cable from A, with a
-    baseline across the cable (not parallel to it)."""
+    baseline across the cable (not parallel to it), lens ``model`` with coefficients
+    ``dist``."""
     d = np.asarray(direction, float)
     d /= np.linalg.norm(d)
     target = np.asarray(A_base, float) + along_m * d
@@ -159,8 +164,9 @@ def stereo_pair_looking_at(
     K = np.array([[focal_px, 0, (w - 1) / 2], [0, focal_px, (h - 1) / 2], [0, 0, 1]])
     for k, s in enumerate((-1.0, 1.0)):
         eye = target + distance_m * (0.8 * side * s - 0.6 * up) * 1.0
-        cam = SimpleCamera(f"st{k}", K, np.array([-0.03, 0.005, 0, 0, 0]), (w, h),
-                           look_at(eye, target), role="stereo")
+        cam = simple_camera(f"st{k}", K, np.asarray(dist, float), (w, h),
+                            look_at(eye, target), role="stereo",
+                            pair={"index": 0, "side": ("left", "right")[k]}, model=model)
         cams.append(cam)
     return cams
 

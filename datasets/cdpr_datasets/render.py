@@ -2,8 +2,9 @@
 
 Geometry
 --------
-Every pixel's viewing ray goes through the full camera model (distortion included): the
-undistorted normalised coordinates of the pixel grid (a *ray map*, computed once per camera
+Every pixel's viewing ray goes through the full camera model (its lens model, distortion
+included: radtan, rational or equidistant, :mod:`cdpr_calib.lens`): the undistorted normalised
+coordinates of the pixel grid (a *ray map*, computed once per camera
 with :meth:`CameraModel.undistort_normalized`, cached) give the ray ``C + s R (x, y, 1)``
 where ``s`` is the depth along the camera ``z`` axis. Rays are intersected with
 
@@ -43,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cdpr_calib.atomic_io import atomic_path
-from cdpr_calib.camera_model import CameraModel, distort_normalized
+from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig, camera_to_dict
 from cdpr_datasets.scene import (
     AMBIENT,
@@ -683,12 +684,7 @@ class CameraRenderer:
         K = self.cam.K
         f = 0.5 * (K[0, 0] + K[1, 1])
 
-        def px(q: FloatArray) -> FloatArray:
-            xy = distort_normalized(q[:, :2] / q[:, 2:3], self.cam.dist)
-            return np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2],
-                             K[1, 1] * xy[:, 1] + K[1, 2]], axis=1)  # fmt: skip
-
-        pa, pb = px(a), px(b)
+        pa, pb = self.cam.project_cam(a), self.cam.project_cam(b)  # through the lens model
         zmin = np.minimum(a[:, 2], b[:, 2])
         half_px = radius * f / zmin
         m = half_px + 2.5

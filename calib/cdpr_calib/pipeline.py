@@ -43,6 +43,7 @@ from .camera_graph import (
 from .camera_model import CameraModel
 from .detect import DetectorParams, ImageDetections, detect_images, to_board_detections
 from .intrinsics_init import IntrinsicsInitError, calibrate_intrinsics
+from .lens import lens_model
 from .observations import (
     BoardDetection,
     FloatArray,
@@ -50,7 +51,7 @@ from .observations import (
     merge_static_detections,
     merge_still_platform,
 )
-from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
+from .projection import intrinsics_to_K_dist
 from .rig_io import Rig, RigFileError, load_rig, save_rig
 from .targets import TargetFileError, Targets, corner_points_board, load_targets
 
@@ -91,6 +92,8 @@ class InitialGuess:
     resolution: dict[str, tuple[int, int]] = field(default_factory=dict)
     T_base_cam: dict[str, FloatArray] = field(default_factory=dict)
     roles: dict[str, tuple[str, dict[str, Any] | None]] = field(default_factory=dict)
+    lens: dict[str, str] = field(default_factory=dict)
+    """Lens model per camera (``rig.yaml`` name); radtan (``opencv``) where absent."""
 
 
 @dataclass
@@ -129,7 +132,8 @@ def load_initial_guess(path: str | Path) -> InitialGuess:
         except RigFileError as exc:
             raise CalibrationError(str(exc)) from None
         for c in rig.cameras:
-            guess.intrinsics[c.name] = K_dist_to_intrinsics(c.K, c.dist)
+            guess.intrinsics[c.name] = c.intrinsics
+            guess.lens[c.name] = c.model
             guess.resolution[c.name] = c.resolution
             guess.T_base_cam[c.name] = c.T_base_cam.copy()
             guess.roles[c.name] = (c.role, c.pair)
@@ -139,7 +143,8 @@ def load_initial_guess(path: str | Path) -> InitialGuess:
     except CamchainError as exc:
         raise CalibrationError(str(exc)) from None
     for cc in chain:
-        guess.intrinsics[cc.name] = K_dist_to_intrinsics(cc.K, cc.dist)
+        guess.intrinsics[cc.name] = lens_model(cc.model).pack(cc.K, cc.dist)
+        guess.lens[cc.name] = cc.model
         guess.resolution[cc.name] = cc.resolution
         if cc.T_base_cam is not None:
             guess.T_base_cam[cc.name] = cc.T_base_cam
@@ -297,6 +302,7 @@ def run_calibration(
         try:
             for cam in load_rig(roles_from).cameras:
                 guess.roles[cam.name] = (cam.role, cam.pair)
+                guess.lens.setdefault(cam.name, cam.model)
         except RigFileError as exc:
             raise CalibrationError(str(exc)) from None
     robot_A_base = None
@@ -369,7 +375,8 @@ def run_calibration(
             continue
         try:
             intr[c], _ = calibrate_intrinsics(
-                c, [d for d in board_dets if d.camera == c], layout, resolution[c]
+                c, [d for d in board_dets if d.camera == c], layout, resolution[c],
+                lens=lens_model(guess.lens.get(c, "opencv")),
             )
         except IntrinsicsInitError as exc:
             failures.append(str(exc))
@@ -419,6 +426,7 @@ def run_calibration(
         body_poses,
         used,
         fixed_intrinsics=set(cameras) if fix_intrinsics else set(),
+        lens={c: guess.lens.get(c, "opencv") for c in cameras},
     )
     try:
         res = bundle_adjust(problem, ba_options, progress=say)
@@ -496,14 +504,15 @@ def build_rig(
     """The calibrated rig with covariances (base-frame convention of :class:`CameraModel`)."""
     models = []
     for c in cameras:
-        K, dist = intrinsics_to_K_dist(res.intrinsics[c])
+        lens = lens_model(guess.lens.get(c, "opencv"))
+        K, dist = intrinsics_to_K_dist(res.intrinsics[c], lens)
         role, pair = guess.roles.get(c, ("pose", None))
         models.append(
             CameraModel(
                 name=c,
                 role=role,
                 pair=pair,
-                model="opencv",
+                model=lens.rig_model,
                 resolution=resolution[c],
                 K=K,
                 dist=dist,

@@ -7,13 +7,13 @@ Layout::
       - name: cam00
         role: pose | stereo
         pair: null | {index: 0, side: left | right}
-        model: opencv
+        model: opencv | rational | equidistant   # lens model (aliases: radtan, fisheye...)
         resolution: [w, h]
         K: 3x3
-        dist: [k1, k2, p1, p2, k3]
+        dist: [k1, k2, p1, p2, k3]  # the model's coefficients: 5, 8 or 4 (cdpr_calib.lens)
         T_base_cam: 4x4
         cov_T_base_cam: 6x6        # optional, see CameraModel
-        cov_intrinsics: 9x9        # optional, (fx, fy, cx, cy, k1, k2, p1, p2, k3)
+        cov_intrinsics: NxN        # optional, (fx, fy, cx, cy, *dist): N = 9, 12 or 8
 
 Other keys of a camera entry are kept in ``CameraModel.extra`` and written back.
 """

@@ -87,11 +87,14 @@ def make_scene(
     isolate: tuple[int, ...] = (),
     min_corners: int = 8,
     fixed_facing: int = 0,
+    intrinsics: dict[int, np.ndarray] | None = None,
 ) -> SynthScene:
     """Cameras on a circle (radius 3 m, height 3.5 m) looking at the centre; one fixed board
     facing camera ``fixed_facing``; a free board per frame facing a random camera.
 
     Cameras in ``isolate`` only see boards that no other camera sees (disconnected graph).
+    ``intrinsics``: camera index -> intrinsics vector replacing the generated one (its length
+    picks the lens, :func:`project`).
     """
     rng = np.random.default_rng(seed)
     w, h = resolution
@@ -116,6 +119,8 @@ def make_scene(
                 -0.01,
             ]
         )
+    for i, v in (intrinsics or {}).items():
+        intr[cams[i]] = np.asarray(v, float).copy()
     pts = grid_points()
     fixed_T = board_facing(
         np.array([-0.4, -0.3, 0.8]), T_base_cam[cams[fixed_facing]][:3, 3], 0.2, rng

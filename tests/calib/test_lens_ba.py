@@ -10,6 +10,7 @@ import pytest
 
 from cdpr_calib.ba_problem import BAProblem, BundleAdjustmentError, bundle_adjust, pose_error
 from cdpr_calib.camera_graph import build_groups
+from cdpr_calib.intrinsics_init import calibrate_intrinsics
 from cdpr_calib.lens import EQUIDISTANT, RADTAN, RATIONAL
 
 from .calib_synth import make_scene
@@ -80,3 +81,15 @@ def test_intrinsics_of_the_wrong_lens_are_an_error() -> None:
     with pytest.raises(BundleAdjustmentError, match=r"cam01: the equidistant lens has 8 "
                                                    r"intrinsics .* the initial values have 9"):
         bundle_adjust(prob)
+
+
+def test_rational_intrinsics_initialisation_fits_the_views() -> None:
+    """``cv2.calibrateCamera`` with ``CALIB_RATIONAL_MODEL``: 12 intrinsics that fit the views
+    to the corner noise (0.1 px per axis), focal length within 1 % (the coefficients
+    themselves trade off against each other in so narrow a scene; the BA refines them with
+    the other cameras)."""
+    s = make_scene(n_cams=2, n_frames=30, sigma_px=0.1, seed=3, intrinsics={1: INTR["rational"]})
+    dets = [d for d in s.detections if d.camera == "cam01"]
+    intr, rms = calibrate_intrinsics("cam01", dets, s.layout, s.resolution, lens=RATIONAL)
+    assert intr.shape == (12,) and rms < 0.16, rms  # 2D RMS of 0.1 px per axis: 0.14
+    assert abs(intr[0] / INTR["rational"][0] - 1) < 0.01, intr

@@ -2,7 +2,9 @@
 
 Boards are drawn by warping OpenCV's own board image through the pinhole homography
 (supersampled), then the lens distortion is applied exactly with ``cv2.remap`` driven by
-``cv2.undistortPoints``; Gaussian noise is added. Written with the project's DatasetWriter.
+``cv2.undistortPoints`` (radtan) or the lens model's undistortion (the lens is the one with
+``len(intr)`` intrinsics; the pinhole canvas then has a margin for the wide angles); Gaussian
+noise is added. Written with the project's DatasetWriter.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import cv2
 import numpy as np
 
 from cdpr_calib.camera_model import CameraModel
+from cdpr_calib.lens import RADTAN, lens_for_intrinsics
 from cdpr_calib.projection import intrinsics_to_K_dist
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.targets import BoardSpec, FixedBoard, Targets, corner_points_board, cv_board
@@ -38,8 +41,13 @@ def render(
     ss: int = 2,
 ) -> np.ndarray:
     """Image (h, w) uint8 of boards [(texture, T_base_board)]."""
-    w, h = resolution
-    K, dist = intrinsics_to_K_dist(intr)
+    w0, h0 = resolution
+    lens = lens_for_intrinsics(intr)
+    K0, dist = intrinsics_to_K_dist(intr)
+    pad = 0 if lens is RADTAN else w0 // 2  # pinhole canvas margin [px] for wide lenses
+    K = K0.copy()
+    K[:2, 2] += pad
+    w, h = w0 + 2 * pad, h0 + 2 * pad
     Kss = K.copy()
     Kss[:2] *= ss
     Kss[0, 2] = K[0, 2] * ss + (ss - 1) / 2
@@ -67,17 +75,21 @@ def render(
         acc = acc * (1 - mask) + np.where(warped < 0, 0, warped) * mask
     pin = cv2.resize(acc, (w, h), interpolation=cv2.INTER_AREA)
     # distortion: distorted pixel (u, v) samples the pinhole image at undistort(u, v)
-    uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    uu, vv = np.meshgrid(np.arange(w0, dtype=np.float64), np.arange(h0, dtype=np.float64))
     pts = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)
-    und = cv2.undistortPoints(
-        pts,
-        K,
-        dist,
-        R=None,
-        P=K,
-        criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-9),
-    )
-    und = und.reshape(h, w, 2).astype(np.float32)
+    if lens is RADTAN:
+        und = cv2.undistortPoints(
+            pts,
+            K,
+            dist,
+            R=None,
+            P=K,
+            criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-9),
+        )
+    else:
+        xy = lens.undistort(pts.reshape(-1, 2), K0, dist)
+        und = xy * np.diag(K)[:2] + K[:2, 2]
+    und = und.reshape(h0, w0, 2).astype(np.float32)
     img = cv2.remap(pin, und[..., 0], und[..., 1], cv2.INTER_CUBIC, borderValue=110.0)
     img = img + rng.normal(0, noise, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
@@ -93,9 +105,11 @@ def make_image_set(
     n_frames: int = 12,
     resolution: tuple[int, int] = (640, 480),
     seed: int = 0,
+    intrinsics: dict[int, np.ndarray] | None = None,
 ) -> dict[str, object]:
     """Write a calibration set with ``n_cams`` cameras on a circle, a fixed board facing all of
-    them and a hand-carried board; returns the truth."""
+    them and a hand-carried board; returns the truth. ``intrinsics``: camera index ->
+    intrinsics vector replacing the generated one (its length picks the lens)."""
     rng = np.random.default_rng(seed)
     w, h = resolution
     cams = [f"cam{i:02d}" for i in range(n_cams)]
@@ -119,9 +133,11 @@ def make_image_set(
                 0.0,
             ]
         )
+        intr = np.asarray((intrinsics or {}).get(i, intr), float)
         truth_intr[c] = intr
         K, dist = intrinsics_to_K_dist(intr)
-        models.append(CameraModel(c, "pose", None, "opencv", (w, h), K, dist, T))
+        models.append(CameraModel(c, "pose", None, lens_for_intrinsics(intr).rig_model, (w, h),
+                                  K, dist, T))
     fixed = small_board("fixed0", 0)
     wand = small_board("wand", 100)
     mean_cam = np.mean([m.T_base_cam[:3, 3] for m in models], axis=0)

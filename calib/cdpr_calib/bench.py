@@ -741,9 +741,7 @@ def bench_calib(
     reader = DatasetReader(set_dir, check_files=False)
     gt = reader.rig()
     T_true = {c.name: c.T_base_cam for c in gt.cameras if c.name in out.cameras}
-    intr_true = {
-        c.name: K_dist_to_intrinsics(c.K, c.dist) for c in gt.cameras if c.name in out.cameras
-    }
+    intr_true = {c.name: c.intrinsics for c in gt.cameras if c.name in out.cameras}
     res = out.result
     ours = camera_errors(res.T_base_cam, res.intrinsics, T_true, intr_true, res.cov_T_base_cam)
     stats = res.camera_stats()

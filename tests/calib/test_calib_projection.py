@@ -18,7 +18,8 @@ INTR = {
 
 
 @pytest.mark.parametrize(("seed", "lens"), [(0, RADTAN), (1, RADTAN), (0, RATIONAL),
-                                            (0, EQUIDISTANT)], ids=str)  # fmt: skip
+                                            (0, EQUIDISTANT)],
+                         ids=lambda v: getattr(v, "name", str(v)))  # fmt: skip
 def test_observation_jacobians_match_central_differences(seed: int, lens: LensModel) -> None:
     rng = np.random.default_rng(seed)
     T_c = gtsam.Pose3(gtsam.Rot3.Rodrigues(*rng.normal(0, 0.5, 3)), rng.normal(0, 1, 3))

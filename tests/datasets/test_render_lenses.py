@@ -11,10 +11,10 @@ import pytest
 
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.targets import FixedBoard, Targets
+from cdpr_core.geometry import look_at
 from cdpr_datasets.corner_check import detect_charuco, true_corners_px
 from cdpr_datasets.render import NOISE_PRESETS, CameraRenderer
 from cdpr_datasets.scene import FrameState, build_static_scene
-from cdpr_datasets.site_presets import look_at
 
 from .test_render import BOARD, _board_pose, _site
 
@@ -35,7 +35,7 @@ def _camera(model: str, direction: np.ndarray, distance: float, off_axis_m: floa
     eye = CENTRE + distance * direction / np.linalg.norm(direction)
     aim = CENTRE + np.array([0.0, 0.0, off_axis_m])
     return CameraModel("cam00", "pose", None, model, (w, h), K, LENSES[model],
-                       look_at(eye, aim, np.array([1.0, 0.2, 0.0])))  # fmt: skip
+                       look_at(eye, aim, x_hint=np.array([1.0, 0.2, 0.0])))  # fmt: skip
 
 
 def _corner_errors(model: str) -> np.ndarray:

@@ -74,3 +74,11 @@ def test_open3d_reads_the_file_when_installed(tmp_path: Path) -> None:
     np.testing.assert_allclose(np.asarray(ls.points)[:, 0], ply["vertex"]["x"], atol=0)
     np.testing.assert_array_equal(np.asarray(ls.lines)[:, 1], ply["edge"]["vertex2"])
     np.testing.assert_allclose(np.asarray(ls.colors)[:, 2], ply["edge"]["blue"] / 255.0, atol=0)
+
+
+def test_an_edge_outside_the_vertices_is_refused() -> None:
+    from cdpr_calib.rig_3d import LineSet, line_set_ply_bytes
+
+    ls = LineSet(points=np.zeros((2, 3)), lines=np.array([[0, 2]]), colors=np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="outside the 2 vertices"):
+        line_set_ply_bytes(ls)

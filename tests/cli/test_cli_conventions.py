@@ -99,3 +99,12 @@ def test_untrustworthy_calibration_is_exit_3(
     doc = json.loads(out.strip().splitlines()[-1])
     assert doc["exit_status"] == 3 and "not trustworthy" in doc["error"] and "RMS" in doc["error"]
     assert not (tmp_path / "rig.yaml").exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "two"])
+def test_jobs_must_be_a_positive_whole_number(
+    value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["perceive", str(tmp_path), "--out", str(tmp_path / "m.csv"), "--jobs", value])
+    assert exc.value.code == EXIT_BAD_INPUT and "--jobs" in capsys.readouterr().err

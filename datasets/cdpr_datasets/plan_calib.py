@@ -125,7 +125,9 @@ def calibration_scene(plan: SitePlan) -> CalibrationScene:
         p_board = pts[board]
         p_base = p_board @ T_base_board[:3, :3].T + T_base_board[:3, 3]
         ok, uv = visible_corners(cam, p_base, n_cols[board], T_base_board[:3, 2],
-                                 T_base_board[:3, 3], cv.min_square_px, cv.max_view_angle_deg)
+                                 T_base_board[:3, 3],
+                                 cv.min_square_px * plan.detect_factor(cam.name),  # type: ignore[attr-defined]
+                                 cv.max_view_angle_deg)
         if ok.sum() < min(8, len(p_board)):
             return
         p_body = p_board[ok] @ T_body_board[:3, :3].T + T_body_board[:3, 3]

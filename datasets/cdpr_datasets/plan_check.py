@@ -117,7 +117,7 @@ def pose_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, seed: i
     rng = np.random.default_rng([seed, 17])
     rt, rr, pt, pr = [], [], [], []
     for T in poses:
-        obs = platform_observations(cams, target, T)
+        obs = platform_observations(cams, target, T, [plan.detect_factor(c.name) for c in cams])
         cov = pose_bound(cams, obs, T, s)
         if not np.all(np.isfinite(cov)):
             continue

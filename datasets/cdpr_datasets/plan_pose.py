@@ -92,9 +92,11 @@ class PlatformCorners:
 
 
 def platform_observations(cams: Sequence[CameraModel], target: PlatformCorners,
-                          T_base_platform: FloatArray) -> list[CameraCorners]:
+                          T_base_platform: FloatArray,
+                          detect_scale: Sequence[float] | None = None) -> list[CameraCorners]:
     """Exact corners (:class:`CameraCorners`, ``cam_index`` into ``cams``) of the platform
-    target each camera detects at a pose (at least 4 per camera)."""
+    target each camera detects at a pose (at least 4 per camera); ``detect_scale`` per camera
+    scales :data:`PLATFORM_MIN_SQUARE_PX` (:attr:`SitePlan.detect_scale`)."""
     R, t = T_base_platform[:3, :3], T_base_platform[:3, 3]
     p_base = target.p_platform @ R.T + t
     out = []
@@ -105,7 +107,9 @@ def platform_observations(cams: Sequence[CameraModel], target: PlatformCorners,
         for b in range(len(target.n_cols)):
             m = target.board == b
             ok, uvb = visible_corners(cam, p_base[m], target.n_cols[b], R @ target.z_platform[b],
-                                      R @ target.origin_platform[b] + t, PLATFORM_MIN_SQUARE_PX,
+                                      R @ target.origin_platform[b] + t,
+                                      PLATFORM_MIN_SQUARE_PX * (1.0 if detect_scale is None
+                                                                else detect_scale[j]),
                                       PLATFORM_MAX_VIEW_ANGLE_DEG)
             keep[m] = ok
             uv[m] = uvb
@@ -263,7 +267,7 @@ def grid_poses(plan: SitePlan) -> tuple[list[FloatArray], list[tuple[int, int, i
 
 
 def workspace_maps(plan: SitePlan, cfg: TangentConfig | None = None,
-                   progress: Callable[[int], None] | None = None) -> WorkspaceMaps:
+                   progress: Callable[[int], object] | None = None) -> WorkspaceMaps:
     """Evaluate the pose and tangent predictions at every grid pose (module docstring);
     ``progress`` is called with 1 after each pose."""
     cfg = cfg or TangentConfig()
@@ -278,6 +282,7 @@ def workspace_maps(plan: SitePlan, cfg: TangentConfig | None = None,
     stereo = plan.rig.by_role("stereo")
     sig = [plan.noise.pose_px] * len(pose_cams)
     target = PlatformCorners.of_plan(plan)
+    scale = [plan.detect_factor(c.name) for c in pose_cams]
     poses, index = grid_poses(plan)
     for T, idx in zip(poses, index, strict=True):
         if progress is not None:
@@ -287,7 +292,7 @@ def workspace_maps(plan: SitePlan, cfg: TangentConfig | None = None,
         except (InfeasiblePoseError, ValueError):
             continue
         out.feasible[idx] = True
-        obs = platform_observations(pose_cams, target, T)
+        obs = platform_observations(pose_cams, target, T, scale)
         out.n_cameras[idx] = len(obs)
         out.n_corners[idx] = sum(o.n for o in obs)
         cov = pose_bound(pose_cams, obs, T, sig)

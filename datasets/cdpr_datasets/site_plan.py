@@ -126,6 +126,14 @@ class SitePlan:
     cable_diameter_m: float | None = None
     what_if: list[dict[str, Any]] = field(default_factory=list)
     source: str = "<preset>"
+    detect_scale: dict[str, float] = field(default_factory=dict)
+    """Per camera, a factor on the detectability thresholds in pixels (1 when absent): a
+    camera whose resolution a what-if scales by ``s`` detects what it detected before when
+    the marker outlines scale with the image, as OpenCV's ``minMarkerPerimeterRate`` does."""
+
+    def detect_factor(self, camera: str) -> float:
+        """:attr:`detect_scale` of a camera."""
+        return float(self.detect_scale.get(camera, 1.0))
 
     @property
     def diameter_m(self) -> float:
@@ -287,8 +295,11 @@ DEFAULT_WHAT_IFS: dict[str, list[dict[str, Any]]] = {
          "cameras": ["cam00", "cam01", "cam02", "cam03"], "resolution_scale": 0.5},
         {"name": "stereo pair 0 moved 0.5 m back along its axis",
          "move_stereo_pair": {"index": 0, "along_axis_m": -0.5}},
-        {"name": "a fifth floor board at the task centre",
+        {"name": "a fifth floor board, 6 x 4 squares of 0.25 m, at the workspace centre",
          "add_fixed_board": {"like": "floor0", "name": "floor4",
+                             "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 30.0}},
+        {"name": "a fifth floor board, 6 x 4 squares of 0.4 m, at the workspace centre",
+         "add_fixed_board": {"like": "floor0", "name": "floor4", "size_scale": 1.6,
                              "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 30.0}},
     ],
 }

@@ -52,8 +52,7 @@ def _slices_png(a: NDArray[np.float64], label: str, maps: WorkspaceMaps, path: P
     vmin, vmax = (float(fin.min()), float(fin.max())) if fin.size else (0.0, 1.0)
     if vmax <= vmin:
         vmax = vmin + 1e-12
-    cmap = matplotlib.colormaps["viridis"].copy()
-    cmap.set_bad("0.8")
+    cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.8")
     im = None
     dx = (x[1] - x[0]) / 2 if len(x) > 1 else 0.5
     dy = (y[1] - y[0]) / 2 if len(y) > 1 else 0.5

@@ -3,8 +3,9 @@
 The larger robot of the paper's scaling study (``paper-16.2x22.2x8.3``: 22 x 16 x 8 m), six
 pose cameras (2048 x 1536 px, f = 2100 px; two on the posts of the stereo pairs' corners,
 four on the long walls, high and low, aimed at the workspace), two stereo pairs only (cables
-of two corners, 1469 x 1229 px), a platform target of 4 x 4 squares of 0.25 m on the four sides and the top, two large floor boards and a
-plate by each pair, and an 8 x 6 wand of 0.12 m squares.
+of two corners, 1469 x 1229 px), a platform target of 4 x 4 squares of 0.25 m on the four
+sides and the top, two large floor boards and a plate by each pair, and an 8 x 6 wand of
+0.12 m squares.
 """
 
 from __future__ import annotations

@@ -68,15 +68,16 @@ def _bench(args: argparse.Namespace) -> int:
     from cdpr_datasets.plan_run import run_plan
 
     plan = _load(args)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = run_plan(plan, what_if=False, progress=False)
-    runtime = time.perf_counter() - t0
+    runtime, cpu = time.perf_counter() - t0, time.process_time() - c0
     m = result.site.metrics
     out: dict[str, Any] = {
         "site": plan.name, "grid": list(plan.workspace.grid),
         "grid_poses": int(np.prod(plan.workspace.grid)),
         "calibration_frames": plan.calibration.frames,
         "plan_runtime_s": runtime,
+        "plan_cpu_s": cpu,
         "pose_translation_p90_mm": m["pose_translation_p90_mm"],
         "calib_rotation_median_deg": m["calib_rotation_median_deg"],
     }
@@ -102,7 +103,6 @@ def _bench(args: argparse.Namespace) -> int:
             "calib_rotation_ratio_min_med_max": rng(list(cc["rotation_ratio"].values())),
             "calib_translation_ratio_min_med_max": rng(list(cc["translation_ratio"].values())),
         })
-    out["calibration_bound_and_maps_s"] = result.site.runtime_s
     if args.json:
         print(json.dumps(out))
     else:

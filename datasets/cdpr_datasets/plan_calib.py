@@ -190,12 +190,11 @@ class CalibrationBound:
         return float(np.sqrt(np.trace(self.cov_T_base_cam[cam][3:, 3:])))
 
 
-def calibration_bound(scene: CalibrationScene) -> CalibrationBound:
-    """Cramér–Rao bound of every camera's extrinsics and intrinsics (module docstring).
-
-    Cameras without views, or whose parameters the plan leaves undetermined, are listed in
-    ``singular`` (their covariance is infinite) instead of failing.
-    """
+def _information(scene: CalibrationScene, excluded: set[str]
+                 ) -> tuple[FloatArray, dict[str, int], dict[str, int]]:  # fmt: skip
+    """Information matrix (15 m, 15 m) of the cameras' parameters (order of
+    ``scene.cameras``) with the moving bodies eliminated, from the views of the cameras not
+    in ``excluded``; and the views and corners per camera."""
     cams = scene.cameras
     idx = {c: i for i, c in enumerate(cams)}
     n = N_CAM * len(cams)
@@ -205,6 +204,8 @@ def calibration_bound(scene: CalibrationScene) -> CalibrationBound:
     views = dict.fromkeys(cams, 0)
     corners = dict.fromkeys(cams, 0)
     for v in scene.views:
+        if v.camera in excluded:
+            continue
         i = idx[v.camera]
         T_b = np.eye(4) if v.body == BASE_BODY else scene.body_poses[v.body]
         _, J_c, J_b, J_i = observation_jacobians(scene.T_base_cam[v.camera], T_b, v.p_body,
@@ -222,39 +223,57 @@ def calibration_bound(scene: CalibrationScene) -> CalibrationBound:
         blk = body_C.setdefault(v.body, {})
         blk[i] = blk.get(i, np.zeros((6, N_CAM))) + Jb.T @ Jc
     for b, Hbb in body_H.items():
-        items = sorted(body_C[b].items())
         C = np.zeros((6, n))
-        for i, Cb in items:
+        for i, Cb in body_C[b].items():
             C[:, N_CAM * i: N_CAM * (i + 1)] = Cb
-        try:
-            Hinv = np.linalg.inv(Hbb)
-        except np.linalg.LinAlgError:
-            continue
-        H -= C.T @ Hinv @ C
-    singular = [c for c in cams if views[c] == 0]
-    keep = [i for i, c in enumerate(cams) if c not in singular]
-    cols = np.concatenate([np.arange(N_CAM * i, N_CAM * (i + 1)) for i in keep]) if keep \
-        else np.zeros(0, int)
-    Hk = H[np.ix_(cols, cols)]
-    # scale to unit diagonal before inverting (pixels vs radians vs metres)
-    d = np.sqrt(np.maximum(np.diag(Hk), 1e-300))
-    Hs = Hk / np.outer(d, d)
-    ev = np.linalg.eigvalsh(Hs) if len(Hs) else np.ones(1)
+        # pseudo-inverse: a body its views do not fix carries no information along its null
+        # space (Schur complement of a rank-deficient block)
+        H -= C.T @ np.linalg.pinv(Hbb, rcond=1e-12, hermitian=True) @ C
+    return H, views, corners
+
+
+def calibration_bound(scene: CalibrationScene, rcond: float = 1e-12) -> CalibrationBound:
+    """Cramér–Rao bound of every camera's extrinsics and intrinsics (module docstring).
+
+    Cameras without views, or whose parameters the plan leaves undetermined, are listed in
+    ``singular`` (covariance infinite) and the others bounded without them: while the
+    (diagonally scaled) information matrix has an eigenvalue below ``rcond`` times its
+    largest, the camera with the largest share of that null vector is dropped with its views.
+    """
+    cams = scene.cameras
+    singular: list[str] = []
+    views0: dict[str, int] | None = None
+    corners0: dict[str, int] = {}
     cov_cam: dict[str, FloatArray] = {}
     cov_intr: dict[str, FloatArray] = {}
-    if len(Hs) and ev[0] < 1e-12 * ev[-1]:
-        # not determined as a whole: report every camera as such rather than invent numbers
-        singular = list(cams)
-    else:
-        cov = np.linalg.inv(Hs) / np.outer(d, d) if len(Hs) else np.zeros((0, 0))
+    while True:
+        H, views, corners = _information(scene, set(singular))
+        if views0 is None:
+            views0, corners0 = views, corners
+        singular += [c for c in cams if views[c] == 0 and c not in singular]
+        keep = [i for i, c in enumerate(cams) if c not in singular]
+        if not keep:
+            break
+        cols = np.concatenate([np.arange(N_CAM * i, N_CAM * (i + 1)) for i in keep])
+        Hk = H[np.ix_(cols, cols)]
+        d = np.sqrt(np.maximum(np.diag(Hk), 1e-300))  # pixels vs radians vs metres
+        Hs = Hk / np.outer(d, d)
+        ev, vec = np.linalg.eigh(Hs)
+        if ev[0] < rcond * ev[-1]:
+            share = np.sum(vec[:, 0].reshape(len(keep), N_CAM) ** 2, axis=1)
+            singular.append(cams[keep[int(np.argmax(share))]])
+            continue
+        cov = np.linalg.inv(Hs) / np.outer(d, d)
         for k, i in enumerate(keep):
             cb = cov[N_CAM * k: N_CAM * (k + 1), N_CAM * k: N_CAM * (k + 1)]
             cov_cam[cams[i]] = cb[:6, :6]
             cov_intr[cams[i]] = cb[6:, 6:]
+        break
     for c in singular:
         cov_cam[c] = np.full((6, 6), np.inf)
         cov_intr[c] = np.full((N_INTRINSICS, N_INTRINSICS), np.inf)
-    return CalibrationBound(cov_cam, cov_intr, views, corners, singular)
+    assert views0 is not None
+    return CalibrationBound(cov_cam, cov_intr, views0, corners0, singular)
 
 
 def noisy_problem(scene: CalibrationScene, rng: np.random.Generator) -> BAProblem:

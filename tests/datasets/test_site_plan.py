@@ -258,3 +258,19 @@ def test_added_board_and_moved_pair(cogiro: SitePlan) -> None:
     for c in (left, right):
         moved = m.rig[c.name].center_base - c.center_base
         np.testing.assert_allclose(moved, [0, 0, 0.5], atol=1e-12)
+
+
+def test_undetermined_camera_is_named_not_fatal(cogiro: SitePlan) -> None:
+    """A camera left with the view of one surveyed plate (a single plane cannot pin 9
+    intrinsics and a pose) is reported undetermined; the others keep their bound."""
+    scene = calibration_scene(cogiro)
+    full = calibration_bound(scene)
+    plate = [v for v in scene.views if v.camera == "cam05" and v.board.startswith("pulley")]
+    assert len(plate) == 1
+    scene.views = [v for v in scene.views if v.camera != "cam05" or v is plate[0]]
+    b = calibration_bound(scene)
+    assert b.singular == ["cam05"]
+    assert np.all(np.isinf(b.cov_T_base_cam["cam05"]))
+    for c in ("cam00", "cam04", "cam11"):
+        assert np.isfinite(b.rotation_sigma_rad(c))
+        assert b.rotation_sigma_rad(c) >= full.rotation_sigma_rad(c) * (1 - 1e-9)

@@ -62,6 +62,7 @@ def _bench(args: argparse.Namespace) -> int:
     from cdpr_datasets.plan_check import (
         calibration_check,
         pose_check,
+        rig_pose_check,
         sample_poses,
         tangent_check,
     )
@@ -80,6 +81,7 @@ def _bench(args: argparse.Namespace) -> int:
         "plan_cpu_s": cpu,
         "pose_translation_p90_mm": m["pose_translation_p90_mm"],
         "calib_rotation_median_deg": m["calib_rotation_median_deg"],
+        "pose_total_translation_p90_mm": m["pose_total_translation_p90_mm"],
     }
     if args.trials > 0:
         poses = sample_poses(plan, args.poses, args.seed)
@@ -87,6 +89,7 @@ def _bench(args: argparse.Namespace) -> int:
         tc = tangent_check(plan, poses[: max(1, args.poses // 3)], args.trials, args.seed)
         plan.calibration.frames = args.check_frames
         cc = calibration_check(plan, args.calib_trials, args.seed)
+        rc = rig_pose_check(plan, poses, args.trials, args.seed)
 
         def rng(v: list[float]) -> list[float]:
             return [float(np.min(v)), float(np.median(v)), float(np.max(v))] if v else []
@@ -102,6 +105,8 @@ def _bench(args: argparse.Namespace) -> int:
             "calib_translation_ratio_pooled": cc["translation_ratio_pooled"],
             "calib_rotation_ratio_min_med_max": rng(list(cc["rotation_ratio"].values())),
             "calib_translation_ratio_min_med_max": rng(list(cc["translation_ratio"].values())),
+            "pose_from_calib_t_ratio_min_med_max": rng(rc["translation_ratio"]),
+            "pose_from_calib_r_ratio_min_med_max": rng(rc["rotation_ratio"]),
         })
     if args.json:
         print(json.dumps(out))
@@ -134,7 +139,7 @@ def register(commands: Any, bench: Any) -> None:
     p.set_defaults(func=_plan)
     b = bench.add_parser("plan", help="planning runtime; predicted vs Monte-Carlo errors")
     _common(b)
-    b.add_argument("--trials", type=int, default=30, help="Monte-Carlo trials per pose (0: none)")
+    b.add_argument("--trials", type=int, default=60, help="Monte-Carlo trials per pose (0: none)")
     b.add_argument("--poses", type=int, default=12, help="grid poses of the pose check")
     b.add_argument("--check-frames", type=int, default=60,
                    help="calibration frames of the calibration check")

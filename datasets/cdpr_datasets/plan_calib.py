@@ -173,6 +173,10 @@ class CalibrationBound:
     cov_intrinsics : camera -> (9, 9).
     views, corners : camera -> number of board views and corners in the plan.
     singular : cameras whose parameters the plan does not determine.
+    cov_joint : (15 m, 15 m) the joint bound of the determined cameras (their errors are
+        correlated: they share the gauge and the boards), per camera the 6 extrinsics then the
+        9 intrinsics, cameras in the order of ``joint_cameras``.
+    joint_cameras : the determined cameras, in scene order.
     """
 
     cov_T_base_cam: dict[str, FloatArray]
@@ -180,6 +184,8 @@ class CalibrationBound:
     views: dict[str, int]
     corners: dict[str, int]
     singular: list[str] = field(default_factory=list)
+    cov_joint: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    joint_cameras: list[str] = field(default_factory=list)
 
     def rotation_sigma_rad(self, cam: str) -> float:
         """``sqrt(trace)`` of the rotation block: the RMS of the rotation error's norm."""
@@ -246,6 +252,8 @@ def calibration_bound(scene: CalibrationScene, rcond: float = 1e-12) -> Calibrat
     corners0: dict[str, int] = {}
     cov_cam: dict[str, FloatArray] = {}
     cov_intr: dict[str, FloatArray] = {}
+    cov = np.zeros((0, 0))
+    joint: list[str] = []
     while True:
         H, views, corners = _information(scene, set(singular))
         if views0 is None:
@@ -264,6 +272,7 @@ def calibration_bound(scene: CalibrationScene, rcond: float = 1e-12) -> Calibrat
             singular.append(cams[keep[int(np.argmax(share))]])
             continue
         cov = np.linalg.inv(Hs) / np.outer(d, d)
+        joint = [cams[i] for i in keep]
         for k, i in enumerate(keep):
             cb = cov[N_CAM * k: N_CAM * (k + 1), N_CAM * k: N_CAM * (k + 1)]
             cov_cam[cams[i]] = cb[:6, :6]
@@ -273,7 +282,7 @@ def calibration_bound(scene: CalibrationScene, rcond: float = 1e-12) -> Calibrat
         cov_cam[c] = np.full((6, 6), np.inf)
         cov_intr[c] = np.full((N_INTRINSICS, N_INTRINSICS), np.inf)
     assert views0 is not None
-    return CalibrationBound(cov_cam, cov_intr, views0, corners0, singular)
+    return CalibrationBound(cov_cam, cov_intr, views0, corners0, singular, cov, joint)
 
 
 def noisy_problem(scene: CalibrationScene, rng: np.random.Generator) -> BAProblem:

@@ -17,6 +17,7 @@ for an efficient estimator and an exact bound.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -185,3 +186,55 @@ def tangent_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, seed
             ratios.append(_ratio(e2, s))
             pred.append(float(np.degrees(s)))
     return {"ratio": ratios, "predicted_fit_deg": pred, "trials": trials}
+
+
+def rig_pose_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, seed: int = 0
+                   ) -> dict[str, Any]:  # fmt: skip
+    """Per pose: RMS pose error of :class:`PoseFusion` with exact corners seen by the true
+    cameras but fused with cameras drawn from the calibration bound (one joint draw of every
+    camera's extrinsics and intrinsics per trial), over the predicted sigma of
+    :func:`~cdpr_datasets.plan_pose.pose_rig_covariance`."""
+    import gtsam
+
+    from cdpr_calib.projection import K_dist_to_intrinsics, intrinsics_to_K_dist
+    from cdpr_datasets.plan_calib import N_CAM
+    from cdpr_datasets.plan_pose import pose_rig_covariance
+
+    cal = calibration_bound(calibration_scene(plan))
+    cams = plan.rig.by_role("pose")
+    target = PlatformCorners.of_plan(plan)
+    s = plan.noise.pose_px
+    w, V = np.linalg.eigh(cal.cov_joint)
+    L = V * np.sqrt(np.maximum(w, 0.0))
+    k_of = {c: k for k, c in enumerate(cal.joint_cameras)}
+    rng = np.random.default_rng([seed, 23])
+    draws = []
+    for _ in range(trials):
+        xi = L @ rng.normal(size=len(w))
+        moved = []
+        for c in cams:
+            x = xi[N_CAM * k_of[c.name]: N_CAM * (k_of[c.name] + 1)]
+            T = np.asarray(gtsam.Pose3(c.T_base_cam).retract(x[:6]).matrix(), float)
+            K, dist = intrinsics_to_K_dist(K_dist_to_intrinsics(c.K, c.dist) + x[6:])
+            moved.append(replace(c, K=K, dist=dist, T_base_cam=T, cov_T_base_cam=None,
+                                 cov_intrinsics=None, extra=dict(c.extra)))
+        draws.append(PoseFusion(moved, sigma_px=s, estimate_sigma="never", huber_k=10.0))
+    rt, rr, pt, pr = [], [], [], []
+    for T in poses:
+        obs = platform_observations(cams, target, T, [plan.detect_factor(c.name) for c in cams])
+        cov = pose_rig_covariance(cams, obs, T, s, cal)
+        if not obs or not np.all(np.isfinite(cov)):
+            continue
+        et, er = [], []
+        for fusion in draws:
+            e = pose_error_base(fusion.fuse(obs, T).T_base_platform, T)
+            er.append(float(e[:3] @ e[:3]))
+            et.append(float(e[3:] @ e[3:]))
+        st, sr = float(np.sqrt(np.trace(cov[3:, 3:]))), float(np.sqrt(np.trace(cov[:3, :3])))
+        rt.append(_ratio(et, st))
+        rr.append(_ratio(er, sr))
+        pt.append(st)
+        pr.append(sr)
+    return {"translation_ratio": rt, "rotation_ratio": rr,
+            "predicted_translation_mm": [1e3 * v for v in pt],
+            "predicted_rotation_deg": [float(np.degrees(v)) for v in pr], "trials": trials}

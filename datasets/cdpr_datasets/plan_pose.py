@@ -10,7 +10,8 @@ distribution has no solution, are left out):
   Jacobians), computed as ``(sum J^T J / sigma^2)^-1`` with the BA's body Jacobian
   (:func:`cdpr_calib.projection.observation_jacobians`) and expressed in the measurement
   convention ``(dtheta_base, dt_base)`` (:func:`~cdpr_perception.pose_fusion.
-  cov_base_from_gtsam_right`). The rig is taken as exact.
+  cov_base_from_gtsam_right`), the rig taken as exact; and the same with the pose error the
+  calibration bound causes (:func:`pose_rig_covariance`).
 - **Tangents**: each cable's predicted curve (the robot's parabolic model with the centroid
   tension distribution, :func:`cdpr_servo.perception_cable_prior.curve_of_state`), the stereo
   cameras the perception would use (projected length >= 100 px and >= 30 % of the best
@@ -34,7 +35,7 @@ from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.projection import K_dist_to_intrinsics, observation_jacobians
 from cdpr_calib.targets import corner_points_board
 from cdpr_datasets.make_sets import TENSION_METHOD
-from cdpr_datasets.plan_calib import visible_corners
+from cdpr_datasets.plan_calib import N_CAM, CalibrationBound, visible_corners
 from cdpr_datasets.site_plan import SitePlan
 from cdpr_perception.cable_tangent import (
     CableCurve,
@@ -139,6 +140,39 @@ def pose_bound(cams: Sequence[CameraModel], obs: Sequence[CameraCorners],
     return cov_base_from_gtsam_right(T_base_platform, np.asarray(np.linalg.inv(info), float))
 
 
+def pose_rig_covariance(cams: Sequence[CameraModel], obs: Sequence[CameraCorners],
+                        T_base_platform: FloatArray, sigma_px: float | Sequence[float],
+                        calibration: CalibrationBound) -> FloatArray:
+    """Pose covariance (6, 6, measurement convention) that the calibration errors cause: the
+    pose fit moves by ``delta = -(J_b^T W J_b)^-1 J_b^T W J_c xi`` for camera errors ``xi``
+    (extrinsics and intrinsics, the BA's chart), so ``A C A^T`` with ``C`` the calibration's
+    joint bound (errors correlated across cameras). Infinite when a camera that sees the
+    target is undetermined or the pose bound is."""
+    sig = np.broadcast_to(np.asarray(sigma_px, float), (len(cams),))
+    joint = {c: k for k, c in enumerate(calibration.joint_cameras)}
+    m = N_CAM * len(joint)
+    info = np.zeros((6, 6))
+    B = np.zeros((6, m))
+    for o in obs:
+        cam = cams[o.cam_index]
+        if cam.name not in joint:
+            return np.full((6, 6), np.inf)
+        intr = K_dist_to_intrinsics(cam.K, cam.dist)
+        _, J_c, J_b, J_i = observation_jacobians(cam.T_base_cam, T_base_platform,
+                                                 o.p_platform, intr)
+        w = 1.0 / sig[o.cam_index] ** 2
+        Jb = J_b.reshape(-1, 6)
+        Jc = np.concatenate([J_c, J_i], axis=2).reshape(-1, N_CAM)
+        info += w * Jb.T @ Jb
+        k = joint[cam.name]
+        B[:, N_CAM * k: N_CAM * (k + 1)] += w * Jb.T @ Jc
+    if not obs or np.linalg.cond(info) > 1e14:
+        return np.full((6, 6), np.inf)
+    A = -np.linalg.solve(info, B)
+    cov_body = np.asarray(A @ calibration.cov_joint @ A.T, float)
+    return cov_base_from_gtsam_right(T_base_platform, cov_body)
+
+
 def tangent_cameras(stereo: Sequence[CameraModel], curves: Sequence[CableCurve],
                     cfg: TangentConfig) -> list[list[int]]:
     """Per cable, the indices into ``stereo`` of the cameras the perception would measure it
@@ -229,7 +263,10 @@ class WorkspaceMaps:
     feasible : bool.
     n_cameras, n_corners : pose cameras that detect the target, and their corners.
     pose_sigma_t_m, pose_sigma_r_rad : ``sqrt(trace)`` of the translation and rotation blocks
-        of the pose bound (RMS of the error's norm).
+        of the pose bound (RMS of the error's norm), the rig taken as exact.
+    pose_total_sigma_t_m, pose_total_sigma_r_rad : the same with the pose error the
+        calibration bound causes added (:func:`pose_rig_covariance`); NaN without a
+        calibration.
     tangent_sigma_rad : (nx, ny, nz, k) ``sqrt(trace)`` of each cable's tangent covariance with
         the model floor; ``tangent_fit_sigma_rad`` without it.
     tangent_cameras : (nx, ny, nz, k) stereo cameras used per cable.
@@ -245,6 +282,8 @@ class WorkspaceMaps:
     tangent_sigma_rad: FloatArray
     tangent_fit_sigma_rad: FloatArray
     tangent_cameras: FloatArray
+    pose_total_sigma_t_m: FloatArray
+    pose_total_sigma_r_rad: FloatArray
 
     @property
     def cables(self) -> int:
@@ -267,9 +306,11 @@ def grid_poses(plan: SitePlan) -> tuple[list[FloatArray], list[tuple[int, int, i
 
 
 def workspace_maps(plan: SitePlan, cfg: TangentConfig | None = None,
-                   progress: Callable[[int], object] | None = None) -> WorkspaceMaps:
+                   progress: Callable[[int], object] | None = None,
+                   calibration: CalibrationBound | None = None) -> WorkspaceMaps:
     """Evaluate the pose and tangent predictions at every grid pose (module docstring);
-    ``progress`` is called with 1 after each pose."""
+    ``progress`` is called with 1 after each pose; with ``calibration`` the pose error it
+    causes is added in the ``pose_total_*`` maps."""
     cfg = cfg or TangentConfig()
     ws = plan.workspace
     shape = ws.grid
@@ -277,7 +318,7 @@ def workspace_maps(plan: SitePlan, cfg: TangentConfig | None = None,
     nan = np.full(shape, np.nan)
     out = WorkspaceMaps(ws.axes(), np.zeros(shape, bool), nan.copy(), nan.copy(), nan.copy(),
                         nan.copy(), np.full((*shape, k), np.nan), np.full((*shape, k), np.nan),
-                        np.full((*shape, k), np.nan))
+                        np.full((*shape, k), np.nan), nan.copy(), nan.copy())
     pose_cams = plan.rig.by_role("pose")
     stereo = plan.rig.by_role("stereo")
     sig = [plan.noise.pose_px] * len(pose_cams)
@@ -299,6 +340,11 @@ def workspace_maps(plan: SitePlan, cfg: TangentConfig | None = None,
         if np.all(np.isfinite(cov)):
             out.pose_sigma_t_m[idx] = np.sqrt(np.trace(cov[3:, 3:]))
             out.pose_sigma_r_rad[idx] = np.sqrt(np.trace(cov[:3, :3]))
+            if calibration is not None:
+                tot = cov + pose_rig_covariance(pose_cams, obs, T, sig, calibration)
+                if np.all(np.isfinite(tot)):
+                    out.pose_total_sigma_t_m[idx] = np.sqrt(np.trace(tot[3:, 3:]))
+                    out.pose_total_sigma_r_rad[idx] = np.sqrt(np.trace(tot[:3, :3]))
         st = cable_state(plan.robot, T, th)
         curves = [curve_of_state(st, i) for i in range(k)]
         chosen = tangent_cameras(stereo, curves, cfg)

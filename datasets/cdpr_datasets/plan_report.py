@@ -33,6 +33,8 @@ def map_quantities(maps: WorkspaceMaps) -> dict[str, tuple[NDArray[np.float64], 
     return {
         "pose_translation": (1e3 * maps.pose_sigma_t_m, "pose translation 1-sigma (mm)"),
         "pose_rotation": (np.degrees(maps.pose_sigma_r_rad), "pose rotation 1-sigma (deg)"),
+        "pose_total_translation": (1e3 * maps.pose_total_sigma_t_m,
+                                   "pose translation with the calibration's error (mm)"),
         "pose_cameras": (maps.n_cameras, "pose cameras seeing the target"),
         "pose_corners": (maps.n_corners, "target corners detected"),
         "tangent_worst": (worst, "worst cable tangent 1-sigma (deg)"),
@@ -107,6 +109,8 @@ def maps_dict(maps: WorkspaceMaps) -> dict[str, Any]:
         "pose_corners": _nan_to_none(maps.n_corners),
         "pose_translation_sigma_m": _nan_to_none(maps.pose_sigma_t_m),
         "pose_rotation_sigma_rad": _nan_to_none(maps.pose_sigma_r_rad),
+        "pose_total_translation_sigma_m": _nan_to_none(maps.pose_total_sigma_t_m),
+        "pose_total_rotation_sigma_rad": _nan_to_none(maps.pose_total_sigma_r_rad),
         "tangent_sigma_rad": [_nan_to_none(maps.tangent_sigma_rad[..., i])
                               for i in range(maps.cables)],
         "tangent_fit_sigma_rad": [_nan_to_none(maps.tangent_fit_sigma_rad[..., i])
@@ -169,7 +173,8 @@ def report_markdown(s: dict[str, Any], pngs: list[str]) -> str:
            "| figure | value |", "|---|---|"]
     for key, label in METRICS:
         md.append(f"| {label} | {_fmt(f.get(key))} |")
-    for key in ("pose_translation_median_mm", "pose_rotation_median_deg", "tangent_median_deg"):
+    for key in ("pose_total_translation_p90_mm", "pose_total_rotation_p90_deg",
+                "pose_translation_median_mm", "pose_rotation_median_deg", "tangent_median_deg"):
         md.append(f"| {key.replace('_', ' ')} | {_fmt(f.get(key))} |")
     md.append("")
     for p in pngs[1:]:

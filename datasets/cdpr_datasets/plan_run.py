@@ -65,6 +65,8 @@ def plan_metrics(cal: CalibrationBound, maps: WorkspaceMaps) -> dict[str, float]
     f = maps.feasible
     nf = max(int(f.sum()), 1)
     pt = maps.pose_sigma_t_m[f]
+    qt = maps.pose_total_sigma_t_m[f]
+    qr = maps.pose_total_sigma_r_rad[f]
     pr = maps.pose_sigma_r_rad[f]
     tg = maps.tangent_sigma_rad[f]
 
@@ -83,6 +85,8 @@ def plan_metrics(cal: CalibrationBound, maps: WorkspaceMaps) -> dict[str, float]
         else float("nan"),
         "pose_translation_p90_mm": p90(pt, 1e3),
         "pose_rotation_p90_deg": p90(pr, float(np.degrees(1.0))),
+        "pose_total_translation_p90_mm": p90(qt, 1e3),
+        "pose_total_rotation_p90_deg": p90(qr, float(np.degrees(1.0))),
         "tangent_median_deg": float(np.degrees(np.nanmedian(tg))) if np.isfinite(tg).any()
         else float("nan"),
         "tangent_p90_deg": p90(tg, float(np.degrees(1.0))),
@@ -100,7 +104,7 @@ def evaluate(plan: SitePlan, name: str, progress: bool = False) -> PlanEvaluatio
     n = int(np.prod(plan.workspace.grid))
     with tqdm(total=n, desc=f"plan {name}", unit="pose", disable=not progress,
               leave=False) as bar:
-        maps = workspace_maps(plan, progress=bar.update)
+        maps = workspace_maps(plan, progress=bar.update, calibration=cal)
     return PlanEvaluation(name, plan, cal, maps, plan_metrics(cal, maps),
                           time.perf_counter() - t0)
 

@@ -12,7 +12,13 @@ import yaml
 
 from cdpr_calib.ba_problem import BAOptions, bundle_adjust
 from cdpr_datasets.plan_calib import calibration_bound, calibration_scene, noisy_problem
-from cdpr_datasets.plan_check import calibration_check, pose_check, sample_poses, tangent_check
+from cdpr_datasets.plan_check import (
+    calibration_check,
+    pose_check,
+    rig_pose_check,
+    sample_poses,
+    tangent_check,
+)
 from cdpr_datasets.plan_pose import (
     PlatformCorners,
     platform_observations,
@@ -123,6 +129,19 @@ def test_pose_and_tangent_sigma_agree_with_monte_carlo(site: str, request: pytes
     r = np.asarray(tc["ratio"])
     assert len(r) >= 8
     assert np.all((r > 1 / FACTOR) & (r < FACTOR)), r
+
+
+@pytest.mark.parametrize("site", ["cogiro", "hall"])
+def test_pose_error_from_the_calibration_agrees_with_monte_carlo(
+        site: str, request: pytest.FixtureRequest) -> None:
+    """Exact corners fused with cameras drawn from the calibration's joint bound: the RMS
+    pose error at each pose is within FACTOR of the propagated sigma."""
+    plan = _sites(request, site)
+    rc = rig_pose_check(plan, sample_poses(plan, 4, seed=3), 50, seed=3)
+    assert len(rc["translation_ratio"]) == 4
+    for key in ("translation_ratio", "rotation_ratio"):
+        r = np.asarray(rc[key])
+        assert np.all((r > 1 / FACTOR) & (r < FACTOR)), (key, r)
 
 
 @pytest.mark.parametrize("site", ["cogiro", "hall"])

@@ -176,6 +176,13 @@ def report_markdown(s: dict[str, Any], pngs: list[str]) -> str:
     for key in ("pose_total_translation_p90_mm", "pose_total_rotation_p90_deg",
                 "pose_translation_median_mm", "pose_rotation_median_deg", "tangent_median_deg"):
         md.append(f"| {key.replace('_', ' ')} | {_fmt(f.get(key))} |")
+    md += ["", "Cable tangents (predicted 1 sigma with the model floor, over the feasible "
+           "poses):", "",
+           "| cable | median (°) | p90 (°) | measured at | stereo cameras (median) |",
+           "|---|---|---|---|---|"]
+    for c in s["cables"]:
+        md.append(f"| {c['cable']} | {_fmt(c['median_deg'])} | {_fmt(c['p90_deg'])} | "
+                  f"{100 * c['coverage']:.0f} % of poses | {c['cameras_median']:g} |")
     md.append("")
     for p in pngs[1:]:
         md += [f"![{p}]({p})", ""]

@@ -164,6 +164,26 @@ def calibration_table(ev: PlanEvaluation) -> list[dict[str, Any]]:
     return rows
 
 
+def cable_table(ev: PlanEvaluation) -> list[dict[str, Any]]:
+    """Per cable over the feasible poses: median and 90th percentile of the predicted tangent
+    sigma (deg, with the model floor), the share of poses with a measurement and the median
+    number of stereo cameras used."""
+    m = ev.maps
+    f = m.feasible
+    rows = []
+    for i in range(m.cables):
+        t = m.tangent_sigma_rad[..., i][f]
+        fin = t[np.isfinite(t)]
+        rows.append({
+            "cable": i + 1,
+            "median_deg": _finite(float(np.degrees(np.median(fin)))) if fin.size else None,
+            "p90_deg": _finite(float(np.degrees(np.percentile(fin, 90)))) if fin.size else None,
+            "coverage": float(fin.size / max(t.size, 1)),
+            "cameras_median": float(np.median(m.tangent_cameras[..., i][f])) if f.any() else 0.0,
+        })
+    return rows
+
+
 def summary_dict(result: PlanResult) -> dict[str, Any]:
     """The JSON summary: site, grid, noise, per-camera calibration, workspace figures, and
     the ranked what-ifs with their figures (SI or the unit in the key)."""
@@ -184,6 +204,7 @@ def summary_dict(result: PlanResult) -> dict[str, Any]:
         "cable_diameter_m": p.diameter_m,
         "calibration": calibration_table(ev),
         "undetermined_cameras": list(ev.calibration.singular),
+        "cables": cable_table(ev),
         "figures": {k: _finite(v) for k, v in ev.metrics.items()},
         "runtime_site_s": ev.runtime_s,
         "runtime_s": result.runtime_s,

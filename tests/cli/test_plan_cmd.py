@@ -35,6 +35,8 @@ def test_plan_site_file_writes_maps_report_and_json(tmp_path: Path,
     assert maps["shape"] == [3, 2, 2] and len(maps["pose_translation_sigma_m"]) == 12
     report = (out / "report.md").read_text()
     assert "## What if" in report and "drop wall1" in report
+    assert [c["cable"] for c in summary["cables"]] == list(range(1, 9))
+    assert summary["cables"][0]["coverage"] == 1.0 and summary["cables"][7]["coverage"] == 0.0
 
 
 def test_plan_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -143,6 +143,6 @@ def register(commands: Any, bench: Any) -> None:
     b.add_argument("--poses", type=int, default=12, help="grid poses of the pose check")
     b.add_argument("--check-frames", type=int, default=60,
                    help="calibration frames of the calibration check")
-    b.add_argument("--calib-trials", type=int, default=10, help="bundle adjustments")
+    b.add_argument("--calib-trials", type=int, default=30, help="bundle adjustments")
     b.add_argument("--seed", type=int, default=0)
     b.set_defaults(func=_bench)

@@ -297,10 +297,10 @@ DEFAULT_WHAT_IFS: dict[str, list[dict[str, Any]]] = {
          "move_stereo_pair": {"index": 0, "along_axis_m": -0.5}},
         {"name": "a fifth floor board, 6 x 4 squares of 0.25 m, at the workspace centre",
          "add_fixed_board": {"like": "floor0", "name": "floor4",
-                             "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 30.0}},
+                             "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 0.0}},
         {"name": "a fifth floor board, 6 x 4 squares of 0.4 m, at the workspace centre",
          "add_fixed_board": {"like": "floor0", "name": "floor4", "size_scale": 1.6,
-                             "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 30.0}},
+                             "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 0.0}},
     ],
 }
 """What-if comparisons of a preset when its site file has none."""

@@ -173,8 +173,8 @@ def report_markdown(s: dict[str, Any], pngs: list[str]) -> str:
            "| figure | value |", "|---|---|"]
     for key, label in METRICS:
         md.append(f"| {label} | {_fmt(f.get(key))} |")
-    for key in ("pose_total_translation_p90_mm", "pose_total_rotation_p90_deg",
-                "pose_translation_median_mm", "pose_rotation_median_deg", "tangent_median_deg"):
+    for key in ("pose_total_rotation_p90_deg", "pose_translation_median_mm",
+                "pose_rotation_median_deg", "tangent_median_deg"):
         md.append(f"| {key.replace('_', ' ')} | {_fmt(f.get(key))} |")
     md += ["", "Cable tangents (predicted 1 sigma with the model floor, over the feasible "
            "poses):", "",

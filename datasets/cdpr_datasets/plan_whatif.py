@@ -164,6 +164,8 @@ METRICS = (
     ("calib_translation_median_mm", "calibration translation, median over cameras (mm)"),
     ("pose_translation_p90_mm", "pose translation, 90th percentile over the workspace (mm)"),
     ("pose_rotation_p90_deg", "pose rotation, 90th percentile over the workspace (deg)"),
+    ("pose_total_translation_p90_mm",
+     "pose translation with the calibration's error, 90th percentile (mm)"),
     ("tangent_p90_deg", "cable tangent, 90th percentile over poses and cables (deg)"),
     ("pose_coverage", "share of feasible poses with >= 2 cameras on the target"),
     ("tangent_coverage", "share of (pose, cable) with a tangent measurement"),

@@ -144,5 +144,5 @@ def register(commands: Any, bench: Any) -> None:
     b.add_argument("--check-frames", type=int, default=60,
                    help="calibration frames of the calibration check")
     b.add_argument("--calib-trials", type=int, default=30, help="bundle adjustments")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
     b.set_defaults(func=_bench)

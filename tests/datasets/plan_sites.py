@@ -56,7 +56,7 @@ def hall_site(folder: Path, grid: tuple[int, int, int] = (4, 4, 2), frames: int 
             c = np.array([post[0] - 0.15 * np.sign(post[0]), post[1] - 0.15 * np.sign(post[1]),
                           z])
         target = centre + np.array([0.3 * fx * half[0], 0.0, -0.5])
-        T = look_at(c, target, np.cross(target - c, [0.0, 0.0, 1.0]))
+        T = look_at(c, target, x_hint=np.cross(target - c, [0.0, 0.0, 1.0]))
         K = np.array([[2100.0, 0, (res[0] - 1) / 2 + rng.normal(0, 4)],
                       [0, 2100.0, (res[1] - 1) / 2 + rng.normal(0, 4)], [0, 0, 1.0]])
         cams.append(CameraModel(f"wall{k}", "pose", None, "opencv", res, K,

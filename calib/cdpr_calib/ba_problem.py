@@ -88,6 +88,11 @@ class BAProblem:
         Cameras whose intrinsics stay constant.
     intrinsics_prior_sigma : dict[str, (9,)]
         Optional Gaussian prior (around the initial intrinsics) per camera.
+    extrinsics_prior_cov : dict[str, (6, 6)]
+        Optional Gaussian prior around the initial ``T_base_cam`` per camera, covariance in
+        GTSAM's right-perturbation chart ``(omega, v)`` [rad, m] (that of
+        :attr:`BAResult.cov_T_base_cam`). With a prior on every camera the problem needs no
+        fixed board: the priors hold the gauge (rig refinement, :mod:`cdpr_calib.rig_refine`).
     """
 
     cameras: list[str]
@@ -97,6 +102,7 @@ class BAProblem:
     groups: list[ObservationGroup]
     fixed_intrinsics: set[str] = field(default_factory=set)
     intrinsics_prior_sigma: dict[str, FloatArray] = field(default_factory=dict)
+    extrinsics_prior_cov: dict[str, FloatArray] = field(default_factory=dict)
 
 
 @dataclass
@@ -319,7 +325,8 @@ def _residuals(
 def check_problem(problem: BAProblem) -> None:
     """Raise :class:`BundleAdjustmentError` when the problem has no gauge or a camera has no
     observations."""
-    if not any(g.body == BASE_BODY for g in problem.groups):
+    held_by_priors = all(c in problem.extrinsics_prior_cov for c in problem.cameras)
+    if not held_by_priors and not any(g.body == BASE_BODY for g in problem.groups):
         raise BundleAdjustmentError(
             "no camera sees a fixed surveyed board: the base frame (gauge) is undetermined"
         )
@@ -478,6 +485,9 @@ def _solve_round(
                 keys.intr[cam], problem.intrinsics[cam], gtsam.noiseModel.Diagonal.Sigmas(s)
             )
         )
+    for cam, cov in problem.extrinsics_prior_cov.items():
+        graph.add(gtsam.PriorFactorPose3(keys.cam[cam], _pose3(problem.T_base_cam[cam]),
+                                         gtsam.noiseModel.Gaussian.Covariance(cov)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(options.max_iterations)
     params.setRelativeErrorTol(1e-12)

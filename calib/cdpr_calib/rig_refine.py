@@ -1,0 +1,372 @@
+"""Rig refinement from the platform's own motion (continuous calibration).
+
+During operation every frame set shows the platform target, a rigid body of known geometry,
+to several pose cameras at once. A window of such frames is a bundle adjustment over the
+cameras' ``T_base_cam`` (and optionally their intrinsics) and one platform pose per frame,
+solved with the machinery of :mod:`cdpr_calib.ba_problem` (same factors, robust reweighting,
+per-camera noise, repeated-error model, marginal covariances). The calibration's result is
+the prior: each camera's ``T_base_cam`` with its ``cov_T_base_cam`` from ``rig.yaml`` (and,
+when the intrinsics are refined, their ``cov_intrinsics`` diagonal), so that a few frames cannot
+pull the rig away.
+
+Gauge
+-----
+Platform views alone cannot see the base frame: moving every camera and every platform pose by
+one rigid motion leaves all the projections unchanged (the target's known size fixes the
+scale). These 6 degrees of freedom are held by the prior alone; :func:`common_motion_sigma`
+gives their 1-sigma (from the priors, which the data leave untouched), i.e. the floor of the
+platform pose error that refinement cannot remove. What the data do correct is the cameras'
+disagreement with each other.
+
+Cross-camera correlations: ``rig.yaml`` carries per-camera marginals only, so the prior is
+block-diagonal (each camera independent). The refined rig's covariances are again the
+per-camera marginals of the posterior (its strong cross-camera correlation, the common rigid
+motion, is not stored either).
+
+Cameras that see no platform corner in the window (the cable stereo cameras) are not
+variables: they keep their calibrated pose and covariance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .ba_problem import (
+    BAOptions,
+    BAProblem,
+    BAResult,
+    BundleAdjustmentError,
+    ObservationGroup,
+    bundle_adjust,
+)
+from .camera_model import CameraModel
+from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
+from .rig_io import Rig
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+PLATFORM_BOARD = "platform"
+"""Board name of the platform target's corners in the refinement's observation groups."""
+
+
+class RigRefineError(ValueError):
+    """The refinement cannot be posed (no covariance in the rig, no platform views...)."""
+
+
+@dataclass
+class PlatformView:
+    """The platform target's corners seen by one camera in one frame.
+
+    Attributes
+    ----------
+    camera : str
+    frame_id : int
+    corner_ids : (n,) int
+        Target-wide corner ids (the same physical corner has the same id in every camera).
+    p_platform : (n, 3)
+        Corners in the platform frame [m].
+    pixels : (n, 2)
+        Detected corners [px], OpenCV convention.
+    """
+
+    camera: str
+    frame_id: int
+    corner_ids: IntArray
+    p_platform: FloatArray
+    pixels: FloatArray
+
+
+@dataclass
+class RefineOptions:
+    """Settings of :func:`refine_rig`.
+
+    Attributes
+    ----------
+    refine_intrinsics : bool
+        Also refine the 9 intrinsics of the observed cameras, with the diagonal of their
+        ``cov_intrinsics`` as prior (cameras without one keep theirs fixed).
+    min_corners : int
+        A view with fewer corners is left out.
+    ba : BAOptions
+        Solver settings (robust reweighting, noise model).
+    """
+
+    refine_intrinsics: bool = False
+    min_corners: int = 4
+    ba: BAOptions = field(default_factory=lambda: BAOptions(sigma_px_init=0.2))
+
+
+@dataclass
+class RefineResult:
+    """Outcome of :func:`refine_rig`.
+
+    Attributes
+    ----------
+    rig : Rig
+        The refined rig (refined cameras with their posterior ``T_base_cam`` and marginal
+        covariance; the others unchanged), metadata ``refinement`` added.
+    refined : list[str]
+        Cameras that were variables.
+    held_by_prior : list[str]
+        Cameras without platform views in the window (unchanged).
+    platform_poses : dict[int, (4, 4)]
+        Refined ``T_base_platform`` per frame.
+    ba : BAResult
+    gauge_sigma : dict[str, float]
+        1-sigma of the unobservable common rigid motion (:func:`common_motion_sigma`) at the
+        mean platform position: ``rot_deg`` and ``trans_mm`` (largest axis).
+    """
+
+    rig: Rig
+    refined: list[str]
+    held_by_prior: list[str]
+    platform_poses: dict[int, FloatArray]
+    ba: BAResult
+    gauge_sigma: dict[str, float]
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready figures: per refined camera the change (deg, mm), the prior and
+        posterior 1-sigma (largest axis), RMS and noise; the gauge; solver figures."""
+        cams: dict[str, Any] = {}
+        for name in self.refined:
+            cams[name] = dict(self.rig.camera(name).extra.get("refinement", {}))
+        return {
+            "frames": len(self.platform_poses),
+            "refined_cameras": list(self.refined),
+            "held_by_prior": list(self.held_by_prior),
+            "cameras": cams,
+            "gauge_held_by_prior": dict(self.gauge_sigma),
+            "sigma_px": self.ba.sigma_px,
+            "variance_factor": self.ba.variance_factor,
+            "rounds": self.ba.rounds,
+            "runtime_s": self.ba.runtime_s,
+        }
+
+
+def _block(R: FloatArray) -> FloatArray:
+    A = np.zeros((6, 6))
+    A[:3, :3] = R
+    A[3:, 3:] = R
+    return A
+
+
+def cov_right_from_base(T_base_cam: FloatArray, cov_base: FloatArray) -> FloatArray:
+    """Base-frame left-perturbation covariance ``(dtheta, dt)`` of :class:`CameraModel`
+    (6, 6) -> GTSAM's right-perturbation chart ``(omega, v)`` in the camera frame
+    (``omega = R^T dtheta``, ``v = R^T dt`` to first order)."""
+    A = _block(np.asarray(T_base_cam, float)[:3, :3].T)
+    return np.asarray(A @ cov_base @ A.T)
+
+
+def cov_base_from_right(T_base_cam: FloatArray, cov_right: FloatArray) -> FloatArray:
+    """Inverse of :func:`cov_right_from_base`."""
+    A = _block(np.asarray(T_base_cam, float)[:3, :3])
+    return np.asarray(A @ cov_right @ A.T)
+
+
+def _skew(v: FloatArray) -> FloatArray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray
+                        ) -> tuple[FloatArray, dict[str, float]]:  # fmt: skip
+    """Covariance of the common rigid motion of ``cameras`` that platform views cannot see.
+
+    A rigid motion ``(omega, v)`` of the whole rig (base frame, about ``p_ref_base``) moves
+    camera ``i`` by ``dtheta_i = omega``, ``dt_i = v - [t_i - p_ref]x omega`` (the convention of
+    ``cov_T_base_cam``); its information is the sum of the cameras' prior informations mapped
+    that way, and the data add none. At ``p_ref_base`` (e.g. the platform) it is the pose error
+    that the rig's common error leaves after any refinement from platform views.
+
+    Parameters
+    ----------
+    cameras : cameras with ``cov_T_base_cam``.
+    p_ref_base : (3,) reference point, base frame [m].
+
+    Returns
+    -------
+    cov : (6, 6) over ``(omega [rad], v [m])`` at ``p_ref_base``.
+    sigma : ``rot_deg`` and ``trans_mm``, the largest axis.
+    """
+    info = np.zeros((6, 6))
+    for c in cameras:
+        if c.cov_T_base_cam is None:
+            raise RigRefineError(f"camera '{c.name}': no cov_T_base_cam in the rig")
+        G = np.eye(6)
+        G[3:, :3] = -_skew(c.T_base_cam[:3, 3] - p_ref_base)
+        info += G.T @ np.linalg.inv(c.cov_T_base_cam) @ G
+    cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+    return cov, {
+        "rot_deg": float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(cov[:3, :3]))))),
+        "trans_mm": float(1e3 * np.sqrt(np.max(np.linalg.eigvalsh(cov[3:, 3:])))),
+    }
+
+
+def common_motion_cov_at(cov_origin: FloatArray, p_base: FloatArray) -> FloatArray:
+    """Move the covariance (6, 6) of a common rigid motion ``(omega, v)`` about the base origin
+    to the point ``p_base`` (3,): ``v_p = v - [p]x omega``. At the platform's origin it is the
+    covariance, in the convention of the perception measurement, of the pose error the rig's
+    common motion causes."""
+    G = np.eye(6)
+    G[3:, :3] = -_skew(np.asarray(p_base, float))
+    return np.asarray(G @ cov_origin @ G.T)
+
+
+def largest_sigma(cov_base: FloatArray) -> tuple[float, float]:
+    """Largest 1-sigma of a ``cov_T_base_cam``: rotation [deg], translation [mm]."""
+    rot = float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(cov_base[:3, :3])))))
+    tr = float(1e3 * np.sqrt(np.max(np.linalg.eigvalsh(cov_base[3:, 3:]))))
+    return rot, tr
+
+
+def _groups(views: list[PlatformView], cams: set[str], min_corners: int
+            ) -> list[ObservationGroup]:  # fmt: skip
+    out = []
+    for v in views:
+        if v.camera not in cams:
+            raise RigRefineError(f"frame {v.frame_id}: camera '{v.camera}' is not in the rig")
+        if len(v.pixels) < min_corners:
+            continue
+        out.append(ObservationGroup(
+            camera=v.camera, body=("platform", str(int(v.frame_id))), frame_id=int(v.frame_id),
+            board=PLATFORM_BOARD, corner_ids=np.asarray(v.corner_ids, np.int64),
+            p_body=np.asarray(v.p_platform, float), pixels=np.asarray(v.pixels, float)))
+    return out
+
+
+def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, FloatArray],
+               options: RefineOptions | None = None) -> RefineResult:
+    """Refine the rig from a window of platform views, with the rig itself as prior.
+
+    Parameters
+    ----------
+    rig : Rig
+        The calibrated rig; every camera seen in ``views`` needs ``cov_T_base_cam`` (and
+        ``cov_intrinsics`` for its intrinsics to be refined).
+    views : list[PlatformView]
+        The platform target's corners per camera and frame.
+    platform_poses : dict[int, (4, 4)]
+        Initial ``T_base_platform`` per frame (e.g. perception's measurement with ``rig``).
+    options : RefineOptions, optional
+
+    Returns
+    -------
+    RefineResult
+
+    Raises
+    ------
+    RigRefineError
+        A camera without covariance, a view of an unknown camera, a frame without an initial
+        pose, no usable view, or a problem the solver cannot handle (message names them).
+    """
+    opts = options or RefineOptions()
+    groups = _groups(views, set(rig.names), opts.min_corners)
+    if not groups:
+        raise RigRefineError("no platform view with enough corners to refine the rig from")
+    missing = sorted({g.frame_id for g in groups if g.frame_id not in platform_poses})
+    if missing:
+        raise RigRefineError(f"no initial platform pose for frame(s) {missing[:10]}")
+    seen = {g.camera for g in groups}
+    refined = [c for c in rig.names if c in seen]
+    held = [c for c in rig.names if c not in seen]
+    intr0: dict[str, FloatArray] = {}
+    prior_cov: dict[str, FloatArray] = {}
+    intr_sigma: dict[str, FloatArray] = {}
+    fixed_intr: set[str] = set()
+    for name in refined:
+        cam = rig.camera(name)
+        if cam.cov_T_base_cam is None:
+            raise RigRefineError(
+                f"camera '{name}': the rig has no cov_T_base_cam (the refinement's prior); "
+                "use a rig written by 'cdpr calibrate'")
+        intr0[name] = K_dist_to_intrinsics(cam.K, cam.dist)
+        prior_cov[name] = cov_right_from_base(cam.T_base_cam, cam.cov_T_base_cam)
+        d = None if cam.cov_intrinsics is None else np.sqrt(np.clip(
+            np.diag(cam.cov_intrinsics), 0.0, None))
+        if opts.refine_intrinsics and d is not None and np.all(d > 0):
+            intr_sigma[name] = d
+        else:
+            fixed_intr.add(name)
+    problem = BAProblem(
+        cameras=refined, intrinsics=intr0,
+        T_base_cam={c: rig.camera(c).T_base_cam.copy() for c in refined},
+        body_poses={("platform", str(int(f))): np.asarray(T, float)
+                    for f, T in platform_poses.items()},
+        groups=groups, fixed_intrinsics=fixed_intr, intrinsics_prior_sigma=intr_sigma,
+        extrinsics_prior_cov=prior_cov)
+    try:
+        res = bundle_adjust(problem, opts.ba)
+    except BundleAdjustmentError as exc:
+        raise RigRefineError(f"rig refinement failed: {exc}") from None
+    stats = res.camera_stats()
+    new_cams = []
+    for cam in rig.cameras:
+        if cam.name not in seen:
+            new_cams.append(cam)
+            continue
+        T = res.T_base_cam[cam.name]
+        cov = cov_base_from_right(T, res.cov_T_base_cam[cam.name])
+        cov = 0.5 * (cov + cov.T)
+        K, dist = intrinsics_to_K_dist(res.intrinsics[cam.name])
+        ang = float(np.degrees(np.linalg.norm(
+            _rotvec(cam.T_base_cam[:3, :3].T @ T[:3, :3]))))
+        prior_s = largest_sigma(np.asarray(cam.cov_T_base_cam))
+        post_s = largest_sigma(cov)
+        info = {
+            "change_deg": ang,
+            "change_mm": float(1e3 * np.linalg.norm(T[:3, 3] - cam.T_base_cam[:3, 3])),
+            "prior_sigma_deg": prior_s[0], "prior_sigma_mm": prior_s[1],
+            "posterior_sigma_deg": post_s[0], "posterior_sigma_mm": post_s[1],
+            "frames": stats[cam.name]["frames"], "corners": stats[cam.name]["corners"],
+            "rejected": stats[cam.name]["rejected"], "rms_px": stats[cam.name]["rms_px"],
+            "sigma_px": res.sigma_px_per_camera[cam.name],
+        }
+        extra = dict(cam.extra)
+        extra["refinement"] = info
+        kw: dict[str, Any] = {"T_base_cam": T, "cov_T_base_cam": cov, "extra": extra}
+        if cam.name not in fixed_intr:
+            kw.update(K=K, dist=dist, cov_intrinsics=res.cov_intrinsics[cam.name])
+        new_cams.append(replace(cam, **kw))
+    poses = {int(b[1]): T for b, T in res.body_poses.items()}
+    p_mean = np.mean([T[:3, 3] for T in poses.values()], axis=0)
+    _, gauge = common_motion_sigma([rig.camera(c) for c in refined], p_mean)
+    cov_cm0, _ = common_motion_sigma([rig.camera(c) for c in refined], np.zeros(3))
+    meta = dict(rig.metadata)
+    meta["refinement"] = {
+        "frames": len(poses), "refined_cameras": refined, "held_by_prior": held,
+        "refined_intrinsics": sorted(set(refined) - fixed_intr),
+        "gauge": "base frame held by the prior: a common rigid motion of the cameras is not "
+                 "observable from platform views (1-sigma at the platform: "
+                 f"{gauge['rot_deg']:.4f} deg, {gauge['trans_mm']:.3f} mm)",
+        "prior_correlations": "per-camera marginals only (rig.yaml stores no cross-camera "
+                              "covariance)",
+        "common_motion_cov_base_origin": cov_cm0.tolist(),
+        "sigma_px": res.sigma_px, "variance_factor": res.variance_factor,
+    }
+    return RefineResult(Rig(new_cams, meta), refined, held, poses, res, gauge)
+
+
+def _rotvec(R: FloatArray) -> FloatArray:
+    from scipy.spatial.transform import Rotation
+
+    return np.asarray(Rotation.from_matrix(R).as_rotvec())
+
+
+__all__ = [
+    "PLATFORM_BOARD",
+    "PlatformView",
+    "RefineOptions",
+    "RefineResult",
+    "RigRefineError",
+    "common_motion_cov_at",
+    "common_motion_sigma",
+    "cov_base_from_right",
+    "cov_right_from_base",
+    "largest_sigma",
+    "refine_rig",
+]

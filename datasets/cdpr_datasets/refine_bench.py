@@ -283,3 +283,78 @@ def run_refine_bench(n_seeds: int = 5, n_frames: int = 150, n_test: int = 60,
                                                       for r in runs]))
         out["cases"][case] = agg
     return out
+
+
+def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_frames: int,
+                bump_frame: int | None = None, bump_camera: str | None = None,
+                bump_xi_base: FloatArray | None = None, rig_sigma: tuple[float, float] | None
+                = None, sigma_px: float = 0.08, fps: float = 30.0, seed: int = 0,
+                options: Any = None, fused_start: bool = False, refine_frames: int = 0
+                ) -> dict[str, Any]:  # fmt: skip
+    """Bumped-camera detection on projection-only frames: the true rig projects, the camera
+    ``bump_camera`` moved by ``bump_xi_base`` ((6,), base frame, :func:`perturb_camera`) from
+    ``bump_frame`` on; the monitor holds the rig (the truth, or drawn from ``rig_sigma`` =
+    (deg, mm) per axis when given: a refined rig's residual error) and is given the true
+    platform pose moved by 0.02 deg / 2 mm as its starting point (it refines it from the
+    admitted cameras; ``fused_start``: the pose fused from all the cameras instead, slower).
+    ``refine_frames > 0``: the drawn rig is first refined from that many frames
+    (:func:`refine_rig`), and the monitor holds the refined rig with its covariances and noise.
+    Returns the events, the detection delay
+    [frames] and the false alarms (events on other cameras, or before the bump)."""
+    from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
+    from cdpr_calib.projection import K_dist_to_intrinsics
+    from cdpr_calib.rig_refine import cov_right_from_base
+
+    rng = np.random.default_rng(seed)
+    names = [c.name for c in rig_true.by_role("pose")]
+    tgt = S.target_from_platform(PlatformTarget.from_targets(targets))
+    rig = rig_true if rig_sigma is None else draw_rig(rig_true, calibration_cov(*rig_sigma),
+                                                      rng)
+    if refine_frames:
+        rp = sequence_poses(refine_frames, T_center, rng)
+        fr = project_frames(rig_true.by_role("pose"), tgt, rp, sigma_px, rng)
+        init = estimate_poses([rig.camera(n) for n in names], fr, sigma_px)
+        start = {f: e[0] for f, e in enumerate(init) if e is not None}
+        rig = refine_rig(rig, [v for v in platform_views(names, fr) if v.frame_id in start],
+                         start).rig
+    mon_cams = {}
+    for n in names:
+        c = rig.camera(n)
+        cov = c.cov_T_base_cam if c.cov_T_base_cam is not None else \
+            calibration_cov(*(rig_sigma or (0.003, 0.3)))
+        s_px = c.extra.get("refinement", {}).get("sigma_px", sigma_px)
+        mon_cams[n] = {"T_base_cam": c.T_base_cam, "intrinsics": K_dist_to_intrinsics(c.K, c.dist),
+                       "cov_T_base_cam_right": cov_right_from_base(c.T_base_cam, cov),
+                       "sigma_px": s_px}
+    mon = CameraHealthMonitor(mon_cams, options or HealthOptions())
+    moved = [perturb_camera(c, bump_xi_base) if c.name == bump_camera and bump_xi_base
+             is not None else c for c in rig_true.by_role("pose")]
+    poses = sequence_poses(n_frames, T_center, rng)
+    fu = PoseFusion([rig.camera(n) for n in names], sigma_px=sigma_px)
+    gp = GeneralizedPnP([rig.camera(n) for n in names])
+    excluded_frames = 0
+    start_offset = np.eye(4)
+    start_offset[:3, :3] = Rotation.from_rotvec(np.radians([0.02, 0.0, 0.0])).as_matrix()
+    start_offset[:3, 3] = [0.002, 0.0, 0.0]
+    for f, T in enumerate(poses):
+        src = moved if bump_frame is not None and f >= bump_frame else rig_true.by_role("pose")
+        obs = project_frames(src, tgt, [T], sigma_px, rng)[0]
+        if fused_start:
+            g = gp.estimate(obs) if obs else None
+            T0 = None if g is None else fu.fuse(obs, g.T_base_platform).T_base_platform
+        else:
+            T0 = T @ start_offset
+        st = mon.update(f, f / fps, T0, {names[o.cam_index]: (o.p_platform, o.uv) for o in obs})
+        excluded_frames += int(st.degraded)
+    flags = [e for e in mon.events if e.kind == "flagged"]
+    true_flags = [e for e in flags if bump_frame is not None and e.camera == bump_camera
+                  and e.frame_id >= bump_frame]
+    return {
+        "frames": n_frames, "bump_frame": bump_frame, "bump_camera": bump_camera,
+        "events": [e.as_dict() for e in mon.events],
+        "detection_delay_frames": (true_flags[0].frame_id - int(bump_frame))
+        if true_flags and bump_frame is not None else None,
+        "false_alarms": len(flags) - min(len(true_flags), 1),
+        "degraded_frames": excluded_frames,
+        "threshold": mon.opts.threshold,
+    }

@@ -18,17 +18,18 @@ from cdpr_calib.rig_refine import (
     cov_right_from_base,
     refine_rig,
 )
+from cdpr_calib.targets import Targets
 from cdpr_datasets import refine_bench as B
 from cdpr_perception import synthetic as S
 from cdpr_perception.target_detection import PlatformTarget
 
 
 @pytest.fixture(scope="module")
-def preset() -> tuple[Rig, object, np.ndarray]:
+def preset() -> tuple[Rig, Targets, np.ndarray]:
     return B.preset_site()
 
 
-def _frames(rig_true: Rig, targets: object, T_c: np.ndarray, n: int, seed: int,
+def _frames(rig_true: Rig, targets: Targets, T_c: np.ndarray, n: int, seed: int,
             sigma_px: float = 0.08):
     rng = np.random.default_rng(seed)
     cams = rig_true.by_role("pose")

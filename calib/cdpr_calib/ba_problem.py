@@ -124,6 +124,10 @@ class BAOptions:
     max_iterations : int
         Levenberg–Marquardt iterations per round.
     compute_covariance : bool
+    scale_covariance : bool
+        Scale the covariances by the a-posteriori variance factor. Off for a problem with
+        priors (rig refinement): the corner noise is estimated from the residuals already,
+        and scaling would also inflate the priors' part.
     per_camera_sigma : bool
         Estimate the corner noise per camera (cameras differ: range, blur, resolution); a
         camera with fewer than ``min_corners_for_sigma`` inlier corners uses the global one.
@@ -169,6 +173,7 @@ class BAOptions:
     max_rounds: int = 8
     max_iterations: int = 100
     compute_covariance: bool = True
+    scale_covariance: bool = True
     per_camera_sigma: bool = True
     per_class_sigma: bool = True
     min_corners_for_sigma: int = 50
@@ -664,6 +669,7 @@ def bundle_adjust(
 
     cov_cam: dict[str, FloatArray] = {}
     cov_intr: dict[str, FloatArray] = {}
+    cov_scale = variance_factor if opts.scale_covariance else 1.0
     if opts.compute_covariance:
         try:
             marg = gtsam.Marginals(graph, values)
@@ -673,11 +679,11 @@ def bundle_adjust(
             ) from exc
         for c in problem.cameras:
             try:
-                cov_cam[c] = variance_factor * marg.marginalCovariance(keys.cam[c])
+                cov_cam[c] = cov_scale * marg.marginalCovariance(keys.cam[c])
                 if c in problem.fixed_intrinsics:
                     cov_intr[c] = np.zeros((N_INTRINSICS, N_INTRINSICS))
                 else:
-                    cov_intr[c] = variance_factor * marg.marginalCovariance(keys.intr[c])
+                    cov_intr[c] = cov_scale * marg.marginalCovariance(keys.intr[c])
             except RuntimeError as exc:
                 raise BundleAdjustmentError(f"{c}: covariance unavailable ({exc})") from exc
     return BAResult(

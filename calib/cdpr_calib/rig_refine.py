@@ -93,12 +93,14 @@ class RefineOptions:
     min_corners : int
         A view with fewer corners is left out.
     ba : BAOptions
-        Solver settings (robust reweighting, noise model).
+        Solver settings (robust reweighting, noise model); the covariances are not scaled by
+        the variance factor (the corner noise is estimated, the prior is known).
     """
 
     refine_intrinsics: bool = False
     min_corners: int = 4
-    ba: BAOptions = field(default_factory=lambda: BAOptions(sigma_px_init=0.2))
+    ba: BAOptions = field(
+        default_factory=lambda: BAOptions(sigma_px_init=0.2, scale_covariance=False))
 
 
 @dataclass

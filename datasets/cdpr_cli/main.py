@@ -17,6 +17,7 @@ GROUP_MODULES = (
     "cdpr_cli.dataset_cmds",
     "cdpr_cli.calib_cmds",
     "cdpr_cli.perception_cmds",
+    "cdpr_cli.refine_cmds",
     "cdpr_cli.demo_cmd",
 )
 

@@ -358,3 +358,37 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
         "degraded_frames": excluded_frames,
         "threshold": mon.opts.threshold,
     }
+
+
+def run_health_bench(n_frames: int = 1000, bump_frames: int = 100, sigma_px: float = 0.08,
+                     camera: str = "cam02", seed: int = 0) -> dict[str, Any]:
+    """Bumped-camera detection on the ``cogiro-12`` preset: false alarms over ``n_frames`` of
+    an unmoved rig (the true rig, and a short-calibration rig refined from 150 frames), and
+    the detection delay of a 0.05 deg rotation about each camera axis (x, y across the view;
+    z the optical axis) and a 1 mm move along each, made at frame 60 of ``60 +
+    bump_frames``."""
+    rig, targets, T_c = preset_site()
+    out: dict[str, Any] = {"sigma_px": sigma_px, "unmoved": {}, "bumps": {}}
+    for key, kw in (("true_rig", {}),
+                    ("refined_rig", {"rig_sigma": (0.016, 0.5), "refine_frames": 150})):
+        r = health_case(rig, targets, T_c, n_frames=n_frames, sigma_px=sigma_px, seed=seed,
+                        **kw)  # type: ignore[arg-type]
+        out["unmoved"][key] = {"frames": n_frames, "false_alarms": r["false_alarms"],
+                               "threshold": r["threshold"]}
+    R = rig.camera(camera).T_base_cam[:3, :3]
+    for kind in ("rot", "trans"):
+        for k, axis in enumerate("xyz"):
+            a = R[:, k]
+            xi = np.r_[np.radians(0.05) * a, 0, 0, 0] if kind == "rot" else \
+                np.r_[0, 0, 0, 1e-3 * a]
+            r = health_case(rig, targets, T_c, n_frames=60 + bump_frames, bump_frame=60,
+                            bump_camera=camera, bump_xi_base=xi, sigma_px=sigma_px,
+                            seed=seed + 1 + k, rig_sigma=(0.016, 0.5), refine_frames=150)
+            back = [e for e in r["events"] if e["kind"] == "readmitted"]
+            out["bumps"][f"{'0.05deg' if kind == 'rot' else '1mm'}_{axis}"] = {
+                "detection_delay_frames": r["detection_delay_frames"],
+                "false_alarms": r["false_alarms"],
+                "readmitted_after_frames": back[0]["frame_id"] - 60 if back else None,
+                "reestimated_shift_px": back[0]["shift_px"] if back else None,
+            }
+    return out

@@ -78,6 +78,9 @@ class Measurement:
     cov_pose : (6, 6) over (dtheta_base rad, dt_base m), see module docstring, or None.
     cables : one :class:`CableObservation` per cable, in cable order.
     cameras : per-camera diagnostics.
+    degraded_cameras : pose cameras the camera health monitor has excluded (moved against the
+        rig, being re-estimated; ``cdpr_calib.camera_health``): the pose comes from fewer
+        cameras than usual. Empty when the rig is healthy.
     """
 
     timestamp_ns: int
@@ -85,6 +88,12 @@ class Measurement:
     cov_pose: FloatArray | None
     cables: list[CableObservation] = field(default_factory=list)
     cameras: list[CameraDiagnostics] = field(default_factory=list)
+    degraded_cameras: list[str] = field(default_factory=list)
+
+    @property
+    def degraded(self) -> bool:
+        """True when the health monitor has excluded a camera from the pose."""
+        return bool(self.degraded_cameras)
 
     @property
     def pose_valid(self) -> bool:

@@ -1,0 +1,169 @@
+"""Rig refinement and camera health on a recorded sequence set (``cdpr refine``).
+
+Perception runs over the set with the initial rig (tracking, target detection, fusion); the
+platform corners each pose camera contributed to the fused pose and the fused pose are the
+refinement's views and starting poses (:func:`cdpr_calib.rig_refine.refine_rig`). The pose of
+every frame is then fused again from the same corners with the refined rig (no second image
+pass), and the camera health monitor (:mod:`cdpr_calib.camera_health`) runs over the sequence
+with the refined rig. When the set carries its ground truth (a synthetic set's own
+``rig.yaml`` and ``groundtruth/platform.csv``), the summary compares both rigs and both pose
+series with it.
+
+The pose covariance "after" adds the refined rig's common rigid motion, which platform views
+cannot see (``common_motion_cov_at``); "before" adds the initial rig's per-camera covariances as
+independent (``PoseFusion(rig_uncertainty=True)``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
+from cdpr_calib.projection import K_dist_to_intrinsics
+from cdpr_calib.rig_io import Rig, load_rig, save_rig
+from cdpr_calib.rig_refine import (
+    PlatformView,
+    RefineOptions,
+    RigRefineError,
+    common_motion_cov_at,
+    cov_right_from_base,
+    refine_rig,
+)
+from cdpr_perception.camera_health_loop import apply_health
+from cdpr_perception.measurement import Measurement
+from cdpr_perception.observations import CameraCorners
+from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
+
+FloatArray = NDArray[np.float64]
+
+
+def _pose_figures(poses: dict[int, tuple[FloatArray, FloatArray]],
+                  truth: dict[int, FloatArray]) -> dict[str, float] | None:
+    et, er, nees = [], [], []
+    for f, (T, C) in poses.items():
+        if f not in truth:
+            continue
+        xi = pose_error_base(T, truth[f])
+        et.append(1e3 * float(np.linalg.norm(xi[3:])))
+        er.append(float(np.degrees(np.linalg.norm(xi[:3]))))
+        nees.append(float(xi @ np.linalg.solve(C, xi)) / 6.0)
+    if not et:
+        return None
+    return {"trans_mm_mean": float(np.mean(et)), "rot_deg_mean": float(np.mean(er)),
+            "nees_mean": float(np.mean(nees)), "frames": len(et)}
+
+
+def rig_figures(rig: Rig, truth: Rig, names: list[str]) -> dict[str, Any]:
+    """Per camera and median over ``names``: extrinsic error (deg, mm of the centre) and NEES
+    of ``cov_T_base_cam`` against ``truth``."""
+    per: dict[str, dict[str, float]] = {}
+    for n in names:
+        c, t = rig.camera(n), truth.camera(n)
+        xi = pose_error_base(c.T_base_cam, t.T_base_cam)
+        d = {"rot_deg": float(np.degrees(np.linalg.norm(xi[:3]))),
+             "trans_mm": 1e3 * float(np.linalg.norm(xi[3:]))}
+        if c.cov_T_base_cam is not None:
+            d["nees"] = float(xi @ np.linalg.solve(c.cov_T_base_cam, xi)) / 6.0
+        per[n] = d
+    out: dict[str, Any] = {
+        "rot_deg_median": float(np.median([d["rot_deg"] for d in per.values()])),
+        "trans_mm_median": float(np.median([d["trans_mm"] for d in per.values()])),
+        "per_camera": per,
+    }
+    if all("nees" in d for d in per.values()):
+        out["nees_mean"] = float(np.mean([d["nees"] for d in per.values()]))
+    return out
+
+
+def monitor_for(rig: Rig, names: list[str], sigma_px: float,
+                options: HealthOptions | None = None) -> CameraHealthMonitor:
+    """A :class:`CameraHealthMonitor` for the pose cameras ``names`` of ``rig`` (corner noise:
+    the refinement's per-camera estimate when the rig carries one, else ``sigma_px``)."""
+    cams = {}
+    for n in names:
+        c = rig.camera(n)
+        cams[n] = {
+            "T_base_cam": c.T_base_cam, "intrinsics": K_dist_to_intrinsics(c.K, c.dist),
+            "cov_T_base_cam_right": None if c.cov_T_base_cam is None
+            else cov_right_from_base(c.T_base_cam, c.cov_T_base_cam),
+            "sigma_px": float(c.extra.get("refinement", {}).get("sigma_px", sigma_px)),
+        }
+    return CameraHealthMonitor(cams, options)
+
+
+def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Path, *,
+                    frames: list[int] | None = None, refine_intrinsics: bool = False,
+                    progress: bool = False) -> dict[str, Any]:
+    """Refine ``init_rig`` from the platform views of a sequence set and write ``out_rig``.
+
+    Returns the JSON summary: refinement figures (:meth:`RefineResult.summary`), health
+    events, and when the set has ground truth the rig's and the poses' errors and NEES before
+    and after. Raises :class:`RigRefineError` or ``PerceptionError`` with a clear message.
+    """
+    from tqdm import tqdm
+
+    from cdpr_perception.perceive import iter_measurements, open_set
+
+    reader, cams, _, warnings = open_set(set_dir, init_rig)
+    rig0 = load_rig(init_rig)
+    names = [c.name for c in cams if c.role == "pose"]
+    views: list[PlatformView] = []
+    start: dict[int, FloatArray] = {}
+    corners: dict[int, list[CameraCorners]] = {}
+    before: dict[int, tuple[FloatArray, FloatArray]] = {}
+    sigma: list[float] = []
+    fids = reader.frames() if frames is None else frames
+    it = iter_measurements(set_dir, init_rig, frames=fids)
+    for fid, m, ex in tqdm(it, total=len(fids), desc="perceive", disable=not progress,
+                           leave=False):
+        if not m.pose_valid or not ex.fused_corners or m.T_base_platform is None:
+            continue
+        start[fid] = m.T_base_platform
+        corners[fid] = ex.fused_corners
+        for o in ex.fused_corners:
+            views.append(PlatformView(names[o.cam_index], fid, o.corner_id, o.p_platform, o.uv))
+        if np.isfinite(ex.sigma_px):
+            sigma.append(float(ex.sigma_px))
+    if not views:
+        raise RigRefineError(f"{set_dir}: the platform target was not found in any frame")
+    s_px = float(np.median(sigma)) if sigma else 0.1
+    res = refine_rig(rig0, views, start, RefineOptions(refine_intrinsics=refine_intrinsics))
+    save_rig(res.rig, out_rig)
+    cm0 = np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])
+    fu0 = PoseFusion([rig0.camera(n) for n in names], sigma_px=s_px, rig_uncertainty=True)
+    fu1 = PoseFusion([res.rig.camera(n) for n in names], sigma_px=s_px)
+    after: dict[int, tuple[FloatArray, FloatArray]] = {}
+    mon = monitor_for(res.rig, names, s_px)
+    degraded = 0
+    for fid in sorted(corners):
+        obs = corners[fid]
+        f0 = fu0.fuse(obs, start[fid])
+        before[fid] = (f0.T_base_platform, f0.cov_pose)
+        f1 = fu1.fuse(obs, start[fid])
+        after[fid] = (f1.T_base_platform, f1.cov_pose + common_motion_cov_at(
+            cm0, f1.T_base_platform[:3, 3]))
+        ts = reader.timestamp_ns(names[obs[0].cam_index], fid) * 1e-9 \
+            if reader.has_image(names[obs[0].cam_index], fid) else float(fid)
+        m = Measurement(0, f1.T_base_platform, f1.cov_pose)
+        if apply_health(mon, names, fu1, m, obs, ts, fid).degraded:
+            degraded += 1
+    summary: dict[str, Any] = {"set": str(set_dir), "init": str(init_rig), "out": str(out_rig),
+                               "warnings": warnings, "refinement": res.summary(),
+                               "health_events": [e.as_dict() for e in mon.events],
+                               "degraded_frames": degraded}
+    if reader.has("rig.yaml"):
+        truth = reader.rig()
+        summary["rig_before"] = rig_figures(rig0, truth, names)
+        summary["rig_after"] = rig_figures(res.rig, truth, names)
+    gt = reader.groundtruth_platform() if reader.has("groundtruth/platform.csv") else {}
+    if gt:
+        summary["pose_before"] = _pose_figures(before, gt)
+        summary["pose_after"] = _pose_figures(after, gt)
+    return summary
+
+
+__all__ = ["monitor_for", "refine_sequence", "rig_figures"]

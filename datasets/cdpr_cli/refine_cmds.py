@@ -27,6 +27,8 @@ def register(commands: Any, bench: Any) -> None:
     b.add_argument("--frames", type=int, default=150, help="refinement frames")
     b.add_argument("--health-frames", type=int, default=1000,
                    help="frames of the unmoved-rig false-alarm run")
+    b.add_argument("--no-online", action="store_true",
+                   help="skip the online (background) refinement's CPU cost run")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_bench)
 
@@ -95,10 +97,12 @@ def report_text(summary: dict[str, Any]) -> str:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from cdpr_datasets.refine_bench import run_health_bench, run_refine_bench
+    from cdpr_datasets.refine_bench import run_health_bench, run_online_bench, run_refine_bench
 
     out = run_refine_bench(n_seeds=args.seeds, n_frames=args.frames,
                            progress=sys.stderr.isatty())
     out["health"] = run_health_bench(n_frames=args.health_frames)
+    if not args.no_online:
+        out["online"] = run_online_bench()
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
     return 0

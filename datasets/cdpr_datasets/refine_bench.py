@@ -392,3 +392,45 @@ def run_health_bench(n_frames: int = 1000, bump_frames: int = 100, sigma_px: flo
                 "reestimated_shift_px": back[0]["shift_px"] if back else None,
             }
     return out
+
+
+def run_online_bench(n_frames: int = 900, every_n: int = 300, window: int = 150,
+                     fps: float = 30.0, sigma_px: float = 0.08, seed: int = 0
+                     ) -> dict[str, Any]:  # fmt: skip
+    """Online refinement on the ``cogiro-12`` preset (short-calibration rig drawn as in
+    :data:`CASES`): ``n_frames`` projection-only frames fed to
+    :class:`cdpr_perception.online_refine.OnlineRefiner` (refinement every ``every_n`` frames
+    over the last ``window``, in a worker process). CPU cost: the worker's CPU time and the
+    loop's own bookkeeping (``add``) as a fraction of one core at ``fps`` frame sets/s; rig
+    error of the prior and of the last swapped-in rig."""
+    import time
+
+    from cdpr_perception.online_refine import OnlineRefiner
+
+    rig_true, targets, T_c = preset_site()
+    rng = np.random.default_rng(seed)
+    names = [c.name for c in rig_true.by_role("pose")]
+    prior = draw_rig(rig_true, calibration_cov(0.016, 0.5), rng)
+    tgt = S.target_from_platform(PlatformTarget.from_targets(targets))
+    poses = sequence_poses(n_frames, T_c, rng)
+    frames = project_frames(rig_true.by_role("pose"), tgt, poses, sigma_px, rng)
+    est = estimate_poses([prior.camera(n) for n in names], frames, sigma_px)
+    online = OnlineRefiner(prior, names, every_n=every_n, window=window)
+    loop_cpu = 0.0
+    try:
+        for f, (obs, e) in enumerate(zip(frames, est, strict=True)):
+            t0 = time.process_time()
+            online.add(f, None if e is None else e[0], obs)
+            loop_cpu += time.process_time() - t0
+        online.wait()
+    finally:
+        online.close()
+    seconds = n_frames / fps
+    return {
+        "frames": n_frames, "every_n": every_n, "window": window, "fps": fps,
+        "refinements": online.version, "errors": online.errors,
+        "worker_cpu_s": online.worker_cpu_s, "loop_add_cpu_s": loop_cpu,
+        "cpu_fraction_of_one_core": (online.worker_cpu_s + loop_cpu) / seconds,
+        "rig_prior": rig_errors(prior, rig_true, names),
+        "rig_online": rig_errors(online.rig, rig_true, names),
+    }

@@ -110,6 +110,11 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
 
     reader, cams, _, warnings = open_set(set_dir, init_rig)
     rig0 = load_rig(init_rig)
+    if "refinement" in rig0.metadata:
+        warnings.append(
+            f"{init_rig} is a refined rig: its covariances are marginals of a refinement, and "
+            "as a prior they would count the unobservable common motion once per camera; "
+            "the calibration's rig is the right prior")
     names = [c.name for c in cams if c.role == "pose"]
     views: list[PlatformView] = []
     start: dict[int, FloatArray] = {}

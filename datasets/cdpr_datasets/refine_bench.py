@@ -301,6 +301,8 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
     (:func:`refine_rig`), and the monitor holds the refined rig with its covariances and noise.
     Returns the events, the detection delay
     [frames] and the false alarms (events on other cameras, or before the bump)."""
+    import time
+
     from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
     from cdpr_calib.projection import K_dist_to_intrinsics
     from cdpr_calib.rig_refine import cov_right_from_base
@@ -333,6 +335,7 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
     fu = PoseFusion([rig.camera(n) for n in names], sigma_px=sigma_px)
     gp = GeneralizedPnP([rig.camera(n) for n in names])
     excluded_frames = 0
+    monitor_cpu = 0.0
     start_offset = np.eye(4)
     start_offset[:3, :3] = Rotation.from_rotvec(np.radians([0.02, 0.0, 0.0])).as_matrix()
     start_offset[:3, 3] = [0.002, 0.0, 0.0]
@@ -344,7 +347,9 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
             T0 = None if g is None else fu.fuse(obs, g.T_base_platform).T_base_platform
         else:
             T0 = T @ start_offset
+        t_cpu = time.process_time()
         st = mon.update(f, f / fps, T0, {names[o.cam_index]: (o.p_platform, o.uv) for o in obs})
+        monitor_cpu += time.process_time() - t_cpu
         excluded_frames += int(st.degraded)
     flags = [e for e in mon.events if e.kind == "flagged"]
     true_flags = [e for e in flags if bump_frame is not None and e.camera == bump_camera
@@ -357,6 +362,7 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
         "false_alarms": len(flags) - min(len(true_flags), 1),
         "degraded_frames": excluded_frames,
         "threshold": mon.opts.threshold,
+        "monitor_cpu_ms_per_frame": 1e3 * monitor_cpu / n_frames,
     }
 
 
@@ -374,7 +380,8 @@ def run_health_bench(n_frames: int = 1000, bump_frames: int = 100, sigma_px: flo
         r = health_case(rig, targets, T_c, n_frames=n_frames, sigma_px=sigma_px, seed=seed,
                         **kw)  # type: ignore[arg-type]
         out["unmoved"][key] = {"frames": n_frames, "false_alarms": r["false_alarms"],
-                               "threshold": r["threshold"]}
+                               "threshold": r["threshold"],
+                               "monitor_cpu_ms_per_frame": r["monitor_cpu_ms_per_frame"]}
     R = rig.camera(camera).T_base_cam[:3, :3]
     for kind in ("rot", "trans"):
         for k, axis in enumerate("xyz"):
@@ -394,15 +401,17 @@ def run_health_bench(n_frames: int = 1000, bump_frames: int = 100, sigma_px: flo
     return out
 
 
-def run_online_bench(n_frames: int = 900, every_n: int = 300, window: int = 150,
-                     fps: float = 30.0, sigma_px: float = 0.08, seed: int = 0
+def run_online_bench(n_frames: int = 1200, every_n: int = 600, window: int = 150,
+                     stride: int = 4, fps: float = 30.0, sigma_px: float = 0.08, seed: int = 0
                      ) -> dict[str, Any]:  # fmt: skip
     """Online refinement on the ``cogiro-12`` preset (short-calibration rig drawn as in
     :data:`CASES`): ``n_frames`` projection-only frames fed to
     :class:`cdpr_perception.online_refine.OnlineRefiner` (refinement every ``every_n`` frames
-    over the last ``window``, in a worker process). CPU cost: the worker's CPU time and the
-    loop's own bookkeeping (``add``) as a fraction of one core at ``fps`` frame sets/s; rig
-    error of the prior and of the last swapped-in rig."""
+    over the last ``window`` kept frames, every ``stride``-th, in a worker process). The frames
+    are fed as fast as they come here, so fewer refinements run than in real time; CPU cost at
+    ``fps`` frame sets/s: the worker's CPU time per refinement over the ``every_n / fps``
+    seconds between refinements, plus the loop's own bookkeeping (``add``) per second, as a
+    fraction of one core. Rig error of the prior and of the last swapped-in rig."""
     import time
 
     from cdpr_perception.online_refine import OnlineRefiner
@@ -415,7 +424,7 @@ def run_online_bench(n_frames: int = 900, every_n: int = 300, window: int = 150,
     poses = sequence_poses(n_frames, T_c, rng)
     frames = project_frames(rig_true.by_role("pose"), tgt, poses, sigma_px, rng)
     est = estimate_poses([prior.camera(n) for n in names], frames, sigma_px)
-    online = OnlineRefiner(prior, names, every_n=every_n, window=window)
+    online = OnlineRefiner(prior, names, every_n=every_n, window=window, stride=stride)
     loop_cpu = 0.0
     try:
         for f, (obs, e) in enumerate(zip(frames, est, strict=True)):
@@ -425,12 +434,13 @@ def run_online_bench(n_frames: int = 900, every_n: int = 300, window: int = 150,
         online.wait()
     finally:
         online.close()
-    seconds = n_frames / fps
+    per_refinement = online.worker_cpu_s / max(online.version, 1)
     return {
-        "frames": n_frames, "every_n": every_n, "window": window, "fps": fps,
+        "frames": n_frames, "every_n": every_n, "window": window, "stride": stride, "fps": fps,
         "refinements": online.version, "errors": online.errors,
-        "worker_cpu_s": online.worker_cpu_s, "loop_add_cpu_s": loop_cpu,
-        "cpu_fraction_of_one_core": (online.worker_cpu_s + loop_cpu) / seconds,
+        "worker_cpu_s_per_refinement": per_refinement, "loop_add_cpu_s": loop_cpu,
+        "cpu_fraction_of_one_core": per_refinement / (every_n / fps)
+        + loop_cpu / (n_frames / fps),
         "rig_prior": rig_errors(prior, rig_true, names),
         "rig_online": rig_errors(online.rig, rig_true, names),
     }

@@ -1,7 +1,8 @@
 """Online rig refinement at a low rate, in the background of the perception loop.
 
-:class:`OnlineRefiner` keeps the platform views of the last ``window`` frames (the corners
-each pose camera contributed to the fused pose, and the pose); every ``every_n`` frames it
+:class:`OnlineRefiner` keeps the platform views of the last ``window`` frames (every
+``stride``-th frame: the corners each pose camera contributed to the fused pose, and the
+pose); every ``every_n`` frames it
 hands them to a background worker process (:func:`cdpr_calib.rig_refine.refine_rig`; a
 process, so that the solver never holds the tracking thread's interpreter lock) and goes on.
 When the worker is done, the refined rig replaces the current one in a single reference
@@ -41,7 +42,7 @@ def _refine_job(rig: Rig, views: list[PlatformView], poses: dict[int, FloatArray
 
 
 class OnlineRefiner:
-    """Background refinement every ``every_n`` frames over the last ``window`` frames.
+    """Background refinement every ``every_n`` frames over the last ``window`` kept frames.
 
     Parameters
     ----------
@@ -53,18 +54,23 @@ class OnlineRefiner:
     every_n : int
         Frames between refinements.
     window : int
-        Frames per refinement (the most recent ones).
+        Frames per refinement: the most recent of the frames kept.
+    stride : int
+        Keep every ``stride``-th frame (a window of 150 kept frames spans 600 frames: more
+        varied platform poses for the same cost).
     executor : Executor, optional
         Where the refinement runs (default: one worker process, started on first use).
     options : RefineOptions, optional
     """
 
-    def __init__(self, prior_rig: Rig, names: list[str], every_n: int = 300, window: int = 150,
-                 executor: Executor | None = None, options: RefineOptions | None = None
-                 ) -> None:  # fmt: skip
+    def __init__(self, prior_rig: Rig, names: list[str], every_n: int = 600, window: int = 150,
+                 stride: int = 4, executor: Executor | None = None,
+                 options: RefineOptions | None = None) -> None:  # fmt: skip
         self.prior_rig = prior_rig
         self.names = list(names)
         self.every_n = int(every_n)
+        self.stride = max(1, int(stride))
+        self._count = 0
         self._frames: deque[tuple[int, FloatArray, list[PlatformView]]] = deque(
             maxlen=int(window))
         self._executor = executor
@@ -88,7 +94,8 @@ class OnlineRefiner:
         """Add one frame (the fused pose and the corners it came from); start a background
         refinement when one is due. Returns True when a refined rig was swapped in."""
         swapped = self.poll()
-        if T_base_platform is not None and corners:
+        self._count += 1
+        if T_base_platform is not None and corners and (self._count - 1) % self.stride == 0:
             views = [PlatformView(self.names[o.cam_index], int(frame_id), o.corner_id,
                                   o.p_platform, o.uv) for o in corners]
             self._frames.append((int(frame_id), np.asarray(T_base_platform, float), views))

@@ -22,7 +22,7 @@ def test_online_refiner_swaps_in_a_better_rig_from_the_calibration_prior() -> No
     frames = B.project_frames(rig_true.by_role("pose"), tgt, poses, 0.08, rng)
     est = B.estimate_poses([prior.camera(n) for n in names], frames, 0.08)
     with ThreadPoolExecutor(max_workers=1) as ex:
-        online = OnlineRefiner(prior, names, every_n=50, window=40, executor=ex)
+        online = OnlineRefiner(prior, names, every_n=50, window=40, stride=1, executor=ex)
         rigs = []
         for f, (obs, e) in enumerate(zip(frames, est, strict=True)):
             online.add(f, None if e is None else e[0], obs)

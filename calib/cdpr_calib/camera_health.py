@@ -82,6 +82,10 @@ class HealthOptions:
         inconsistency, which changes as boards come into and out of view): the window and
         the reference each get the covariance of one frame's estimate at this noise
         (``(floor_px / sigma)^2 L_frame^-1``) added.
+    probation_frames : int
+        After its re-admission a camera serves the pose but not, for this many frames, the
+        other cameras' tests (unless they have no other partner): a camera that keeps
+        drifting would otherwise move their leave-one-out pose and raise alarms on them.
     """
 
     window: int = 10
@@ -94,6 +98,7 @@ class HealthOptions:
     learn_frames: int = 30
     reference_frames: float = 100.0
     floor_px: float = 0.015
+    probation_frames: int = 100
 
     @property
     def threshold(self) -> float:
@@ -190,6 +195,7 @@ class _CamState:
     b_est: FloatArray = field(default_factory=lambda: np.zeros(6))
     n_est: int = 0
     n_ref: int = 0
+    probation: int = 0
     T_at_flag: FloatArray | None = None
 
 
@@ -329,8 +335,12 @@ class CameraHealthMonitor:
             go = sum((g[o] for o in others), np.zeros(6))
             return frame_information(lin[n], Ho, go)
 
+        def partners(n: str, pool: list[str]) -> list[str]:
+            trusted = [o for o in pool if o != n and self.cams[o].probation == 0]
+            return trusted or [o for o in pool if o != n]
+
         # tests of the admitted cameras (pose from the other admitted ones)
-        fi = {n: info(n, [o for o in adm if o != n]) for n in adm}
+        fi = {n: info(n, partners(n, adm)) for n in adm}
         stats = {n: self._statistic(n, f) for n, f in fi.items() if f is not None}
         status.statistic = {n: s[0] for n, s in stats.items()}
         thr = self.opts.threshold
@@ -342,7 +352,7 @@ class CameraHealthMonitor:
             self._exclude(worst)
             status.events.append(ev)
             adm = [n for n in adm if n != worst]
-            fi = {n: info(n, [o for o in adm if o != n]) for n in adm}
+            fi = {n: info(n, partners(n, adm)) for n in adm}
         for n in adm:
             f_n = fi[n]
             if f_n is not None:
@@ -354,6 +364,8 @@ class CameraHealthMonitor:
                 ev2 = self._reestimate(n, f, frame_id, time_s, lin[n])
                 if ev2 is not None:
                     status.events.append(ev2)
+        for s in self.cams.values():
+            s.probation = max(0, s.probation - 1)
         self.events.extend(status.events)
         status.admitted = self.admitted
         status.excluded = [n for n, s in self.cams.items() if s.excluded]
@@ -403,17 +415,17 @@ class CameraHealthMonitor:
         if s.n_est < self.opts.reestimate_frames:
             return None
         delta = np.asarray(-np.linalg.solve(s.L_est, s.b_est), dtype=np.float64)
-        step_rot, step_tr = _size(delta, s.T_base_cam)
         s.T_base_cam = s.T_base_cam @ gtsam.Pose3.Expmap(delta).matrix()
         T0 = s.T_base_cam if s.T_at_flag is None else s.T_at_flag
         total = np.asarray(gtsam.Pose3(T0).localCoordinates(gtsam.Pose3(s.T_base_cam)))
         rot = float(np.degrees(np.linalg.norm(gtsam.Rot3.Logmap(
             gtsam.Rot3(T0[:3, :3]).between(gtsam.Rot3(s.T_base_cam[:3, :3]))))))
         tr = float(1e3 * np.linalg.norm(s.T_base_cam[:3, 3] - T0[:3, 3]))
-        if step_rot > 0.2 or step_tr > 5.0:  # far from the linearisation point: once more
+        if _shift_px(view, delta) > 5.0:  # far from the linearisation point: once more
             s.L_est, s.b_est, s.n_est = self._bump_info.copy(), np.zeros(6), 0
             return None
         s.excluded = False
+        s.probation = self.opts.probation_frames
         s.L_ref, s.b_ref, s.n_ref = s.L_est.copy(), np.zeros(6), s.n_est
         s.win.clear()
         return CameraEvent(n, "readmitted", frame_id, time_s, 0.0, rot, tr,

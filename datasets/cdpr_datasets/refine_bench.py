@@ -289,18 +289,21 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
                 bump_frame: int | None = None, bump_camera: str | None = None,
                 bump_xi_base: FloatArray | None = None, rig_sigma: tuple[float, float] | None
                 = None, sigma_px: float = 0.08, fps: float = 30.0, seed: int = 0,
-                options: Any = None, fused_start: bool = False, refine_frames: int = 0
-                ) -> dict[str, Any]:  # fmt: skip
+                options: Any = None, fused_start: bool = False, refine_frames: int = 0,
+                drift_frames: int = 0) -> dict[str, Any]:  # fmt: skip
     """Bumped-camera detection on projection-only frames: the true rig projects, the camera
     ``bump_camera`` moved by ``bump_xi_base`` ((6,), base frame, :func:`perturb_camera`) from
     ``bump_frame`` on; the monitor holds the rig (the truth, or drawn from ``rig_sigma`` =
     (deg, mm) per axis when given: a refined rig's residual error) and is given the true
     platform pose moved by 0.02 deg / 2 mm as its starting point (it refines it from the
     admitted cameras; ``fused_start``: the pose fused from all the cameras instead, slower).
+    ``drift_frames > 0``: the move grows linearly from 0 at ``bump_frame`` to
+    ``bump_xi_base`` ``drift_frames`` later (a drifting camera) instead of at once.
     ``refine_frames > 0``: the drawn rig is first refined from that many frames
     (:func:`refine_rig`), and the monitor holds the refined rig with its covariances and noise.
     Returns the events, the detection delay
-    [frames] and the false alarms (events on other cameras, or before the bump)."""
+    [frames] and the false alarms (flags of other cameras, or before the bump; a drifting
+    camera flagged again after its re-admission is not one)."""
     import time
 
     from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
@@ -329,8 +332,13 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
                        "cov_T_base_cam_right": cov_right_from_base(c.T_base_cam, cov),
                        "sigma_px": s_px}
     mon = CameraHealthMonitor(mon_cams, options or HealthOptions())
-    moved = [perturb_camera(c, bump_xi_base) if c.name == bump_camera and bump_xi_base
-             is not None else c for c in rig_true.by_role("pose")]
+    def moved_rig(f: int) -> list[CameraModel]:
+        if bump_frame is None or bump_xi_base is None or f < bump_frame:
+            return rig_true.by_role("pose")
+        k = min(1.0, (f - bump_frame) / drift_frames) if drift_frames else 1.0
+        return [perturb_camera(c, k * np.asarray(bump_xi_base)) if c.name == bump_camera
+                else c for c in rig_true.by_role("pose")]
+
     poses = sequence_poses(n_frames, T_center, rng)
     fu = PoseFusion([rig.camera(n) for n in names], sigma_px=sigma_px)
     gp = GeneralizedPnP([rig.camera(n) for n in names])
@@ -340,8 +348,7 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
     start_offset[:3, :3] = Rotation.from_rotvec(np.radians([0.02, 0.0, 0.0])).as_matrix()
     start_offset[:3, 3] = [0.002, 0.0, 0.0]
     for f, T in enumerate(poses):
-        src = moved if bump_frame is not None and f >= bump_frame else rig_true.by_role("pose")
-        obs = project_frames(src, tgt, [T], sigma_px, rng)[0]
+        obs = project_frames(moved_rig(f), tgt, [T], sigma_px, rng)[0]
         if fused_start:
             g = gp.estimate(obs) if obs else None
             T0 = None if g is None else fu.fuse(obs, g.T_base_platform).T_base_platform
@@ -359,7 +366,8 @@ def health_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *, n_fram
         "events": [e.as_dict() for e in mon.events],
         "detection_delay_frames": (true_flags[0].frame_id - int(bump_frame))
         if true_flags and bump_frame is not None else None,
-        "false_alarms": len(flags) - min(len(true_flags), 1),
+        "false_alarms": len(flags) - len(true_flags),
+        "flags_of_the_moved_camera": len(true_flags),
         "degraded_frames": excluded_frames,
         "threshold": mon.opts.threshold,
         "monitor_cpu_ms_per_frame": 1e3 * monitor_cpu / n_frames,
@@ -398,6 +406,17 @@ def run_health_bench(n_frames: int = 1000, bump_frames: int = 100, sigma_px: flo
                 "readmitted_after_frames": back[0]["frame_id"] - 60 if back else None,
                 "reestimated_shift_px": back[0]["shift_px"] if back else None,
             }
+    a = R[:, 0]
+    r = health_case(rig, targets, T_c, n_frames=60 + 400, bump_frame=60, bump_camera=camera,
+                    bump_xi_base=np.r_[np.radians(0.05) * a, 0, 0, 0], sigma_px=sigma_px,
+                    seed=seed + 9, rig_sigma=(0.016, 0.5), refine_frames=150,
+                    drift_frames=300)
+    first = [e for e in r["events"] if e["kind"] == "flagged"]
+    out["drift_0.05deg_x_over_300_frames"] = {
+        "detection_delay_frames": r["detection_delay_frames"],
+        "drift_at_detection_deg": 0.05 * min(1.0, r["detection_delay_frames"] / 300)
+        if r["detection_delay_frames"] is not None else None,
+        "flags": len(first), "false_alarms": r["false_alarms"]}
     return out
 
 

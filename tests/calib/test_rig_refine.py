@@ -134,3 +134,20 @@ def test_common_motion_sigma_shrinks_with_more_cameras(preset) -> None:
     _, s4 = common_motion_sigma(cams[:4], np.zeros(3))
     _, s12 = common_motion_sigma(cams, np.zeros(3))
     assert s12["trans_mm"] < s4["trans_mm"] < 0.5
+
+
+def test_well_calibrated_rig_moves_within_its_sigma_and_the_pose_is_not_worse(preset) -> None:
+    """A rig as good as the 300-frame calibration (0.0015 deg / 0.15 mm per axis): the
+    refinement moves each camera by at most 3 of its own sigma (per base axis), and the pose
+    rotation error on other frames does not grow."""
+    rig_true, targets, T_c = preset
+    out = B.refine_case(rig_true, targets, T_c, sigma_rot_deg=0.0015, sigma_mm=0.15,
+                        n_frames=80, n_test=30, seed=3)
+    sig = np.sqrt(np.diag(B.calibration_cov(0.0015, 0.15)))
+    refined = out["refinement"]
+    assert refined["refined_cameras"] == ["cam00", "cam01", "cam02", "cam03"]
+    for name, c in refined["cameras"].items():
+        assert c["change_deg"] <= 3 * np.sqrt(3) * np.degrees(sig[0]), (name, c)
+        assert c["change_mm"] <= 3 * np.sqrt(3) * 1e3 * sig[3], (name, c)
+    assert out["pose_refined"]["rot_deg_mean"] <= 1.05 * out["pose_drawn"]["rot_deg_mean"]
+    assert 0.3 < out["pose_refined"]["nees_mean"] < 3.0

@@ -183,6 +183,23 @@ def preset_site() -> tuple[Rig, Targets, FloatArray]:
     return rig, targets, robot.task_pose([0.5, 0.0, 0.0], [0.0, 0.0, 0.0])
 
 
+def _ratios(r: dict[str, Any]) -> dict[str, float]:
+    """The ratios the targets are stated in, from ``pose_true|drawn|refined`` and
+    ``rig_drawn|refined`` figures."""
+    pt, pd, pr = r["pose_true"], r["pose_drawn"], r["pose_refined"]
+    rd, rr = r["rig_drawn"], r["rig_refined"]
+    return {
+        "pose_trans_refined_over_true": pr["trans_mm_mean"] / pt["trans_mm_mean"],
+        "pose_rot_refined_over_true": pr["rot_deg_mean"] / pt["rot_deg_mean"],
+        "pose_trans_drawn_over_true": pd["trans_mm_mean"] / pt["trans_mm_mean"],
+        "pose_rot_drawn_over_true": pd["rot_deg_mean"] / pt["rot_deg_mean"],
+        "pose_trans_refined_over_drawn": pr["trans_mm_mean"] / pd["trans_mm_mean"],
+        "pose_rot_refined_over_drawn": pr["rot_deg_mean"] / pd["rot_deg_mean"],
+        "rig_rot_drawn_over_refined": rd["rot_deg_median"] / rr["rot_deg_median"],
+        "rig_trans_drawn_over_refined": rd["trans_mm_median"] / rr["trans_mm_median"],
+    }
+
+
 def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
                 sigma_rot_deg: float, sigma_mm: float, n_frames: int = 150,
                 n_test: int = 60, sigma_px: float = 0.08, seed: int = 0) -> dict[str, Any]:
@@ -212,16 +229,7 @@ def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
                            common_cov_origin=cm0 if key == "refined" else None), test_poses)
         if key != "true":
             out[f"rig_{key}"] = rig_errors(rig, rig_true, names)
-    pt, pd, pr = out["pose_true"], out["pose_drawn"], out["pose_refined"]
-    rd, rr = out["rig_drawn"], out["rig_refined"]
-    out["ratios"] = {
-        "pose_trans_refined_over_true": pr["trans_mm_mean"] / pt["trans_mm_mean"],
-        "pose_rot_refined_over_true": pr["rot_deg_mean"] / pt["rot_deg_mean"],
-        "pose_trans_drawn_over_true": pd["trans_mm_mean"] / pt["trans_mm_mean"],
-        "pose_rot_drawn_over_true": pd["rot_deg_mean"] / pt["rot_deg_mean"],
-        "rig_rot_drawn_over_refined": rd["rot_deg_median"] / rr["rot_deg_median"],
-        "rig_trans_drawn_over_refined": rd["trans_mm_median"] / rr["trans_mm_median"],
-    }
+    out["ratios"] = _ratios(out)
     out["refinement"] = res.summary()
     return out
 
@@ -263,18 +271,7 @@ def run_refine_bench(n_seeds: int = 5, n_frames: int = 150, n_test: int = 60,
             agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in _MEAN_KEYS}
         for key in ("rig_drawn", "rig_refined"):
             agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in runs[0][key]}
-        pt, pd, pr = agg["pose_true"], agg["pose_drawn"], agg["pose_refined"]
-        agg["ratios"] = {
-            "pose_trans_refined_over_true": pr["trans_mm_mean"] / pt["trans_mm_mean"],
-            "pose_rot_refined_over_true": pr["rot_deg_mean"] / pt["rot_deg_mean"],
-            "pose_trans_drawn_over_true": pd["trans_mm_mean"] / pt["trans_mm_mean"],
-            "pose_rot_drawn_over_true": pd["rot_deg_mean"] / pt["rot_deg_mean"],
-            "pose_trans_refined_over_drawn": pr["trans_mm_mean"] / pd["trans_mm_mean"],
-            "rig_rot_drawn_over_refined": agg["rig_drawn"]["rot_deg_median"]
-            / agg["rig_refined"]["rot_deg_median"],
-            "rig_trans_drawn_over_refined": agg["rig_drawn"]["trans_mm_median"]
-            / agg["rig_refined"]["trans_mm_median"],
-        }
+        agg["ratios"] = _ratios(agg)
         agg["gauge_held_by_prior"] = runs[0]["refinement"]["gauge_held_by_prior"]
         agg["max_change_over_prior_sigma"] = float(max(
             max(c["change_deg"] / c["prior_sigma_deg"], c["change_mm"] / c["prior_sigma_mm"])

@@ -58,7 +58,7 @@ class HealthOptions:
         Frames of the test window.
     false_alarm : float
         Probability of a false alarm per camera and frame under "no change" (sets the
-        chi-square threshold: 1e-6 -> 35.9 with 6 degrees of freedom).
+        chi-square threshold: 1e-6 -> 38.3 with 6 degrees of freedom).
     reestimate_frames : int
         Frames of a flagged camera's own views used to re-estimate its pose.
     bump_sigma : (float, float)

@@ -151,3 +151,29 @@ def test_well_calibrated_rig_moves_within_its_sigma_and_the_pose_is_not_worse(pr
         assert c["change_mm"] <= 3 * np.sqrt(3) * 1e3 * sig[3], (name, c)
     assert out["pose_refined"]["rot_deg_mean"] <= 1.05 * out["pose_drawn"]["rot_deg_mean"]
     assert 0.3 < out["pose_refined"]["nees_mean"] < 3.0
+
+
+def test_intrinsics_refined_with_their_prior_when_asked(preset) -> None:
+    """--refine-intrinsics: the pose cameras' intrinsics become variables with the diagonal of
+    cov_intrinsics as prior; a camera without cov_intrinsics keeps its own."""
+    from cdpr_calib.rig_refine import RefineOptions
+
+    rig_true, targets, T_c = preset
+    cov = B.calibration_cov(0.016, 0.5)
+    ci = np.diag(np.r_[2.0, 2.0, 1.0, 1.0, 1e-4, 1e-4, 1e-5, 1e-5, 1e-5] ** 2)
+    cams = []
+    for c in B.draw_rig(rig_true, cov, np.random.default_rng(9)).cameras:
+        K = c.K.copy()
+        K[0, 0] += 1.5  # focal 1.5 px off (under 1 sigma)
+        cams.append(replace(c, K=K, cov_intrinsics=None if c.name == "cam03" else ci))
+    rig = Rig(cams, {})
+    poses, frames, names = _frames(rig_true, targets, T_c, 40, seed=10)
+    res = refine_rig(rig, B.platform_views(names, frames), dict(enumerate(poses)),
+                     RefineOptions(refine_intrinsics=True))
+    assert res.rig.metadata["refinement"]["refined_intrinsics"] == ["cam00", "cam01", "cam02"]
+    np.testing.assert_array_equal(res.rig.camera("cam03").K, rig.camera("cam03").K)
+    for n in ("cam00", "cam01", "cam02"):
+        new, old = res.rig.camera(n), rig.camera(n)
+        assert not np.array_equal(new.K, old.K)
+        assert abs(new.K[0, 0] - old.K[0, 0]) < 3 * 2.0
+        assert new.cov_intrinsics is not None and new.cov_intrinsics[0, 0] < ci[0, 0]

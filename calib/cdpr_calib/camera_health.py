@@ -85,7 +85,8 @@ class HealthOptions:
     probation_frames : int
         After its re-admission a camera serves the pose but not, for this many frames, the
         other cameras' tests (unless they have no other partner): a camera that keeps
-        drifting would otherwise move their leave-one-out pose and raise alarms on them.
+        drifting would otherwise move their leave-one-out pose and raise alarms on them. When
+        it joins their tests, their references are learned again (``learn_frames``).
     """
 
     window: int = 10
@@ -364,7 +365,9 @@ class CameraHealthMonitor:
                 ev2 = self._reestimate(n, f, frame_id, time_s, lin[n])
                 if ev2 is not None:
                     status.events.append(ev2)
-        for s in self.cams.values():
+        for name, s in self.cams.items():
+            if s.probation == 1:  # it now serves the others' tests: their partners change
+                self._relearn_others(name)
             s.probation = max(0, s.probation - 1)
         self.events.extend(status.events)
         status.admitted = self.admitted
@@ -395,6 +398,14 @@ class CameraHealthMonitor:
             s.b_ref = keep * s.b_ref + old_b
             s.n_ref += 1
         s.win.append(f)
+
+    def _relearn_others(self, n: str) -> None:
+        """Restart the references of every camera but ``n`` (learned again from the next
+        ``learn_frames`` frames)."""
+        for m, o in self.cams.items():
+            if m != n and not o.excluded:
+                o.L_ref, o.b_ref, o.n_ref = self._bump_info.copy(), np.zeros(6), 0
+                o.win.clear()
 
     def _exclude(self, n: str) -> None:
         s = self.cams[n]

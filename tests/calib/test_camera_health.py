@@ -91,3 +91,15 @@ def test_view_huber_weights_downweight_an_outlier_corner() -> None:
     uv[1] += 5.0
     v = health_view(T_cam, intr, T_plat, p, uv, 0.1, 3.0)
     assert v.w[0] == pytest.approx(100.0) and v.w[2] < 10.0
+
+
+def test_drifting_camera_is_caught_early_and_the_others_stay_admitted(preset) -> None:
+    """0.05 deg over 300 frames about the camera's x axis from frame 40: flagged when it has
+    drifted a fraction of that, flagged again as it goes on, no other camera flagged."""
+    rig, targets, T_c = preset
+    xi = np.r_[np.radians(0.05) * _axis(rig, "cam02", 0), 0, 0, 0]
+    r = B.health_case(rig, targets, T_c, n_frames=340, bump_frame=40, bump_camera="cam02",
+                      bump_xi_base=xi, drift_frames=300, seed=9)
+    assert r["detection_delay_frames"] is not None and r["detection_delay_frames"] <= 60, r
+    assert r["flags_of_the_moved_camera"] >= 2
+    assert r["false_alarms"] == 0, r["events"]

@@ -90,6 +90,8 @@ def report_text(summary: dict[str, Any]) -> str:
                              f"{a['trans_mm_mean']:.3f} mm, {b['rot_deg_mean']:.4f} -> "
                              f"{a['rot_deg_mean']:.4f} deg; nees {b['nees_mean']:.2f} -> "
                              f"{a['nees_mean']:.2f}")
+    for w in summary.get("warnings", []):
+        lines.append(f"warning: {w}")
     for e in summary["health_events"]:
         lines.append(f"camera {e['camera']} {e['kind']} at frame {e['frame_id']} "
                      f"(t = {e['time_s']:.2f} s): {e['shift_px']:.3f} px in the image")

@@ -94,6 +94,11 @@ class BAProblem:
         Optional Gaussian prior (around the initial intrinsics) per camera.
     lens : dict[str, LensModel | str]
         Lens model per camera (:func:`cdpr_calib.lens.lens_model` names); radtan where absent.
+    extrinsics_prior_cov : dict[str, (6, 6)]
+        Optional Gaussian prior around the initial ``T_base_cam`` per camera, covariance in
+        GTSAM's right-perturbation chart ``(omega, v)`` [rad, m] (that of
+        :attr:`BAResult.cov_T_base_cam`). With a prior on every camera the problem needs no
+        fixed board: the priors hold the gauge (rig refinement, :mod:`cdpr_calib.rig_refine`).
     """
 
     cameras: list[str]
@@ -104,6 +109,7 @@ class BAProblem:
     fixed_intrinsics: set[str] = field(default_factory=set)
     intrinsics_prior_sigma: dict[str, FloatArray] = field(default_factory=dict)
     lens: dict[str, LensModel | str] = field(default_factory=dict)
+    extrinsics_prior_cov: dict[str, FloatArray] = field(default_factory=dict)
 
     def lens_of(self, camera: str) -> LensModel:
         """The lens model of ``camera`` (radtan unless :attr:`lens` names another)."""
@@ -129,6 +135,10 @@ class BAOptions:
     max_iterations : int
         Levenberg–Marquardt iterations per round.
     compute_covariance : bool
+    scale_covariance : bool
+        Scale the covariances by the a-posteriori variance factor. Off for a problem with
+        priors (rig refinement): the corner noise is estimated from the residuals already,
+        and scaling would also inflate the priors' part.
     per_camera_sigma : bool
         Estimate the corner noise per camera (cameras differ: range, blur, resolution); a
         camera with fewer than ``min_corners_for_sigma`` inlier corners uses the global one.
@@ -174,6 +184,7 @@ class BAOptions:
     max_rounds: int = 8
     max_iterations: int = 100
     compute_covariance: bool = True
+    scale_covariance: bool = True
     per_camera_sigma: bool = True
     per_class_sigma: bool = True
     min_corners_for_sigma: int = 50
@@ -332,7 +343,8 @@ def _residuals(
 def check_problem(problem: BAProblem) -> None:
     """Raise :class:`BundleAdjustmentError` when the problem has no gauge or a camera has no
     observations."""
-    if not any(g.body == BASE_BODY for g in problem.groups):
+    held_by_priors = all(c in problem.extrinsics_prior_cov for c in problem.cameras)
+    if not held_by_priors and not any(g.body == BASE_BODY for g in problem.groups):
         raise BundleAdjustmentError(
             "no camera sees a fixed surveyed board: the base frame (gauge) is undetermined"
         )
@@ -503,6 +515,9 @@ def _solve_round(
                 keys.intr[cam], problem.intrinsics[cam], gtsam.noiseModel.Diagonal.Sigmas(s)
             )
         )
+    for cam, cov in problem.extrinsics_prior_cov.items():
+        graph.add(gtsam.PriorFactorPose3(keys.cam[cam], _pose3(problem.T_base_cam[cam]),
+                                         gtsam.noiseModel.Gaussian.Covariance(cov)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(options.max_iterations)
     params.setRelativeErrorTol(1e-12)
@@ -680,6 +695,7 @@ def bundle_adjust(
 
     cov_cam: dict[str, FloatArray] = {}
     cov_intr: dict[str, FloatArray] = {}
+    cov_scale = variance_factor if opts.scale_covariance else 1.0
     if opts.compute_covariance:
         try:
             marg = gtsam.Marginals(graph, values)
@@ -689,12 +705,12 @@ def bundle_adjust(
             ) from exc
         for c in problem.cameras:
             try:
-                cov_cam[c] = variance_factor * marg.marginalCovariance(keys.cam[c])
+                cov_cam[c] = cov_scale * marg.marginalCovariance(keys.cam[c])
                 if c in problem.fixed_intrinsics:
                     n_i = problem.lens_of(c).n_intrinsics
                     cov_intr[c] = np.zeros((n_i, n_i))
                 else:
-                    cov_intr[c] = variance_factor * marg.marginalCovariance(keys.intr[c])
+                    cov_intr[c] = cov_scale * marg.marginalCovariance(keys.intr[c])
             except RuntimeError as exc:
                 raise BundleAdjustmentError(f"{c}: covariance unavailable ({exc})") from exc
     return BAResult(

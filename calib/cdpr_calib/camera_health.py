@@ -40,12 +40,11 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from .projection import observation_jacobians
+from cdpr_core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
+from .projection import observation_jacobians
 
 
 @dataclass

@@ -33,7 +33,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+
+from cdpr_core.types import FloatArray, IntArray
 
 from .ba_problem import (
     BAOptions,
@@ -46,9 +47,6 @@ from .ba_problem import (
 from .camera_model import CameraModel
 from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
 from .rig_io import Rig
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 PLATFORM_BOARD = "platform"
 """Board name of the platform target's corners in the refinement's observation groups."""

@@ -28,10 +28,10 @@ from cdpr_calib.ba_problem import BAProblem, ObservationGroup
 from cdpr_calib.observations import BASE_BODY, BodyKey
 from cdpr_calib.projection import N_INTRINSICS, K_dist_to_intrinsics, observation_jacobians
 from cdpr_calib.targets import corner_points_board
+from cdpr_core.types import FloatArray
 from cdpr_datasets.make_sets import calibration_plan
 from cdpr_datasets.site_plan import SitePlan
 
-FloatArray = NDArray[np.float64]
 N_CAM = 6 + N_INTRINSICS
 
 

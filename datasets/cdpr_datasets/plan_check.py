@@ -21,10 +21,10 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.ba_problem import BAOptions, bundle_adjust, pose_error
+from cdpr_core.types import FloatArray
 from cdpr_datasets.make_sets import TENSION_METHOD
 from cdpr_datasets.plan_calib import calibration_bound, calibration_scene, noisy_problem
 from cdpr_datasets.plan_pose import (
@@ -48,8 +48,6 @@ from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
 from cdpr_servo.cable_parabolic import cable_state
 from cdpr_servo.perception_cable_prior import curve_of_state
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 
 def _ratio(err2: Sequence[float], sigma: float) -> float:

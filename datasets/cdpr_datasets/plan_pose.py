@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.projection import K_dist_to_intrinsics, observation_jacobians
 from cdpr_calib.targets import corner_points_board
+from cdpr_core.types import FloatArray
 from cdpr_datasets.make_sets import TENSION_METHOD
 from cdpr_datasets.plan_calib import N_CAM, CalibrationBound, visible_corners
 from cdpr_datasets.site_plan import SitePlan
@@ -51,8 +52,6 @@ from cdpr_perception.pose_fusion import cov_base_from_gtsam_right
 from cdpr_servo.cable_parabolic import cable_state
 from cdpr_servo.perception_cable_prior import curve_of_state
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
-
-FloatArray = NDArray[np.float64]
 
 PLATFORM_MIN_SQUARE_PX = 30.0
 """Detectability proxy of the platform corners (square side in the image, px)."""

@@ -17,7 +17,6 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.camera_model import CameraModel
@@ -29,13 +28,12 @@ from cdpr_calib.rig_refine import (
     refine_rig,
 )
 from cdpr_calib.targets import Targets
+from cdpr_core.types import FloatArray
 from cdpr_perception import synthetic as S
 from cdpr_perception.observations import CameraCorners
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
 from cdpr_perception.pose_init import GeneralizedPnP
 from cdpr_perception.target_detection import PlatformTarget
-
-FloatArray = NDArray[np.float64]
 
 
 def calibration_cov(sigma_rot_deg: float, sigma_mm: float) -> FloatArray:

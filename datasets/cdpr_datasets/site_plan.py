@@ -35,15 +35,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_calib.rig_io import Rig, RigFileError, load_rig
 from cdpr_calib.targets import TargetFileError, Targets, load_targets
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping
+from cdpr_core.types import FloatArray
 from cdpr_datasets.site_presets import SiteGeometry, load_site_preset, site_from_dict
 from cdpr_servo.robot import RobotFileError, RobotModel, load_robot
-
-FloatArray = NDArray[np.float64]
 
 SITE_PRESETS = {"cogiro": ("cogiro", "cogiro-12")}
 """``--preset`` name -> (robot preset, site preset)."""

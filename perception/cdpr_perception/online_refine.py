@@ -24,13 +24,11 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.rig_refine import PlatformView, RefineOptions, refine_rig
+from cdpr_core.types import FloatArray
 from cdpr_perception.observations import CameraCorners
-
-FloatArray = NDArray[np.float64]
 
 
 def _refine_job(rig: Rig, views: list[PlatformView], poses: dict[int, FloatArray],

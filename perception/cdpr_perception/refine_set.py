@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
 from cdpr_calib.projection import K_dist_to_intrinsics
@@ -33,12 +32,11 @@ from cdpr_calib.rig_refine import (
     cov_right_from_base,
     refine_rig,
 )
+from cdpr_core.types import FloatArray
 from cdpr_perception.camera_health_loop import apply_health
 from cdpr_perception.measurement import Measurement
 from cdpr_perception.observations import CameraCorners
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
-
-FloatArray = NDArray[np.float64]
 
 
 def _pose_figures(poses: dict[int, tuple[FloatArray, FloatArray]],

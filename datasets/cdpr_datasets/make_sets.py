@@ -19,15 +19,17 @@
   at A_i, tensions at both ends and lengths (parabolic model with the centroid tension
   distribution of ``cdpr_servo.statics``).
 
-Deterministic from the seed. Images are written by ``jobs`` processes, each owning a fixed
-subset of cameras (so each camera's ray map and static layer are built once), into a
-temporary folder beside the output that is renamed when complete.
+Deterministic from the seed. Images are rendered by tasks of consecutive frames of one camera
+on the execution layer (:mod:`cdpr_core.executor`: in this process, a process pool or Ray;
+the bytes written do not depend on which), each worker keeping its camera's ray map and
+static layer for its next task; they are streamed to a temporary folder beside the output as
+tasks finish, which is renamed when complete.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
+import uuid
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -39,6 +41,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.targets import Targets
+from cdpr_core.executor import Executor, chunks, executor_scope, worker_cache
 from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.scene import FrameState, build_static_scene
@@ -324,59 +327,90 @@ def frame_state(robot: RobotModel, T: FloatArray, boards: list[tuple[str, FloatA
 
 # ---- workers -----------------------------------------------------------------------------
 @dataclass
-class _Job:
-    cameras: list[str]
+class _RenderContext:
+    """What every render task of a set shares (sent once per worker)."""
+
+    key: str
     rig: Rig
     targets: Targets
     site: SiteGeometry
     robot: RobotModel
     sensor: SensorParams
-    plans: list[FramePlan]
-    root: Path
     seed: int
     cam_index: dict[str, int]
 
 
-def _run_job(job: _Job, queue: Any) -> None:
+@dataclass
+class _RenderTask:
+    """Consecutive frames of one camera."""
+
+    camera: str
+    plans: list[FramePlan]
+
+
+RESULT_BUDGET_PX = 48_000_000
+"""Pixels per render task at most (4 frames of a 12 MP pose camera): a task's PNG images
+travel back to the writer together, so this bounds what one task holds in memory."""
+
+
+def _camera_renderer(ctx: _RenderContext, camera: str) -> Any:
+    scene = build_static_scene(ctx.site, ctx.targets)
+    return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera]).renderers[camera]
+
+
+def _render_chunk(ctx: _RenderContext, task: _RenderTask) -> list[tuple[int, int, bytes]]:
+    """Render ``task``'s frames of its camera: ``(frame_id, timestamp_ns, PNG bytes)`` each.
+
+    The camera's renderer (ray map, static layer) is cached in the worker for the next task
+    of the same camera. Noise is seeded by ``(seed, frame, camera index)``, so the bytes do
+    not depend on how frames are split into tasks or which worker runs them.
+    """
     cv2.setNumThreads(1)
-    try:
-        scene = build_static_scene(job.site, job.targets)
-        sr = SiteRenderer(job.rig, scene, job.sensor, cameras=job.cameras)
-        cache: dict[bytes, CableState] = {}
-        for pl in job.plans:
-            key = pl.T_base_platform.tobytes()
-            if key not in cache:
-                cache = {key: cable_truth(job.robot, pl.T_base_platform)}
-            st = frame_state(job.robot, pl.T_base_platform, pl.boards, cache[key])
-            states: FrameState | list[FrameState] = st
-            if pl.sub_poses and job.sensor.motion_blur_samples > 1:
-                states = [frame_state(job.robot, T, pl.boards) for T in pl.sub_poses]
-            for name, r in sr.renderers.items():
-                rng = np.random.default_rng([job.seed, pl.frame_id, job.cam_index[name]])
-                img = r.render(states, rng)
-                path = job.root / name / "data" / f"{pl.frame_id:06d}.png"
-                if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-                    raise OSError(f"cannot write {path} (disk full?)")
-                queue.put(("img", name, pl.frame_id, pl.timestamp_ns, True))
-        queue.put(("done", None, 0, 0, True))
-    except BaseException as exc:  # report to the parent, which cleans up
-        queue.put(("error", f"{type(exc).__name__}: {exc}", 0, 0, False))
+    r = worker_cache("cdpr_datasets.renderer", f"{ctx.key}/{task.camera}",
+                     lambda: _camera_renderer(ctx, task.camera))  # fmt: skip
+    out: list[tuple[int, int, bytes]] = []
+    cache: dict[bytes, CableState] = {}
+    for pl in task.plans:
+        key = pl.T_base_platform.tobytes()
+        if key not in cache:
+            cache = {key: cable_truth(ctx.robot, pl.T_base_platform)}
+        states: FrameState | list[FrameState] = frame_state(
+            ctx.robot, pl.T_base_platform, pl.boards, cache[key])
+        if pl.sub_poses and ctx.sensor.motion_blur_samples > 1:
+            states = [frame_state(ctx.robot, T, pl.boards) for T in pl.sub_poses]
+        rng = np.random.default_rng([ctx.seed, pl.frame_id, ctx.cam_index[task.camera]])
+        img = r.render(states, rng)
+        ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            raise OSError(f"cannot encode frame {pl.frame_id} of {task.camera} as PNG")
+        out.append((pl.frame_id, pl.timestamp_ns, png.tobytes()))
+    return out
 
 
-def _split_cameras(rig: Rig, names: list[str], jobs: int) -> list[list[str]]:
-    """Balance cameras over jobs by pixel count."""
-    groups: list[list[str]] = [[] for _ in range(max(1, jobs))]
-    load = [0] * len(groups)
-    for n in sorted(names, key=lambda n: -rig[n].width * rig[n].height):
-        i = int(np.argmin(load))
-        groups[i].append(n)
-        load[i] += rig[n].width * rig[n].height
-    return [g for g in groups if g]
+def render_tasks(rig: Rig, names: list[str], plans: list[FramePlan], jobs: int
+                 ) -> list[_RenderTask]:  # fmt: skip
+    """The set's frames cut into tasks of consecutive frames of one camera, camera after camera.
+
+    Each camera gets at least ``ceil(jobs / cameras)`` tasks (so every worker has work) and
+    at most :data:`RESULT_BUDGET_PX` pixels per task. A camera split over several tasks may
+    have its renderer built by several workers (its set-up is ~8 frames' worth).
+    """
+    tasks: list[_RenderTask] = []
+    per_cam_min = -(-max(jobs, 1) // max(len(names), 1))
+    for n in names:
+        px = rig[n].width * rig[n].height
+        size = max(1, min(RESULT_BUDGET_PX // px, -(-len(plans) // per_cam_min)))
+        tasks.extend(_RenderTask(n, c) for c in chunks(plans, size))
+    return tasks
 
 
 def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: int = 2,
-             poses: list[FloatArray] | None = None, progress: bool = True) -> Path:  # fmt: skip
+             poses: list[FloatArray] | None = None, progress: bool = True,
+             executor: Executor | None = None) -> Path:  # fmt: skip
     """Generate a set; returns the output folder.
+
+    ``executor``: where the render tasks run (default: the one installed by
+    :func:`cdpr_core.executor.default_executor`, else ``jobs`` local processes).
 
     Raises
     ------
@@ -410,44 +444,26 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
         w.write_targets(targets)
         w.write_robot(robot_to_dict(robot))
         w.write_yaml("site.yaml", site_to_dict(site))
-        groups = _split_cameras(rig, names, jobs)
-        # forkserver, not fork: a child forked from a process with OpenCV/BLAS threads can hang
-        ctx = mp.get_context("forkserver")
-        queue = ctx.Queue()
-        job_list = [
-            _Job(g, rig, targets, site, robot, sensor, plans, w.root, spec.seed, cam_index)
-            for g in groups
-        ]
-        procs = []
-        if len(job_list) == 1:
-            _run_job_inline = True
-        else:
-            _run_job_inline = False
-            for j in job_list:
-                p = ctx.Process(target=_run_job, args=(j, queue), daemon=True)
-                p.start()
-                procs.append(p)
+        ctx = _RenderContext(uuid.uuid4().hex, rig, targets, site, robot, sensor, spec.seed,
+                             cam_index)  # fmt: skip
         bar = _progress(len(plans) * len(names), progress)
         try:
-            if _run_job_inline:
-                _run_inline(job_list[0], w, bar)
-            else:
-                done = 0
-                while done < len(procs):
-                    kind, name, fid, ts, _ = queue.get()
-                    if kind == "error":
-                        raise DatasetError(f"rendering failed: {name}")
-                    if kind == "done":
-                        done += 1
-                        continue
-                    w.record_image(str(name), int(fid), int(ts))
-                    bar.update(1)
+            with executor_scope(jobs, executor) as ex:
+                tasks = render_tasks(rig, names, plans, ex.jobs)
+                for res in ex.map(_render_chunk, tasks, shared=ctx, ordered=False):
+                    task = tasks[res.index]
+                    if not res.ok:
+                        raise DatasetError(f"rendering failed ({task.camera}, frames "
+                                           f"{task.plans[0].frame_id}-{task.plans[-1].frame_id}"
+                                           f"): {res.error}")  # fmt: skip
+                    for fid, ts, png in res.value:  # streamed to disk as tasks finish
+                        path = w.image_path(task.camera, fid)
+                        with open(path, "wb") as fh:
+                            fh.write(png)
+                        w.record_image(task.camera, fid, ts)
+                        bar.update(1)
         finally:
             bar.close()
-            for p in procs:
-                if p.is_alive():
-                    p.terminate()
-                p.join()
         # ground truth
         cache: dict[bytes, CableState] = {}
         for pl in plans:
@@ -482,19 +498,6 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
             description=f"synthetic CoGiRo {spec.kind} set ({spec.noise} noise)",
         )
     return Path(out)
-
-
-def _run_inline(job: _Job, w: DatasetWriter, bar: Any) -> None:
-    class _Q:
-        def put(self, item: tuple[Any, ...]) -> None:
-            kind, name, fid, ts, _ = item
-            if kind == "error":
-                raise DatasetError(f"rendering failed: {name}")
-            if kind == "img":
-                w.record_image(str(name), int(fid), int(ts))
-                bar.update(1)
-
-    _run_job(job, _Q())
 
 
 def _progress(total: int, enabled: bool) -> Any:

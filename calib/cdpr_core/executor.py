@@ -1,0 +1,501 @@
+"""One execution layer for the project's embarrassingly parallel jobs.
+
+Rendering a set, detecting its boards, measuring a sequence's cables and running servo
+simulations over seeds or parameters are all "apply ``fn(shared, item)`` to many items". An
+:class:`Executor` does that and streams the results back as they finish:
+
+- :class:`LocalExecutor`: in this process for ``jobs = 1`` (no pickling, tracebacks as usual
+  apart from being recorded), a ``forkserver`` process pool for ``jobs > 1`` (workers fork
+  from a clean server process, not from one whose OpenCV / BLAS / GTSAM threads may hold
+  locks);
+- :class:`RayExecutor`: Ray tasks, on a local Ray started on demand (``num_cpus = jobs``) or
+  on an existing cluster (``address="auto"`` or ``"HOST:PORT"``). The cluster's nodes must
+  have the project installed (the same environment as the driver).
+
+Common behaviour:
+
+- ``shared`` (the large, per-job context: rig, scene, robot, plans ...) is sent once per
+  worker (pool initializer; Ray object store), not once per task, and each worker keeps the
+  last one it saw (:func:`worker_cache`), so per-worker set-up (a camera's ray map, a board
+  detector) can be cached across tasks.
+- At most ``max_in_flight`` tasks are submitted at a time (default ``2 x jobs``) and results
+  are yielded as they finish (``ordered=False``) or in item order (``ordered=True``, results
+  that finish early are held until their turn): the driver holds a window of results, never
+  all of them.
+- An exception raised by ``fn`` is not raised: it is returned as a :class:`TaskResult` with
+  ``error`` (``"TypeName: message"``) and ``traceback`` set, and the other tasks go on. The
+  caller decides (a set writer aborts, a sweep records the failed run).
+- A worker process that dies (killed, out of memory, segfault) is replaced and its tasks are
+  run again, up to ``retries`` times; after that the task is returned with an error saying
+  so.
+
+Results are the same whatever the executor as long as ``fn`` is deterministic in its inputs
+(every seeded job in the project is): the tests check that a set rendered through Ray and
+locally is byte-identical.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing as mp
+import os
+import time
+import traceback as tb_mod
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+ExecutorKind = Literal["local", "ray"]
+EXECUTOR_KINDS: tuple[str, ...] = ("local", "ray")
+DEFAULT_RETRIES = 2
+"""Times a task whose worker died is run again."""
+
+
+class ExecutorError(RuntimeError):
+    """The execution layer cannot be set up (Ray missing, cluster unreachable, bad option)."""
+
+
+@dataclass
+class TaskResult:
+    """The outcome of one task.
+
+    Attributes
+    ----------
+    index : position of the item in the input.
+    value : ``fn``'s return value (None when it failed).
+    error : ``"TypeName: message"`` when ``fn`` raised or its worker died too often; else None.
+    traceback : the formatted traceback of that exception (None when it did not raise).
+    attempts : times the task was started (> 1 after a worker died).
+    exec_s : wall time of ``fn`` in the worker, s (0 when it never completed).
+    worker : ``"pid@host"`` of the worker that ran it.
+    """
+
+    index: int
+    value: Any
+    error: str | None = None
+    traceback: str | None = None
+    attempts: int = 1
+    exec_s: float = 0.0
+    worker: str = ""
+
+    @property
+    def ok(self) -> bool:
+        """True when ``fn`` returned normally."""
+        return self.error is None
+
+
+class Executor(Protocol):
+    """Maps ``fn(shared, item)`` over items; see the module docstring."""
+
+    kind: str
+    jobs: int
+
+    def map(self, fn: Callable[[Any, Any], Any], items: Iterable[Any], *, shared: Any = None,
+            ordered: bool = True, max_in_flight: int | None = None
+            ) -> Iterator[TaskResult]:  # fmt: skip
+        """Run ``fn(shared, item)`` for every item; yield one :class:`TaskResult` per item."""
+        ...
+
+    def close(self) -> None:
+        """Release the workers (and a Ray this executor started)."""
+        ...
+
+    def __enter__(self) -> Executor: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+# ---- worker side ----------------------------------------------------------------------------
+_SHARED: dict[str, Any] = {}
+_CACHE: dict[str, tuple[str, Any]] = {}
+
+
+def _worker_id() -> str:
+    return f"{os.getpid()}@{os.uname().nodename}"
+
+
+def worker_cache(name: str, key: str, build: Callable[[], Any]) -> Any:
+    """A per-worker-process cache with one entry per ``name``: the value built for ``key``.
+
+    For set-up that tasks of the same job share (a camera's renderer, a board detector):
+    the entry is rebuilt when ``key`` changes, so a worker holds one such object per name.
+    Works the same in this process, in a pool worker and in a Ray worker (each reused across
+    tasks).
+    """
+    hit = _CACHE.get(name)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    _CACHE.pop(name, None)  # free the old one before building the new one
+    value = build()
+    _CACHE[name] = (key, value)
+    return value
+
+
+def _run_task(fn: Callable[[Any, Any], Any], shared: Any, item: Any
+              ) -> tuple[Any, str | None, str | None, float, str]:  # fmt: skip
+    t0 = time.perf_counter()
+    try:
+        value = fn(shared, item)
+    except Exception as exc:  # recorded, not raised: the job goes on
+        return (None, f"{type(exc).__name__}: {exc}", tb_mod.format_exc(),
+                time.perf_counter() - t0, _worker_id())  # fmt: skip
+    return value, None, None, time.perf_counter() - t0, _worker_id()
+
+
+def _pool_init(token: str, shared: Any) -> None:
+    _SHARED.clear()
+    _SHARED[token] = shared
+    try:  # one OpenCV thread per worker: the pool is the parallelism
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover - OpenCV is a dependency
+        pass
+
+
+def _pool_task(fn: Callable[[Any, Any], Any], token: str, item: Any
+               ) -> tuple[Any, str | None, str | None, float, str]:  # fmt: skip
+    return _run_task(fn, _SHARED[token], item)
+
+
+def _ray_task(fn: Callable[[Any, Any], Any], token: str, shared_box: list[Any], item: Any
+              ) -> tuple[Any, str | None, str | None, float, str]:  # fmt: skip
+    # the shared context is fetched from the object store once per worker, not per task
+    if token not in _SHARED:
+        import ray
+
+        _SHARED.clear()
+        _SHARED[token] = ray.get(shared_box[0])
+        try:
+            import cv2
+
+            cv2.setNumThreads(1)
+        except ImportError:  # pragma: no cover
+            pass
+    return _run_task(fn, _SHARED[token], item)
+
+
+# ---- ordering helper -------------------------------------------------------------------------
+class _Reorder:
+    """Yields results in index order from results arriving in any order."""
+
+    def __init__(self, ordered: bool) -> None:
+        self.ordered = ordered
+        self.next = 0
+        self.held: dict[int, TaskResult] = {}
+
+    def push(self, r: TaskResult) -> Iterator[TaskResult]:
+        if not self.ordered:
+            yield r
+            return
+        self.held[r.index] = r
+        while self.next in self.held:
+            yield self.held.pop(self.next)
+            self.next += 1
+
+
+def _window(jobs: int, max_in_flight: int | None) -> int:
+    if max_in_flight is not None:
+        if max_in_flight < 1:
+            raise ExecutorError(f"max_in_flight must be >= 1, got {max_in_flight}")
+        return max_in_flight
+    return max(2 * jobs, 1)
+
+
+# ---- local ------------------------------------------------------------------------------------
+class LocalExecutor:
+    """In-process (``jobs = 1``) or a ``forkserver`` process pool (``jobs > 1``).
+
+    Parameters
+    ----------
+    jobs : worker processes (1: this process).
+    retries : times a task whose worker process died is run again (pool only).
+    """
+
+    kind = "local"
+
+    def __init__(self, jobs: int = 1, retries: int = DEFAULT_RETRIES) -> None:
+        if jobs < 1:
+            raise ExecutorError(f"--jobs must be >= 1, got {jobs}")
+        if retries < 0:
+            raise ExecutorError(f"retries must be >= 0, got {retries}")
+        self.jobs = int(jobs)
+        self.retries = int(retries)
+
+    def __enter__(self) -> LocalExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Nothing to release: each :meth:`map` owns its pool."""
+
+    def map(self, fn: Callable[[Any, Any], Any], items: Iterable[Any], *, shared: Any = None,
+            ordered: bool = True, max_in_flight: int | None = None
+            ) -> Iterator[TaskResult]:  # fmt: skip
+        """See :meth:`Executor.map`."""
+        if self.jobs == 1:
+            for i, item in enumerate(items):
+                value, err, tb, dt, who = _run_task(fn, shared, item)
+                yield TaskResult(i, value, err, tb, 1, dt, who)
+            return
+        yield from self._pool_map(fn, items, shared, ordered, _window(self.jobs, max_in_flight))
+
+    def _pool_map(self, fn: Callable[[Any, Any], Any], items: Iterable[Any], shared: Any,
+                  ordered: bool, window: int) -> Iterator[TaskResult]:  # fmt: skip
+        token = uuid.uuid4().hex
+        ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
+
+        def new_pool() -> ProcessPoolExecutor:
+            return ProcessPoolExecutor(self.jobs, mp_context=ctx, initializer=_pool_init,
+                                       initargs=(token, shared))  # fmt: skip
+
+        source = enumerate(items)
+        retry: list[tuple[int, Any]] = []  # (index, item) to resubmit after a worker died
+        attempts: dict[int, int] = {}
+        pending: dict[Future[Any], tuple[int, Any]] = {}
+        order = _Reorder(ordered)
+        pool = new_pool()
+        exhausted = False
+        try:
+            while True:
+                # after a worker died, the tasks that were running with it are run again one
+                # at a time, so a task that kills its worker uses up only its own retries
+                while (len(pending) < (1 if retry else window)) and (retry or not exhausted):
+                    if retry:
+                        i, item = retry.pop(0)
+                    else:
+                        nxt = next(source, None)
+                        if nxt is None:
+                            exhausted = True
+                            break
+                        i, item = nxt
+                    attempts[i] = attempts.get(i, 0) + 1
+                    try:
+                        fut = pool.submit(_pool_task, fn, token, item)
+                    except BrokenProcessPool:
+                        retry.insert(0, (i, item))
+                        attempts[i] -= 1
+                        break
+                    pending[fut] = (i, item)
+                if not pending:
+                    if retry:  # the pool broke while submitting: replace it
+                        pool.shutdown(wait=False, cancel_futures=True)
+                        pool = new_pool()
+                        continue
+                    break
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                broken = False
+                for fut in done:
+                    i, item = pending.pop(fut)
+                    try:
+                        value, err, tb, dt, who = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        if attempts[i] > self.retries:
+                            yield from order.push(TaskResult(
+                                i, None, f"WorkerDied: the worker process died {attempts[i]} "
+                                f"times running this task", None, attempts[i]))  # fmt: skip
+                        else:
+                            retry.append((i, item))
+                        continue
+                    except Exception as exc:  # e.g. the item or the result cannot be pickled
+                        yield from order.push(TaskResult(i, None, f"{type(exc).__name__}: {exc}",
+                                                         tb_mod.format_exc(), attempts[i]))
+                        continue
+                    yield from order.push(TaskResult(i, value, err, tb, attempts[i], dt, who))
+                if broken:  # every task still in the broken pool is lost: run them again
+                    for fut, (i, item) in list(pending.items()):
+                        try:
+                            value, err, tb, dt, who = fut.result()
+                            yield from order.push(
+                                TaskResult(i, value, err, tb, attempts[i], dt, who))
+                        except BrokenProcessPool:
+                            if attempts[i] > self.retries:
+                                yield from order.push(TaskResult(
+                                    i, None, f"WorkerDied: the worker process died "
+                                    f"{attempts[i]} times running this task", None,
+                                    attempts[i]))  # fmt: skip
+                            else:
+                                retry.append((i, item))
+                        except Exception as exc:
+                            yield from order.push(TaskResult(
+                                i, None, f"{type(exc).__name__}: {exc}", tb_mod.format_exc(),
+                                attempts[i]))  # fmt: skip
+                    pending.clear()
+                    retry.sort(key=lambda t: t[0])
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    pool = new_pool()
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+# ---- Ray --------------------------------------------------------------------------------------
+class RayExecutor:
+    """Ray tasks (one CPU each) on a local Ray or a cluster.
+
+    Parameters
+    ----------
+    jobs : tasks running at the same time; the local Ray is started with ``num_cpus = jobs``.
+        0 with an ``address``: all the cluster's CPUs.
+    address : None: use the Ray of this process if one is running, else start a local one;
+        ``"auto"``: the cluster this machine belongs to (``ray start --head`` before);
+        ``"HOST:PORT"``: that cluster's head (GCS port, 6379 by default).
+    retries : Ray's ``max_retries``: times a task whose worker died is run again.
+    """
+
+    kind = "ray"
+
+    def __init__(self, jobs: int = 1, address: str | None = None,
+                 retries: int = DEFAULT_RETRIES) -> None:  # fmt: skip
+        if jobs < 0 or (jobs == 0 and address is None):
+            raise ExecutorError(f"--jobs must be >= 1 (0 only with --ray-address), got {jobs}")
+        try:
+            import ray
+        except ImportError:
+            raise ExecutorError("--executor ray needs the 'ray' package "
+                                "(pip install 'ray>=2.40')") from None  # fmt: skip
+        self._ray = ray
+        self.started = False
+        if not ray.is_initialized():
+            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                      "configure_logging": False}  # fmt: skip
+            try:
+                if address is None:
+                    ray.init(num_cpus=max(jobs, 1), **kwargs)
+                else:
+                    ray.init(address=address, **kwargs)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                where = "a local Ray" if address is None else f"the Ray cluster at {address}"
+                raise ExecutorError(f"cannot start or join {where}: {exc}") from None
+            self.started = True
+        if jobs == 0:
+            jobs = int(ray.cluster_resources().get("CPU", 1))
+        self.jobs = int(jobs)
+        self.retries = int(retries)
+        self._remote = ray.remote(num_cpus=1, max_retries=self.retries,
+                                  retry_exceptions=False)(_ray_task)  # fmt: skip
+
+    def __enter__(self) -> RayExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Shut down the local Ray this executor started (a joined cluster stays up)."""
+        if self.started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self.started = False
+
+    def map(self, fn: Callable[[Any, Any], Any], items: Iterable[Any], *, shared: Any = None,
+            ordered: bool = True, max_in_flight: int | None = None
+            ) -> Iterator[TaskResult]:  # fmt: skip
+        """See :meth:`Executor.map`."""
+        ray = self._ray
+        window = _window(self.jobs, max_in_flight)
+        token = uuid.uuid4().hex
+        box = [ray.put(shared)]
+        pending: dict[Any, int] = {}
+        order = _Reorder(ordered)
+        source = enumerate(items)
+        exhausted = False
+        try:
+            while True:
+                while not exhausted and len(pending) < window:
+                    nxt = next(source, None)
+                    if nxt is None:
+                        exhausted = True
+                        break
+                    i, item = nxt
+                    pending[self._remote.remote(fn, token, box, item)] = i
+                if not pending:
+                    break
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    i = pending.pop(ref)
+                    try:
+                        value, err, tb, dt, who = ray.get(ref)
+                        yield from order.push(TaskResult(i, value, err, tb, 1, dt, who))
+                    except Exception as exc:  # the worker died more than `retries` times
+                        yield from order.push(TaskResult(
+                            i, None, f"{type(exc).__name__}: {_first_line(exc)}",
+                            None, self.retries + 1))  # fmt: skip
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [s for s in str(exc).splitlines() if s.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
+# ---- factory ----------------------------------------------------------------------------------
+_DEFAULT: list[Executor] = []
+
+
+@contextmanager
+def default_executor(executor: Executor | None) -> Iterator[None]:
+    """Within the block, library calls not given an executor use ``executor``.
+
+    The CLI opens the layer picked by ``--executor`` / ``--ray-address`` once and installs it
+    here, so that code deep in the calibration pipeline uses it without threading an argument
+    through every call (and a local Ray is started once per command). None: no change.
+    """
+    if executor is None:
+        yield
+        return
+    _DEFAULT.append(executor)
+    try:
+        yield
+    finally:
+        _DEFAULT.remove(executor)
+
+
+def make_executor(kind: str = "local", jobs: int = 1, address: str | None = None,
+                  retries: int = DEFAULT_RETRIES) -> LocalExecutor | RayExecutor:  # fmt: skip
+    """An executor of ``kind`` (``"local"`` | ``"ray"``) with ``jobs`` workers.
+
+    Raises
+    ------
+    ExecutorError
+        Unknown kind, ``jobs < 1``, an address without Ray, Ray missing or unreachable.
+    """
+    if kind == "local":
+        if address is not None:
+            raise ExecutorError("--ray-address needs --executor ray")
+        return LocalExecutor(jobs, retries)
+    if kind == "ray":
+        return RayExecutor(jobs, address, retries)
+    raise ExecutorError(f"unknown executor '{kind}'; known: {list(EXECUTOR_KINDS)}")
+
+
+@contextmanager
+def executor_scope(jobs: int, executor: Executor | None = None) -> Iterator[Executor]:
+    """The executor a library call runs on: ``executor`` if given, else the one installed by
+    :func:`default_executor`, else a :class:`LocalExecutor` with ``jobs`` workers. Only an
+    executor created here is closed on exit."""
+    if executor is not None:
+        yield executor
+    elif _DEFAULT:
+        yield _DEFAULT[-1]
+    else:
+        ex = LocalExecutor(jobs)
+        try:
+            yield ex
+        finally:
+            ex.close()
+
+
+def chunks(items: list[Any], size: int) -> list[list[Any]]:
+    """``items`` cut into consecutive lists of at most ``size``."""
+    if size < 1:
+        raise ValueError(f"chunk size must be >= 1, got {size}")
+    it = iter(items)
+    return [list(c) for c in iter(lambda: list(itertools.islice(it, size)), [])]

@@ -1,0 +1,88 @@
+"""The local execution layer: ordering, streaming window, recorded failures, dead workers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cdpr_core.executor import (
+    ExecutorError,
+    LocalExecutor,
+    chunks,
+    default_executor,
+    executor_scope,
+    make_executor,
+    worker_cache,
+)
+from tests.core import executor_tasks as tasks
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_ordered_results_and_recorded_failure(jobs: int) -> None:
+    ex = LocalExecutor(jobs)
+    res = list(ex.map(tasks.scaled, range(8), shared={"factor": 3, "fail_on_3": True,
+                                                       "sleep_first": 0.3}))  # fmt: skip
+    assert [r.index for r in res] == list(range(8))
+    assert [r.value for r in res if r.ok] == [3 * i for i in range(8) if i != 3]
+    bad = res[3]
+    assert not bad.ok and bad.value is None
+    assert bad.error == "ValueError: item 3 is bad"
+    assert bad.traceback is not None and "item 3 is bad" in bad.traceback
+
+
+def test_unordered_streams_as_finished() -> None:
+    # item 0 sleeps: with two workers, later items finish (and are yielded) before it
+    res = list(LocalExecutor(2).map(tasks.scaled, range(6), shared={"factor": 1,
+                                    "sleep_first": 1.5}, ordered=False))  # fmt: skip
+    assert sorted(r.index for r in res) == list(range(6))
+    assert res[0].index != 0
+    assert len({r.worker for r in res}) == 2
+
+
+def test_dead_worker_is_replaced_and_its_task_retried(tmp_path: Path) -> None:
+    res = list(LocalExecutor(2, retries=2).map(tasks.dies_once, range(5), shared=str(tmp_path)))
+    assert all(r.ok for r in res), [r.error for r in res]
+    assert [r.value[0] for r in res] == list(range(5))
+    assert res[1].attempts == 2
+
+
+def test_worker_dying_every_time_is_recorded(tmp_path: Path) -> None:
+    res = list(LocalExecutor(2, retries=1).map(tasks.always_dies, range(4)))
+    assert not res[0].ok and res[0].error is not None and "died" in res[0].error
+    assert res[0].attempts == 2
+    assert [r.value for r in res[1:]] == [1, 2, 3]
+
+
+def test_worker_cache_rebuilds_on_a_new_key() -> None:
+    built: list[str] = []
+
+    def build(k: str) -> str:
+        built.append(k)
+        return k.upper()
+
+    assert worker_cache("t", "a", lambda: build("a")) == "A"
+    assert worker_cache("t", "a", lambda: build("a")) == "A"
+    assert worker_cache("t", "b", lambda: build("b")) == "B"
+    assert built == ["a", "b"]
+
+
+def test_scope_prefers_given_then_installed_executor() -> None:
+    mine = LocalExecutor(2)
+    with executor_scope(1) as ex:
+        assert isinstance(ex, LocalExecutor) and ex.jobs == 1
+    with default_executor(mine):
+        with executor_scope(1) as ex:
+            assert ex is mine
+    with executor_scope(1, mine) as ex:
+        assert ex is mine
+
+
+def test_bad_options_are_clear_errors() -> None:
+    with pytest.raises(ExecutorError, match="--jobs"):
+        make_executor("local", 0)
+    with pytest.raises(ExecutorError, match="unknown executor"):
+        make_executor("dask", 1)
+    with pytest.raises(ExecutorError, match="--ray-address needs --executor ray"):
+        make_executor("local", 1, "auto")
+    assert chunks(list(range(5)), 2) == [[0, 1], [2, 3], [4]]

@@ -34,8 +34,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,6 +41,8 @@ from typing import Any
 
 import cv2
 import numpy as np
+
+from cdpr_core.executor import Executor, chunks, executor_scope, worker_cache
 
 from .atomic_io import write_text_atomic
 from .observations import BoardDetection
@@ -355,11 +355,12 @@ def _find_markers(
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(boards: list[dict[str, Any]], params: dict[str, Any]) -> None:
+def _init_worker(boards: list[dict[str, Any]], params: dict[str, Any]) -> _BoardDetector:
     from .targets import targets_from_dict
 
     t = targets_from_dict({"boards": boards, "platform": [], "fixed": []})
     _WORKER["det"] = _BoardDetector(t.boards, DetectorParams(**params))
+    return _WORKER["det"]
 
 
 def _to_json(d: ImageDetections) -> dict[str, Any]:
@@ -392,6 +393,20 @@ def _from_json(data: dict[str, Any], camera: str, frame_id: int, path: str) -> I
         data.get("error"),
         cached=True,
     )
+
+
+DETECT_CHUNK = 8
+"""Images per detection task."""
+
+
+def _detect_chunk(shared: tuple[list[dict[str, Any]], dict[str, Any], str],
+                  tasks: list[tuple[str, int, str, str | None, str]]
+                  ) -> list[ImageDetections]:  # fmt: skip
+    """Detect a chunk of images with this worker's detector (built once per job)."""
+    boards, params, pkey = shared
+    _WORKER["det"] = worker_cache("cdpr_calib.detector", pkey,
+                                  lambda: _init_worker(boards, params))  # fmt: skip
+    return [_detect_one(t) for t in tasks]
 
 
 def _detect_one(task: tuple[str, int, str, str | None, str]) -> ImageDetections:
@@ -430,6 +445,7 @@ def detect_images(
     cache_dir: Path | None = None,
     jobs: int = 1,
     progress: Callable[[int], None] | None = None,
+    executor: Executor | None = None,
 ) -> list[ImageDetections]:
     """Detect every target board in every image.
 
@@ -442,9 +458,12 @@ def detect_images(
     cache_dir : Path, optional
         Folder of the detection cache (created if needed); None: no cache.
     jobs : int
-        Worker processes (1: in this process).
+        Worker processes (1: in this process) when no ``executor`` is given or installed.
     progress : callable, optional
-        Called with 1 after every image.
+        Called with the number of images after every chunk of images.
+    executor : Executor, optional
+        Where the detection tasks run (:mod:`cdpr_core.executor`; default: the one installed
+        by ``default_executor``, else ``jobs`` local processes).
 
     Returns
     -------
@@ -458,23 +477,15 @@ def detect_images(
         Path(cache_dir).mkdir(parents=True, exist_ok=True)
         cdir = str(cache_dir)
     tasks = [(c, int(f), str(path), cdir, pkey) for c, f, path in tasks_in]
-    boards = [board_to_dict(b) for b in targets.boards]
+    shared = ([board_to_dict(b) for b in targets.boards], asdict(p), pkey)
     out: list[ImageDetections] = []
-    if jobs <= 1 or len(tasks) < 2:
-        _init_worker(boards, asdict(p))
-        for t in tasks:
-            out.append(_detect_one(t))
+    with executor_scope(jobs, executor) as ex:
+        for res in ex.map(_detect_chunk, chunks(tasks, DETECT_CHUNK), shared=shared):
+            if not res.ok:  # a bug, not a bad image (those are recorded per image)
+                raise RuntimeError(f"detection failed: {res.error}\n{res.traceback or ''}")
+            out.extend(res.value)
             if progress:
-                progress(1)
-        return out
-    # forkserver: workers fork from a clean server process, not from this one, whose OpenCV,
-    # BLAS or GTSAM threads may hold locks at fork time (a forked child can then hang)
-    ctx = multiprocessing.get_context("spawn" if os.name == "nt" else "forkserver")
-    with ctx.Pool(jobs, initializer=_init_worker, initargs=(boards, asdict(p))) as pool:
-        for r in pool.imap(_detect_one, tasks, chunksize=4):
-            out.append(r)
-            if progress:
-                progress(1)
+                progress(len(res.value))
     return out
 
 

@@ -52,20 +52,23 @@ def _calibrate(args: argparse.Namespace) -> int:
         if not args.json:
             print(msg, file=sys.stderr)
 
+    from cdpr_cli.execution import cli_executor
+
     try:
-        summary = calibrate_set(
-            args.set,
-            args.targets,
-            args.out,
-            report_dir=args.report,
-            jobs=args.jobs,
-            init=args.init,
-            fix_intrinsics=args.fix_intrinsics,
-            roles_from=args.roles,
-            progress=not args.json,
-            log=log,
-            detector=_detector(args),
-        )
+        with cli_executor(args):
+            summary = calibrate_set(
+                args.set,
+                args.targets,
+                args.out,
+                report_dir=args.report,
+                jobs=args.jobs,
+                init=args.init,
+                fix_intrinsics=args.fix_intrinsics,
+                roles_from=args.roles,
+                progress=not args.json,
+                log=log,
+                detector=_detector(args),
+            )
     except CalibrationError as exc:
         raise CliError(str(exc)) from None
     if args.report:
@@ -126,6 +129,8 @@ def _bench_calib(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register this group's commands on the top-level and ``bench`` sub-parsers."""
+    from cdpr_cli.execution import add_executor_args
+
     p = commands.add_parser(
         "calibrate", help="calibrate the camera rig from an image set (writes rig.yaml)"
     )
@@ -142,7 +147,8 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="rig.yaml whose camera roles / stereo pairs are copied (nothing else)",
     )
-    p.add_argument("--jobs", type=int, default=1, help="detection worker processes")
+    p.add_argument("--jobs", type=int, default=1, help="detection workers")
+    add_executor_args(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _add_corners_option(p)
     p.set_defaults(func=_calibrate)

@@ -70,17 +70,18 @@ def _make(args: argparse.Namespace) -> int:
         supersample=args.supersample,
         cameras=args.cameras.split(",") if args.cameras else None,
     )
-    if args.jobs < 1:
-        raise _error("--jobs must be >= 1")
     poses = None
     if args.poses is not None:
         if args.kind != "sequence":
             raise _error("--poses is only for --kind sequence")
         poses = _read_poses(Path(args.poses))
+    from cdpr_cli.execution import cli_executor
+
     try:
         spec.validate()
-        out = make_set(spec, args.out, overwrite=args.overwrite, jobs=args.jobs, poses=poses,
-                       progress=not args.quiet)  # fmt: skip
+        with cli_executor(args) as ex:
+            out = make_set(spec, args.out, overwrite=args.overwrite, jobs=args.jobs,
+                           poses=poses, progress=not args.quiet, executor=ex)  # fmt: skip
     except (ValueError, DatasetError) as exc:
         raise _error(str(exc)) from None
     except OSError as exc:
@@ -140,6 +141,8 @@ def _bench_dataset(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register ``dataset make`` and ``bench render|dataset``."""
+    from cdpr_cli.execution import add_executor_args
+
     ds = commands.add_parser("dataset", help="synthetic image sets of the CoGiRo site")
     sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="ACTION")
     mk = sub.add_parser("make", help="render a calibration set or a sequence with ground truth")
@@ -166,7 +169,9 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="sequence poses CSV x,y,z,qw,qx,qy,qz (default: the paper's task)",
     )
-    mk.add_argument("--jobs", type=int, default=2, help="processes (cameras are split)")
+    mk.add_argument("--jobs", type=int, default=2,
+                    help="render workers (tasks: consecutive frames of one camera)")
+    add_executor_args(mk)
     mk.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
     mk.add_argument("--quiet", action="store_true", help="no progress bar")
     mk.add_argument("--json", action="store_true", help="print one JSON object")

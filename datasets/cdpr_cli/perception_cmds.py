@@ -14,15 +14,16 @@ def _perceive(args: argparse.Namespace) -> int:
     from cdpr_perception.perceive import PerceptionError, perceive_set
     from cdpr_servo.perception_cable_prior import priors_of_set
 
-    if args.jobs < 1:
-        raise CliError("--jobs must be >= 1")
     if not Path(args.set).exists():
         raise CliError(f"image set {args.set} does not exist")
     if args.rig is not None and not Path(args.rig).is_file():
         raise CliError(f"rig file {args.rig} does not exist")
+    from cdpr_cli.execution import cli_executor
+
     try:
-        summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
-                               priors=priors_of_set(args.set))
+        with cli_executor(args):
+            summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
+                                   priors=priors_of_set(args.set))
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -58,11 +59,14 @@ def _bench(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register ``perceive`` and ``bench perception``."""
+    from cdpr_cli.execution import add_executor_args
+
     p = commands.add_parser("perceive", help="measure platform pose and cable tangents of a set")
     p.add_argument("set", help="image set folder (DESIGN §4.4 layout)")
     p.add_argument("--rig", help="rig.yaml (default: the set's own ground-truth rig)")
     p.add_argument("--out", required=True, help="measurements.csv to write")
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes (frame chunks)")
+    p.add_argument("--jobs", type=int, default=1, help="parallel workers (frame chunks)")
+    add_executor_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=_perceive)
     b = bench.add_parser("perception", help="perception accuracy and timing vs ground truth")

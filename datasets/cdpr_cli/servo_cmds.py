@@ -107,7 +107,6 @@ def _sim(args: argparse.Namespace) -> int:
     from cdpr_servo.closed_loop import (
         SimConfig,
         nominal_convergence_time_s,
-        run,
         save_result,
         table3_statistics,
     )
@@ -117,7 +116,7 @@ def _sim(args: argparse.Namespace) -> int:
         raise _error("--measure render (images in the loop) is not available in this build")
     if args.seeds < 1:
         raise _error("--seeds must be at least 1")
-    robot = _load(args.robot)
+    _load(args.robot)  # a bad robot is a clear error before any run
     cfg = SimConfig(
         robot=args.robot,
         estimator=args.estimator,
@@ -139,25 +138,24 @@ def _sim(args: argparse.Namespace) -> int:
         cfg = replace(cfg, noise=replace(cfg.noise, translation_sampling=args.translation_sampling))
     from tqdm import tqdm
 
-    from cdpr_servo.plant import PlantLimitError
-    from cdpr_servo.statics import InfeasiblePoseError
+    from cdpr_cli.execution import cli_executor
+    from cdpr_servo.sim_tasks import run_seed
 
     runs = []
-    for s in tqdm(
-        range(args.first_seed, args.first_seed + args.seeds),
-        desc="servo sim",
-        file=sys.stderr,
-        disable=args.seeds < 2,
-    ):
-        try:
-            res = run(replace(cfg, seed=s), robot)
-        except (InfeasiblePoseError, PlantLimitError) as exc:
-            raise _error(f"cannot start the simulation of {args.robot}: {exc}") from None
-        runs.append(res.summary)
-        if args.out is not None:
-            save_result(res, args.out, f"seed{s}")
-            if s == args.first_seed:
-                plots.plot_run(res, args.out, f"seed{s}")
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    with cli_executor(args) as ex:
+        results = ex.map(run_seed, seeds, shared=(cfg, args.out is not None))
+        for r in tqdm(results, total=len(seeds), desc="servo sim", file=sys.stderr,
+                      disable=args.seeds < 2):  # fmt: skip
+            s = seeds[r.index]
+            if not r.ok:
+                raise _error(f"cannot run the simulation of {args.robot} (seed {s}): {r.error}")
+            res = r.value
+            runs.append(res.summary if args.out is not None else res)
+            if args.out is not None:
+                save_result(res, args.out, f"seed{s}")
+                if s == args.first_seed:
+                    plots.plot_run(res, args.out, f"seed{s}")
     stats = table3_statistics(cfg, runs)
     t_conv = nominal_convergence_time_s(cfg) if args.measure == "noise" else 0.0
     stats["holding_time_s"] = cfg.duration_s - t_conv if math.isfinite(t_conv) else None
@@ -244,6 +242,8 @@ def _bench(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register ``servo model|sim|table2`` and ``bench servo``."""
+    from cdpr_cli.execution import add_executor_args
+
     servo = commands.add_parser("servo", help="sagging-cable model, visual servo, simulation")
     sub = servo.add_subparsers(dest="servo_command", required=True, metavar="WHAT")
 
@@ -297,6 +297,8 @@ def register(commands: Any, bench: Any) -> None:
     )
     p.add_argument("--translation-sampling", choices=["ball", "cube"], default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for history and plots")
+    p.add_argument("--jobs", type=int, default=1, help="runs (seeds) in parallel")
+    add_executor_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_sim)
 

@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import csv
 import io
-import multiprocessing as mp
 import sys
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +25,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.atomic_io import write_text_atomic
+from cdpr_core.executor import Executor, executor_scope
 from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.frame_processor import FrameExtras, FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import CableObservation, Measurement
@@ -218,10 +217,10 @@ def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors]) -> li
             iter_measurements(set_dir, rig_path, frames, priors=priors)]
 
 
-def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]], PerceptionPriors]
-                 ) -> list[list[str]]:
+def _cable_chunk(shared: tuple[str, str | None, PerceptionPriors],
+                 items: list[tuple[int, Measurement]]) -> list[list[str]]:  # fmt: skip
     """Rows of frames whose pose is already measured: only the cables are measured here."""
-    set_dir, rig_path, items, priors = args
+    set_dir, rig_path, priors = shared
     reader, cams, targets, _ = open_set(set_dir, rig_path)
     k = _n_cables(priors)
     fp = FrameProcessor(cams, targets, priors.cables, ProcessorConfig())
@@ -240,7 +239,8 @@ def _cable_chunk(args: tuple[str, str | None, list[tuple[int, Measurement]], Per
 
 def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
                  jobs: int = 1, log: Callable[[str], None] | None = None,
-                 priors: PerceptionPriors | None = None) -> dict[str, Any]:
+                 priors: PerceptionPriors | None = None,
+                 executor: Executor | None = None) -> dict[str, Any]:
     """Measure every frame of a set and write ``out_csv`` atomically.
 
     ``priors``: the robot's cable prior (None: no cable tangents, ``measurements.csv`` without
@@ -260,19 +260,21 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
     k = _n_cables(priors)
     frames = reader.frames()
     rig_s = None if rig_path is None else str(rig_path)
-    if jobs <= 1 or len(frames) < 2:
-        rows = _chunk_rows((str(set_dir), rig_s, frames, priors))
-    else:
-        poses = [(fid, m) for fid, m, _ in
-                 iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False),
-                                   priors)]
-        n = min(jobs, len(frames))
-        chunks = [list(c) for c in np.array_split(np.arange(len(poses)), n)]
-        # forkserver, not fork: a child forked from a process with OpenCV/BLAS threads can hang
-        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("forkserver")) as ex:
-            parts = list(ex.map(_cable_chunk, [(str(set_dir), rig_s, [poses[i] for i in c],
-                                                priors) for c in chunks]))
-        rows = [r for p in parts for r in p]
+    with executor_scope(jobs, executor) as ex:
+        if (ex.jobs <= 1 and ex.kind == "local") or len(frames) < 2:
+            rows = _chunk_rows((str(set_dir), rig_s, frames, priors))
+        else:
+            poses = [(fid, m) for fid, m, _ in
+                     iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False),
+                                       priors)]  # fmt: skip
+            n = min(ex.jobs, len(frames))
+            chunks = [[poses[i] for i in c] for c in np.array_split(np.arange(len(poses)), n)]
+            rows = []
+            for res in ex.map(_cable_chunk, chunks, shared=(str(set_dir), rig_s, priors)):
+                if not res.ok:
+                    raise RuntimeError(f"cable measurement failed: {res.error}\n"
+                                       f"{res.traceback or ''}")  # fmt: skip
+                rows.extend(res.value)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(csv_header(k))

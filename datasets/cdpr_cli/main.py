@@ -18,6 +18,7 @@ GROUP_MODULES = (
     "cdpr_cli.calib_cmds",
     "cdpr_cli.perception_cmds",
     "cdpr_cli.demo_cmd",
+    "cdpr_cli.sweep_cmd",
 )
 
 

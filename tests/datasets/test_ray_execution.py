@@ -1,0 +1,114 @@
+"""The execution layer on a real local Ray (started here with 2 CPUs, once for the module).
+
+Ray results must equal the local ones byte for byte: a rendered set, the detections of a set,
+the cables of a sequence, a sweep's table (with a failed run recorded). Kept few: starting
+Ray costs a few seconds.
+"""
+
+from __future__ import annotations
+
+import filecmp
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdpr_calib.detect import detect_images
+from cdpr_calib.image_set import DatasetReader
+from cdpr_core.executor import LocalExecutor, RayExecutor
+from cdpr_datasets.make_sets import SetSpec, make_set
+from cdpr_datasets.sweep import parse_spec, read_records, run_sweep
+from cdpr_perception.perceive import perceive_set
+from cdpr_servo.perception_cable_prior import priors_of_set
+from tests.calib.calib_images import make_image_set
+from tests.core import executor_tasks as tasks
+from tests.perception.sequence_set import write_sequence_set
+
+ray = pytest.importorskip("ray")
+
+
+@pytest.fixture(scope="module")
+def ray_ex() -> Iterator[RayExecutor]:
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield RayExecutor(2)
+    finally:
+        ray.shutdown()
+
+
+def _same_tree(a: Path, b: Path, skip: set[str]) -> list[str]:
+    """Relative paths of files that differ (or exist on one side only)."""
+    fa = {p.relative_to(a) for p in a.rglob("*") if p.is_file()}
+    fb = {p.relative_to(b) for p in b.rglob("*") if p.is_file()}
+    diff = [str(p) for p in fa ^ fb]
+    diff += [str(p) for p in fa & fb if str(p) not in skip
+             and not filecmp.cmp(a / p, b / p, shallow=False)]  # fmt: skip
+    return diff
+
+
+def test_ray_executor_orders_records_failures_and_retries_dead_workers(
+        ray_ex: RayExecutor, tmp_path: Path) -> None:  # fmt: skip
+    res = list(ray_ex.map(tasks.scaled, range(6), shared={"factor": 2, "fail_on_3": True}))
+    assert [r.index for r in res] == list(range(6))
+    assert [r.value for r in res if r.ok] == [0, 2, 4, 8, 10]
+    assert res[3].error == "ValueError: item 3 is bad" and "item 3" in (res[3].traceback or "")
+    again = list(ray_ex.map(tasks.dies_once, range(3), shared=str(tmp_path)))
+    assert all(r.ok for r in again) and [r.value[0] for r in again] == [0, 1, 2]
+    assert (tmp_path / "ran-1").is_file()  # item 1 did kill a worker once
+
+
+def test_set_rendered_and_detected_through_ray_is_identical(
+        ray_ex: RayExecutor, tmp_path: Path) -> None:  # fmt: skip
+    spec = SetSpec("cogiro", "calibration", 5, 4, 0.2, "nominal", cameras=["cam00", "cam04"])
+    local = make_set(spec, tmp_path / "local", jobs=1, progress=False,
+                     executor=LocalExecutor(1))  # fmt: skip
+    remote = make_set(spec, tmp_path / "ray", progress=False, executor=ray_ex)
+    assert _same_tree(local, remote, skip={"manifest.yaml"}) == []
+    # the manifest differs only by the render time
+    ml = (local / "manifest.yaml").read_text().splitlines()
+    mr = (remote / "manifest.yaml").read_text().splitlines()
+    assert [a for a, b in zip(ml, mr, strict=True) if a != b and "render_time_s" not in a] == []
+    # detection needs larger boards than a 0.2-scale site shows: the calibration tests' images
+    root = tmp_path / "boards"
+    make_image_set(root, n_cams=2, n_frames=3, seed=3)
+    r = DatasetReader(root)
+    images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
+    d_local = detect_images(images, r.targets(), jobs=1)
+    d_ray = detect_images(images, r.targets(), executor=ray_ex)
+    assert sum(len(d.boards) for d in d_local) >= 4
+    for a, b in zip(d_local, d_ray, strict=True):
+        assert (a.camera, a.frame_id, sorted(a.boards)) == (b.camera, b.frame_id, sorted(b.boards))
+        for k in a.boards:
+            assert np.array_equal(a.boards[k][0], b.boards[k][0])
+            assert np.array_equal(a.boards[k][1], b.boards[k][1])
+
+
+@pytest.mark.slow
+def test_cables_of_a_sequence_through_ray_equal_local(
+        ray_ex: RayExecutor, tmp_path: Path) -> None:  # fmt: skip
+    seq = write_sequence_set(tmp_path / "seq", n_frames=2, seed=3, pose_scale=0.5,
+                             stereo_scale=0.4)  # fmt: skip
+    pri = priors_of_set(seq)
+    perceive_set(seq, None, tmp_path / "local.csv", log=lambda s: None, priors=pri,
+                 executor=LocalExecutor(2))  # fmt: skip
+    s = perceive_set(seq, None, tmp_path / "ray.csv", log=lambda s: None, priors=pri,
+                     executor=ray_ex)  # fmt: skip
+    assert s["poses"] == 2 and s["cable_tangents"] >= 12
+    assert (tmp_path / "local.csv").read_bytes() == (tmp_path / "ray.csv").read_bytes()
+
+
+def test_sweep_through_ray_equals_local_and_records_failures(
+        ray_ex: RayExecutor, tmp_path: Path) -> None:  # fmt: skip
+    spec = parse_spec({"seeds": 2, "base": {"duration_s": 1.0},
+                       "parameters": {"robot": ["cogiro", "no-such-robot"],
+                                      "noise_scale": [1.0, 2.0]}})  # fmt: skip
+    a = run_sweep(spec, tmp_path / "local", jobs=2, plots=False)
+    b = run_sweep(spec, tmp_path / "ray", executor=ray_ex, plots=False)
+    assert (a.ran, a.failed, b.ran, b.failed) == (8, 4, 8, 4)
+    for name in ("results.csv", "results.json"):
+        assert (tmp_path / "local" / name).read_bytes() == (tmp_path / "ray" / name).read_bytes()
+    recs = read_records(tmp_path / "ray" / "runs.jsonl")
+    assert sum(r["status"] == "failed" for r in recs.values()) == 4
+    # resumed on Ray: nothing runs again
+    assert run_sweep(spec, tmp_path / "ray", executor=ray_ex, plots=False).ran == 0

@@ -18,7 +18,9 @@ Common behaviour:
   worker (pool initializer; Ray object store), not once per task, and each worker keeps the
   last one it saw (:func:`worker_cache`), so per-worker set-up (a camera's ray map, a board
   detector) can be cached across tasks.
-- At most ``max_in_flight`` tasks are submitted at a time (default ``2 x jobs``) and results
+- At most ``max_in_flight`` tasks are submitted at a time (default ``2 x jobs`` for the pool,
+  whose queue feeds ``jobs`` workers; ``jobs`` for Ray, where a submitted task runs as soon
+  as the cluster has a free CPU) and results
   are yielded as they finish (``ordered=False``) or in item order (``ordered=True``, results
   that finish early are held until their turn): the driver holds a window of results, never
   all of them.
@@ -398,7 +400,8 @@ class RayExecutor:
             ) -> Iterator[TaskResult]:  # fmt: skip
         """See :meth:`Executor.map`."""
         ray = self._ray
-        window = _window(self.jobs, max_in_flight)
+        # on a cluster, tasks in flight are tasks running: ``jobs`` of them, not 2 x jobs
+        window = _window(self.jobs, max_in_flight if max_in_flight is not None else self.jobs)
         token = uuid.uuid4().hex
         box = [ray.put(shared)]
         pending: dict[Any, int] = {}

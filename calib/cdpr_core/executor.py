@@ -364,6 +364,8 @@ class RayExecutor:
                                 "(pip install 'ray>=2.40')") from None  # fmt: skip
         self._ray = ray
         self.started = False
+        if address not in (None, "auto") and not ray.is_initialized():
+            _check_reachable(str(address))
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                       "configure_logging": False}  # fmt: skip
@@ -432,6 +434,23 @@ class RayExecutor:
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Raise :class:`ExecutorError` unless ``HOST:PORT`` accepts a TCP connection (Ray itself
+    retries a wrong address for minutes)."""
+    import socket
+
+    addr = address.removeprefix("ray://")
+    host, sep, port = addr.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ExecutorError(f"--ray-address must be auto or HOST:PORT, got '{address}'")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ExecutorError(f"no Ray cluster at {address}: {exc} (start one with "
+                            f"'ray start --head', or use --ray-address auto)") from None
 
 
 def _first_line(exc: BaseException) -> str:

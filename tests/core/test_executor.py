@@ -85,4 +85,8 @@ def test_bad_options_are_clear_errors() -> None:
         make_executor("dask", 1)
     with pytest.raises(ExecutorError, match="--ray-address needs --executor ray"):
         make_executor("local", 1, "auto")
+    with pytest.raises(ExecutorError, match="must be auto or HOST:PORT"):
+        make_executor("ray", 1, "nowhere")
+    with pytest.raises(ExecutorError, match="no Ray cluster at 127.0.0.1:9"):
+        make_executor("ray", 1, "127.0.0.1:9")
     assert chunks(list(range(5)), 2) == [[0, 1], [2, 3], [4]]

@@ -71,7 +71,8 @@ class TaskResult:
     value : ``fn``'s return value (None when it failed).
     error : ``"TypeName: message"`` when ``fn`` raised or its worker died too often; else None.
     traceback : the formatted traceback of that exception (None when it did not raise).
-    attempts : times the task was started (> 1 after a worker died).
+    attempts : times the task was started (> 1 after a worker died; on Ray, which retries
+        internally, 1 for a task that succeeded).
     exec_s : wall time of ``fn`` in the worker, s (0 when it never completed).
     worker : ``"pid@host"`` of the worker that ran it.
     """

@@ -3,7 +3,8 @@
 Neither ``cdpr_calib`` nor ``cdpr_perception`` imports ``cdpr_servo`` or ``cdpr_datasets``, not
 even inside a function (checked on the source), and importing every one of their modules
 loads neither (checked in a fresh interpreter); ``cdpr_calib`` does not import
-``cdpr_perception`` either.
+``cdpr_perception`` either, and the bottom layer ``cdpr_core`` imports no other ``cdpr_*``
+package (the only one ``cdpr_calib`` may load).
 """
 
 from __future__ import annotations
@@ -15,9 +16,12 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-ABOVE = {"cdpr_calib": {"cdpr_perception", "cdpr_servo", "cdpr_datasets", "cdpr_cli"},
+ABOVE = {"cdpr_core": {"cdpr_calib", "cdpr_perception", "cdpr_servo", "cdpr_datasets",
+                       "cdpr_cli"},
+         "cdpr_calib": {"cdpr_perception", "cdpr_servo", "cdpr_datasets", "cdpr_cli"},
          "cdpr_perception": {"cdpr_servo", "cdpr_datasets", "cdpr_cli"}}
-SRC = {"cdpr_calib": REPO / "calib" / "cdpr_calib",
+SRC = {"cdpr_core": REPO / "calib" / "cdpr_core",
+       "cdpr_calib": REPO / "calib" / "cdpr_calib",
        "cdpr_perception": REPO / "perception" / "cdpr_perception"}
 
 
@@ -37,7 +41,7 @@ def test_sources_import_nothing_above_them() -> None:
     offenders = []
     for pkg, src in SRC.items():
         files = sorted(src.rglob("*.py"))
-        assert len(files) > 5, src
+        assert len(files) > (0 if pkg == "cdpr_core" else 5), src
         for path in files:
             for imported in sorted(_imported_packages(path) & ABOVE[pkg]):
                 offenders.append(f"{path.relative_to(REPO).as_posix()} imports {imported}")
@@ -63,7 +67,8 @@ def test_importing_every_module_loads_nothing_above() -> None:
                          cwd=REPO)
     assert res.returncode == 0, res.stderr
     got = json.loads(res.stdout.strip().splitlines()[-1])
-    for pkg in SRC:
+    for pkg in ("cdpr_calib", "cdpr_perception"):
         assert got[pkg]["modules"] > 5, got
         assert not set(got[pkg]["loaded"]) & ABOVE[pkg], (pkg, got[pkg]["loaded"])
-    assert got["cdpr_calib"]["loaded"] == ["cdpr_calib"]
+    # the bottom layer cdpr_core is the only other package calib may load
+    assert set(got["cdpr_calib"]["loaded"]) <= {"cdpr_core", "cdpr_calib"}

@@ -8,6 +8,7 @@ Ray costs a few seconds.
 from __future__ import annotations
 
 import filecmp
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import pytest
 
 from cdpr_calib.detect import detect_images
 from cdpr_calib.image_set import DatasetReader
+from cdpr_cli.main import main as cdpr_main
 from cdpr_core.executor import LocalExecutor, RayExecutor
 from cdpr_datasets.make_sets import SetSpec, make_set
 from cdpr_datasets.sweep import parse_spec, read_records, run_sweep
@@ -112,3 +114,16 @@ def test_sweep_through_ray_equals_local_and_records_failures(
     assert sum(r["status"] == "failed" for r in recs.values()) == 4
     # resumed on Ray: nothing runs again
     assert run_sweep(spec, tmp_path / "ray", executor=ray_ex, plots=False).ran == 0
+
+
+def test_cli_servo_sim_on_ray_equals_local(ray_ex: RayExecutor,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["servo", "sim", "--seeds", "3", "--duration", "1", "--json"]
+    got = []
+    for extra in ([], ["--jobs", "2", "--executor", "ray"]):
+        assert cdpr_main(args + extra) == 0
+        out = json.loads(capsys.readouterr().out)
+        out.pop("wall_time_per_step_ms")
+        got.append(out)
+    assert got[0] == got[1] and got[0]["runs"] == 3
+    assert ray.is_initialized()  # the CLI joined the running Ray and left it up

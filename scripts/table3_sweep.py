@@ -8,7 +8,8 @@ read from the histories (holding time = t minus the noise-free convergence time)
 
 Writes ``final_error_vs_holding.png``, ``table3.json`` and the plots of seed 0 into ``--out``.
 
-Usage: .venv/bin/python scripts/table3_sweep.py --seeds 10 --out out/table3
+Usage: .venv/bin/python scripts/table3_sweep.py --seeds 10 --out out/table3 [--jobs 2
+[--executor ray]]  (the seeds run in parallel on the execution layer; same results)
 """
 
 from __future__ import annotations
@@ -22,15 +23,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from cdpr_core.executor import ExecutorError, make_executor
 from cdpr_servo import plots
 from cdpr_servo.closed_loop import (
     SimConfig,
     nominal_convergence_time_s,
-    run,
     save_result,
     table3_statistics,
 )
-from cdpr_servo.robot import load_robot
+from cdpr_servo.sim_tasks import run_seed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,7 +43,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--translation-sampling", choices=["ball", "cube"], default=None)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--jobs", type=int, default=1, help="seeds in parallel")
+    ap.add_argument("--executor", choices=["local", "ray"], default="local")
+    ap.add_argument("--ray-address", default=None, help="auto or HOST:PORT (with --executor ray)")
     args = ap.parse_args(argv)
+    try:
+        ex = make_executor(args.executor, args.jobs, args.ray_address)
+    except ExecutorError as exc:
+        ap.error(str(exc))
     base = SimConfig()
     if args.duration is not None:
         base = replace(base, duration_s=args.duration)
@@ -54,7 +62,6 @@ def main(argv: list[str] | None = None) -> int:
         base = replace(
             base, noise=replace(base.noise, translation_sampling=args.translation_sampling)
         )
-    robot = load_robot(base.robot)
     t_conv = nominal_convergence_time_s(base)
     out: dict[str, object] = {"nominal_convergence_time_s": t_conv}
     holding = np.array(
@@ -64,9 +71,13 @@ def main(argv: list[str] | None = None) -> int:
     for est in ("none", "smoother"):
         cfg = replace(base, estimator=est)  # type: ignore[arg-type]
         runs, et, er = [], [], []
-        seeds = range(args.first_seed, args.first_seed + args.seeds)
-        for seed in tqdm(seeds, desc=f"table3 {est}", file=sys.stderr):
-            res = run(replace(cfg, seed=seed), robot)
+        seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+        for task in tqdm(ex.map(run_seed, seeds, shared=(cfg, True)), total=len(seeds),
+                         desc=f"table3 {est}", file=sys.stderr):  # fmt: skip
+            seed = seeds[task.index]
+            if not task.ok:
+                raise SystemExit(f"table3_sweep: seed {seed} failed: {task.error}")
+            res = task.value
             runs.append(res.summary)
             if seed == args.first_seed:
                 save_result(res, args.out, f"{est}_seed0")
@@ -106,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         title=f"CoGiRo, gain {base.pbvs.gain}/s, period {base.period_s} s, {args.seeds} seeds",
     )
     (args.out / "table3.json").write_text(json.dumps(out, indent=2))
+    ex.close()
     print(json.dumps(out))
     return 0
 

@@ -19,6 +19,7 @@ def progress_bar(
     enabled: bool = True,
     unit: str = "it",
     leave: bool = False,
+    initial: int = 0,
 ) -> Any:
     """A ``tqdm`` bar over ``iterable`` (or a manual one of ``total`` steps, advanced with
     ``bar.update(n)``), written to stderr, silent when ``enabled`` is False.
@@ -37,6 +38,8 @@ def progress_bar(
         Name of one step (``"img"``, ``"run"``).
     leave : bool
         Keep the finished bar on screen.
+    initial : int
+        Steps already done (a resumed run).
 
     Returns
     -------
@@ -47,7 +50,7 @@ def progress_bar(
 
     return tqdm(
         iterable, total=total, desc=desc, file=sys.stderr, disable=not enabled, unit=unit,
-        leave=leave, mininterval=1.0,
+        leave=leave, mininterval=1.0, initial=initial,
     )  # fmt: skip
 
 

@@ -61,21 +61,24 @@ def _calibrate(args: argparse.Namespace) -> int:
         if not args.json:
             print(msg, file=sys.stderr)
 
+    from cdpr_cli.execution import cli_executor
+
     try:
-        summary = calibrate_set(
-            args.set,
-            args.targets,
-            args.out,
-            report_dir=args.report,
-            jobs=args.jobs,
-            init=args.init,
-            fix_intrinsics=args.fix_intrinsics,
-            roles_from=args.roles,
-            progress=not args.json,
-            log=log,
-            detector=_detector(args),
-            recording=recording_options(args),
-        )
+        with cli_executor(args):
+            summary = calibrate_set(
+                args.set,
+                args.targets,
+                args.out,
+                report_dir=args.report,
+                jobs=args.jobs,
+                init=args.init,
+                fix_intrinsics=args.fix_intrinsics,
+                roles_from=args.roles,
+                progress=not args.json,
+                log=log,
+                detector=_detector(args),
+                recording=recording_options(args),
+            )
     except UntrustworthyCalibrationError as exc:
         raise UntrustworthyError(str(exc)) from None
     except CalibrationError as exc:
@@ -138,6 +141,7 @@ def _bench_calib(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register this group's commands on the top-level and ``bench`` sub-parsers."""
+    from cdpr_cli.execution import add_executor_args
     from cdpr_cli.recording_args import add_recording_options
 
     p = commands.add_parser(
@@ -160,7 +164,8 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="rig.yaml whose camera roles / stereo pairs are copied (nothing else)",
     )
-    add_jobs_option(p, "detection worker processes")
+    add_jobs_option(p, "detection workers")
+    add_executor_args(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _add_corners_option(p)
     add_recording_options(p)

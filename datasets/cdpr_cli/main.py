@@ -34,6 +34,7 @@ GROUP_MODULES = (
     "cdpr_cli.refine_cmds",
     "cdpr_cli.demo_cmd",
     "cdpr_cli.plan_cmd",
+    "cdpr_cli.sweep_cmd",
 )
 
 

@@ -16,17 +16,18 @@ def _perceive(args: argparse.Namespace) -> int:
     from cdpr_cli.recording_args import recording_options
     from cdpr_perception.perceive import PerceptionError, perceive_set
 
-    if args.jobs < 1:
-        raise CliError("--jobs must be >= 1")
     if not Path(args.set).exists():
         raise CliError(f"recording {args.set} does not exist")
     for p, what in ((args.rig, "rig file"), (args.targets, "targets file")):
         if p is not None and not Path(p).is_file():
             raise CliError(f"{what} {p} does not exist")
+    from cdpr_cli.execution import cli_executor
+
     try:
-        summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
-                               priors=_priors(args), targets_path=args.targets,
-                               recording=recording_options(args))
+        with cli_executor(args):
+            summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
+                                   priors=_priors(args), targets_path=args.targets,
+                                   recording=recording_options(args))
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -76,6 +77,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 def register(commands: Any, bench: Any) -> None:
     """Register ``perceive`` and ``bench perception``."""
+    from cdpr_cli.execution import add_executor_args
     from cdpr_cli.recording_args import add_recording_options
 
     p = commands.add_parser("perceive", help="measure platform pose and cable tangents of a set")
@@ -89,7 +91,8 @@ def register(commands: Any, bench: Any) -> None:
                    help="robot.yaml or preset name for the cable tangents (default: the set's "
                         "own robot.yaml)")
     p.add_argument("--out", required=True, help="measurements.csv to write")
-    add_jobs_option(p, "parallel processes (frame chunks)")
+    add_jobs_option(p, "parallel workers (frame chunks)")
+    add_executor_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     add_recording_options(p)
     p.set_defaults(func=_perceive)

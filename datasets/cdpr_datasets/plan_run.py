@@ -13,9 +13,9 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from cdpr_calib.projection import INTRINSIC_NAMES
+from cdpr_core.progress import progress_bar
 from cdpr_datasets.plan_calib import CalibrationBound, calibration_bound, calibration_scene
 from cdpr_datasets.plan_pose import WorkspaceMaps, workspace_maps
 from cdpr_datasets.plan_whatif import METRICS, apply_variant, effect
@@ -102,8 +102,7 @@ def evaluate(plan: SitePlan, name: str, progress: bool = False) -> PlanEvaluatio
     t0 = time.perf_counter()
     cal = calibration_bound(calibration_scene(plan))
     n = int(np.prod(plan.workspace.grid))
-    with tqdm(total=n, desc=f"plan {name}", unit="pose", disable=not progress,
-              leave=False) as bar:
+    with progress_bar(total=n, desc=f"plan {name}", unit="pose", enabled=progress) as bar:
         maps = workspace_maps(plan, progress=bar.update, calibration=cal)
     return PlanEvaluation(name, plan, cal, maps, plan_metrics(cal, maps),
                           time.perf_counter() - t0)

@@ -28,6 +28,7 @@ from cdpr_calib.rig_refine import (
     refine_rig,
 )
 from cdpr_calib.targets import Targets
+from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
 from cdpr_perception import synthetic as S
 from cdpr_perception.observations import CameraCorners
@@ -250,14 +251,13 @@ def run_refine_bench(n_seeds: int = 5, n_frames: int = 150, n_test: int = 60,
     """Every case of :data:`CASES` over ``n_seeds`` rig draws: the means over the draws of
     the pose figures (true / drawn / refined rig) and of the rig's median errors, with the
     ratios the targets are stated in, and the per-draw ratios' worst value."""
-    from tqdm import tqdm
 
     out: dict[str, Any] = {"seeds": n_seeds, "frames": n_frames, "test_frames": n_test,
                            "sigma_px": sigma_px, "cases": {}}
     names = cases or list(CASES)
     todo = [(c, s) for c in names for s in range(n_seeds)]
     per: dict[str, list[dict[str, Any]]] = {c: [] for c in names}
-    for case, seed in tqdm(todo, desc="refine bench", disable=not progress, leave=False):
+    for case, seed in progress_bar(todo, desc="refine bench", enabled=progress):
         site, s_rot, s_mm = CASES[case]
         rig, targets, T_c = preset_site() if site == "preset" else second_site()
         per[case].append(refine_case(rig, targets, T_c, sigma_rot_deg=s_rot, sigma_mm=s_mm,

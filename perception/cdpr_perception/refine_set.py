@@ -32,6 +32,7 @@ from cdpr_calib.rig_refine import (
     cov_right_from_base,
     refine_rig,
 )
+from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
 from cdpr_perception.camera_health_loop import apply_health
 from cdpr_perception.measurement import Measurement
@@ -102,7 +103,6 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
     events, and when the set has ground truth the rig's and the poses' errors and NEES before
     and after. Raises :class:`RigRefineError` or ``PerceptionError`` with a clear message.
     """
-    from tqdm import tqdm
 
     from cdpr_perception.perceive import iter_measurements, open_set
 
@@ -121,8 +121,7 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
     sigma: list[float] = []
     fids = reader.frames() if frames is None else frames
     it = iter_measurements(set_dir, init_rig, frames=fids)
-    for fid, m, ex in tqdm(it, total=len(fids), desc="perceive", disable=not progress,
-                           leave=False):
+    for fid, m, ex in progress_bar(it, total=len(fids), desc="perceive", enabled=progress):
         if not m.pose_valid or not ex.fused_corners or m.T_base_platform is None:
             continue
         start[fid] = m.T_base_platform

@@ -60,29 +60,29 @@ def _bench_executor(args: argparse.Namespace) -> int:
 def register(commands: Any, bench: Any) -> None:
     """Register ``sweep`` and ``bench executor``."""
     from cdpr_cli.execution import add_executor_args
+    from cdpr_cli.main import add_jobs_option
 
     p = commands.add_parser("sweep", help="a grid or random sweep of closed-loop runs "
                             "(resumable; CSV, JSON and plots)")  # fmt: skip
-    p.add_argument("spec", type=Path, metavar="SPEC.yaml")
+    p.add_argument("spec", type=Path, metavar="SPEC.yaml",
+                   help="the sweep: parameters, design (grid or random), seeds (docs/execution.md)")
     p.add_argument("--out", type=Path, required=True, help="results folder (resumed if present)")
-    p.add_argument("--jobs", type=int, default=1, help="runs in parallel")
+    add_jobs_option(p, "runs in parallel")
     add_executor_args(p)
     p.add_argument("--measure", choices=["noise", "none", "render"], default=None,
                    help="override the spec's measure")
     p.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     p.add_argument("--dry-run", action="store_true", help="print the design, run nothing")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write the tables only")
     p.set_defaults(func=_sweep)
 
     b = bench.add_parser("executor", help="Ray against local: per-task overhead, 2 vs 1 "
                          "workers for rendering and a sweep, tasks/s, bytes per task")  # fmt: skip
     b.add_argument("--frames", type=int, default=8, help="frames of the render benchmark")
-    b.add_argument("--resolution-scale", type=float, default=0.25)
-    b.add_argument("--sweep-runs", type=int, default=20)
+    b.add_argument("--resolution-scale", type=float, default=0.25,
+                   help="image size of the render benchmark, fraction of the full resolution")
+    b.add_argument("--sweep-runs", type=int, default=20, help="runs of the sweep benchmark")
     b.add_argument("--sweep-duration", type=float, default=20.0, help="s per sweep run")
-    b.add_argument("--ray-address", default=None)
-    b.add_argument("--quiet", action="store_true")
-    b.add_argument("--json", action="store_true")
+    b.add_argument("--ray-address", default=None,
+                   help="join this Ray cluster (auto or HOST:PORT); default: a local Ray")
     b.set_defaults(func=_bench_executor)

@@ -327,3 +327,33 @@ def theta_bx_from_sensors(
     theta_B = -tA[:, None] * u_A
     theta_B[:, 2] += robot.w_N_per_m * g.L_m
     return np.asarray(np.einsum("ij,ij->i", g.x_cable_base, theta_B))
+
+
+def tangents_from_tensions(
+    robot: RobotModel,
+    T_base_platform: FloatArray,
+    tension_A_N: FloatArray,
+    iterations: int = 4,
+) -> FloatArray:
+    """The parabolic model's tangents at A (k, 3) for a pose and the tensions measured at A.
+
+    The fallback of a cable whose tangent was not measured: the horizontal tension of each
+    cable is the one for which the model's tension at A equals the measured one, found by the
+    fixed point ``H ← H · |ϑ_A| / |ϑ_A(H)|`` from the chord's ``H = |ϑ_A| cos β0`` (the model's
+    tension at A grows with H, and each step is exact for an inextensible straight cable;
+    a few steps reach 1e-9 for CoGiRo's cables).
+
+    Raises
+    ------
+    CableModelError
+        Non-finite or non-positive tensions, or a vertical cable.
+    """
+    tA = np.asarray(tension_A_N, dtype=float)
+    if tA.shape != (robot.n_cables,) or not np.all(np.isfinite(tA)) or np.any(tA <= 0):
+        raise CableModelError(f"tension_A_N must be {robot.n_cables} positive finite values")
+    g = chord_geometry(robot, T_base_platform)
+    H = tA * g.Bx / np.hypot(g.Bx, g.Bz)
+    for _ in range(iterations):
+        st = cable_state(robot, T_base_platform, H)
+        H = H * tA / st.tension_A_N
+    return cable_state(robot, T_base_platform, H).u_A_base

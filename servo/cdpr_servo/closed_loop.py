@@ -2,8 +2,12 @@
 
 One control period ``T`` (zero-order hold):
 
-1. the sensor reads the true state: pose with the paper's noise, tangents ``u_A`` rotated by
-   up to 0.2°, tensions with 1 % noise (:mod:`cdpr_servo.measurement_noise`);
+1. the sensor (:class:`cdpr_servo.sensor.Sensor`) reads the true state: by default the
+   paper's noise model (pose noise, tangents ``u_A`` rotated by up to 0.2°, tensions with 1 %
+   noise, :mod:`cdpr_servo.measurement_noise`); with ``cdpr servo sim --measure render`` the
+   rendered cameras and the project's perception (``cdpr_datasets.rendered_sensor``). The
+   reading captured ``latency_periods`` ago is the one used; missing tangents come from the
+   model (:func:`complete_tangents`);
 2. the estimator (``"none"``: the raw measured pose; ``"smoother"``: the GTSAM fixed-lag
    smoother of :mod:`cdpr_servo.estimator`) gives the pose the controller uses;
 3. ``D̂_a`` from that pose and the *measured* tangents and tensions (``"sagging"``, eqs. 8–34)
@@ -29,6 +33,7 @@ import csv
 import json
 import math
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -38,8 +43,9 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.atomic_io import atomic_path, write_text_atomic
-from cdpr_servo.cable_parabolic import CableModelError
-from cdpr_servo.estimator import PoseSmoother, SmootherOptions
+from cdpr_perception.measurement import Measurement
+from cdpr_servo.cable_parabolic import CableModelError, tangents_from_tensions
+from cdpr_servo.estimator import PoseSmoother, SmootherOptions, integrate_twist
 from cdpr_servo.kinematics import (
     KinematicBlocks,
     KinematicsError,
@@ -52,6 +58,7 @@ from cdpr_servo.pbvs import PBVSOptions, ServoInputError, servo_twist, winch_rat
 from cdpr_servo.plant import ModelPlant, PlantLimitError
 from cdpr_servo.plant_catenary import CatenaryPlant
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot
+from cdpr_servo.sensor import Sensor, SensorReading, TrueState
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
 
 FloatArray = NDArray[np.float64]
@@ -99,6 +106,9 @@ class SimConfig:
         changes the tensions without moving the platform (to first order); ``ϑ̂`` from the
         measured tangents and tensions (eq. 39), ``ϑ_ref`` the ``tension_method`` distribution
         at the controller's pose, refreshed every ``tension_ref_period_s``.
+    latency_periods : periods between a frame's capture and the command that uses it (0: the
+        reading of the current state, the paper's simulation; 1: the image taken at ``t`` is
+        processed and used at ``t + T``, as on a real site).
     """
 
     robot: str = "cogiro"
@@ -121,6 +131,7 @@ class SimConfig:
     tension_gain_per_s: float = TABLE3_TENSION_GAIN
     tension_ref_period_s: float = 1.0
     plant: Literal["model", "catenary"] = "model"
+    latency_periods: int = 0
 
 
 @dataclass
@@ -170,8 +181,17 @@ def task_poses(robot: RobotModel, cfg: SimConfig) -> tuple[FloatArray, FloatArra
     return T0, T1
 
 
-def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
+def run(cfg: SimConfig, robot: RobotModel | None = None, sensor: Sensor | None = None
+        ) -> SimResult:
     """Simulate one closed-loop run.
+
+    ``sensor``: what the controller reads the plant through (:class:`~cdpr_servo.sensor.Sensor`;
+    default the paper's noise model ``NoisySensor(cfg.noise, cfg.seed)``). The reading of the
+    frame captured at step ``c`` is used at step ``c + cfg.latency_periods``; the pose it
+    gives (raw or smoothed at the capture time) is carried to the present with the twists sent
+    since (:func:`predict_across_delay`). A cable without a measured tangent gets the model's
+    tangent at the controller's pose and the measured tension (``tangents_from_tensions``);
+    the history counts them (``n_tangents_model``) and the run's ``events`` say so.
 
     A run that has to stop (invalid measurement, model error, tension limit) returns with its
     ``summary["status"]`` and ``["message"]`` saying why; only an invalid start raises.
@@ -184,6 +204,8 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
         The initial tensions are already outside the limits.
     """
     robot = robot or load_robot(cfg.robot)
+    if cfg.latency_periods < 0:
+        raise ValueError("latency_periods must be >= 0")
     T0, T_goal = task_poses(robot, cfg)
     T_e_m = robot.T_platform_target_matrix
     T_f_mstar = T_goal @ T_e_m
@@ -193,7 +215,7 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
         plant = CatenaryPlant(robot, T0, H0)
     else:
         plant = ModelPlant(robot, T0, H0, integrator=cfg.integrator)
-    sensor = NoisySensor(cfg.noise, cfg.seed)
+    sensor = sensor if sensor is not None else NoisySensor(cfg.noise, cfg.seed)
     smoother = PoseSmoother(cfg.smoother) if cfg.estimator == "smoother" else None
     n_steps = min(int(round(cfg.duration_s / cfg.period_s)), cfg.pbvs.max_iterations)
     keys6 = ("s", "twist_f", "twist_true")
@@ -210,51 +232,93 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
             *keys3,
             "err_t_true_m",
             "err_r_true_rad",
+            "t_capture_s",
+            "n_tangents_model",
+            *(f"cpu_{k}_s" for k in LOOP_STAGES),
         )
     }
+    sensor_rows: list[dict[str, float]] = []
+    log = EventLog()
     status, message = "completed", ""
-    twist_prev = np.zeros(6)
+    sent: list[FloatArray] = []  # twist sent at each step (zeros while holding)
+    pending: deque[tuple[int, SensorReading]] = deque()
+    twist_true = np.zeros(6)
     lost = 0
-    T_ctrl: FloatArray | None = None
+    T_est: FloatArray | None = None
     converged_step: int | None = None
     H_ref: FloatArray | None = None
     t_ref = 0.0
     wall0 = time.perf_counter()
+    T = cfg.period_s
+
+    def hold(t: float) -> bool:
+        """Winches at rest for one period; False when the plant stops the run."""
+        nonlocal status, message
+        sent.append(np.zeros(6))
+        try:
+            plant.step(np.zeros(robot.n_cables), T)
+        except PlantLimitError as exc:
+            status, message = "tension_limit", str(exc)
+            return False
+        return True
+
     for j in range(n_steps):
-        t = j * cfg.period_s
+        t = j * T
         st = plant.state
-        sample = sensor.sample(int(round(t * 1e9)), plant.T, st.u_A_base, st.tension_A_N)
-        meas = sample.measurement
-        if not meas.pose_valid or not np.all(np.isfinite(sample.tension_A_N)):
+        T_true = plant.T.copy()
+        c0 = time.thread_time()
+        truth = TrueState(t, T_true, st, twist_true.copy(), plant.cable_polylines)
+        pending.append((j, sensor.read(truth)))
+        cpu_sensor = time.thread_time() - c0
+        if pending[0][0] > j - cfg.latency_periods:  # the first image is still in processing
+            log.update(t, ["waiting for the first measurement (latency)"])
+            if not hold(t):
+                break
+            continue
+        c, reading = pending.popleft()
+        tc = c * T
+        meas = reading.measurement
+        events = list(reading.events)
+        c0 = time.thread_time()
+        tw_c = sent[c - 1] if c >= 1 else np.zeros(6)
+        if not meas.pose_valid or not np.all(np.isfinite(reading.tension_A_N)):
             lost += 1
             if smoother is None or lost > cfg.max_lost_measurements:
+                log.update(t, events)
                 status = "measurement_invalid"
-                message = f"invalid (non-finite or missing) measurement at t = {t:.2f} s"
+                message = (f"invalid (non-finite or missing) measurement at t = {t:.2f} s "
+                           f"(captured at {tc:.2f} s): winches stopped"
+                           + (f"; {invalid_reason(reading)}" if invalid_reason(reading) else ""))
                 break
-            if T_ctrl is None:  # no estimate yet: winches hold until a pose arrives
-                try:
-                    plant.step(np.zeros(robot.n_cables), cfg.period_s)
-                except PlantLimitError as exc:
-                    status, message = "tension_limit", str(exc)
+            if T_est is None:  # no estimate yet: winches hold until a pose arrives
+                log.update(t, [*events, "no pose yet: winches hold"])
+                if not hold(t):
                     break
                 continue
-            T_ctrl = smoother.update(t, None, twist_prev, cfg.period_s)
+            events.append("no pose: the smoother predicts")
+            T_est = smoother.update(tc, None, tw_c, T)
             u_meas = meas.u_A_base_array() if meas.cables else None
         else:
             lost = 0
             assert meas.T_base_platform is not None
             if smoother is not None:
-                T_ctrl = smoother.update(t, meas, twist_prev, cfg.period_s)
+                T_est = smoother.update(tc, meas, tw_c, T)
             else:
-                T_ctrl = meas.T_base_platform
+                T_est = meas.T_base_platform
             u_meas = meas.u_A_base_array()
+        T_ctrl = predict_across_delay(T_est, sent[c:j], T)
+        cpu_smoother = time.thread_time() - c0
+        c0 = time.thread_time()
+        n_model = 0
         try:
             blocks = None
             if cfg.control_law == "sagging" or cfg.tension_gain_per_s > 0:
-                if u_meas is None or not np.all(np.isfinite(u_meas)):
-                    raise KinematicsError("no tangent measurement for the sagging model")
+                u_use, n_model, note = complete_tangents(robot, T_ctrl, u_meas, meas,
+                                                         reading.tension_A_N)
+                if note:
+                    events.append(note)
                 blocks = kinematic_blocks(
-                    robot, T_ctrl, u_meas, sample.tension_A_N, moving_weight=cfg.moving_weight
+                    robot, T_ctrl, u_use, reading.tension_A_N, moving_weight=cfg.moving_weight
                 )
             if cfg.control_law == "massless":
                 D_a = massless_jacobian(robot, T_ctrl)
@@ -275,41 +339,61 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
             cmd = servo_twist(T_ctrl @ T_e_m, T_f_mstar, T_e_m, cfg.pbvs)
             cmd = winch_rates(cmd, D_a, robot.drum_radius_m, cfg.pbvs, ldot_extra)
         except (KinematicsError, CableModelError, ServoInputError) as exc:
+            log.update(t, events)
             status, message = "model_error", f"servo stopped at t = {t:.2f} s: {exc}"
             break
+        log.update(t, events)
+        cpu_da = time.thread_time() - c0
         if cmd.converged and converged_step is None:
             converged_step = j
         e_t, e_r = _pose_errors(plant.T, T_goal)
         hist["t_s"].append(t)
+        hist["t_capture_s"].append(tc)
+        hist["n_tangents_model"].append(n_model)
         hist["s"].append(cmd.s)
         hist["twist_f"].append(cmd.twist_f)
         hist["qdot_rad_per_s"].append(cmd.qdot_rad_per_s)
         hist["tension_A_N"].append(st.tension_A_N)
         hist["tension_B_N"].append(st.tension_B_N)
         hist["cond_D_a"].append(float(np.linalg.cond(D_a)))
-        for name, T in (("true", plant.T), ("meas", meas.T_base_platform), ("ctrl", T_ctrl)):
-            T = np.full((4, 4), np.nan) if T is None else T
-            hist[f"p_{name}_m"].append(T[:3, 3].copy())
+        for name, Tn in (("true", plant.T), ("meas", meas.T_base_platform), ("ctrl", T_ctrl)):
+            Tn = np.full((4, 4), np.nan) if Tn is None else Tn
+            hist[f"p_{name}_m"].append(Tn[:3, 3].copy())
             hist[f"rotvec_{name}"].append(
-                Rotation.from_matrix(T[:3, :3]).as_rotvec()
-                if np.all(np.isfinite(T))
+                Rotation.from_matrix(Tn[:3, :3]).as_rotvec()
+                if np.all(np.isfinite(Tn))
                 else np.full(3, np.nan)
             )
         hist["err_t_true_m"].append(e_t)
         hist["err_r_true_rad"].append(e_r)
+        sensor_rows.append(dict(reading.figures))
+        c0 = time.thread_time()
         try:
             info = plant.step(cmd.qdot_rad_per_s, cfg.period_s)
         except PlantLimitError as exc:
             hist["twist_true"].append(np.full(6, np.nan))
+            for k, v in zip(LOOP_STAGES, (cpu_sensor, cpu_smoother, cpu_da,
+                                          time.thread_time() - c0), strict=True):
+                hist[f"cpu_{k}_s"].append(v)
             status, message = "tension_limit", str(exc)
             break
+        for k, v in zip(LOOP_STAGES, (cpu_sensor, cpu_smoother, cpu_da,
+                                      time.thread_time() - c0), strict=True):
+            hist[f"cpu_{k}_s"].append(v)
         hist["twist_true"].append(info.twist_true)
-        twist_prev = cmd.twist_f
+        twist_true = info.twist_true
+        sent.append(np.asarray(cmd.twist_f, dtype=float))
     wall = time.perf_counter() - wall0
+    log.close(n_steps * T if status == "completed" else j * T)
+    if status != "completed":
+        log.add(j * T, f"run stopped ({status}): {message}")
     history = {key: np.asarray(v, dtype=float) for key, v in hist.items()}
     if history["t_s"].size == 0:
         for key in hist:
             history[key] = np.zeros((0,))
+    for key in sorted({k for row in sensor_rows for k in row}):
+        history[f"sensor_{key}"] = np.array([row.get(key, np.nan) for row in sensor_rows],
+                                            dtype=float)
     e_t, e_r = _pose_errors(plant.T, T_goal)
     tens = np.concatenate([plant.state.tension_A_N, plant.state.tension_B_N])
     steps = int(history["t_s"].size)
@@ -339,10 +423,98 @@ def run(cfg: SimConfig, robot: RobotModel | None = None) -> SimResult:
         "seed": cfg.seed,
         "estimator": cfg.estimator,
         "control_law": cfg.control_law,
+        "latency_periods": cfg.latency_periods,
+        "tangents_from_model_steps": int(np.count_nonzero(history["n_tangents_model"])),
+        "events": log.events,
         "wall_time_s": wall,
         "wall_time_per_step_ms": 1e3 * wall / max(steps, 1),
     }
     return SimResult(cfg, history, summary)
+
+
+LOOP_STAGES = ("sensor", "smoother", "D_a", "plant")
+"""The loop's own stages timed per period (thread CPU, ``cpu_<stage>_s`` in the history);
+a sensor may report its own stages in its figures (``sensor_cpu_<stage>_s``)."""
+
+
+def predict_across_delay(T_est: FloatArray, twists: list[FloatArray], period_s: float
+                         ) -> FloatArray:
+    """Carry the pose estimated at a frame's capture time to now: the twists (6,) sent over
+    each period since (base frame, as the smoother's motion model) applied in turn."""
+    out = np.asarray(T_est, dtype=float)
+    for tw in twists:
+        out = integrate_twist(out, tw, period_s)
+    return out
+
+
+def complete_tangents(robot: RobotModel, T_ctrl: FloatArray, u_meas: FloatArray | None,
+                      meas: Measurement, tension_A_N: FloatArray
+                      ) -> tuple[FloatArray, int, str]:
+    """The measured tangents (k, 3), with the model's tangent (parabolic model at the
+    controller's pose and the measured tension, ``tangents_from_tensions``) for every cable
+    perception did not measure; returns them, how many came from the model, and the note to
+    log ('' when none).
+
+    Raises
+    ------
+    CableModelError
+        The model cannot give a missing tangent (non-finite tension, vertical cable).
+    """
+    k = robot.n_cables
+    u = np.full((k, 3), np.nan) if u_meas is None else np.array(u_meas, dtype=float)
+    missing = np.flatnonzero(~np.all(np.isfinite(u), axis=1))
+    if missing.size == 0:
+        return u, 0, ""
+    u_model = tangents_from_tensions(robot, T_ctrl, tension_A_N)
+    u[missing] = u_model[missing]
+    why = []
+    for i in missing:
+        reason = meas.cables[i].reason if i < len(meas.cables) else "not measured"
+        why.append(f"{i + 1} ({reason or 'not measured'})")
+    return u, int(missing.size), "tangent from the model for cable " + ", ".join(why)
+
+
+def invalid_reason(reading: SensorReading) -> str:
+    """Why a reading has no pose: its events and the cameras' messages, '' if unknown."""
+    parts = list(dict.fromkeys(reading.events))
+    parts += [f"{d.camera}: {d.message}" for d in reading.measurement.cameras if d.message]
+    if not np.all(np.isfinite(reading.tension_A_N)):
+        parts.append("non-finite tension reading")
+    return "; ".join(parts)
+
+
+class EventLog:
+    """What happened during a run, as intervals: an event text present in consecutive
+    readings is one entry ``{"t_start_s", "t_end_s", "periods", "event"}``; ``t_end_s`` is
+    None while it lasts (closed at the end of the run)."""
+
+    def __init__(self) -> None:
+        self.events: list[dict[str, Any]] = []
+        self._open: dict[str, dict[str, Any]] = {}
+
+    def add(self, t_s: float, text: str) -> None:
+        """A one-off event."""
+        self.events.append({"t_start_s": t_s, "t_end_s": t_s, "periods": 1, "event": text})
+
+    def update(self, t_s: float, texts: list[str]) -> None:
+        """The events present at ``t_s``: new ones open, absent ones close."""
+        now = set(texts)
+        for text in list(self._open):
+            if text not in now:
+                self._open.pop(text)["t_end_s"] = t_s
+        for text in dict.fromkeys(texts):
+            if text in self._open:
+                self._open[text]["periods"] += 1
+            else:
+                ev = {"t_start_s": t_s, "t_end_s": None, "periods": 1, "event": text}
+                self._open[text] = ev
+                self.events.append(ev)
+
+    def close(self, t_s: float) -> None:
+        """Close every open event at ``t_s``."""
+        for ev in self._open.values():
+            ev["t_end_s"] = t_s
+        self._open = {}
 
 
 def internal_force_rates(blocks: KinematicBlocks, H_ref: FloatArray, gain: float) -> FloatArray:

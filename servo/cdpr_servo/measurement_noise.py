@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cdpr_perception.measurement import CableObservation, Measurement, tangent_basis
+from cdpr_servo.sensor import SensorReading, TrueState, force_sensors
 
 FloatArray = NDArray[np.float64]
 
@@ -124,16 +125,15 @@ def perturb_tangents(rng: np.random.Generator, u: FloatArray, max_angle_rad: flo
     return np.asarray(out / np.linalg.norm(out, axis=1, keepdims=True))
 
 
-@dataclass
-class NoisySample:
-    """A simulated sensor reading: the perception ``Measurement`` and the force sensors."""
-
-    measurement: Measurement
-    tension_A_N: FloatArray
+NoisySample = SensorReading
+"""A simulated sensor reading: the perception ``Measurement`` and the force sensors."""
 
 
 class NoisySensor:
-    """Draws noisy measurements of a true state, deterministically from ``seed``."""
+    """Draws noisy measurements of a true state, deterministically from ``seed``.
+
+    Implements :class:`cdpr_servo.sensor.Sensor` (:meth:`read`).
+    """
 
     def __init__(self, model: NoiseModel, seed: int | np.random.Generator) -> None:
         self.model = model
@@ -157,8 +157,7 @@ class NoisySensor:
         cov_t = np.eye(2) * m.tangent_axis_variance_rad2
         u_meas = perturb_tangents(self.rng, np.asarray(u_A_base, dtype=float), m.tangent_max_rad)
         cables = [CableObservation(u, cov_t.copy()) for u in u_meas]
-        tens = np.asarray(tension_A_N, dtype=float)
-        tens_meas = tens * (1.0 + m.tension_rel_sigma * self.rng.normal(size=tens.shape))
+        tens_meas = force_sensors(self.rng, tension_A_N, m.tension_rel_sigma)
         lost = m.lost_probability > 0 and self.rng.uniform() < m.lost_probability
         meas = Measurement(
             timestamp_ns=int(timestamp_ns),
@@ -166,4 +165,10 @@ class NoisySensor:
             cov_pose=None if lost else m.pose_covariance(),
             cables=cables,
         )
-        return NoisySample(meas, tens_meas)
+        return SensorReading(meas, tens_meas,
+                             ["target lost (noise model)"] if lost else [])
+
+    def read(self, truth: TrueState) -> SensorReading:
+        """:meth:`sample` of the true state (the :class:`~cdpr_servo.sensor.Sensor` call)."""
+        return self.sample(int(round(truth.t_s * 1e9)), truth.T_base_platform,
+                           truth.cables.u_A_base, truth.cables.tension_A_N)

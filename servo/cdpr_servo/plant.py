@@ -32,7 +32,12 @@ from numpy.typing import NDArray
 from scipy.linalg import lu_factor, lu_solve
 from scipy.spatial.transform import Rotation
 
-from cdpr_servo.cable_parabolic import CableModelError, CableState, cable_state
+from cdpr_servo.cable_parabolic import (
+    CableModelError,
+    CableState,
+    cable_profile_base,
+    cable_state,
+)
 from cdpr_servo.estimator import integrate_twist
 from cdpr_servo.kinematics import KinematicsError, kinematic_blocks
 from cdpr_servo.robot import RobotModel
@@ -51,6 +56,12 @@ WRENCH_TOL_KN = 1e-9
 
 WRENCH_SCALE_N = 1000.0
 """Wrench residuals and tension unknowns are expressed in kN inside the projection."""
+
+
+def polyline_fractions(n: int) -> FloatArray:
+    """Fractions of a cable (0 at A, 1 at B) for ``n`` centreline samples, half of them over
+    the first 30 %, where the stereo cameras look."""
+    return np.unique(np.concatenate([np.linspace(0.0, 0.3, n // 2), np.linspace(0.3, 1.0, n // 2)]))
 
 
 class PlantLimitError(RuntimeError):
@@ -108,6 +119,13 @@ class ModelPlant:
 
     def _tensions(self) -> FloatArray:
         return np.concatenate([self.state.tension_A_N, self.state.tension_B_N])
+
+    def cable_polylines(self, n: int = 400) -> list[FloatArray]:
+        """The plant's cable centrelines now: one (m, 3) array per cable from A to B, base
+        frame, m (the parabolic profiles, ``n`` samples, half of them over the first 30 % of
+        the span, where the stereo cameras look)."""
+        s = polyline_fractions(n)
+        return [cable_profile_base(self.state, i, s) for i in range(self.robot.n_cables)]
 
     def _system(self, T: FloatArray, st: CableState) -> FloatArray:
         b = kinematic_blocks(self.robot, T, st.u_A_base, st.tension_A_N, moving_weight=True)

@@ -31,7 +31,7 @@ from cdpr_servo.cable_catenary import (
 )
 from cdpr_servo.cable_parabolic import CableModelError, CableState, chord_geometry
 from cdpr_servo.kinematics import massless_jacobian
-from cdpr_servo.plant import PlantLimitError, PlantStepInfo
+from cdpr_servo.plant import PlantLimitError, PlantStepInfo, polyline_fractions
 from cdpr_servo.robot import RobotModel
 from cdpr_servo.statics import gravity_wrench
 
@@ -160,6 +160,20 @@ class CatenaryPlant:
             tension_B_N=tB,
             u_A_base=theta_A / tA[:, None],
         )
+
+    def cable_polylines(self, n: int = 400) -> list[FloatArray]:
+        """The plant's elastic catenaries now: one (m, 3) centreline per cable from A to B,
+        base frame, m (``n`` samples of the unstretched length, half of them over the 30 %
+        nearest A, where the stereo cameras look)."""
+        g = chord_geometry(self.robot, self.T)
+        w, EA = self.robot.w_N_per_m, self.robot.cable.EA_N
+        out = []
+        for i in range(self.robot.n_cables):
+            s = self.L0[i] * (1.0 - polyline_fractions(n))  # measured from B
+            xz = catenary_profile(self.H[i], self.V[i], self.L0[i], w, EA, s)
+            p = g.B_base[i] - xz[:, :1] * g.x_cable_base[i] + xz[:, 1:] * np.array([0, 0, 1.0])
+            out.append(np.asarray(p))
+        return out
 
     def _check(self) -> None:
         tens = np.concatenate([self.state.tension_A_N, self.state.tension_B_N])

@@ -113,8 +113,6 @@ def _sim(args: argparse.Namespace) -> int:
     )
     from cdpr_servo.measurement_noise import NoiseModel
 
-    if args.measure == "render":
-        raise _error("--measure render (images in the loop) is not available in this build")
     if args.seeds < 1:
         raise _error("--seeds must be at least 1")
     robot = _load(args.robot)
@@ -137,6 +135,15 @@ def _sim(args: argparse.Namespace) -> int:
         cfg = replace(cfg, tension_gain_per_s=args.tension_gain)
     if args.translation_sampling is not None:
         cfg = replace(cfg, noise=replace(cfg.noise, translation_sampling=args.translation_sampling))
+    if args.measure == "render":
+        from cdpr_cli.loop_cmds import sim_render
+
+        stats = sim_render(args, cfg, robot)
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "summary.json").write_text(json.dumps(stats, indent=2))
+        _print(stats, args.json)
+        return 0
     from tqdm import tqdm
 
     from cdpr_servo.plant import PlantLimitError
@@ -298,6 +305,9 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--translation-sampling", choices=["ball", "cube"], default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for history and plots")
     p.add_argument("--json", action="store_true")
+    from cdpr_cli import loop_cmds
+
+    loop_cmds.add_render_options(p)
     p.set_defaults(func=_sim)
 
     p = sub.add_parser("table2", help="dβ at the desired pose for the paper's four sizes")
@@ -310,3 +320,4 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--repeat", type=int, default=2000)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_bench)
+    loop_cmds.register_bench(bench)

@@ -79,6 +79,46 @@ def plot_run(result: SimResult, out_dir: Path, stem: str = "run") -> list[Path]:
     return paths
 
 
+def plot_sensor(result: SimResult, out_dir: Path, stem: str = "run") -> list[Path]:
+    """``<stem>_sensor.png`` of a run whose sensor reports figures (the rendered cameras):
+    measured and controller pose error against the truth, pose NEES, tangent error, the pose
+    cameras with corners and the tangents from the model, with the run's events shaded.
+    Nothing when the history has no ``sensor_pose_err_mm``."""
+    h = result.history
+    if "sensor_pose_err_mm" not in h or h["t_s"].size == 0:
+        return []
+    t = h["t_s"]
+    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    ax[0].semilogy(t, np.maximum(h["sensor_pose_err_mm"], 1e-6), lw=0.8,
+                   label="measured pose (at capture)")
+    err_ctrl = 1e3 * np.linalg.norm(h["p_ctrl_m"] - h["p_true_m"], axis=1)
+    ax[0].semilogy(t, np.maximum(err_ctrl, 1e-6), lw=0.8, label="controller's pose (now)")
+    ax[0].set_ylabel("position error (mm)")
+    ax[0].legend(fontsize=7)
+    ax[1].semilogy(t, np.maximum(h["sensor_pose_nees"], 1e-4), lw=0.8)
+    ax[1].axhspan(0.5, 2.0, color="g", alpha=0.1)
+    ax[1].set_ylabel("pose NEES / dof")
+    ax[2].plot(t, h["sensor_tangent_err_deg_mean"], lw=0.8, label="mean")
+    ax[2].plot(t, h["sensor_tangent_err_deg_max"], lw=0.8, label="max")
+    ax[2].set_ylabel("tangent error (deg)")
+    ax[2].legend(fontsize=7)
+    ax[3].step(t, h["sensor_pose_cameras_with_corners"], where="post",
+               label="pose cameras with corners")
+    ax[3].step(t, h["n_tangents_model"], where="post", label="tangents from the model")
+    ax[3].set_ylabel("count")
+    ax[3].set_xlabel("time (s)")
+    ax[3].legend(fontsize=7)
+    for ev in result.summary.get("events", []):
+        t1 = ev["t_end_s"] if ev["t_end_s"] is not None else t[-1]
+        if str(ev["event"]).startswith("fault:"):
+            for a in ax:
+                a.axvspan(ev["t_start_s"], t1, color="r", alpha=0.08)
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+    fig.suptitle("sensor along the run (red: camera faults)", fontsize=9)
+    return [_save(fig, Path(out_dir) / f"{stem}_sensor.png")]
+
+
 def plot_final_error_vs_holding(
     holding_s: np.ndarray,
     curves: dict[str, tuple[np.ndarray, np.ndarray]],

@@ -16,9 +16,11 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 ABOVE = {"cdpr_calib": {"cdpr_perception", "cdpr_servo", "cdpr_datasets", "cdpr_cli"},
-         "cdpr_perception": {"cdpr_servo", "cdpr_datasets", "cdpr_cli"}}
+         "cdpr_perception": {"cdpr_servo", "cdpr_datasets", "cdpr_cli"},
+         "cdpr_servo": {"cdpr_datasets", "cdpr_cli"}}
 SRC = {"cdpr_calib": REPO / "calib" / "cdpr_calib",
-       "cdpr_perception": REPO / "perception" / "cdpr_perception"}
+       "cdpr_perception": REPO / "perception" / "cdpr_perception",
+       "cdpr_servo": REPO / "servo" / "cdpr_servo"}
 
 
 def _imported_packages(path: Path) -> set[str]:
@@ -47,7 +49,7 @@ def test_sources_import_nothing_above_them() -> None:
 _CHILD = """
 import importlib, json, pkgutil, sys
 out = {}
-for pkg in ("cdpr_calib", "cdpr_perception"):  # calib first: it must not need perception
+for pkg in ("cdpr_calib", "cdpr_perception", "cdpr_servo"):  # bottom first
     root = importlib.import_module(pkg)
     names = [m.name for m in pkgutil.walk_packages(root.__path__, pkg + ".")]
     for name in names:

@@ -1,0 +1,275 @@
+"""Vision in the loop from the command line: ``cdpr servo sim --measure render`` and
+``cdpr bench loop``.
+
+``cdpr_servo`` does not import the renderer; this module wires the rendered sensor
+(:mod:`cdpr_datasets.rendered_sensor`) into the closed loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SENSOR_FIGURES = ("pose_err_mm", "pose_err_deg", "pose_nees", "tangent_err_deg_mean",
+                  "tangent_err_deg_max", "tangent_nees")
+BENCH_STAGES = ("render", "detection", "fusion", "tangents", "smoother", "D_a", "plant")
+
+
+def _error(msg: str) -> Exception:
+    from cdpr_cli.main import CliError
+
+    return CliError(msg)
+
+
+def add_render_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``--measure render`` on ``cdpr servo sim`` (and ``bench loop``)."""
+    g = p.add_argument_group("rendered cameras (--measure render)")
+    g.add_argument("--rig", type=Path, default=None,
+                   help="rig.yaml perception uses (default: the site's true rig)")
+    g.add_argument("--resolution-scale", type=float, default=0.5,
+                   help="cameras rendered at this scale of the site's resolution (default 0.5)")
+    g.add_argument("--latency", type=int, default=1, metavar="PERIODS",
+                   help="periods between an image's capture and its use (default 1)")
+    g.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="KIND:CAMERAS:START_S:DURATION_S[:DELAY_S], KIND lost|occluded|late|"
+                        "reorder, CAMERAS a name, pose, stereo or all (repeatable)")
+    g.add_argument("--motion-blur", type=int, default=1, metavar="N",
+                   help="sub-exposures averaged over a 20 ms exposure (1: none)")
+    g.add_argument("--roi-margin", type=float, default=None, metavar="PX",
+                   help="render only around the platform and cables with this margin")
+    g.add_argument("--render-noise", default="nominal", help="renderer noise preset")
+    g.add_argument("--max-lost", type=int, default=None,
+                   help="readings without a pose the smoother predicts through before the "
+                        "winches stop (default 0; 5 with --estimator smoother)")
+
+
+def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: float) -> Any:
+    """The rendered sensor of the parsed options (CliError on bad options)."""
+    from cdpr_datasets.rendered_sensor import (
+        RenderedSensorConfig,
+        faults_of,
+        site_rendered_sensor,
+    )
+
+    try:
+        cfg = RenderedSensorConfig(
+            resolution_scale=args.resolution_scale, noise=args.render_noise,
+            deadline_s=max(args.latency, 0) * period_s, blur_samples=args.motion_blur,
+            roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault))
+        return site_rendered_sensor(robot, args.robot, cfg, args.rig)
+    except ValueError as exc:
+        raise _error(str(exc)) from None
+
+
+def render_config(args: argparse.Namespace, cfg: Any) -> Any:
+    """The loop's settings for rendered cameras: latency and lost-pose tolerance."""
+    if args.latency < 0:
+        raise _error("--latency must be >= 0")
+    max_lost = args.max_lost if args.max_lost is not None else (
+        5 if cfg.estimator == "smoother" else 0)
+    return replace(cfg, latency_periods=args.latency, max_lost_measurements=max_lost)
+
+
+def perception_figures(results: list[Any]) -> dict[str, Any]:
+    """Perception along the runs: means of the sensor figures over every reading used, the
+    pose detection rate, tangents from the model, CPU per stage per period."""
+    out: dict[str, Any] = {}
+    for key in SENSOR_FIGURES:
+        vals = np.concatenate([r.history.get(f"sensor_{key}", np.zeros(0)) for r in results])
+        vals = vals[np.isfinite(vals)]
+        out[f"perception_{key}_mean"] = float(np.mean(vals)) if vals.size else None
+    n = sum(int(r.history["t_s"].size) for r in results)
+    poses = sum(int(np.count_nonzero(np.isfinite(r.history.get("sensor_pose_err_mm",
+                                                               np.zeros(0))))) for r in results)
+    out["perception_pose_rate"] = poses / n if n else None
+    out["tangents_from_model_per_period"] = (
+        float(sum(r.history["n_tangents_model"].sum() for r in results)) / n if n else None)
+    out["cpu_per_period_s"] = stage_cpu(results)
+    out["events"] = [[f"{e['t_start_s']:.1f}-{(e['t_end_s'] or 0):.1f} s: {e['event']}"
+                      for e in r.summary["events"]] for r in results]
+    return out
+
+
+def stage_cpu(results: list[Any]) -> dict[str, float]:
+    """Mean CPU (s) per control period of each loop stage over the runs."""
+    keys = {"render": "sensor_cpu_render_s", "detection": "sensor_cpu_detection_s",
+            "fusion": "sensor_cpu_fusion_s", "tangents": "sensor_cpu_tangents_s",
+            "smoother": "cpu_smoother_s", "D_a": "cpu_D_a_s", "plant": "cpu_plant_s"}
+    out = {}
+    for stage, key in keys.items():
+        vals = np.concatenate([r.history.get(key, np.zeros(0)) for r in results])
+        vals = vals[np.isfinite(vals)]
+        out[stage] = float(np.mean(vals)) if vals.size else float("nan")
+    return out
+
+
+def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]:
+    """``cdpr servo sim --measure render``: the runs of every seed; the JSON object."""
+    from tqdm import tqdm
+
+    from cdpr_servo import plots
+    from cdpr_servo.closed_loop import nominal_convergence_time_s, run, save_result
+    from cdpr_servo.closed_loop import table3_statistics as stats_of
+    from cdpr_servo.plant import PlantLimitError
+    from cdpr_servo.statics import InfeasiblePoseError
+
+    cfg = render_config(args, cfg)
+    results, runs = [], []
+    setup = []
+    for s in tqdm(range(args.first_seed, args.first_seed + args.seeds), desc="servo sim (render)",
+                  file=sys.stderr, disable=args.seeds < 2):
+        sensor = rendered_sensor(args, robot, s, cfg.period_s)
+        setup.append(sensor.setup_cpu_s)
+        try:
+            res = run(replace(cfg, seed=s), robot, sensor)
+        except (InfeasiblePoseError, PlantLimitError) as exc:
+            raise _error(f"cannot start the simulation of {args.robot}: {exc}") from None
+        finally:
+            sensor.close()
+        results.append(res)
+        runs.append(res.summary)
+        if args.out is not None:
+            save_result(res, args.out, f"seed{s}")
+            if s == args.first_seed:
+                plots.plot_run(res, args.out, f"seed{s}")
+                plots.plot_sensor(res, args.out, f"seed{s}")
+    stats = stats_of(cfg, runs)
+    t_conv = nominal_convergence_time_s(cfg)
+    stats["holding_time_s"] = cfg.duration_s - t_conv if math.isfinite(t_conv) else None
+    stats.update(measure="render", plant=args.plant, tension_gain_per_s=cfg.tension_gain_per_s,
+                 feature=cfg.pbvs.feature, messages=[r["message"] for r in runs if r["message"]])
+    stats.update(rig="true" if args.rig is None else str(args.rig),
+                 resolution_scale=args.resolution_scale, latency_periods=cfg.latency_periods,
+                 max_lost_measurements=cfg.max_lost_measurements, faults=list(args.fault),
+                 motion_blur_samples=args.motion_blur, roi_margin_px=args.roi_margin,
+                 render_setup_cpu_s=float(setup[0]) if setup else None)
+    stats.update(perception_figures(results))
+    return stats
+
+
+# ---- bench loop -------------------------------------------------------------------------
+class _RoiComparison:
+    """A sensor that also renders every frame in ROI mode (timed) and perceives it with a
+    second processor, to compare with the full-frame reading it returns."""
+
+    def __init__(self, inner: Any, margin_px: float) -> None:
+        from cdpr_perception.frame_processor import FrameProcessor
+
+        self.inner = inner
+        self.margin = margin_px
+        p = inner.processor
+        self.processor = FrameProcessor(p.pose_cams + p.stereo_cams, inner.targets,
+                                        p.cable_prior, p.cfg)
+        self.rows: list[dict[str, float]] = []
+
+    def read(self, truth: Any) -> Any:
+        from cdpr_datasets.rendered_sensor import reading_figures
+        from cdpr_perception.pose_fusion import pose_error_base
+
+        reading = self.inner.read(truth)
+        frame = self.inner._frame
+        self.inner._frame = frame - 1  # the same noise seed as the full frame
+        c0 = time.thread_time()
+        imgs = self.inner.render(truth, self.margin)
+        cpu = time.thread_time() - c0
+        self.inner._frame = frame
+        m, _ = self.processor.process(imgs, int(round(truth.t_s * 1e9)))
+        row = {"roi_cpu_render_s": cpu, "full_cpu_render_s": reading.figures["cpu_render_s"]}
+        fig = reading_figures(m, truth)
+        row["roi_pose_err_mm"] = fig["pose_err_mm"]
+        row["full_pose_err_mm"] = reading.figures["pose_err_mm"]
+        row["roi_tangent_err_deg_mean"] = fig["tangent_err_deg_mean"]
+        full = reading.measurement
+        if m.T_base_platform is not None and full.T_base_platform is not None:
+            e = pose_error_base(m.T_base_platform, full.T_base_platform)
+            row["roi_vs_full_pose_mm"] = 1e3 * float(np.linalg.norm(e[3:]))
+        self.rows.append(row)
+        return reading
+
+
+def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
+    """``cdpr bench loop``: a short rendered run; CPU per stage per control period, and ROI
+    rendering against full frames on the same states."""
+    from cdpr_servo.closed_loop import SimConfig, run
+    from cdpr_servo.pbvs import PBVSOptions
+    from cdpr_servo.robot import load_robot
+
+    robot = load_robot(args.robot)
+    cfg = SimConfig(robot=args.robot, duration_s=args.duration, plant=args.plant,
+                    estimator=args.estimator, pbvs=PBVSOptions(gain=args.gain))
+    cfg = render_config(args, cfg)
+    sensor = rendered_sensor(args, robot, 0, cfg.period_s)
+    wrapped = _RoiComparison(sensor, args.compare_roi_margin)
+    c0 = time.process_time()
+    res = run(cfg, robot, wrapped)
+    cpu_run = time.process_time() - c0
+    sensor.close()
+    wrapped.processor.close()
+    n = max(int(res.history["t_s"].size), 1)
+    per = stage_cpu([res])
+    rows = wrapped.rows[cfg.latency_periods:]
+
+    def mean(key: str) -> float | None:
+        v = np.array([r.get(key, np.nan) for r in rows], dtype=float)
+        v = v[np.isfinite(v)]
+        return float(np.mean(v)) if v.size else None
+
+    full, roi = mean("full_cpu_render_s"), mean("roi_cpu_render_s")
+    perceive = per["detection"] + per["fusion"] + per["tangents"]
+    return {
+        "robot": args.robot,
+        "plant": args.plant,
+        "resolution_scale": args.resolution_scale,
+        "periods": n,
+        "status": res.summary["status"],
+        "final_translation_error_mm": res.summary["final_translation_error_mm"],
+        "cpu_per_period_s": per,
+        "cpu_per_period_total_s": float(sum(per.values())),
+        "render_plus_perceive_cpu_s": per["render"] + perceive,
+        "goal_render_plus_perceive_cpu_s": 0.25,
+        "render_full_cpu_s_mean": full,
+        "render_roi_cpu_s_mean": roi,
+        "roi_margin_px": args.compare_roi_margin,
+        "roi_to_full_render_ratio": (roi / full) if full and roi else None,
+        "perception_pose_err_mm_mean_full": mean("full_pose_err_mm"),
+        "perception_pose_err_mm_mean_roi": mean("roi_pose_err_mm"),
+        "perception_tangent_err_deg_mean_roi": mean("roi_tangent_err_deg_mean"),
+        "roi_vs_full_pose_diff_mm_mean": mean("roi_vs_full_pose_mm"),
+        "setup_cpu_s": sensor.setup_cpu_s,
+        "process_cpu_s": cpu_run,
+        "note": "thread CPU of one process with OpenCV on one thread; the ROI renders of "
+                "the comparison are not in cpu_per_period_s",
+    }
+
+
+def _bench_cmd(args: argparse.Namespace) -> int:
+    out = bench_loop(args)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def register_bench(bench: Any) -> None:
+    """``cdpr bench loop``."""
+    p = bench.add_parser("loop", help="vision in the loop: CPU per stage per control period, "
+                                      "ROI against full-frame rendering")
+    p.add_argument("--robot", default="cogiro")
+    p.add_argument("--plant", choices=["model", "catenary"], default="catenary")
+    p.add_argument("--estimator", choices=["none", "smoother"], default="none")
+    p.add_argument("--duration", type=float, default=3.0, help="run length, s")
+    p.add_argument("--gain", type=float, default=0.5, help="λ, 1/s")
+    p.add_argument("--compare-roi-margin", type=float, default=24.0, metavar="PX")
+    add_render_options(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_bench_cmd)

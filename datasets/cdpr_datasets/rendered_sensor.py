@@ -1,0 +1,514 @@
+"""Vision in the loop: the 12 rendered cameras and the project's perception as the servo's sensor.
+
+:class:`RenderedSensor` implements :class:`cdpr_servo.sensor.Sensor`. At each control period
+the closed loop hands it the plant's **true** state; it
+
+1. renders every camera of the site at that state with :class:`~cdpr_datasets.render.
+   SiteRenderer`: the platform at its true pose and the plant's own cable centrelines (the
+   elastic catenaries on the catenary plant, so the tangent fit sees the real model error),
+   optionally with motion blur from the platform's twist over the exposure;
+2. applies the scenario's faults to the images (:class:`CameraFault`: a camera lost, the
+   platform target half occluded, images arriving late or out of order);
+3. delivers the images through :class:`FrameSync` (by capture time: an image that misses the
+   processing deadline is dropped, never used later as a new one);
+4. runs the same :class:`~cdpr_perception.frame_processor.FrameProcessor` as ``cdpr perceive``
+   (tracking, ROIs, the cable tangents from the robot's prior) on the camera model it is given:
+   the set's true rig or a calibrated ``rig.yaml``;
+5. reads the tensions from the force-sensor model (cameras cannot measure tension).
+
+Nothing from the truth reaches the measurement except through the images. The truth is used
+after the fact for the figures of each reading (pose error, NEES, tangent error), which the
+loop records in its history (``sensor_*``).
+
+ROI rendering (``roi_margin_px``): each camera renders only the rectangles around the
+platform box and along the cables (true state, with a margin); the rest of the image is the
+static scene rendered once with its own noise sample (the noise there is frozen; the content
+is exact). Off by default.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cdpr_calib.camera_model import CameraModel
+from cdpr_calib.rig_io import Rig, RigFileError, load_rig
+from cdpr_calib.targets import Targets
+from cdpr_datasets.render import NOISE_PRESETS, Roi, SiteRenderer
+from cdpr_datasets.scene import FrameState, build_static_scene
+from cdpr_datasets.site_presets import SiteGeometry, load_site_preset
+from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
+from cdpr_perception.measurement import Measurement, tangent_basis
+from cdpr_perception.pose_fusion import pose_error_base
+from cdpr_servo.estimator import integrate_twist
+from cdpr_servo.perception_cable_prior import RobotCablePrior
+from cdpr_servo.robot import RobotModel
+from cdpr_servo.sensor import SensorReading, TrueState, force_sensors
+
+FloatArray = NDArray[np.float64]
+Image = NDArray[np.uint8]
+
+SITE_OF_ROBOT = {"cogiro": "cogiro-12"}
+"""Robot preset -> the site preset whose cameras and targets the renderer draws."""
+
+FaultKind = Literal["lost", "occluded", "late", "reorder"]
+FAULT_KINDS = ("lost", "occluded", "late", "reorder")
+OCCLUDER_GREY = 70
+"""Grey level of the occluder drawn over half the platform target (a dark-clothed person)."""
+
+
+@dataclass(frozen=True)
+class CameraFault:
+    """A fault of some cameras over a time window of the run.
+
+    Attributes
+    ----------
+    kind : ``"lost"`` (no image), ``"occluded"`` (the half of the platform target's image on
+        the side of ``-u`` covered by an occluder), ``"late"`` (every image arrives
+        ``delay_s`` after its capture), ``"reorder"`` (every other image arrives ``delay_s``
+        late, so images arrive out of order).
+    cameras : a camera name, ``"pose"``, ``"stereo"`` or ``"all"``.
+    start_s, duration_s : the window (``duration_s`` may be ``inf``).
+    delay_s : arrival delay of ``late`` and ``reorder``, s.
+    """
+
+    kind: FaultKind
+    cameras: str
+    start_s: float
+    duration_s: float
+    delay_s: float = 0.0
+
+    def active(self, t_s: float) -> bool:
+        """Whether the fault is on at ``t_s``."""
+        return self.start_s - 1e-9 <= t_s < self.start_s + self.duration_s - 1e-9
+
+    def applies_to(self, cam: CameraModel) -> bool:
+        """Whether the fault concerns camera ``cam``."""
+        return self.cameras in ("all", cam.role) or self.cameras == cam.name
+
+    def describe(self) -> str:
+        """One line for the run's log."""
+        what = {"lost": "lost (no images)", "occluded": "platform target half occluded",
+                "late": f"images {self.delay_s:.3g} s late",
+                "reorder": f"every other image {self.delay_s:.3g} s late (out of order)"}
+        sel = {"pose": "every pose camera", "stereo": "every stereo camera",
+               "all": "every camera"}.get(self.cameras, f"camera {self.cameras}")
+        return f"fault: {sel} {what[self.kind]}"
+
+
+def parse_fault(spec: str) -> CameraFault:
+    """``KIND:CAMERAS:START_S:DURATION_S[:DELAY_S]`` -> :class:`CameraFault`, e.g.
+    ``lost:cam00:5:5``, ``occluded:pose:3:3``, ``lost:pose:10:inf``, ``late:cam02:0:inf:0.25``.
+
+    Raises
+    ------
+    ValueError
+        A malformed spec (the message shows the expected form).
+    """
+    form = "KIND:CAMERAS:START_S:DURATION_S[:DELAY_S] with KIND in " + ", ".join(FAULT_KINDS)
+    parts = spec.split(":")
+    if len(parts) not in (4, 5) or parts[0] not in FAULT_KINDS or not parts[1]:
+        raise ValueError(f"fault '{spec}': expected {form}")
+    try:
+        start, dur = float(parts[2]), float(parts[3])
+        delay = float(parts[4]) if len(parts) == 5 else 0.0
+    except ValueError:
+        raise ValueError(f"fault '{spec}': expected {form}") from None
+    if start < 0 or not dur > 0 or delay < 0 or not math.isfinite(start):
+        raise ValueError(f"fault '{spec}': start must be >= 0, duration > 0, delay >= 0")
+    if parts[0] in ("late", "reorder") and not delay > 0:
+        raise ValueError(f"fault '{spec}': {parts[0]} needs a delay > 0 (fifth field, s)")
+    return CameraFault(parts[0], parts[1], start, dur, delay)  # type: ignore[arg-type]
+
+
+@dataclass
+class FrameSync:
+    """Per-camera delivery of images by capture time.
+
+    Each image is pushed with its capture time and arrival time; :meth:`collect` gives the
+    frame set of one capture time at a processing deadline: an image that has not arrived by
+    then is missing (and discarded when it arrives: never used as a newer frame), and an
+    image that arrives after one captured later is reported as out of order.
+    """
+
+    _last_arrival: dict[str, tuple[int, float]] = field(default_factory=dict)
+
+    def deliver(self, camera: str, capture_ns: int, arrival_s: float, deadline_s: float
+                ) -> tuple[bool, list[str]]:
+        """Whether the image of ``camera`` captured at ``capture_ns`` is in its frame set, and
+        the events of its delivery."""
+        events = []
+        prev = self._last_arrival.get(camera)
+        if prev is not None and capture_ns > prev[0] and arrival_s < prev[1]:
+            events.append(f"{camera}: images arrive out of order (sorted by capture time)")
+        self._last_arrival[camera] = (capture_ns, arrival_s)
+        if arrival_s > deadline_s + 1e-9:
+            events.append(f"{camera}: image late ({arrival_s - capture_ns * 1e-9:.3g} s after "
+                          f"capture, deadline {deadline_s - capture_ns * 1e-9:.3g} s): dropped")
+            return False, events
+        return True, events
+
+
+@dataclass(frozen=True)
+class RenderedSensorConfig:
+    """Settings of :class:`RenderedSensor` (SI).
+
+    Attributes
+    ----------
+    resolution_scale : the site's cameras scaled by this (0.5: half resolution).
+    noise : sensor noise preset of the renderer (``clean``, ``nominal``, ``harsh``).
+    deadline_s : images arriving later than this after their capture are dropped (the loop's
+        latency: ``latency_periods * period_s``).
+    blur_samples : sub-exposure states averaged for motion blur (1: none); the sub-poses
+        follow the platform's last true twist over ``exposure_s`` (the cables are drawn at
+        the capture state in every sub-exposure).
+    exposure_s : exposure time for motion blur, s.
+    roi_margin_px : render only around the moving parts with this margin (px); None: full
+        frames (module docstring).
+    tension_rel_sigma : relative 1σ of the force sensors.
+    seed : seed of the image noise and the force sensors.
+    faults : the scenario's camera faults.
+    cable_samples : samples of each cable's centreline handed to the renderer.
+    """
+
+    resolution_scale: float = 0.5
+    noise: str = "nominal"
+    deadline_s: float = 0.1
+    blur_samples: int = 1
+    exposure_s: float = 0.02
+    roi_margin_px: float | None = None
+    tension_rel_sigma: float = 0.01
+    seed: int = 0
+    faults: tuple[CameraFault, ...] = ()
+    cable_samples: int = 400
+
+
+class RenderedSensor:
+    """The rendered cameras and the project's perception as a closed-loop sensor.
+
+    Parameters
+    ----------
+    robot : the robot (cable prior of perception; the cable diameter drawn).
+    render_rig : the cameras as they really are (the site's rig, at the rendered resolution).
+    perception_rig : the camera model perception uses (the true rig, or a calibrated one at
+        the same resolution).
+    targets, site : the site's targets and geometry.
+    config : settings.
+    processor : the frame processor's tuning (default: ``cdpr perceive``'s, with the robot's
+        home pose as the first frame's tracking prior).
+    """
+
+    def __init__(self, robot: RobotModel, render_rig: Rig, perception_rig: Rig,
+                 targets: Targets, site: SiteGeometry,
+                 config: RenderedSensorConfig | None = None,
+                 processor: ProcessorConfig | None = None) -> None:
+        self.cfg = config or RenderedSensorConfig()
+        if self.cfg.noise not in NOISE_PRESETS:
+            raise ValueError(f"unknown noise preset '{self.cfg.noise}'; known: "
+                             f"{sorted(NOISE_PRESETS)}")
+        if self.cfg.blur_samples < 1:
+            raise ValueError("blur_samples must be >= 1")
+        check_rigs_match(render_rig, perception_rig)
+        self.robot = robot
+        self.targets = targets
+        self.render_rig = render_rig
+        self.site = site
+        cv2.setNumThreads(1)
+        sensor = replace(NOISE_PRESETS[self.cfg.noise], motion_blur_samples=self.cfg.blur_samples,
+                         occluders=0)
+        c0 = time.process_time()
+        self.renderer = SiteRenderer(render_rig, build_static_scene(site, targets), sensor)
+        self._static: dict[str, Image] = {}
+        if self.cfg.roi_margin_px is not None:
+            self._static_images()
+        self.setup_cpu_s = time.process_time() - c0
+        cams = [perception_rig[n] for n in render_rig.names]
+        pcfg = processor or ProcessorConfig()
+        if pcfg.initial_pose is None:
+            pcfg = replace(pcfg, initial_pose=np.asarray(robot.home_T_base_platform, float))
+        self.processor = FrameProcessor(cams, targets, RobotCablePrior(robot), pcfg)
+        self.rng = np.random.default_rng([self.cfg.seed, 1])
+        self.sync = FrameSync()
+        self._frame = 0
+        self.last_images: dict[str, Image | None] = {}
+
+    # ------------------------------------------------------------------ rendering
+    def _states(self, truth: TrueState) -> FrameState | list[FrameState]:
+        poly = truth.polylines()
+        d = float(self.robot.cable.diameter_m)
+        if self.cfg.blur_samples <= 1:
+            return FrameState(truth.T_base_platform, poly, d)
+        offs = np.linspace(-0.5, 0.5, self.cfg.blur_samples) * self.cfg.exposure_s
+        return [FrameState(integrate_twist(truth.T_base_platform, truth.twist_true, float(dt)),
+                           poly, d) for dt in offs]
+
+    def _static_images(self) -> None:
+        """The static scene's image of every camera, with its own noise (ROI mode)."""
+        if self._static:
+            return
+        for k, (name, r) in enumerate(self.renderer.renderers.items()):
+            self._static[name] = r.render(FrameState(None, []),
+                                          np.random.default_rng([self.cfg.seed, 7, k]))
+
+    def rois(self, truth: TrueState, margin_px: float) -> dict[str, Sequence[Roi]]:
+        """The rectangles each camera renders in ROI mode: the platform box and the cables
+        (true state) with ``margin_px``, the cables cut into pieces of ~64 px."""
+        lo, hi = np.asarray(self.site.platform_box_min), np.asarray(self.site.platform_box_max)
+        box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+        T = truth.T_base_platform
+        box_base = box @ T[:3, :3].T + T[:3, 3]
+        polys = truth.polylines()
+        out: dict[str, Sequence[Roi]] = {}
+        for cam in self.render_rig.cameras:
+            rois = _rois_of_points(cam, box_base, margin_px)
+            for p in polys:
+                rois += _rois_of_polyline(cam, p, margin_px)
+            out[cam.name] = rois
+        return out
+
+    def render(self, truth: TrueState, roi_margin_px: float | None = None
+               ) -> dict[str, Image]:
+        """Every camera's image of the true state (full frames, or the ROIs over the static
+        image with ``roi_margin_px``)."""
+        states = self._states(truth)
+        seed = [self.cfg.seed, self._frame]
+        if roi_margin_px is None:
+            return self.renderer.render_all(states, seed)
+        self._static_images()
+        rois = self.rois(truth, roi_margin_px)
+        imgs = self.renderer.render_all(states, seed, dict(rois.items()))
+        for name, img in imgs.items():
+            mask = np.zeros(img.shape, dtype=bool)
+            for x0, y0, x1, y1 in rois[name]:
+                mask[max(0, y0):max(0, y1), max(0, x0):max(0, x1)] = True
+            imgs[name] = np.where(mask, img, self._static[name])
+        return imgs
+
+    # ------------------------------------------------------------------ faults
+    def _apply_faults(self, truth: TrueState, imgs: dict[str, Image | None]
+                      ) -> tuple[dict[str, Image | None], list[str]]:
+        events: list[str] = []
+        t = truth.t_s
+        capture_ns = int(round(t * 1e9))
+        delays = dict.fromkeys(imgs, 0.0)
+        for f in self.cfg.faults:
+            if not f.active(t):
+                continue
+            events.append(f.describe())
+            for cam in self.render_rig.cameras:
+                if not f.applies_to(cam) or imgs.get(cam.name) is None:
+                    continue
+                if f.kind == "lost":
+                    imgs[cam.name] = None
+                elif f.kind == "occluded":
+                    imgs[cam.name] = self._occlude(cam, truth.T_base_platform, imgs[cam.name])
+                elif f.kind == "late":
+                    delays[cam.name] = max(delays[cam.name], f.delay_s)
+                elif f.kind == "reorder" and self._frame % 2 == 0:
+                    delays[cam.name] = max(delays[cam.name], f.delay_s)
+        for name in imgs:
+            if imgs[name] is None:
+                continue
+            ok, ev = self.sync.deliver(name, capture_ns, t + delays[name], t + self.cfg.deadline_s)
+            events += ev
+            if not ok:
+                imgs[name] = None
+        return imgs, events
+
+    def _occlude(self, cam: CameraModel, T: FloatArray, img: Image | None) -> Image | None:
+        """The image with the half of the platform box's projection at smaller ``u`` covered."""
+        if img is None:
+            return None
+        lo, hi = np.asarray(self.site.platform_box_min), np.asarray(self.site.platform_box_max)
+        box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])]) @ T[:3, :3].T + T[:3, 3]
+        if not np.all(cam.points_in_front(box)):
+            return img
+        uv = cam.project(box)
+        x0, y0 = np.floor(uv.min(axis=0)).astype(int)
+        x1, y1 = np.ceil(uv.max(axis=0)).astype(int)
+        xm = (x0 + x1) // 2
+        out = img.copy()
+        h, w = out.shape
+        out[max(0, y0 - 2):min(h, y1 + 3), max(0, x0 - 2):max(0, min(w, xm))] = OCCLUDER_GREY
+        return out
+
+    # ------------------------------------------------------------------ the sensor call
+    def read(self, truth: TrueState) -> SensorReading:
+        """Render, fault, deliver and perceive the frame captured at ``truth.t_s``."""
+        c0 = time.thread_time()
+        rendered = self.render(truth, self.cfg.roi_margin_px)
+        cpu_render = time.thread_time() - c0
+        imgs: dict[str, Image | None] = dict(rendered)
+        imgs, events = self._apply_faults(truth, imgs)
+        self.last_images = imgs
+        m, ex = self.processor.process(imgs, int(round(truth.t_s * 1e9)))
+        self._frame += 1
+        tension = force_sensors(self.rng, truth.cables.tension_A_N, self.cfg.tension_rel_sigma)
+        events += perception_events(m)
+        figures = reading_figures(m, truth)
+        figures.update({
+            "cpu_render_s": cpu_render,
+            "cpu_detection_s": ex.cpu_s.get("detection", 0.0),
+            "cpu_fusion_s": ex.cpu_s.get("pnp", 0.0) + ex.cpu_s.get("graph", 0.0),
+            "cpu_tangents_s": ex.cpu_s.get("cables", 0.0),
+        })
+        return SensorReading(m, tension, events, figures)
+
+    def close(self) -> None:
+        """Stop the processor's worker threads."""
+        self.processor.close()
+
+
+def perception_events(m: Measurement) -> list[str]:
+    """What went missing in a measurement: no pose (with the cameras' reasons), each cable
+    without a tangent (with its reason)."""
+    out = []
+    if not m.pose_valid:
+        why = "; ".join(f"{d.camera}: {d.message}" for d in m.cameras if d.message)
+        out.append("no platform pose" + (f" ({why})" if why else ""))
+    for i, c in enumerate(m.cables):
+        if c.u_A_base is None:
+            out.append(f"cable {i + 1}: no tangent ({c.reason or 'not measured'})")
+    return out
+
+
+def reading_figures(m: Measurement, truth: TrueState) -> dict[str, float]:
+    """The reading against the truth at its capture: pose error (mm, deg), pose NEES (per
+    degree of freedom), tangent error (deg, mean and max over the measured cables), tangent
+    NEES, and the counts of pose cameras with corners and of measured tangents."""
+    nan = float("nan")
+    out = {"pose_err_mm": nan, "pose_err_deg": nan, "pose_nees": nan,
+           "tangent_err_deg_mean": nan, "tangent_err_deg_max": nan, "tangent_nees": nan}
+    if m.pose_valid and m.T_base_platform is not None:
+        e = pose_error_base(m.T_base_platform, truth.T_base_platform)
+        out["pose_err_mm"] = 1e3 * float(np.linalg.norm(e[3:]))
+        out["pose_err_deg"] = math.degrees(float(np.linalg.norm(e[:3])))
+        if m.cov_pose is not None:
+            out["pose_nees"] = float(e @ np.linalg.solve(m.cov_pose, e)) / 6.0
+    errs, nees = [], []
+    for c, u_true in zip(m.cables, truth.cables.u_A_base, strict=False):
+        if c.u_A_base is None:
+            continue
+        cosang = float(np.clip(np.dot(c.u_A_base, u_true), -1.0, 1.0))
+        errs.append(math.degrees(math.acos(cosang)))
+        if c.cov_tangent is not None:
+            et = tangent_basis(c.u_A_base) @ (u_true - c.u_A_base)
+            nees.append(float(et @ np.linalg.solve(c.cov_tangent, et)) / 2.0)
+    if errs:
+        out["tangent_err_deg_mean"] = float(np.mean(errs))
+        out["tangent_err_deg_max"] = float(np.max(errs))
+    if nees:
+        out["tangent_nees"] = float(np.mean(nees))
+    out["pose_cameras_with_corners"] = float(sum(1 for d in m.cameras if d.n_corners > 0))
+    out["tangents_measured"] = float(len(errs))
+    return out
+
+
+def _clip_roi(cam: CameraModel, uv: FloatArray, margin: float) -> list[Roi]:
+    x0, y0 = np.floor(uv.min(axis=0) - margin).astype(int)
+    x1, y1 = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
+    w, h = cam.resolution
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+    return [(int(x0), int(y0), int(x1), int(y1))] if x1 > x0 and y1 > y0 else []
+
+
+def _rois_of_points(cam: CameraModel, pts: FloatArray, margin: float) -> list[Roi]:
+    front = cam.points_in_front(pts)
+    if not np.any(front):
+        return []
+    if not np.all(front):  # partly behind the camera: the whole image
+        w, h = cam.resolution
+        return [(0, 0, int(w), int(h))]
+    uv = cam.project(pts)
+    return _clip_roi(cam, uv, margin)
+
+
+def _rois_of_polyline(cam: CameraModel, poly: FloatArray, margin: float,
+                      piece_px: float = 64.0) -> list[Roi]:
+    """Rectangles covering a projected polyline in pieces of ~``piece_px`` px."""
+    front = cam.points_in_front(poly)
+    if not np.any(front):
+        return []
+    uv = cam.project(poly[front])
+    w, h = cam.resolution
+    ins = cam.in_image(uv, -margin)
+    if not np.any(ins):
+        return []
+    out: list[Roi] = []
+    start = 0
+    n = len(uv)
+    while start < n - 1:
+        stop = start + 1
+        while stop < n - 1 and np.max(np.abs(uv[stop] - uv[start])) < piece_px:
+            stop += 1
+        seg = uv[start:stop + 1]
+        if np.any(ins[start:stop + 1]):
+            out += _clip_roi(cam, seg, margin)
+        start = stop
+    return out
+
+
+def check_rigs_match(render_rig: Rig, perception_rig: Rig) -> None:
+    """The perception rig must have every rendered camera at the same resolution.
+
+    Raises
+    ------
+    ValueError
+        Naming the camera that is missing or whose resolution differs.
+    """
+    for cam in render_rig.cameras:
+        if cam.name not in perception_rig.names:
+            raise ValueError(f"camera {cam.name} is rendered but not in the perception rig "
+                             f"(cameras {perception_rig.names})")
+        other = perception_rig[cam.name]
+        if tuple(other.resolution) != tuple(cam.resolution):
+            raise ValueError(f"camera {cam.name}: the perception rig says {other.resolution[0]}x"
+                             f"{other.resolution[1]} px, the rendered images are "
+                             f"{cam.resolution[0]}x{cam.resolution[1]} px (use the rig "
+                             "calibrated at the same --resolution-scale)")
+
+
+def site_rendered_sensor(robot: RobotModel, robot_name: str,
+                         config: RenderedSensorConfig | None = None,
+                         rig_path: str | Path | None = None,
+                         processor: ProcessorConfig | None = None) -> RenderedSensor:
+    """The rendered sensor of a robot preset's site (``cogiro``: the ``cogiro-12`` rig),
+    with the true rig or the calibrated ``rig_path`` for perception.
+
+    Raises
+    ------
+    ValueError
+        No site for the robot, a rig file that does not load or does not match.
+    """
+    cfg = config or RenderedSensorConfig()
+    site_name = SITE_OF_ROBOT.get(robot_name)
+    if site_name is None:
+        raise ValueError(f"no rendered site for robot '{robot_name}' (sites exist for "
+                         f"{sorted(SITE_OF_ROBOT)})")
+    if not 0.02 <= cfg.resolution_scale <= 1.0:
+        raise ValueError(f"--resolution-scale must be in [0.02, 1], got {cfg.resolution_scale}")
+    rig, targets, site = load_site_preset(site_name)
+    if cfg.resolution_scale != 1.0:
+        rig = rig.scaled(cfg.resolution_scale)
+    perception_rig = rig
+    if rig_path is not None:
+        try:
+            perception_rig = load_rig(rig_path)
+        except RigFileError as exc:
+            raise ValueError(str(exc)) from None
+    return RenderedSensor(robot, rig, perception_rig, targets, site, cfg, processor)
+
+
+def faults_of(specs: Sequence[str]) -> tuple[CameraFault, ...]:
+    """:func:`parse_fault` of each spec."""
+    return tuple(parse_fault(s) for s in specs)

@@ -13,7 +13,9 @@ the closed loop hands it the plant's **true** state; it
    processing deadline is dropped, never used later as a new one);
 4. runs the same :class:`~cdpr_perception.frame_processor.FrameProcessor` as ``cdpr perceive``
    (tracking, ROIs, the cable tangents from the robot's prior) on the camera model it is given:
-   the set's true rig or a calibrated ``rig.yaml``;
+   the set's true rig or a calibrated ``rig.yaml``; the first frame's tracking prior is the
+   robot's home pose, and after a lost pose the last pose perception measured (where the
+   platform was last seen: at low resolution the markers alone do not re-acquire it);
 5. reads the tensions from the force-sensor model (cameras cannot measure tension).
 
 Nothing from the truth reaches the measurement except through the images. The truth is used
@@ -232,8 +234,8 @@ class RenderedSensor:
         self.setup_cpu_s = time.process_time() - c0
         cams = [perception_rig[n] for n in render_rig.names]
         pcfg = processor or ProcessorConfig()
-        if pcfg.initial_pose is None:
-            pcfg = replace(pcfg, initial_pose=np.asarray(robot.home_T_base_platform, float))
+        home = pcfg.initial_pose if pcfg.initial_pose is not None else robot.home_T_base_platform
+        pcfg = replace(pcfg, initial_pose=np.asarray(home, float))
         self.processor = FrameProcessor(cams, targets, RobotCablePrior(robot), pcfg)
         self.rng = np.random.default_rng([self.cfg.seed, 1])
         self.sync = FrameSync()
@@ -352,6 +354,9 @@ class RenderedSensor:
         imgs, events = self._apply_faults(truth, imgs)
         self.last_images = imgs
         m, ex = self.processor.process(imgs, int(round(truth.t_s * 1e9)))
+        if m.pose_valid and m.T_base_platform is not None:
+            # after a loss, tracking restarts from the last pose perception measured
+            self.processor.cfg.initial_pose = np.array(m.T_base_platform, dtype=float)
         self._frame += 1
         tension = force_sensors(self.rng, truth.cables.tension_A_N, self.cfg.tension_rel_sigma)
         events += perception_events(m)

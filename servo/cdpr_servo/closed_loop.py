@@ -475,9 +475,11 @@ def complete_tangents(robot: RobotModel, T_ctrl: FloatArray, u_meas: FloatArray 
 
 
 def invalid_reason(reading: SensorReading) -> str:
-    """Why a reading has no pose: its events and the cameras' messages, '' if unknown."""
-    parts = list(dict.fromkeys(reading.events))
-    parts += [f"{d.camera}: {d.message}" for d in reading.measurement.cameras if d.message]
+    """Why a reading has no pose: its events (those about the pose, not the cables) or else
+    the cameras' messages, '' if unknown."""
+    parts = [e for e in dict.fromkeys(reading.events) if not e.startswith("cable ")]
+    if not parts:
+        parts = [f"{d.camera}: {d.message}" for d in reading.measurement.cameras if d.message]
     if not np.all(np.isfinite(reading.tension_A_N)):
         parts.append("non-finite tension reading")
     return "; ".join(parts)

@@ -139,8 +139,8 @@ def test_missing_tangents_come_from_the_model_and_are_logged(cogiro: RobotModel)
 @pytest.mark.parametrize("estimator,max_lost", [("none", 0), ("smoother", 3)])
 def test_pose_lost_stops_the_winches_within_one_period(
         cogiro: RobotModel, estimator: str, max_lost: int) -> None:
-    cfg = replace(FAST, duration_s=5.0, latency_periods=1, estimator=estimator,
-                  max_lost_measurements=max_lost)  # type: ignore[arg-type]
+    cfg = replace(FAST, duration_s=5.0, latency_periods=1, estimator=estimator,  # type: ignore[arg-type]
+                  max_lost_measurements=max_lost)
     res = run(cfg, cogiro, LosePose(2.0))
     s = res.summary
     assert s["status"] == "measurement_invalid"

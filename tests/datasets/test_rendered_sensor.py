@@ -1,0 +1,175 @@
+"""Vision in the loop: the rendered cameras and perception as the servo's sensor, with faults.
+
+One short rendered run (quarter resolution, catenary plant, one period of latency) carries
+every fault in its own window, so the default suite checks each in a few seconds:
+
+- [0.0, 0.2) s: cam01's images arrive 0.15 s late (deadline 0.1 s): dropped;
+- [0.0, 1.0) s: cam02's every other image 0.15 s late: dropped, the others out of order;
+- [0.2, 0.4) s: pose camera cam00 lost;
+- [0.4, 0.6) s: the platform target half occluded in every pose camera (at this resolution
+  the target gives 6-8 corners per camera, too few after the occlusion: the pose is lost and
+  the smoother predicts through it);
+- [0.6, 0.8) s: stereo camera cam04 lost (its corner's cables 1 and 2 have no tangent);
+- [0.8, 1.0) s: every stereo camera lost;
+- from 1.0 s: every pose camera lost: the smoother predicts through ``max_lost_measurements``
+  = 3 readings, then the winches stop at 1.4 s (the image of 1.3 s is used at 1.4 s), with the
+  history up to there.
+
+(about 11 s of CPU: 6 s of renderer set-up, 0.5 s per period.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cdpr_datasets.rendered_sensor import (
+    CameraFault,
+    FrameSync,
+    RenderedSensorConfig,
+    faults_of,
+    parse_fault,
+    site_rendered_sensor,
+)
+from cdpr_servo.closed_loop import SimConfig, SimResult, run
+from cdpr_servo.pbvs import PBVSOptions
+from cdpr_servo.robot import RobotModel, load_robot
+
+FAULTS = ("late:cam01:0:0.2:0.15", "reorder:cam02:0:1.0:0.15", "lost:cam00:0.2:0.2",
+          "occluded:pose:0.4:0.2", "lost:cam04:0.6:0.2", "lost:stereo:0.8:0.2",
+          "lost:pose:1.0:inf")
+CFG = SimConfig(duration_s=3.0, plant="catenary", latency_periods=1, pbvs=PBVSOptions(gain=0.5),
+                estimator="smoother", max_lost_measurements=3)
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return load_robot("cogiro")
+
+
+@pytest.fixture(scope="module")
+def fault_run(robot: RobotModel) -> SimResult:
+    cfg = RenderedSensorConfig(resolution_scale=0.25, deadline_s=0.1, faults=faults_of(FAULTS))
+    sensor = site_rendered_sensor(robot, "cogiro", cfg)
+    try:
+        return run(CFG, robot, sensor)
+    finally:
+        sensor.close()
+
+
+def _window(res: SimResult, t0: float, t1: float) -> np.ndarray:
+    """Steps whose reading was captured in [t0, t1)."""
+    tc = res.history["t_capture_s"]
+    return np.flatnonzero((tc >= t0 - 1e-9) & (tc < t1 - 1e-9))
+
+
+def _events(res: SimResult, text: str) -> list[dict[str, object]]:
+    return [e for e in res.summary["events"] if text in str(e["event"])]
+
+
+def test_parse_fault() -> None:
+    f = parse_fault("lost:cam00:5:5")
+    assert f == CameraFault("lost", "cam00", 5.0, 5.0, 0.0)
+    assert f.active(5.0) and f.active(9.9) and not f.active(10.0) and not f.active(4.9)
+    assert parse_fault("lost:pose:10:inf").duration_s == math.inf
+    assert parse_fault("late:cam02:0:inf:0.25").delay_s == 0.25
+    for bad in ("lost:cam00:5", "blink:cam00:0:1", "late:cam00:0:1", "lost:cam00:x:1",
+                "lost:cam00:-1:1", "lost::0:1"):
+        with pytest.raises(ValueError, match="fault"):
+            parse_fault(bad)
+
+
+def test_frame_sync_drops_late_images_and_reports_out_of_order() -> None:
+    sync = FrameSync()
+    ok, ev = sync.deliver("cam00", 0, 0.15, 0.1)
+    assert not ok and "late" in ev[0]
+    ok, ev = sync.deliver("cam00", 100_000_000, 0.1, 0.2)  # arrives before the 0.15 one
+    assert ok and "out of order" in ev[0]
+    ok, ev = sync.deliver("cam00", 200_000_000, 0.2, 0.3)
+    assert ok and ev == []
+
+
+def test_rendered_loop_measures_from_images_not_truth(fault_run: SimResult) -> None:
+    """Before any fault reaches the pose: a pose from the images (error small but not zero),
+    eight tangents, and a covariance consistent with the error."""
+    h = fault_run.history
+    ok = _window(fault_run, 0.0, 0.2)
+    assert ok.size == 2
+    err = h["sensor_pose_err_mm"][ok]
+    assert np.all((err > 1e-4) & (err < 5.0))
+    assert np.all(h["sensor_tangents_measured"][ok] == 8)
+    assert np.all(h["sensor_tangent_err_deg_mean"][ok] < 0.2)
+    assert np.all(h["sensor_pose_nees"][ok] < 30)
+    # the controller uses the delayed measurement carried to now
+    assert np.allclose(h["t_s"] - h["t_capture_s"], 0.1)
+    for key in ("sensor_cpu_render_s", "sensor_cpu_detection_s", "sensor_cpu_fusion_s",
+                "sensor_cpu_tangents_s", "cpu_smoother_s", "cpu_D_a_s", "cpu_plant_s"):
+        assert np.all(np.isfinite(h[key])) and np.all(h[key] >= 0), key
+
+
+def test_faults_never_give_nan_or_tensions_out_of_limits(fault_run: SimResult,
+                                                        robot: RobotModel) -> None:
+    s = fault_run.summary
+    lo, hi = robot.tension_limits_N
+    assert lo <= s["tension_min_N"] and s["tension_max_N"] <= hi
+    for key in ("p_true_m", "p_ctrl_m", "qdot_rad_per_s", "twist_f", "tension_A_N"):
+        assert np.all(np.isfinite(fault_run.history[key])), key
+
+
+def test_late_and_out_of_order_images_are_dropped_never_reused(fault_run: SimResult) -> None:
+    assert _events(fault_run, "cam01: image late")
+    assert _events(fault_run, "cam02: image late")
+    assert _events(fault_run, "cam02: images arrive out of order")
+    late = _window(fault_run, 0.0, 0.2)
+    # cam01 dropped, cam02 dropped on even frames: the pose still comes from the others
+    assert np.all(np.isfinite(fault_run.history["sensor_pose_err_mm"][late]))
+    assert np.all(fault_run.history["sensor_pose_cameras_with_corners"][late] <= 3)
+
+
+def test_one_pose_camera_lost_and_half_occluded_target_keep_the_loop_going(
+        fault_run: SimResult) -> None:
+    h = fault_run.history
+    for t0, t1, text in ((0.2, 0.4, "camera cam00 lost"),
+                         (0.4, 0.6, "every pose camera platform target half occluded")):
+        w = _window(fault_run, t0, t1)
+        assert w.size == 2
+        err = h["sensor_pose_err_mm"][w]
+        if text.startswith("camera"):
+            assert np.all(np.isfinite(err)), text
+        assert np.all(err[np.isfinite(err)] < 10.0), text
+        # the controller's pose stays close to the truth (measured, or predicted)
+        ctrl = np.linalg.norm(h["p_ctrl_m"][w] - h["p_true_m"][w], axis=1)
+        assert np.all(ctrl < 0.01), text
+        (ev,) = _events(fault_run, text)
+        assert ev["t_start_s"] == pytest.approx(t0 + 0.1)  # logged when the reading is used
+        assert ev["periods"] == 2
+
+
+def test_stereo_camera_lost_falls_back_on_the_model_tangent(fault_run: SimResult) -> None:
+    h = fault_run.history
+    one = _window(fault_run, 0.6, 0.8)
+    # cam04's pair sees cables 1 and 2 (all eight from the model while the pose is being
+    # re-acquired after the occlusion: no pose, no cable ROI)
+    posed = one[np.isfinite(h["sensor_pose_err_mm"][one])]
+    assert posed.size >= 1
+    assert np.all(h["n_tangents_model"][posed] == 2)
+    every = _window(fault_run, 0.8, 1.0)
+    assert np.all(h["n_tangents_model"][every] == 8)
+    before = _window(fault_run, 0.0, 0.6)
+    before = before[np.isfinite(h["sensor_pose_err_mm"][before])]
+    assert np.all(h["n_tangents_model"][before] == 0)
+    (ev,) = _events(fault_run, "tangent from the model for cable 1 (cam04: no image), 2")
+    assert ev["periods"] == posed.size
+
+
+def test_every_pose_camera_lost_stops_the_winches(fault_run: SimResult) -> None:
+    s = fault_run.summary
+    assert s["status"] == "measurement_invalid"
+    assert "every pose camera lost" in s["message"]
+    assert "cable " not in s["message"]
+    assert s["time_s"] == pytest.approx(1.4)  # 1.0, 1.1, 1.2 predicted; 1.3 stops at 1.4
+    assert fault_run.history["t_s"][-1] == pytest.approx(1.3)
+    assert _events(fault_run, "no pose: the smoother predicts")
+    assert _events(fault_run, "run stopped (measurement_invalid)")

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 SENSOR_FIGURES = ("pose_err_mm", "pose_err_deg", "pose_nees", "tangent_err_deg_mean",
-                  "tangent_err_deg_max", "tangent_nees")
+                  "tangent_err_deg_max", "tangent_nees", "pose_sigma_mm", "pose_sigma_deg",
+                  "tangent_sigma_deg")
 BENCH_STAGES = ("render", "detection", "fusion", "tangents", "smoother", "D_a", "plant")
 
 
@@ -93,9 +94,22 @@ def perception_figures(results: list[Any]) -> dict[str, Any]:
     out["tangents_from_model_per_period"] = (
         float(sum(r.history["n_tangents_model"].sum() for r in results)) / n if n else None)
     out["cpu_per_period_s"] = stage_cpu(results)
+    out["equivalent_noise_model"] = equivalent_noise(out)
     out["events"] = [[f"{e['t_start_s']:.1f}-{(e['t_end_s'] or 0):.1f} s: {e['event']}"
                       for e in r.summary["events"]] for r in results]
     return out
+
+
+def equivalent_noise(fig: dict[str, Any]) -> dict[str, float] | None:
+    """The paper's uniform noise model with the second moments perception reports
+    (``NoiseModel`` of ``cdpr servo sim --measure noise``): ball radius ``√5 σ_t``, rotation
+    angle ``3 σ_r``, tangent angle ``√6 σ_u`` (per-axis variances a²/5, θ²/9, θ²/6)."""
+    st, sr, su = (fig.get(f"perception_{k}_mean") for k in
+                  ("pose_sigma_mm", "pose_sigma_deg", "tangent_sigma_deg"))
+    if st is None or sr is None or su is None:
+        return None
+    return {"translation_max_mm": math.sqrt(5.0) * st, "rotation_max_deg": 3.0 * sr,
+            "tangent_max_deg": math.sqrt(6.0) * su}
 
 
 def stage_cpu(results: list[Any]) -> dict[str, float]:

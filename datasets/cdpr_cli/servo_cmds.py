@@ -135,6 +135,11 @@ def _sim(args: argparse.Namespace) -> int:
         cfg = replace(cfg, tension_gain_per_s=args.tension_gain)
     if args.translation_sampling is not None:
         cfg = replace(cfg, noise=replace(cfg.noise, translation_sampling=args.translation_sampling))
+    for flag, field, unit in (("noise_translation_mm", "translation_max_m", 1e-3),
+                              ("noise_rotation_deg", "rotation_max_rad", math.pi / 180),
+                              ("noise_tangent_deg", "tangent_max_rad", math.pi / 180)):
+        if getattr(args, flag) is not None:
+            cfg = replace(cfg, noise=replace(cfg.noise, **{field: getattr(args, flag) * unit}))
     if args.measure == "render":
         from cdpr_cli.loop_cmds import sim_render
 
@@ -303,6 +308,12 @@ def register(commands: Any, bench: Any) -> None:
         help="internal-force loop gain, 1/s (0: the paper's law alone)",
     )
     p.add_argument("--translation-sampling", choices=["ball", "cube"], default=None)
+    p.add_argument("--noise-translation-mm", type=float, default=None,
+                   help="noise model: translation bound, mm (default 50)")
+    p.add_argument("--noise-rotation-deg", type=float, default=None,
+                   help="noise model: rotation bound, deg (default 2)")
+    p.add_argument("--noise-tangent-deg", type=float, default=None,
+                   help="noise model: tangent deflection bound, deg (default 0.2)")
     p.add_argument("--out", type=Path, default=None, help="folder for history and plots")
     p.add_argument("--json", action="store_true")
     from cdpr_cli import loop_cmds

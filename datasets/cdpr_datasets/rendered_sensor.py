@@ -390,17 +390,23 @@ def perception_events(m: Measurement) -> list[str]:
 def reading_figures(m: Measurement, truth: TrueState) -> dict[str, float]:
     """The reading against the truth at its capture: pose error (mm, deg), pose NEES (per
     degree of freedom), tangent error (deg, mean and max over the measured cables), tangent
-    NEES, and the counts of pose cameras with corners and of measured tangents."""
+    NEES, the reported 1σ per axis (``pose_sigma_mm``, ``pose_sigma_deg``, ``tangent_sigma_deg``:
+    root mean of the covariance's diagonal), and the counts of pose cameras with corners and
+    of measured tangents."""
     nan = float("nan")
     out = {"pose_err_mm": nan, "pose_err_deg": nan, "pose_nees": nan,
-           "tangent_err_deg_mean": nan, "tangent_err_deg_max": nan, "tangent_nees": nan}
+           "tangent_err_deg_mean": nan, "tangent_err_deg_max": nan, "tangent_nees": nan,
+           "pose_sigma_mm": nan, "pose_sigma_deg": nan, "tangent_sigma_deg": nan}
     if m.pose_valid and m.T_base_platform is not None:
         e = pose_error_base(m.T_base_platform, truth.T_base_platform)
         out["pose_err_mm"] = 1e3 * float(np.linalg.norm(e[3:]))
         out["pose_err_deg"] = math.degrees(float(np.linalg.norm(e[:3])))
         if m.cov_pose is not None:
             out["pose_nees"] = float(e @ np.linalg.solve(m.cov_pose, e)) / 6.0
-    errs, nees = [], []
+            d = np.diag(m.cov_pose)
+            out["pose_sigma_deg"] = math.degrees(math.sqrt(float(np.mean(d[:3]))))
+            out["pose_sigma_mm"] = 1e3 * math.sqrt(float(np.mean(d[3:])))
+    errs, nees, sig = [], [], []
     for c, u_true in zip(m.cables, truth.cables.u_A_base, strict=False):
         if c.u_A_base is None:
             continue
@@ -409,11 +415,13 @@ def reading_figures(m: Measurement, truth: TrueState) -> dict[str, float]:
         if c.cov_tangent is not None:
             et = tangent_basis(c.u_A_base) @ (u_true - c.u_A_base)
             nees.append(float(et @ np.linalg.solve(c.cov_tangent, et)) / 2.0)
+            sig.append(math.degrees(math.sqrt(float(np.trace(c.cov_tangent)) / 2.0)))
     if errs:
         out["tangent_err_deg_mean"] = float(np.mean(errs))
         out["tangent_err_deg_max"] = float(np.max(errs))
     if nees:
         out["tangent_nees"] = float(np.mean(nees))
+        out["tangent_sigma_deg"] = float(np.mean(sig))
     out["pose_cameras_with_corners"] = float(sum(1 for d in m.cameras if d.n_corners > 0))
     out["tangents_measured"] = float(len(errs))
     return out

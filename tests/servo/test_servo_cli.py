@@ -139,4 +139,5 @@ def test_servo_sim_json_and_outputs(capsys: pytest.CaptureFixture[str], tmp_path
     assert (tmp_path / "summary.json").exists()
     again = _json(capsys, argv)
     assert again["final_translation_error_mm_mean"] == d["final_translation_error_mm_mean"]
-    assert main(["servo", "sim", "--measure", "render", "--json"]) == 2  # not in this build
+    # a bad fault spec of the rendered sensor: a clear error before anything is rendered
+    assert main(["servo", "sim", "--measure", "render", "--fault", "blink:cam00:0:1"]) == 2

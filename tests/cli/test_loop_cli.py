@@ -1,0 +1,63 @@
+"""``cdpr servo sim --measure render`` and ``cdpr bench loop``: the noise-model run's JSON keys
+plus perception's figures, plots, clear errors (quarter resolution, a few periods)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cdpr_calib.rig_io import save_rig
+from cdpr_cli.main import main
+from cdpr_datasets.site_presets import load_site_preset
+
+
+def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_sim_render_prints_the_noise_run_keys_and_perception(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    common = ["servo", "sim", "--plant", "catenary", "--duration", "0.4", "--gain", "0.5",
+              "--json"]
+    noise = _json(capsys, [*common, "--measure", "noise"])
+    d = _json(capsys, [*common, "--measure", "render", "--resolution-scale", "0.25",
+                       "--fault", "lost:cam00:0.1:0.1", "--out", str(tmp_path)])
+    assert set(noise) <= set(d)
+    assert d["measure"] == "render" and d["rig"] == "true" and d["latency_periods"] == 1
+    assert d["statuses"] == ["completed"] and d["steps"] == 3  # the first period waits
+    assert 0 < d["perception_pose_err_mm_mean"] < 5
+    assert d["perception_pose_rate"] == 1.0
+    assert set(d["cpu_per_period_s"]) == {"render", "detection", "fusion", "tangents",
+                                          "smoother", "D_a", "plant"}
+    assert any("camera cam00 lost" in e for e in d["events"][0])
+    eq = d["equivalent_noise_model"]
+    assert 0 < eq["translation_max_mm"] < 10 and 0 < eq["tangent_max_deg"] < 1
+    for name in ("seed0_errors.png", "seed0_sensor.png", "seed0_history.npz", "summary.json"):
+        assert (tmp_path / name).exists(), name
+
+
+def test_sim_render_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    rig, _, _ = load_site_preset("cogiro-12")
+    save_rig(rig, tmp_path / "rig.yaml")  # full resolution: does not match a 0.25 render
+    argv = ["servo", "sim", "--measure", "render", "--resolution-scale", "0.25",
+            "--duration", "0.2"]
+    assert main([*argv, "--rig", str(tmp_path / "rig.yaml")]) == 2
+    assert "calibrated at the same --resolution-scale" in capsys.readouterr().err
+    assert main([*argv, "--rig", str(tmp_path / "missing.yaml")]) == 2
+    assert main([*argv, "--robot", "paper-10.8x14x5.5"]) == 2
+    assert "no rendered site" in capsys.readouterr().err
+    assert main([*argv, "--latency", "-1"]) == 2
+
+
+def test_bench_loop_json(capsys: pytest.CaptureFixture[str]) -> None:
+    d = _json(capsys, ["bench", "loop", "--duration", "0.3", "--resolution-scale", "0.25",
+                       "--json"])
+    assert d["periods"] == 2
+    for stage in ("render", "detection", "fusion", "tangents", "smoother", "D_a", "plant"):
+        assert d["cpu_per_period_s"][stage] >= 0
+    assert d["render_full_cpu_s_mean"] > 0 and d["render_roi_cpu_s_mean"] > 0
+    assert d["roi_to_full_render_ratio"] > 0
+    assert d["roi_vs_full_pose_diff_mm_mean"] < 5

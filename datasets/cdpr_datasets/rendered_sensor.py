@@ -244,13 +244,8 @@ class RenderedSensor:
 
     # ------------------------------------------------------------------ rendering
     def _states(self, truth: TrueState) -> FrameState | list[FrameState]:
-        poly = truth.polylines()
-        d = float(self.robot.cable.diameter_m)
-        if self.cfg.blur_samples <= 1:
-            return FrameState(truth.T_base_platform, poly, d)
-        offs = np.linspace(-0.5, 0.5, self.cfg.blur_samples) * self.cfg.exposure_s
-        return [FrameState(integrate_twist(truth.T_base_platform, truth.twist_true, float(dt)),
-                           poly, d) for dt in offs]
+        return exposure_states(truth, float(self.robot.cable.diameter_m),
+                               self.cfg.blur_samples, self.cfg.exposure_s)
 
     def _static_images(self) -> None:
         """The static scene's image of every camera, with its own noise (ROI mode)."""
@@ -372,6 +367,19 @@ class RenderedSensor:
     def close(self) -> None:
         """Stop the processor's worker threads."""
         self.processor.close()
+
+
+def exposure_states(truth: TrueState, cable_diameter_m: float, samples: int, exposure_s: float
+                    ) -> FrameState | list[FrameState]:
+    """What the renderer draws for one frame: the true state, or ``samples`` sub-exposure
+    states whose platform poses follow the last true twist over ``exposure_s`` centred on the
+    capture time (motion blur; the cables at the capture state in each)."""
+    poly = truth.polylines()
+    if samples <= 1:
+        return FrameState(truth.T_base_platform, poly, cable_diameter_m)
+    offs = np.linspace(-0.5, 0.5, samples) * exposure_s
+    return [FrameState(integrate_twist(truth.T_base_platform, truth.twist_true, float(dt)),
+                       poly, cable_diameter_m) for dt in offs]
 
 
 def perception_events(m: Measurement) -> list[str]:

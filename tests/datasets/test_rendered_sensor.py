@@ -29,13 +29,18 @@ from cdpr_datasets.rendered_sensor import (
     CameraFault,
     FrameSync,
     RenderedSensorConfig,
+    exposure_states,
     faults_of,
     parse_fault,
     site_rendered_sensor,
 )
+from cdpr_datasets.scene import FrameState
 from cdpr_servo.closed_loop import SimConfig, SimResult, run
 from cdpr_servo.pbvs import PBVSOptions
+from cdpr_servo.plant_catenary import CatenaryPlant
 from cdpr_servo.robot import RobotModel, load_robot
+from cdpr_servo.sensor import TrueState
+from cdpr_servo.statics import tension_distribution
 
 FAULTS = ("late:cam01:0:0.2:0.15", "reorder:cam02:0:1.0:0.15", "lost:cam00:0.2:0.2",
           "occluded:pose:0.4:0.2", "lost:cam04:0.6:0.2", "lost:stereo:0.8:0.2",
@@ -79,6 +84,22 @@ def test_parse_fault() -> None:
                 "lost:cam00:-1:1", "lost::0:1"):
         with pytest.raises(ValueError, match="fault"):
             parse_fault(bad)
+
+
+def test_motion_blur_sub_exposures_follow_the_twist(robot: RobotModel) -> None:
+    T = robot.home_T_base_platform
+    plant = CatenaryPlant(robot, T, tension_distribution(robot, T))
+    twist = np.array([0.2, -0.1, 0.0, 0.0, 0.0, 0.05])
+    truth = TrueState(0.0, plant.T, plant.state, twist, plant.cable_polylines)
+    one = exposure_states(truth, 0.006, 1, 0.02)
+    assert isinstance(one, FrameState) and one.T_base_platform is not None
+    assert np.array_equal(one.T_base_platform, plant.T)
+    subs = exposure_states(truth, 0.006, 4, 0.02)
+    assert isinstance(subs, list) and len(subs) == 4
+    p = np.array([np.asarray(s.T_base_platform)[:3, 3] for s in subs])
+    assert np.allclose(p[-1] - p[0], twist[:3] * 0.02)  # the platform moved 4.5 mm
+    assert np.allclose(p.mean(axis=0), plant.T[:3, 3])  # centred on the capture
+    assert all(len(s.cables) == robot.n_cables for s in subs)
 
 
 def test_frame_sync_drops_late_images_and_reports_out_of_order() -> None:

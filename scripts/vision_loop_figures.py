@@ -46,7 +46,13 @@ def main(argv: list[str] | None = None) -> int:
 
     from cdpr_cli import loop_cmds
     from cdpr_servo import plots
-    from cdpr_servo.closed_loop import SimConfig, run, save_result, table3_statistics
+    from cdpr_servo.closed_loop import (
+        SimConfig,
+        run,
+        save_result,
+        table3_statistics,
+        task_poses,
+    )
     from cdpr_servo.measurement_noise import NoiseModel
     from cdpr_servo.pbvs import PBVSOptions
     from cdpr_servo.robot import load_robot
@@ -64,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
             ns = argparse.Namespace(resolution_scale=args.resolution_scale, render_noise="nominal",
                                     latency=1, motion_blur=1, roi_margin=None, fault=[],
                                     robot="cogiro", rig=args.rig)
-            sensor = loop_cmds.rendered_sensor(ns, robot, seed, cfg.period_s)
+            sensor = loop_cmds.rendered_sensor(ns, robot, seed, cfg.period_s,
+                                               task_poses(robot, cfg)[0])
             out["resolution_scale"] = args.resolution_scale
             out["rig"] = "true" if args.rig is None else str(args.rig)
         else:

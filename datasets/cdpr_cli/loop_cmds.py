@@ -52,20 +52,28 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                         "winches stop (default 0; 5 with --estimator smoother)")
 
 
-def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: float) -> Any:
-    """The rendered sensor of the parsed options (CliError on bad options)."""
+def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: float,
+                    parked_T_base_platform: Any = None) -> Any:
+    """The rendered sensor of the parsed options (CliError on bad options).
+
+    ``parked_T_base_platform``: (4, 4) the pose the robot starts from (where it was parked),
+    perception's tracking prior for the first frame; None: the robot's home pose.
+    """
     from cdpr_datasets.rendered_sensor import (
         RenderedSensorConfig,
         faults_of,
         site_rendered_sensor,
     )
+    from cdpr_perception.frame_processor import ProcessorConfig
 
     try:
         cfg = RenderedSensorConfig(
             resolution_scale=args.resolution_scale, noise=args.render_noise,
             deadline_s=max(args.latency, 0) * period_s, blur_samples=args.motion_blur,
             roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault))
-        return site_rendered_sensor(robot, args.robot, cfg, args.rig)
+        processor = ProcessorConfig(initial_pose=None if parked_T_base_platform is None else
+                                    np.asarray(parked_T_base_platform, dtype=float))
+        return site_rendered_sensor(robot, args.robot, cfg, args.rig, processor)
     except ValueError as exc:
         raise _error(str(exc)) from None
 
@@ -130,7 +138,7 @@ def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]
     from tqdm import tqdm
 
     from cdpr_servo import plots
-    from cdpr_servo.closed_loop import nominal_convergence_time_s, run, save_result
+    from cdpr_servo.closed_loop import nominal_convergence_time_s, run, save_result, task_poses
     from cdpr_servo.closed_loop import table3_statistics as stats_of
     from cdpr_servo.plant import PlantLimitError
     from cdpr_servo.statics import InfeasiblePoseError
@@ -140,7 +148,7 @@ def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]
     setup = []
     for s in tqdm(range(args.first_seed, args.first_seed + args.seeds), desc="servo sim (render)",
                   file=sys.stderr, disable=args.seeds < 2):
-        sensor = rendered_sensor(args, robot, s, cfg.period_s)
+        sensor = rendered_sensor(args, robot, s, cfg.period_s, task_poses(robot, cfg)[0])
         setup.append(sensor.setup_cpu_s)
         try:
             res = run(replace(cfg, seed=s), robot, sensor)
@@ -212,7 +220,7 @@ class _RoiComparison:
 def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
     """``cdpr bench loop``: a short rendered run; CPU per stage per control period, and ROI
     rendering against full frames on the same states."""
-    from cdpr_servo.closed_loop import SimConfig, run
+    from cdpr_servo.closed_loop import SimConfig, run, task_poses
     from cdpr_servo.pbvs import PBVSOptions
     from cdpr_servo.robot import load_robot
 
@@ -220,7 +228,7 @@ def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
     cfg = SimConfig(robot=args.robot, duration_s=args.duration, plant=args.plant,
                     estimator=args.estimator, pbvs=PBVSOptions(gain=args.gain))
     cfg = render_config(args, cfg)
-    sensor = rendered_sensor(args, robot, 0, cfg.period_s)
+    sensor = rendered_sensor(args, robot, 0, cfg.period_s, task_poses(robot, cfg)[0])
     wrapped = _RoiComparison(sensor, args.compare_roi_margin)
     c0 = time.process_time()
     res = run(cfg, robot, wrapped)

@@ -14,8 +14,9 @@ the closed loop hands it the plant's **true** state; it
 4. runs the same :class:`~cdpr_perception.frame_processor.FrameProcessor` as ``cdpr perceive``
    (tracking, ROIs, the cable tangents from the robot's prior) on the camera model it is given:
    the set's true rig or a calibrated ``rig.yaml``; the first frame's tracking prior is the
-   robot's home pose, and after a lost pose the last pose perception measured (where the
-   platform was last seen: at low resolution the markers alone do not re-acquire it);
+   pose the robot was parked at (``processor.initial_pose``; default the robot's home pose),
+   and after a lost pose the last pose perception measured (where the platform was last
+   seen: at quarter resolution the markers alone do not find the platform);
 5. reads the tensions from the force-sensor model (cameras cannot measure tension).
 
 Nothing from the truth reaches the measurement except through the images. The truth is used

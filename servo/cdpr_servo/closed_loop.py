@@ -250,6 +250,7 @@ def run(cfg: SimConfig, robot: RobotModel | None = None, sensor: Sensor | None =
     t_ref = 0.0
     wall0 = time.perf_counter()
     T = cfg.period_s
+    j = 0
 
     def hold(t: float) -> bool:
         """Winches at rest for one period; False when the plant stops the run."""

@@ -194,3 +194,27 @@ def test_every_pose_camera_lost_stops_the_winches(fault_run: SimResult) -> None:
     assert fault_run.history["t_s"][-1] == pytest.approx(1.3)
     assert _events(fault_run, "no pose: the smoother predicts")
     assert _events(fault_run, "run stopped (measurement_invalid)")
+
+
+def test_a_run_away_from_home_starts_from_its_parked_pose(robot: RobotModel) -> None:
+    """Perception's first tracking prior is the start pose: at quarter resolution the home
+    pose is too far from this start for the first frame (the run never got a pose)."""
+    from dataclasses import replace
+
+    from cdpr_perception.frame_processor import ProcessorConfig
+    from cdpr_servo.closed_loop import task_poses
+
+    cfg = replace(CFG, duration_s=0.2, initial_position_task_m=(1.8, 0.9, 0.9),
+                  initial_euler_xyz_deg=(0.0, 9.0, 18.0), max_lost_measurements=0)
+    T_start = task_poses(robot, cfg)[0]
+    rcfg = RenderedSensorConfig(resolution_scale=0.25)
+    for prior, ok in ((T_start, True), (None, False)):
+        sensor = site_rendered_sensor(robot, "cogiro", rcfg,
+                                      processor=ProcessorConfig(initial_pose=prior))
+        try:
+            res = run(cfg, robot, sensor)
+        finally:
+            sensor.close()
+        assert (res.summary["status"] == "completed") == ok, res.summary["message"]
+        if ok:
+            assert np.all(res.history["sensor_pose_err_mm"] < 5.0)

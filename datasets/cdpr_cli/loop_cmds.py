@@ -94,7 +94,8 @@ def perception_figures(results: list[Any]) -> dict[str, Any]:
     for key in SENSOR_FIGURES:
         vals = np.concatenate([r.history.get(f"sensor_{key}", np.zeros(0)) for r in results])
         vals = vals[np.isfinite(vals)]
-        out[f"perception_{key}_mean"] = float(np.mean(vals)) if vals.size else None
+        name = f"perception_{key}" if key.endswith("_mean") else f"perception_{key}_mean"
+        out[name] = float(np.mean(vals)) if vals.size else None
     n = sum(int(r.history["t_s"].size) for r in results)
     poses = sum(int(np.count_nonzero(np.isfinite(r.history.get("sensor_pose_err_mm",
                                                                np.zeros(0))))) for r in results)

@@ -8,7 +8,10 @@
    pose and tangent errors against the set's ground truth;
 4. close the loop in simulation (``cdpr_servo``): the paper's law under the paper's noise,
    with and without the GTSAM smoother (Table III);
-5. write ``summary.json``, ``index.html`` and ``report.md`` with every figure and plot.
+5. vision in the loop: the first seconds of the task with the rendered cameras and
+   perception as the servo's sensor, with the true and the calibrated rig
+   (``cdpr_cli.loop_cmds.demo_loop``);
+6. write ``summary.json``, ``index.html`` and ``report.md`` with every figure and plot.
 
 A stage that fails is reported (with its message) and the next stages run when they can;
 the exit status is non-zero when any stage failed.
@@ -51,6 +54,8 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--sequence-frames", type=int, default=40, help="sequence frame sets")
     p.add_argument("--servo-seeds", type=int, default=3, help="noise seeds of the servo runs")
     p.add_argument("--servo-duration", type=float, default=200.0, help="simulated time, s")
+    p.add_argument("--loop-duration", type=float, default=1.5,
+                   help="simulated time of the vision-in-the-loop runs, s (0: none)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.set_defaults(func=run)
 
@@ -205,6 +210,24 @@ def run(args: argparse.Namespace) -> int:
         _stage("2. rig calibration", stages, calibrate)
         _stage("3. perception", stages, perceive)
     _stage("4. closed-loop servo", stages, servo)
+
+    def vision_loop(st: StageReport) -> None:
+        from cdpr_cli.loop_cmds import DEMO_FIGURES, demo_loop
+
+        folder = out / "loop"
+        res = demo_loop(folder, args.resolution_scale, args.loop_duration, args.seed,
+                        rig_calibrated if rig_calibrated.exists() else None)
+        summary["vision_loop"] = _jsonable(res)
+        for name, r in res.items():
+            for key, unit, target in DEMO_FIGURES:
+                st.figures.append(Figure(f"{key} ({name})", r.get(key), unit, target))
+        st.message = (f"the first {args.loop_duration:g} s of the paper's task, catenary plant, "
+                      "cameras rendered at the plant's true state and perceived; see "
+                      "docs/vision_loop.md")
+        st.images += _pngs(folder, 4)
+
+    if args.loop_duration > 0:
+        _stage("5. vision in the loop", stages, vision_loop)
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
     index, _ = write_report(out, stages, "cdpr-vision demo: synthetic CoGiRo site")
     failed = [s.title for s in stages if not s.ok]

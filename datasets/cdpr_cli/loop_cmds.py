@@ -296,3 +296,58 @@ def register_bench(bench: Any) -> None:
     add_render_options(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_bench_cmd)
+
+
+# ---- cdpr demo ------------------------------------------------------------------------------
+DEMO_FIGURES = (("status", "", ""),
+                ("perception_pose_err_mm_mean", "mm", ""),
+                ("perception_pose_err_deg_mean", "deg", ""),
+                ("perception_pose_nees_mean", "", "0.5–2"),
+                ("perception_tangent_err_deg_mean", "deg", ""),
+                ("perception_pose_rate", "", ""),
+                ("render_cpu_s_per_period", "s", ""),
+                ("perceive_cpu_s_per_period", "s", "≤ 0.033"))
+"""What ``cdpr demo`` reports of each vision-in-the-loop run: (key, unit, target)."""
+
+
+def demo_loop(out_dir: Path, resolution_scale: float, duration_s: float, seed: int = 0,
+              calibrated_rig: Path | None = None) -> dict[str, dict[str, Any]]:
+    """``cdpr demo``'s vision-in-the-loop runs: the start of the paper's task on the
+    catenary plant, cameras rendered at ``resolution_scale``, perceived with the true rig and
+    (when given) the calibrated one; histories and plots in ``out_dir``. Returns per rig the
+    run's status, final errors and perception figures."""
+    from cdpr_servo import plots
+    from cdpr_servo.closed_loop import SimConfig, run, save_result, task_poses
+    from cdpr_servo.robot import load_robot
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    robot = load_robot("cogiro")
+    cfg = SimConfig(duration_s=duration_s, plant="catenary", estimator="smoother",
+                    latency_periods=1, max_lost_measurements=5, seed=seed)
+    rigs: list[tuple[str, Path | None]] = [("true rig", None)]
+    if calibrated_rig is not None and Path(calibrated_rig).is_file():
+        rigs.append(("calibrated rig", Path(calibrated_rig)))
+    res: dict[str, dict[str, Any]] = {}
+    for name, rig in rigs:
+        ns = argparse.Namespace(resolution_scale=resolution_scale, render_noise="nominal",
+                                latency=1, motion_blur=1, roi_margin=None, fault=[],
+                                robot="cogiro", rig=rig)
+        sensor = rendered_sensor(ns, robot, seed, cfg.period_s, task_poses(robot, cfg)[0])
+        try:
+            r = run(cfg, robot, sensor)
+        finally:
+            sensor.close()
+        stem = name.replace(" ", "_")
+        save_result(r, out_dir, stem)
+        plots.plot_sensor(r, out_dir, stem)
+        fig = perception_figures([r])
+        cpu = fig.pop("cpu_per_period_s")
+        res[name] = {"status": r.summary["status"], "message": r.summary["message"],
+                     "steps": r.summary["steps"],
+                     "final_translation_error_mm": r.summary["final_translation_error_mm"],
+                     "final_rotation_error_deg": r.summary["final_rotation_error_deg"],
+                     "render_cpu_s_per_period": cpu["render"],
+                     "perceive_cpu_s_per_period": cpu["detection"] + cpu["fusion"]
+                     + cpu["tangents"], **fig}
+    return res

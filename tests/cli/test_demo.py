@@ -18,6 +18,7 @@ def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
     status = main([
         "demo", "--out", str(out), "--resolution-scale", "0.1", "--calib-frames", "6",
         "--sequence-frames", "4", "--servo-seeds", "1", "--servo-duration", "5", "--jobs", "1",
+        "--loop-duration", "0.2",
     ])
     assert status == 1  # calibration cannot succeed on such a set, and says so
     summary = json.loads((out / "summary.json").read_text())
@@ -31,6 +32,9 @@ def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
     # and how large a marker must be at this resolution (410x300 px: 3 px across)
     assert "410x300 px images a marker under 3 px across is not found" in report
     assert "4. closed-loop servo [ok]" in report
+    # the vision-in-the-loop run is reported (at 1/10 resolution perception finds no pose)
+    assert "5. vision in the loop [ok]" in report
+    assert summary["vision_loop"]["true rig"]["status"] in ("completed", "measurement_invalid")
     assert (out / "index.html").exists()
     # an existing, non-empty output folder is refused without --overwrite
     assert main(["demo", "--out", str(out)]) == 2

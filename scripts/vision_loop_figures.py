@@ -67,11 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     for seed in range(args.seeds):
         sensor = None
         if args.case == "render":
-            ns = argparse.Namespace(resolution_scale=args.resolution_scale, render_noise="nominal",
-                                    latency=1, motion_blur=1, roi_margin=None, fault=[],
-                                    robot="cogiro", rig=args.rig)
-            sensor = loop_cmds.rendered_sensor(ns, robot, seed, cfg.period_s,
-                                               task_poses(robot, cfg)[0])
+            sensor = loop_cmds.rendered_sensor(
+                loop_cmds.render_options(args.resolution_scale, args.rig), robot, seed,
+                cfg.period_s, task_poses(robot, cfg)[0])
             out["resolution_scale"] = args.resolution_scale
             out["rig"] = "true" if args.rig is None else str(args.rig)
         else:

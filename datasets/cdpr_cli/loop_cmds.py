@@ -52,6 +52,15 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                         "winches stop (default 0; 5 with --estimator smoother)")
 
 
+def render_options(resolution_scale: float, rig: Path | None = None, latency: int = 1,
+                   faults: list[str] | None = None) -> argparse.Namespace:
+    """The options of :func:`add_render_options` with their defaults, for callers that do not
+    parse a command line (``cdpr demo``, scripts)."""
+    return argparse.Namespace(resolution_scale=resolution_scale, render_noise="nominal",
+                              latency=latency, motion_blur=1, roi_margin=None,
+                              fault=list(faults or []), robot="cogiro", rig=rig)
+
+
 def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: float,
                     parked_T_base_platform: Any = None) -> Any:
     """The rendered sensor of the parsed options (CliError on bad options).
@@ -330,10 +339,8 @@ def demo_loop(out_dir: Path, resolution_scale: float, duration_s: float, seed: i
         rigs.append(("calibrated rig", Path(calibrated_rig)))
     res: dict[str, dict[str, Any]] = {}
     for name, rig in rigs:
-        ns = argparse.Namespace(resolution_scale=resolution_scale, render_noise="nominal",
-                                latency=1, motion_blur=1, roi_margin=None, fault=[],
-                                robot="cogiro", rig=rig)
-        sensor = rendered_sensor(ns, robot, seed, cfg.period_s, task_poses(robot, cfg)[0])
+        sensor = rendered_sensor(render_options(resolution_scale, rig), robot, seed,
+                                 cfg.period_s, task_poses(robot, cfg)[0])
         try:
             r = run(cfg, robot, sensor)
         finally:

@@ -12,7 +12,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cdpr_calib.atomic_io import write_text_atomic
+from cdpr_core.atomic_io import write_text_atomic
 
 
 @dataclass

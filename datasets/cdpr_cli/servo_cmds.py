@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from cdpr_core.atomic_io import write_text_atomic
 from cdpr_core.progress import progress_bar
 
 
@@ -113,11 +114,9 @@ def _sim(args: argparse.Namespace) -> int:
     )
     from cdpr_servo.measurement_noise import NoiseModel
 
-    if args.measure == "render":
-        raise _error("--measure render (images in the loop) is not available in this build")
     if args.seeds < 1:
         raise _error("--seeds must be at least 1")
-    _load(args.robot)  # a bad robot is a clear error before any run
+    robot = _load(args.robot)  # a bad robot is a clear error before any run
     cfg = SimConfig(
         robot=args.robot,
         estimator=args.estimator,
@@ -137,6 +136,20 @@ def _sim(args: argparse.Namespace) -> int:
         cfg = replace(cfg, tension_gain_per_s=args.tension_gain)
     if args.translation_sampling is not None:
         cfg = replace(cfg, noise=replace(cfg.noise, translation_sampling=args.translation_sampling))
+    for flag, field, unit in (("noise_translation_mm", "translation_max_m", 1e-3),
+                              ("noise_rotation_deg", "rotation_max_rad", math.pi / 180),
+                              ("noise_tangent_deg", "tangent_max_rad", math.pi / 180)):
+        if getattr(args, flag) is not None:
+            cfg = replace(cfg, noise=replace(cfg.noise, **{field: getattr(args, flag) * unit}))
+    if args.measure == "render":
+        from cdpr_cli.loop_cmds import sim_render
+
+        stats = sim_render(args, cfg, robot)
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            write_text_atomic(args.out / "summary.json", json.dumps(stats, indent=2))
+        _print(stats, args.json)
+        return 0
     from cdpr_cli.execution import cli_executor
     from cdpr_servo.sim_tasks import run_seed
 
@@ -303,10 +316,19 @@ def register(commands: Any, bench: Any) -> None:
     )
     p.add_argument("--translation-sampling", choices=["ball", "cube"], default=None,
                    help="shape of the translation noise (None: the noise model's)")
+    p.add_argument("--noise-translation-mm", type=float, default=None,
+                   help="noise model: translation bound, mm (default 50)")
+    p.add_argument("--noise-rotation-deg", type=float, default=None,
+                   help="noise model: rotation bound, deg (default 2)")
+    p.add_argument("--noise-tangent-deg", type=float, default=None,
+                   help="noise model: tangent deflection bound, deg (default 0.2)")
     p.add_argument("--out", type=Path, default=None, help="folder for history and plots")
     add_jobs_option(p, "runs (seeds) in parallel")
     add_executor_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    from cdpr_cli import loop_cmds
+
+    loop_cmds.add_render_options(p)
     p.set_defaults(func=_sim)
 
     p = sub.add_parser("table2", help="dβ at the desired pose for the paper's four sizes")
@@ -320,3 +342,4 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--repeat", type=int, default=2000, help="timed evaluations")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_bench)
+    loop_cmds.register_bench(bench)

@@ -43,9 +43,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from cdpr_calib.atomic_io import atomic_path
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig, camera_to_dict
+from cdpr_core.atomic_io import atomic_path
 from cdpr_core.types import FloatArray
 from cdpr_datasets.scene import (
     AMBIENT,

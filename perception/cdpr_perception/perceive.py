@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from cdpr_calib.atomic_io import write_text_atomic
+from cdpr_core.atomic_io import write_text_atomic
 from cdpr_core.executor import Executor, executor_scope
 from cdpr_core.types import FloatArray
 from cdpr_perception.cable_prior import PerceptionPriors

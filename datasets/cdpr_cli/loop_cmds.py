@@ -294,14 +294,16 @@ def register_bench(bench: Any) -> None:
     """``cdpr bench loop``."""
     p = bench.add_parser("loop", help="vision in the loop: CPU per stage per control period, "
                                       "ROI against full-frame rendering")
-    p.add_argument("--robot", default="cogiro")
-    p.add_argument("--plant", choices=["model", "catenary"], default="catenary")
-    p.add_argument("--estimator", choices=["none", "smoother"], default="none")
+    p.add_argument("--robot", default="cogiro", help="preset name or robot.yaml")
+    p.add_argument("--plant", choices=["model", "catenary"], default="catenary",
+                   help="parabolic inextensible model or elastic catenary")
+    p.add_argument("--estimator", choices=["none", "smoother"], default="none",
+                   help="pose smoother between perception and the control law")
     p.add_argument("--duration", type=float, default=3.0, help="run length, s")
     p.add_argument("--gain", type=float, default=0.5, help="λ, 1/s")
-    p.add_argument("--compare-roi-margin", type=float, default=24.0, metavar="PX")
+    p.add_argument("--compare-roi-margin", type=float, default=24.0, metavar="PX",
+                   help="ROI margin of the rendering compared with full frames, px")
     add_render_options(p)
-    p.add_argument("--json", action="store_true")
     p.set_defaults(func=_bench_cmd)
 
 

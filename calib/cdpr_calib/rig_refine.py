@@ -23,8 +23,25 @@ block-diagonal (each camera independent). The refined rig's covariances are agai
 per-camera marginals of the posterior (its strong cross-camera correlation, the common rigid
 motion, is not stored either).
 
-Cameras that see no platform corner in the window (the cable stereo cameras) are not
-variables: they keep their calibrated pose and covariance.
+Fixed boards
+------------
+The surveyed boards of the calibration (``targets.yaml`` ``fixed``, known ``T_base_board``)
+stay where they are during operation. Their corners seen in the window's frames
+(``fixed_views``) are exactly the base-frame information platform views lack: with them the
+common rigid motion is observed too. A static camera sees a fixed board identically in every
+frame, so its views of one board are merged into one (median pixel per corner,
+:func:`cdpr_calib.observations.merge_static_detections`) that carries the BA's static noise
+floor (``BAOptions.static_sigma_floor_px``: the detector's repeated bias, which no number of
+frames averages out). A camera that sees fixed boards but not the platform (a cable stereo
+camera and its pulley plate) is refined from them alone (``RefineOptions.fixed_only_cameras``).
+
+Caveat: when the calibration already used the same views of the same boards, their repeated
+bias is in the prior as well, and the refinement counts it a second time (the prior stores no
+such correlation); what is new in operation is the average over more frames, the boards the
+calibration did not see well, and light and occlusion that differ.
+
+Cameras that see neither the platform nor a fixed board in the window are not variables: they
+keep their calibrated pose and covariance.
 """
 
 from __future__ import annotations
@@ -43,9 +60,11 @@ from .ba_problem import (
     BundleAdjustmentError,
     ObservationGroup,
     bundle_adjust,
+    group_sigma_px,
 )
 from .camera_model import CameraModel
-from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist
+from .observations import BASE_BODY, BoardDetection, TargetLayout, merge_static_detections
+from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist, observation_jacobians
 from .rig_io import Rig
 
 PLATFORM_BOARD = "platform"
@@ -89,7 +108,10 @@ class RefineOptions:
         Also refine the 9 intrinsics of the observed cameras, with the diagonal of their
         ``cov_intrinsics`` as prior (cameras without one keep theirs fixed).
     min_corners : int
-        A view with fewer corners is left out.
+        A view with fewer corners is left out (a fixed board's merged view too).
+    fixed_only_cameras : bool
+        Refine the cameras that see fixed boards but not the platform (from those boards and
+        their prior); else they are held.
     ba : BAOptions
         Solver settings (robust reweighting, noise model); the covariances are not scaled by
         the variance factor (the corner noise is estimated, the prior is known).
@@ -97,6 +119,7 @@ class RefineOptions:
 
     refine_intrinsics: bool = False
     min_corners: int = 4
+    fixed_only_cameras: bool = True
     ba: BAOptions = field(
         default_factory=lambda: BAOptions(sigma_px_init=0.2, scale_covariance=False))
 
@@ -118,8 +141,12 @@ class RefineResult:
         Refined ``T_base_platform`` per frame.
     ba : BAResult
     gauge_sigma : dict[str, float]
-        1-sigma of the unobservable common rigid motion (:func:`common_motion_sigma`) at the
-        mean platform position: ``rot_deg`` and ``trans_mm`` (largest axis).
+        1-sigma of the common rigid motion of the platform cameras (:func:`common_motion_sigma`)
+        at the mean platform position: ``rot_deg`` and ``trans_mm`` (largest axis); from the
+        priors alone (unobservable) without fixed-board views, with their information added
+        when there are some.
+    fixed_boards : dict[str, list[str]]
+        Per camera, the fixed boards whose merged view entered the refinement.
     """
 
     rig: Rig
@@ -128,6 +155,7 @@ class RefineResult:
     platform_poses: dict[int, FloatArray]
     ba: BAResult
     gauge_sigma: dict[str, float]
+    fixed_boards: dict[str, list[str]] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready figures: per refined camera the change (deg, mm), the prior and
@@ -140,7 +168,9 @@ class RefineResult:
             "refined_cameras": list(self.refined),
             "held_by_prior": list(self.held_by_prior),
             "cameras": cams,
-            "gauge_held_by_prior": dict(self.gauge_sigma),
+            "gauge_held_by_prior": dict(self.gauge_sigma) if not self.fixed_boards else None,
+            "common_motion_sigma": dict(self.gauge_sigma),
+            "fixed_boards": {c: list(b) for c, b in self.fixed_boards.items()},
             "sigma_px": self.ba.sigma_px,
             "variance_factor": self.ba.variance_factor,
             "rounds": self.ba.rounds,
@@ -173,7 +203,8 @@ def _skew(v: FloatArray) -> FloatArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray
+def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray,
+                        extra_info: dict[str, FloatArray] | None = None,
                         ) -> tuple[FloatArray, dict[str, float]]:  # fmt: skip
     """Covariance of the common rigid motion of ``cameras`` that platform views cannot see.
 
@@ -183,10 +214,16 @@ def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray
     that way, and the data add none. At ``p_ref_base`` (e.g. the platform) it is the pose error
     that the rig's common error leaves after any refinement from platform views.
 
+    With ``extra_info`` (per camera a (6, 6) information in the same base-frame convention,
+    e.g. :func:`fixed_board_information`) the data that do see the common motion are added:
+    the posterior covariance of the common motion when the cameras' relative poses are fixed
+    by the platform views (the limit of many frames).
+
     Parameters
     ----------
     cameras : cameras with ``cov_T_base_cam``.
     p_ref_base : (3,) reference point, base frame [m].
+    extra_info : dict[str, (6, 6)], optional
 
     Returns
     -------
@@ -199,7 +236,10 @@ def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray
             raise RigRefineError(f"camera '{c.name}': no cov_T_base_cam in the rig")
         G = np.eye(6)
         G[3:, :3] = -_skew(c.T_base_cam[:3, 3] - p_ref_base)
-        info += G.T @ np.linalg.inv(c.cov_T_base_cam) @ G
+        L = np.linalg.inv(c.cov_T_base_cam)
+        if extra_info is not None and c.name in extra_info:
+            L = L + extra_info[c.name]
+        info += G.T @ L @ G
     cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
     return cov, {
         "rot_deg": float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(cov[:3, :3]))))),
@@ -239,8 +279,72 @@ def _groups(views: list[PlatformView], cams: set[str], min_corners: int
     return out
 
 
+def fixed_groups(detections: list[BoardDetection], points_base: dict[str, FloatArray],
+                 cams: set[str], min_corners: int) -> list[ObservationGroup]:
+    """Merged views (one per camera and fixed board) of the fixed boards' detections.
+
+    Parameters
+    ----------
+    detections : per camera and frame, the corners of a fixed board (``board`` a key of
+        ``points_base``; ``corner_ids`` rows of its corner array).
+    points_base : dict[str, (m, 3)]
+        Every corner of each fixed board in the base frame [m] (``T_base_board`` applied).
+    cams : the rig's cameras.
+    min_corners : a merged view with fewer corners is left out.
+    """
+    for d in detections:
+        if d.camera not in cams:
+            raise RigRefineError(f"frame {d.frame_id}: camera '{d.camera}' is not in the rig")
+        if d.board not in points_base:
+            raise RigRefineError(f"frame {d.frame_id}, camera '{d.camera}': board '{d.board}' "
+                                 f"is not a fixed board ({sorted(points_base)})")
+        n = len(points_base[d.board])
+        if len(d.corner_ids) and (d.corner_ids.min() < 0 or d.corner_ids.max() >= n):
+            raise RigRefineError(f"frame {d.frame_id}, camera '{d.camera}': corner id out of "
+                                 f"range for fixed board '{d.board}' ({n} corners)")
+    layout = TargetLayout(board_points=dict(points_base),
+                          fixed={b: np.eye(4) for b in points_base})
+    out = []
+    for d in merge_static_detections(list(detections), layout):
+        if len(d.pixels) < min_corners:
+            continue
+        _, p_base = layout.points_body(d)
+        out.append(ObservationGroup(
+            camera=d.camera, body=BASE_BODY, frame_id=int(d.frame_id), board=d.board,
+            corner_ids=np.asarray(d.corner_ids, np.int64), p_body=p_base,
+            pixels=np.asarray(d.pixels, float), n_views=d.n_views))
+    return out
+
+
+def fixed_board_information(res: BAResult, problem: BAProblem, options: BAOptions
+                            ) -> dict[str, FloatArray]:  # fmt: skip
+    """Per camera, the information (6, 6) of its fixed-board views about its ``T_base_cam``
+    in the base-frame convention of ``cov_T_base_cam`` (``(dtheta, dt)``), at the solution,
+    with the noise each inlier corner had in the final solve (class noise, static floor,
+    Huber weight from the final residuals)."""
+    out: dict[str, FloatArray] = {}
+    for g, r, m in zip(res.groups, res.residuals, res.inliers, strict=True):
+        if g.body != BASE_BODY or not m.any():
+            continue
+        s_cls = res.sigma_px_per_class.get(f"{g.camera}|fixed", res.sigma_px_per_camera[
+            g.camera])
+        s_g = group_sigma_px(g, s_cls, options)
+        norms = np.linalg.norm(r[m], axis=1)
+        w = np.minimum(1.0, options.huber_k * s_cls / np.maximum(norms, 1e-12))
+        T = res.T_base_cam[g.camera]
+        _, J_c, _, _ = observation_jacobians(T, np.eye(4), g.p_body[m],
+                                             res.intrinsics[g.camera], problem.lens_of(g.camera))
+        J = J_c.reshape(-1, 6) * np.repeat(np.sqrt(w) / s_g, 2)[:, None]
+        A = _block(T[:3, :3])
+        L = A @ (J.T @ J) @ A.T
+        out[g.camera] = out.get(g.camera, np.zeros((6, 6))) + L
+    return out
+
+
 def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, FloatArray],
-               options: RefineOptions | None = None) -> RefineResult:
+               options: RefineOptions | None = None,
+               fixed_views: list[BoardDetection] | None = None,
+               fixed_points_base: dict[str, FloatArray] | None = None) -> RefineResult:
     """Refine the rig from a window of platform views, with the rig itself as prior.
 
     Parameters
@@ -253,6 +357,12 @@ def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, Fl
     platform_poses : dict[int, (4, 4)]
         Initial ``T_base_platform`` per frame (e.g. perception's measurement with ``rig``).
     options : RefineOptions, optional
+    fixed_views : list[BoardDetection], optional
+        The fixed (surveyed) boards' corners seen in the window's frames, per camera and
+        frame; merged per camera and board (:func:`fixed_groups`).
+    fixed_points_base : dict[str, (m, 3)], optional
+        Every corner of each fixed board in the base frame [m] (needed with ``fixed_views``;
+        e.g. :func:`cdpr_calib.targets.corner_points_board` moved by ``T_base_board``).
 
     Returns
     -------
@@ -271,6 +381,15 @@ def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, Fl
     missing = sorted({g.frame_id for g in groups if g.frame_id not in platform_poses})
     if missing:
         raise RigRefineError(f"no initial platform pose for frame(s) {missing[:10]}")
+    platform_cams = {g.camera for g in groups}
+    if fixed_views:
+        if fixed_points_base is None:
+            raise RigRefineError("fixed-board views given without the boards' corners "
+                                 "(fixed_points_base)")
+        fgroups = fixed_groups(fixed_views, fixed_points_base, set(rig.names), opts.min_corners)
+        if not opts.fixed_only_cameras:
+            fgroups = [g for g in fgroups if g.camera in platform_cams]
+        groups = groups + fgroups
     seen = {g.camera for g in groups}
     refined = [c for c in rig.names if c in seen]
     held = [c for c in rig.names if c not in seen]
@@ -334,21 +453,37 @@ def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, Fl
         new_cams.append(replace(cam, **kw))
     poses = {int(b[1]): T for b, T in res.body_poses.items()}
     p_mean = np.mean([T[:3, 3] for T in poses.values()], axis=0)
-    _, gauge = common_motion_sigma([rig.camera(c) for c in refined], p_mean)
-    cov_cm0, _ = common_motion_sigma([rig.camera(c) for c in refined], np.zeros(3))
+    boards: dict[str, list[str]] = {}
+    for g in groups:
+        if g.body == BASE_BODY:
+            boards.setdefault(g.camera, []).append(g.board)
+    pcams = [rig.camera(c) for c in refined if c in platform_cams]
+    finfo = fixed_board_information(res, problem, opts.ba) if boards else None
+    _, gauge = common_motion_sigma(pcams, p_mean, finfo)
+    cov_cm0, _ = common_motion_sigma(pcams, np.zeros(3), finfo)
+    if boards:
+        gauge_text = (
+            "base frame observed through the fixed boards "
+            f"({', '.join(c + ': ' + '/'.join(b) for c, b in boards.items())}) and held by the "
+            "prior; common rigid motion of the platform cameras, 1-sigma at the platform: "
+            f"{gauge['rot_deg']:.4f} deg, {gauge['trans_mm']:.3f} mm")
+    else:
+        gauge_text = (
+            "base frame held by the prior: a common rigid motion of the cameras is not "
+            "observable from platform views (1-sigma at the platform: "
+            f"{gauge['rot_deg']:.4f} deg, {gauge['trans_mm']:.3f} mm)")
     meta = dict(rig.metadata)
     meta["refinement"] = {
         "frames": len(poses), "refined_cameras": refined, "held_by_prior": held,
         "refined_intrinsics": sorted(set(refined) - fixed_intr),
-        "gauge": "base frame held by the prior: a common rigid motion of the cameras is not "
-                 "observable from platform views (1-sigma at the platform: "
-                 f"{gauge['rot_deg']:.4f} deg, {gauge['trans_mm']:.3f} mm)",
+        "fixed_boards": boards,
+        "gauge": gauge_text,
         "prior_correlations": "per-camera marginals only (rig.yaml stores no cross-camera "
                               "covariance)",
         "common_motion_cov_base_origin": cov_cm0.tolist(),
         "sigma_px": res.sigma_px, "variance_factor": res.variance_factor,
     }
-    return RefineResult(Rig(new_cams, meta), refined, held, poses, res, gauge)
+    return RefineResult(Rig(new_cams, meta), refined, held, poses, res, gauge, boards)
 
 
 def _rotvec(R: FloatArray) -> FloatArray:
@@ -367,6 +502,8 @@ __all__ = [
     "common_motion_sigma",
     "cov_base_from_right",
     "cov_right_from_base",
+    "fixed_board_information",
+    "fixed_groups",
     "largest_sigma",
     "refine_rig",
 ]

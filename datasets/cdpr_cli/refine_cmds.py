@@ -29,6 +29,12 @@ def register(commands: Any, bench: Any) -> None:
                    help="frames of the unmoved-rig false-alarm run")
     b.add_argument("--no-online", action="store_true",
                    help="skip the online (background) refinement's CPU cost run")
+    b.add_argument("--no-health", action="store_true",
+                   help="skip the bumped-camera runs")
+    b.add_argument("--no-fixed", action="store_true",
+                   help="refine from the platform views only (no fixed-board side)")
+    b.add_argument("--cases", nargs="+", default=None, metavar="CASE",
+                   help="refinement cases to run (default: all; see refine_bench.CASES)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_bench)
 
@@ -101,9 +107,15 @@ def report_text(summary: dict[str, Any]) -> str:
 def _bench(args: argparse.Namespace) -> int:
     from cdpr_datasets.refine_bench import run_health_bench, run_online_bench, run_refine_bench
 
-    out = run_refine_bench(n_seeds=args.seeds, n_frames=args.frames,
-                           progress=sys.stderr.isatty())
-    out["health"] = run_health_bench(n_frames=args.health_frames)
+    try:
+        out = run_refine_bench(n_seeds=args.seeds, n_frames=args.frames,
+                               progress=sys.stderr.isatty(), cases=args.cases,
+                               fixed=not args.no_fixed)
+    except ValueError as exc:
+        print(f"cdpr bench refine: {exc}", file=sys.stderr)
+        return 2
+    if not args.no_health:
+        out["health"] = run_health_bench(n_frames=args.health_frames)
     if not args.no_online:
         out["online"] = run_online_bench()
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))

@@ -9,6 +9,15 @@ corner sigma). The rig is refined from the sequence (:func:`cdpr_calib.rig_refin
 and the platform pose is estimated on *other* frames (fresh noise) with the true, the drawn and
 the refined rig (:class:`cdpr_perception.pose_fusion.PoseFusion`), so that the figures compare
 rigs, not fits to the refinement's own frames.
+
+Fixed boards: the surveyed boards of ``targets.yaml`` that a camera detects by the planner's
+proxy (:func:`cdpr_datasets.plan_calib.visible_corners`: squares at least 40 px wide, board
+facing the camera within 70 deg, at least 8 corners) are projected in every frame too, with
+the corners the platform hides left out (a ray-box test against the platform's box), the
+same white noise, and a repeated error of 0.04 px per axis per corner (drawn once per camera,
+board and corner: the detector's bias on a view that does not change; the BA's static floor).
+Every case is refined twice in the same run, from the platform views alone and with the fixed
+boards added, side by side.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.camera_model import CameraModel
+from cdpr_calib.observations import BoardDetection
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.rig_refine import (
     PlatformView,
@@ -27,7 +37,7 @@ from cdpr_calib.rig_refine import (
     common_motion_cov_at,
     refine_rig,
 )
-from cdpr_calib.targets import Targets
+from cdpr_calib.targets import Targets, corner_points_board
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
 from cdpr_perception import synthetic as S
@@ -84,6 +94,81 @@ def project_frames(pose_cams: list[Any], target: S.SyntheticTarget, poses: list[
                    sigma_px: float, rng: np.random.Generator) -> list[list[CameraCorners]]:
     """Exact projection of the target's corners through ``pose_cams`` plus white noise."""
     return [S.observe(pose_cams, target, T, sigma_px, rng) for T in poses]
+
+
+def fixed_points_base(targets: Targets) -> dict[str, FloatArray]:
+    """Every corner (m, 3) of each fixed board of ``targets`` in the base frame [m]."""
+    out = {}
+    for fb in targets.fixed:
+        T = fb.T_base_board
+        out[fb.board] = corner_points_board(targets.board(fb.board)) @ T[:3, :3].T + T[:3, 3]
+    return out
+
+
+def visible_fixed(cams: list[CameraModel], targets: Targets, min_square_px: float = 40.0,
+                  max_view_angle_deg: float = 70.0, min_corners: int = 8
+                  ) -> dict[tuple[str, str], np.ndarray]:  # fmt: skip
+    """Corner ids of each fixed board that each camera detects (the planner's proxy,
+    :func:`cdpr_datasets.plan_calib.visible_corners`), per ``(camera, board)`` with at least
+    ``min_corners``."""
+    from cdpr_datasets.plan_calib import visible_corners
+
+    pts = fixed_points_base(targets)
+    out = {}
+    for cam in cams:
+        for fb in targets.fixed:
+            T = fb.T_base_board
+            ok, _ = visible_corners(cam, pts[fb.board], targets.board(fb.board).squares[0] - 1,
+                                    T[:3, 2], T[:3, 3], min_square_px, max_view_angle_deg)
+            if ok.sum() >= min_corners:
+                out[(cam.name, fb.board)] = np.flatnonzero(ok)
+    return out
+
+
+def hidden_by_box(c_base: FloatArray, p_base: FloatArray, T_base_box: FloatArray,
+                  box_min: FloatArray, box_max: FloatArray) -> np.ndarray:
+    """Which points (n,) the box ``[box_min, box_max]`` (its own frame, pose ``T_base_box``)
+    hides from the camera centre ``c_base`` (3,): the segment between them crosses the box
+    (slab test)."""
+    R, t = T_base_box[:3, :3], T_base_box[:3, 3]
+    c = R.T @ (np.asarray(c_base, float) - t)
+    p = (np.asarray(p_base, float) - t) @ R
+    d = p - c
+    par = np.abs(d) < 1e-15
+    dd = np.where(par, 1.0, d)
+    t1, t2 = (box_min - c) / dd, (box_max - c) / dd
+    lo = np.where(par, -np.inf, np.minimum(t1, t2))
+    hi = np.where(par, np.inf, np.maximum(t1, t2))
+    outside_slab = par & ((c < box_min) | (c > box_max))
+    s_lo = np.maximum(lo.max(axis=1), 0.0)
+    s_hi = np.minimum(hi.min(axis=1), 1.0)
+    return np.asarray((s_lo <= s_hi) & ~outside_slab.any(axis=1))
+
+
+def fixed_frames(cams: list[CameraModel], targets: Targets, poses: list[FloatArray],
+                 sigma_px: float, bias_px: float, rng: np.random.Generator,
+                 visible: dict[tuple[str, str], np.ndarray],
+                 box: tuple[FloatArray, FloatArray] | None = None) -> list[BoardDetection]:
+    """Detections of the fixed boards in every frame: the ``visible`` corners projected
+    exactly, minus those the platform's ``box`` hides at that frame's pose, plus a repeated
+    error of ``bias_px`` per axis (one draw per camera, board and corner) and white noise of
+    ``sigma_px``."""
+    pts = fixed_points_base(targets)
+    by_name = {c.name: c for c in cams}
+    bias = {k: rng.normal(0.0, bias_px, (len(ids), 2)) for k, ids in visible.items()}
+    out = []
+    for f, T in enumerate(poses):
+        for (cam, board), ids in visible.items():
+            c = by_name[cam]
+            p = pts[board][ids]
+            keep = np.ones(len(ids), bool) if box is None else \
+                ~hidden_by_box(c.center_base, p, T, *box)
+            if keep.sum() < 4:
+                continue
+            uv = c.project(p[keep]) + bias[(cam, board)][keep] + \
+                rng.normal(0.0, sigma_px, (int(keep.sum()), 2))
+            out.append(BoardDetection(cam, f, board, ids[keep].astype(np.int64), uv))
+    return out
 
 
 def platform_views(names: list[str], frames: list[list[CameraCorners]]) -> list[PlatformView]:
@@ -182,11 +267,32 @@ def preset_site() -> tuple[Rig, Targets, FloatArray]:
     return rig, targets, robot.task_pose([0.5, 0.0, 0.0], [0.0, 0.0, 0.0])
 
 
-def _ratios(r: dict[str, Any]) -> dict[str, float]:
-    """The ratios the targets are stated in, from ``pose_true|drawn|refined`` and
-    ``rig_drawn|refined`` figures."""
-    pt, pd, pr = r["pose_true"], r["pose_drawn"], r["pose_refined"]
-    rd, rr = r["rig_drawn"], r["rig_refined"]
+def platform_box() -> tuple[FloatArray, FloatArray]:
+    """The platform's bounding box (platform frame) of the ``cogiro-12`` site [m]."""
+    from cdpr_datasets.site_presets import load_site_preset
+
+    _, _, site = load_site_preset()
+    return np.asarray(site.platform_box_min, float), np.asarray(site.platform_box_max, float)
+
+
+FLOOR_WHAT_IF = {"like": "floor0", "name": "floor4", "size_scale": 1.6,
+                 "center_base_m": [0.5, 0.0, 0.003], "yaw_deg": 0.0}
+"""The planner's what-if board (``cdpr plan``): 6 x 4 squares of 0.4 m flat on the floor
+under the workspace centre, which the four ``cogiro-12`` pose cameras detect."""
+
+
+def with_floor_board(targets: Targets) -> Targets:
+    """``targets`` with :data:`FLOOR_WHAT_IF` added (:mod:`cdpr_datasets.plan_whatif`)."""
+    from cdpr_datasets.plan_whatif import _add_board
+
+    return _add_board(targets, dict(FLOOR_WHAT_IF), "floor what-if")
+
+
+def _ratios(r: dict[str, Any], refined: str = "refined") -> dict[str, float]:
+    """The ratios the targets are stated in, from ``pose_true|drawn|<refined>`` and
+    ``rig_drawn|<refined>`` figures."""
+    pt, pd, pr = r["pose_true"], r["pose_drawn"], r[f"pose_{refined}"]
+    rd, rr = r["rig_drawn"], r[f"rig_{refined}"]
     return {
         "pose_trans_refined_over_true": pr["trans_mm_mean"] / pt["trans_mm_mean"],
         "pose_rot_refined_over_true": pr["rot_deg_mean"] / pt["rot_deg_mean"],
@@ -201,9 +307,15 @@ def _ratios(r: dict[str, Any]) -> dict[str, float]:
 
 def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
                 sigma_rot_deg: float, sigma_mm: float, n_frames: int = 150,
-                n_test: int = 60, sigma_px: float = 0.08, seed: int = 0) -> dict[str, Any]:
+                n_test: int = 60, sigma_px: float = 0.08, seed: int = 0,
+                fixed_bias_px: float = 0.04, fixed: bool = True) -> dict[str, Any]:
     """One benchmark case: draw the rig, refine it from ``n_frames`` frames, compare the rig
-    and the pose on ``n_test`` fresh frames with the true, drawn and refined rigs."""
+    and the pose on ``n_test`` fresh frames with the true, drawn and refined rigs.
+
+    ``fixed``: also refine with the fixed boards the cameras detect (:func:`visible_fixed`,
+    :func:`fixed_frames`; ``fixed_bias_px`` their repeated error) and report it as
+    ``refined_fixed`` beside ``refined`` (platform views only); the stereo cameras that see
+    a fixed board are refined from it (``rig_stereo_*``)."""
     rng = np.random.default_rng(seed)
     pose_true = rig_true.by_role("pose")
     names = [c.name for c in pose_true]
@@ -215,21 +327,43 @@ def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
     init = estimate_poses(pose_drawn, frames, sigma_px)
     views = platform_views(names, frames)
     start = {f: e[0] for f, e in enumerate(init) if e is not None}
-    res = refine_rig(drawn, [v for v in views if v.frame_id in start], start, RefineOptions())
-    test_poses = sequence_poses(n_test, T_center, rng)
-    test = project_frames(pose_true, tgt, test_poses, sigma_px, rng)
+    views = [v for v in views if v.frame_id in start]
+    res = refine_rig(drawn, views, start, RefineOptions())
+    rigs = {"true": rig_true, "drawn": drawn, "refined": res.rig}
     out: dict[str, Any] = {"frames": n_frames, "test_frames": n_test, "sigma_px": sigma_px,
                            "calibration_sigma": {"rot_deg": sigma_rot_deg, "mm": sigma_mm}}
-    cm0 = np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])
-    for key, rig in (("true", rig_true), ("drawn", drawn), ("refined", res.rig)):
+    cms = {"refined": np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])}
+    res_f = None
+    if fixed:
+        vis = visible_fixed(rig_true.cameras, targets)
+        det = fixed_frames(rig_true.cameras, targets, poses, sigma_px, fixed_bias_px, rng, vis,
+                           platform_box())
+        det = [d for d in det if d.frame_id in start]
+        res_f = refine_rig(drawn, views, start, RefineOptions(), fixed_views=det,
+                           fixed_points_base=fixed_points_base(targets))
+        rigs["refined_fixed"] = res_f.rig
+        cms["refined_fixed"] = np.asarray(
+            res_f.rig.metadata["refinement"]["common_motion_cov_base_origin"])
+        out["fixed_boards_seen"] = {c: b for c, b in res_f.fixed_boards.items()}
+        out["fixed_bias_px"] = fixed_bias_px
+    test_poses = sequence_poses(n_test, T_center, rng)
+    test = project_frames(pose_true, tgt, test_poses, sigma_px, rng)
+    stereo = [c.name for c in rig_true.cameras if c.role != "pose"
+              and res_f is not None and c.name in res_f.fixed_boards]
+    for key, rig in rigs.items():
         cams = [rig.camera(n) for n in names]
         out[f"pose_{key}"] = _pose_stats(
             estimate_poses(cams, test, sigma_px, rig_uncertainty=key == "drawn",
-                           common_cov_origin=cm0 if key == "refined" else None), test_poses)
+                           common_cov_origin=cms.get(key)), test_poses)
         if key != "true":
             out[f"rig_{key}"] = rig_errors(rig, rig_true, names)
+            if stereo and key != "refined":
+                out[f"rig_stereo_{key}"] = rig_errors(rig, rig_true, stereo)
     out["ratios"] = _ratios(out)
     out["refinement"] = res.summary()
+    if res_f is not None:
+        out["ratios_fixed"] = _ratios(out, "refined_fixed")
+        out["refinement_fixed"] = res_f.summary()
     return out
 
 
@@ -237,45 +371,83 @@ CASES = {
     "preset_short_calibration": ("preset", 0.016, 0.5),
     "second_site_short_calibration": ("second", 0.016, 0.5),
     "preset_well_calibrated": ("preset", 0.0015, 0.15),
+    "preset_floor_board_short_calibration": ("preset+floor", 0.016, 0.5),
 }
 """Benchmark cases: site, calibration 1-sigma per axis (deg, mm). The short calibration's
 sigma gives the median camera errors of a short calibration measured on a foreign site
-(0.024 deg / 0.74 mm); the well-calibrated one those of the 300-frame calibration."""
+(0.024 deg / 0.74 mm); the well-calibrated one those of the 300-frame calibration.
+``preset+floor``: the preset with :data:`FLOOR_WHAT_IF` (a what-if: the preset's own floor
+boards are too small for its pose cameras to detect)."""
 
 _MEAN_KEYS = ("trans_mm_mean", "rot_deg_mean", "nees_mean")
 
 
+def _site(site: str) -> tuple[Rig, Targets, FloatArray]:
+    if site == "second":
+        return second_site()
+    rig, targets, T_c = preset_site()
+    return (rig, with_floor_board(targets), T_c) if site == "preset+floor" else \
+        (rig, targets, T_c)
+
+
+def _max_change(runs: list[dict[str, Any]], key: str, names: set[str] | None = None) -> float:
+    return float(max(
+        max(c["change_deg"] / c["prior_sigma_deg"], c["change_mm"] / c["prior_sigma_mm"])
+        for r in runs for n, c in r[key]["cameras"].items() if names is None or n in names))
+
+
 def run_refine_bench(n_seeds: int = 5, n_frames: int = 150, n_test: int = 60,
                      sigma_px: float = 0.08, cases: list[str] | None = None,
-                     progress: bool = False) -> dict[str, Any]:
+                     progress: bool = False, fixed: bool = True) -> dict[str, Any]:
     """Every case of :data:`CASES` over ``n_seeds`` rig draws: the means over the draws of
-    the pose figures (true / drawn / refined rig) and of the rig's median errors, with the
-    ratios the targets are stated in, and the per-draw ratios' worst value."""
+    the pose figures (true / drawn / refined rig; ``fixed``: also the rig refined with the
+    fixed boards) and of the rig's median errors, with the ratios the targets are stated in,
+    and the per-draw ratios' worst value."""
 
     out: dict[str, Any] = {"seeds": n_seeds, "frames": n_frames, "test_frames": n_test,
                            "sigma_px": sigma_px, "cases": {}}
     names = cases or list(CASES)
+    unknown = sorted(set(names) - set(CASES))
+    if unknown:
+        raise ValueError(f"unknown refine bench case(s) {unknown}; cases: {sorted(CASES)}")
     todo = [(c, s) for c in names for s in range(n_seeds)]
     per: dict[str, list[dict[str, Any]]] = {c: [] for c in names}
     for case, seed in progress_bar(todo, desc="refine bench", enabled=progress):
         site, s_rot, s_mm = CASES[case]
-        rig, targets, T_c = preset_site() if site == "preset" else second_site()
+        rig, targets, T_c = _site(site)
         per[case].append(refine_case(rig, targets, T_c, sigma_rot_deg=s_rot, sigma_mm=s_mm,
                                      n_frames=n_frames, n_test=n_test, sigma_px=sigma_px,
-                                     seed=seed))
+                                     seed=seed, fixed=fixed))
     for case, runs in per.items():
         agg: dict[str, Any] = {"calibration_sigma": runs[0]["calibration_sigma"]}
-        for key in ("pose_true", "pose_drawn", "pose_refined"):
-            agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in _MEAN_KEYS}
-        for key in ("rig_drawn", "rig_refined"):
-            agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in runs[0][key]}
+        for key in ("pose_true", "pose_drawn", "pose_refined", "pose_refined_fixed"):
+            if key in runs[0]:
+                agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in _MEAN_KEYS}
+        for key in ("rig_drawn", "rig_refined", "rig_refined_fixed", "rig_stereo_drawn",
+                    "rig_stereo_refined_fixed"):
+            if key in runs[0]:
+                agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in runs[0][key]}
         agg["ratios"] = _ratios(agg)
         agg["gauge_held_by_prior"] = runs[0]["refinement"]["gauge_held_by_prior"]
-        agg["max_change_over_prior_sigma"] = float(max(
-            max(c["change_deg"] / c["prior_sigma_deg"], c["change_mm"] / c["prior_sigma_mm"])
-            for r in runs for c in r["refinement"]["cameras"].values()))
+        agg["max_change_over_prior_sigma"] = _max_change(runs, "refinement")
         agg["refine_runtime_s_mean"] = float(np.mean([r["refinement"]["runtime_s"]
                                                       for r in runs]))
+        if "ratios_fixed" in runs[0]:
+            agg["ratios_fixed"] = _ratios(agg, "refined_fixed")
+            agg["fixed_boards_seen"] = runs[0]["fixed_boards_seen"]
+            agg["common_motion_sigma_fixed"] = runs[0]["refinement_fixed"]["common_motion_sigma"]
+            pose_names = set(runs[0]["refinement"]["refined_cameras"])
+            agg["max_change_over_prior_sigma_fixed"] = _max_change(
+                runs, "refinement_fixed", pose_names)
+            agg["refine_runtime_s_mean_fixed"] = float(np.mean(
+                [r["refinement_fixed"]["runtime_s"] for r in runs]))
+            if "rig_stereo_drawn" in agg:
+                agg["ratios_fixed"]["stereo_rig_rot_drawn_over_refined"] = \
+                    agg["rig_stereo_drawn"]["rot_deg_median"] / \
+                    agg["rig_stereo_refined_fixed"]["rot_deg_median"]
+                agg["ratios_fixed"]["stereo_rig_trans_drawn_over_refined"] = \
+                    agg["rig_stereo_drawn"]["trans_mm_median"] / \
+                    agg["rig_stereo_refined_fixed"]["trans_mm_median"]
         out["cases"][case] = agg
     return out
 

@@ -19,6 +19,10 @@ def register(commands: Any, bench: Any) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames")
     p.add_argument("--refine-intrinsics", action="store_true",
                    help="also refine the pose cameras' intrinsics (prior: their covariance)")
+    p.add_argument("--no-fixed-boards", action="store_true",
+                   help="do not use the fixed (surveyed) boards seen in the set's images")
+    p.add_argument("--fixed-every", type=int, default=10, metavar="N",
+                   help="detect the fixed boards in every N-th frame (default 10)")
     p.add_argument("--json", action="store_true", help="print the JSON summary")
     p.set_defaults(func=_refine)
     b = bench.add_parser("refine", help="rig refinement and bumped-camera detection "
@@ -59,7 +63,9 @@ def _refine(args: argparse.Namespace) -> int:
             frames = DatasetReader(args.set).frames()[: args.max_frames]
         summary = refine_sequence(args.set, args.init, args.out, frames=frames,
                                   refine_intrinsics=args.refine_intrinsics,
-                                  progress=sys.stderr.isatty())
+                                  progress=sys.stderr.isatty(),
+                                  fixed_boards=not args.no_fixed_boards,
+                                  fixed_every=args.fixed_every)
     except (RigRefineError, PerceptionError, DatasetError, RigFileError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -73,11 +79,19 @@ def report_text(summary: dict[str, Any]) -> str:
     """A short readable report of :func:`refine_sequence`'s summary."""
     r = summary["refinement"]
     lines = [f"wrote {summary['out']}: {r['frames']} frames, cameras refined "
-             f"{', '.join(r['refined_cameras'])}; held by the prior (no platform views): "
-             f"{', '.join(r['held_by_prior']) or 'none'}",
-             f"gauge: a common rigid motion of the cameras is not observable from platform "
-             f"views; the prior holds it at {r['gauge_held_by_prior']['rot_deg']:.4f} deg / "
-             f"{r['gauge_held_by_prior']['trans_mm']:.3f} mm (1 sigma at the platform)"]
+             f"{', '.join(r['refined_cameras'])}; held by the prior (neither platform nor "
+             f"fixed-board views): {', '.join(r['held_by_prior']) or 'none'}"]
+    cm = r["common_motion_sigma"]
+    if r.get("fixed_boards"):
+        seen = "; ".join(f"{c}: {', '.join(b)}" for c, b in r["fixed_boards"].items())
+        lines.append(f"gauge: the base frame is observed through the fixed boards ({seen}); "
+                     f"common rigid motion of the platform cameras {cm['rot_deg']:.4f} deg / "
+                     f"{cm['trans_mm']:.3f} mm (1 sigma at the platform)")
+    else:
+        lines.append(f"gauge: a common rigid motion of the cameras is not observable from "
+                     f"platform views (no fixed board seen); the prior holds it at "
+                     f"{cm['rot_deg']:.4f} deg / {cm['trans_mm']:.3f} mm (1 sigma at the "
+                     f"platform)")
     for name, c in r["cameras"].items():
         lines.append(f"  {name}: moved {c['change_deg']:.4f} deg / {c['change_mm']:.3f} mm; "
                      f"sigma {c['prior_sigma_deg']:.4f} -> {c['posterior_sigma_deg']:.4f} deg, "

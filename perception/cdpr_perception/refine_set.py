@@ -9,9 +9,17 @@ with the refined rig. When the set carries its ground truth (a synthetic set's o
 ``rig.yaml`` and ``groundtruth/platform.csv``), the summary compares both rigs and both pose
 series with it.
 
-The pose covariance "after" adds the refined rig's common rigid motion, which platform views
-cannot see (``common_motion_cov_at``); "before" adds the initial rig's per-camera covariances as
-independent (``PoseFusion(rig_uncertainty=True)``).
+The fixed (surveyed) boards of the set's ``targets.yaml`` are detected (the calibration's
+ChArUco detector, :func:`cdpr_calib.detect.detect_images`) in every camera's images of every
+``fixed_every``-th frame: a static camera sees them the same way in every frame, and their views
+are merged per camera and board anyway. They give the refinement the base frame that platform
+views lack, and refine the cameras that see a fixed board but not the platform (the stereo
+cameras and their pulley plates).
+
+The pose covariance "after" adds the refined rig's common rigid motion (``common_motion_cov_at``:
+from the priors alone without fixed-board views, with their information added otherwise);
+"before" adds the initial rig's per-camera covariances as independent
+(``PoseFusion(rig_uncertainty=True)``).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
+from cdpr_calib.observations import BoardDetection
 from cdpr_calib.projection import K_dist_to_intrinsics
 from cdpr_calib.rig_io import Rig, load_rig, save_rig
 from cdpr_calib.rig_refine import (
@@ -32,6 +41,7 @@ from cdpr_calib.rig_refine import (
     cov_right_from_base,
     refine_rig,
 )
+from cdpr_calib.targets import Targets, corner_points_board
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
 from cdpr_perception.camera_health_loop import apply_health
@@ -94,10 +104,46 @@ def monitor_for(rig: Rig, names: list[str], sigma_px: float,
     return CameraHealthMonitor(cams, options)
 
 
+FixedViews = tuple[list[BoardDetection], dict[str, FloatArray], list[str]]
+
+
+def fixed_board_views(reader: Any, targets: Targets, cameras: list[str], frames: list[int],
+                      every: int = 10, progress: bool = False) -> FixedViews:
+    """Detections of the fixed boards of ``targets`` in the images of ``cameras`` at every
+    ``every``-th frame of ``frames``.
+
+    Returns the detections, every fixed board's corners (m, 3) in the base frame [m] (for
+    :func:`cdpr_calib.rig_refine.refine_rig`) and warnings (unreadable images).
+    """
+    from cdpr_calib.detect import detect_images, to_board_detections
+
+    if not targets.fixed:
+        return [], {}, []
+    names = {fb.board for fb in targets.fixed}
+    sub = Targets([b for b in targets.boards if b.name in names], [], list(targets.fixed))
+    points = {}
+    for fb in targets.fixed:
+        T = np.asarray(fb.T_base_board, float)
+        points[fb.board] = corner_points_board(targets.board(fb.board)) @ T[:3, :3].T + T[:3, 3]
+    picked = list(frames)[::max(int(every), 1)]
+    images = [(c, f, reader.entry(c, f).path) for c in cameras for f in picked
+              if reader.has_image(c, f)]
+    bar = progress_bar(total=len(images), desc="fixed boards", enabled=progress)
+    dets = detect_images(images, sub, progress=bar.update)
+    bar.close()
+    warnings = [f"camera {d.camera} frame {d.frame_id}: {d.error}: no fixed-board detection"
+                for d in dets if d.error is not None]
+    return [d for d in to_board_detections(dets) if d.board in names], points, warnings
+
+
 def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Path, *,
                     frames: list[int] | None = None, refine_intrinsics: bool = False,
-                    progress: bool = False) -> dict[str, Any]:
+                    progress: bool = False, fixed_boards: bool = True,
+                    fixed_every: int = 10) -> dict[str, Any]:
     """Refine ``init_rig`` from the platform views of a sequence set and write ``out_rig``.
+
+    ``fixed_boards``: add the fixed boards of the set's ``targets.yaml`` seen in its images
+    (:func:`fixed_board_views`, every ``fixed_every``-th frame).
 
     Returns the JSON summary: refinement figures (:meth:`RefineResult.summary`), health
     events, and when the set has ground truth the rig's and the poses' errors and NEES before
@@ -106,7 +152,7 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
 
     from cdpr_perception.perceive import iter_measurements, open_set
 
-    reader, cams, _, warnings = open_set(set_dir, init_rig)
+    reader, cams, targets, warnings = open_set(set_dir, init_rig)
     rig0 = load_rig(init_rig)
     if "refinement" in rig0.metadata:
         warnings.append(
@@ -133,7 +179,14 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
     if not views:
         raise RigRefineError(f"{set_dir}: the platform target was not found in any frame")
     s_px = float(np.median(sigma)) if sigma else 0.1
-    res = refine_rig(rig0, views, start, RefineOptions(refine_intrinsics=refine_intrinsics))
+    fixed: list[BoardDetection] = []
+    points: dict[str, FloatArray] = {}
+    if fixed_boards:
+        fixed, points, w_fixed = fixed_board_views(
+            reader, targets, [c.name for c in cams], sorted(start), fixed_every, progress)
+        warnings.extend(w_fixed)
+    res = refine_rig(rig0, views, start, RefineOptions(refine_intrinsics=refine_intrinsics),
+                     fixed_views=fixed or None, fixed_points_base=points or None)
     save_rig(res.rig, out_rig)
     cm0 = np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])
     fu0 = PoseFusion([rig0.camera(n) for n in names], sigma_px=s_px, rig_uncertainty=True)
@@ -168,4 +221,4 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
     return summary
 
 
-__all__ = ["monitor_for", "refine_sequence", "rig_figures"]
+__all__ = ["fixed_board_views", "monitor_for", "refine_sequence", "rig_figures"]

@@ -195,43 +195,55 @@ def render_cable(
 def render_platform_boards(
     cam: Any, targets: Any, T_base_platform: FloatArray, background: int = 128,
     px_per_square: int = 120, noise_grey: float = 1.0, rng: np.random.Generator | None = None,
+    fixed_boards: bool = False,
 ) -> NDArray[np.uint8]:
     """Grey image of the platform target's ChArUco boards seen by ``cam`` (a planar warp of
     each board's OpenCV image; distortion is ignored, so use a distortion-free camera).
+    ``fixed_boards``: the fixed boards of ``targets`` too, drawn first (the platform hides
+    them, never the reverse).
 
     Test helper standing in for the dataset renderer."""
-    import cv2
-
-    from cdpr_calib.targets import cv_board
-
     rng = np.random.default_rng(0) if rng is None else rng
     w, h = cam.resolution
     img = np.full((h, w), float(background))
     T_cam_base = np.linalg.inv(np.asarray(cam.T_base_cam, float))
-    K = np.asarray(cam.K, float)
-    for pb in targets.platform:
-        spec = targets.board(pb.board)
-        T_cam_board = T_cam_base @ T_base_platform @ np.asarray(pb.T_platform_board, float)
-        if T_cam_board[2, 2] <= 0.05:  # board z points into the board: printed face is at -z
-            continue
-        nx, ny = spec.squares
-        bw, bh = nx * px_per_square, ny * px_per_square
-        board_img = cv_board(spec).generateImage((bw, bh), marginSize=0, borderBits=1)
-        s = spec.square_m / px_per_square
-        src = np.array([[0, 0], [bw, 0], [bw, bh], [0, bh]], np.float32) - 0.5
-        P = np.array([[0, 0, 0], [bw * s, 0, 0], [bw * s, bh * s, 0], [0, bh * s, 0]])
-        pc = P @ T_cam_board[:3, :3].T + T_cam_board[:3, 3]
-        if np.any(pc[:, 2] <= 0):
-            continue
-        dst = (pc[:, :2] / pc[:, 2:]) @ K[:2, :2].T + K[:2, 2]
-        H = cv2.getPerspectiveTransform(src, dst.astype(np.float32))
-        warped = cv2.warpPerspective(board_img.astype(np.float32), H, (w, h),
-                                     flags=cv2.INTER_AREA)
-        mask = cv2.warpPerspective(np.ones_like(board_img, np.float32), H, (w, h),
-                                   flags=cv2.INTER_AREA)
-        img = img * (1 - mask) + warped
+    placed = [(fb.board, T_cam_base @ np.asarray(fb.T_base_board, float))
+              for fb in (targets.fixed if fixed_boards else [])]
+    placed += [(pb.board, T_cam_base @ T_base_platform @ np.asarray(pb.T_platform_board, float))
+               for pb in targets.platform]
+    for board, T_cam_board in placed:
+        img = _draw_board(img, cam, targets.board(board), T_cam_board, px_per_square)
     img += rng.normal(0, noise_grey, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def _draw_board(img: FloatArray, cam: Any, spec: Any, T_cam_board: FloatArray,
+                px_per_square: int) -> FloatArray:
+    """``img`` (h, w) with the board ``spec`` at ``T_cam_board`` warped over it."""
+    import cv2
+
+    from cdpr_calib.targets import cv_board
+
+    if T_cam_board[2, 2] <= 0.05:  # board z points into the board: printed face is at -z
+        return img
+    h, w = img.shape
+    K = np.asarray(cam.K, float)
+    nx, ny = spec.squares
+    bw, bh = nx * px_per_square, ny * px_per_square
+    board_img = cv_board(spec).generateImage((bw, bh), marginSize=0, borderBits=1)
+    s = spec.square_m / px_per_square
+    src = np.array([[0, 0], [bw, 0], [bw, bh], [0, bh]], np.float32) - 0.5
+    P = np.array([[0, 0, 0], [bw * s, 0, 0], [bw * s, bh * s, 0], [0, bh * s, 0]])
+    pc = P @ T_cam_board[:3, :3].T + T_cam_board[:3, 3]
+    if np.any(pc[:, 2] <= 0):
+        return img
+    dst = (pc[:, :2] / pc[:, 2:]) @ K[:2, :2].T + K[:2, 2]
+    H = cv2.getPerspectiveTransform(src, dst.astype(np.float32))
+    warped = cv2.warpPerspective(board_img.astype(np.float32), H, (w, h),
+                                 flags=cv2.INTER_AREA)
+    mask = cv2.warpPerspective(np.ones_like(board_img, np.float32), H, (w, h),
+                               flags=cv2.INTER_AREA)
+    return np.asarray(img * (1 - mask) + warped)
 
 
 def target_from_platform(pt: Any) -> SyntheticTarget:

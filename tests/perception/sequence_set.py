@@ -26,12 +26,16 @@ def write_sequence_set(
     out: Any, n_frames: int = 3, seed: int = 0, stereo_scale: float = 0.5,
     pose_scale: float = 1.0,
     step_m: float = 0.02, cable_width_px: float = 3.0, overwrite: bool = False,
+    targets: Any = None, fixed_boards: bool = False,
 ) -> Any:
     """Write a small sequence set of the cogiro-12 site with the test renderers of
     :mod:`cdpr_perception.synthetic` (distortion-free cameras, pose cameras scaled by
     ``pose_scale``, stereo cameras by ``stereo_scale``; dark cables on a uniform background),
-    with ground truth and the ``cogiro`` preset as ``robot.yaml``. Returns the set's path."""
-    rig, targets, _ = load_site_preset()
+    with ground truth and the ``cogiro`` preset as ``robot.yaml``. ``targets``: instead of the
+    preset's; ``fixed_boards``: its fixed boards drawn in the pose cameras' images too.
+    Returns the set's path."""
+    rig, preset_targets, _ = load_site_preset()
+    targets = preset_targets if targets is None else targets
     cams = []
     for c in rig.cameras:
         c = dataclasses.replace(c, dist=np.zeros(5))
@@ -58,7 +62,8 @@ def write_sequence_set(
                    for i in range(robot.n_cables)]
             for c in cams:
                 if c.role == "pose":
-                    img = render_platform_boards(c, targets, T, rng=rng)
+                    img = render_platform_boards(c, targets, T, rng=rng,
+                                                 fixed_boards=fixed_boards)
                 else:
                     img = np.full((c.resolution[1], c.resolution[0]), 200, np.uint8)
                     for p in pts:

@@ -109,3 +109,34 @@ def test_apply_health_refuses_the_bumped_camera_and_marks_the_measurement() -> N
             assert "excluded" in m.cameras[1].message
             assert err_kept < err_all
     assert flagged_at is not None and flagged_at - 40 <= 30
+
+
+def test_cli_refine_uses_the_fixed_boards_seen_in_the_images(tmp_path, capsys) -> None:
+    """A set whose pose images show a fixed floor board (the planner's what-if board under
+    the workspace, at half resolution; the platform hides part of it): ``cdpr refine`` detects
+    it in at least 3 of the 4 pose cameras, the base frame is observed, and the pose
+    cameras' common motion is less uncertain than with the platform views alone."""
+    from cdpr_datasets.site_presets import load_site_preset
+
+    _, targets, _ = load_site_preset()
+    set_dir = write_sequence_set(tmp_path / "seq", n_frames=2, seed=1, pose_scale=0.5,
+                                 stereo_scale=0.1, step_m=0.05,
+                                 targets=B.with_floor_board(targets), fixed_boards=True)
+    rig = DatasetReader(set_dir).rig()
+    init = tmp_path / "init.yaml"
+    save_rig(B.draw_rig(rig, B.calibration_cov(0.016, 0.5), np.random.default_rng(0)), init)
+    res = {}
+    for key, extra in (("alone", ["--no-fixed-boards"]), ("fixed", [])):
+        out = tmp_path / f"{key}.yaml"
+        assert cdpr_main(["refine", str(set_dir), "--init", str(init), "--out", str(out),
+                          "--json", *extra]) == 0
+        res[key] = json.loads(capsys.readouterr().out)
+    r = res["fixed"]["refinement"]
+    seen = {c for c, b in r["fixed_boards"].items() if "floor4" in b}
+    assert len(seen) >= 3 and seen <= {"cam00", "cam01", "cam02", "cam03"}, r["fixed_boards"]
+    assert r["gauge_held_by_prior"] is None
+    assert "observed through the fixed boards" in \
+        load_rig(tmp_path / "fixed.yaml").metadata["refinement"]["gauge"]
+    alone = res["alone"]["refinement"]["common_motion_sigma"]["trans_mm"]
+    assert r["common_motion_sigma"]["trans_mm"] < 0.8 * alone
+    assert res["alone"]["refinement"]["fixed_boards"] == {}

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from cdpr_calib.observations import BoardDetection
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.rig_refine import PlatformView, RefineOptions, refine_rig
 from cdpr_core.types import FloatArray
@@ -32,10 +33,13 @@ from cdpr_perception.observations import CameraCorners
 
 
 def _refine_job(rig: Rig, views: list[PlatformView], poses: dict[int, FloatArray],
-                options: RefineOptions) -> tuple[Rig, dict[str, Any], float]:
+                options: RefineOptions, fixed: list[BoardDetection] | None = None,
+                fixed_points_base: dict[str, FloatArray] | None = None,
+                ) -> tuple[Rig, dict[str, Any], float]:  # fmt: skip
     """Worker: the refined rig, its summary and the CPU time the job took [s]."""
     t0 = time.process_time()
-    res = refine_rig(rig, views, poses, options)
+    res = refine_rig(rig, views, poses, options, fixed_views=fixed or None,
+                     fixed_points_base=fixed_points_base if fixed else None)
     return res.rig, res.summary(), time.process_time() - t0
 
 
@@ -59,11 +63,19 @@ class OnlineRefiner:
     executor : Executor, optional
         Where the refinement runs (default: one worker process, started on first use).
     options : RefineOptions, optional
+    fixed_points_base : dict[str, (m, 3)], optional
+        Every corner of each fixed board in the base frame [m]: with it, the fixed-board
+        detections handed to :meth:`add_fixed` enter every refinement (the base frame).
+    fixed_keep : int
+        Detections kept per camera and fixed board (the most recent; merged per camera and
+        board by the refinement).
     """
 
     def __init__(self, prior_rig: Rig, names: list[str], every_n: int = 600, window: int = 150,
                  stride: int = 4, executor: Executor | None = None,
-                 options: RefineOptions | None = None) -> None:  # fmt: skip
+                 options: RefineOptions | None = None,
+                 fixed_points_base: dict[str, FloatArray] | None = None,
+                 fixed_keep: int = 10) -> None:  # fmt: skip
         self.prior_rig = prior_rig
         self.names = list(names)
         self.every_n = int(every_n)
@@ -81,6 +93,20 @@ class OnlineRefiner:
         self._future: Future[tuple[Rig, dict[str, Any], float]] | None = None
         self._since = 0
         self.errors: list[str] = []
+        self.fixed_points_base = fixed_points_base
+        self._fixed_keep = max(1, int(fixed_keep))
+        self._fixed: dict[tuple[str, str], deque[BoardDetection]] = {}
+
+    def add_fixed(self, detections: list[BoardDetection]) -> None:
+        """Add fixed-board detections (any camera, a board of ``fixed_points_base``; e.g. a
+        detection pass every few seconds: a static camera sees them the same way in every
+        frame). Detections of other boards are ignored."""
+        if self.fixed_points_base is None:
+            return
+        for d in detections:
+            if d.board in self.fixed_points_base:
+                self._fixed.setdefault((d.camera, d.board), deque(
+                    maxlen=self._fixed_keep)).append(d)
 
     @property
     def rig(self) -> Rig:
@@ -104,8 +130,9 @@ class OnlineRefiner:
             poses = {f: T for f, T, _ in self._frames}
             if self._executor is None:
                 self._executor = ProcessPoolExecutor(max_workers=1)
+            fixed = [d for q in self._fixed.values() for d in q]
             self._future = self._executor.submit(_refine_job, self.prior_rig, views_all, poses,
-                                                 self.options)
+                                                 self.options, fixed, self.fixed_points_base)
         return swapped
 
     def poll(self) -> bool:

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from cdpr_core.geometry import rotation_translation_error
 
 from .lens import RADTAN, LensModel, lens_model
-from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label
+from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label, is_fixed_body
 from .projection import observation_jacobians, transform_points
 
 RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))  # median of |r| / sigma for 2D Gaussian r
@@ -99,6 +99,11 @@ class BAProblem:
         GTSAM's right-perturbation chart ``(omega, v)`` [rad, m] (that of
         :attr:`BAResult.cov_T_base_cam`). With a prior on every camera the problem needs no
         fixed board: the priors hold the gauge (rig refinement, :mod:`cdpr_calib.rig_refine`).
+        A tight prior on one camera holds it too (relative mode, :mod:`cdpr_calib.gauge`).
+    body_prior : dict[body, ((4, 4), (6, 6))]
+        Optional Gaussian prior ``(T_base_body, covariance)`` on moving bodies, covariance in
+        the right-perturbation chart ``(omega, v)`` [rad, m]: a fixed board surveyed with an
+        uncertainty (:mod:`cdpr_calib.gauge`). One such body holds the gauge.
     """
 
     cameras: list[str]
@@ -110,6 +115,7 @@ class BAProblem:
     intrinsics_prior_sigma: dict[str, FloatArray] = field(default_factory=dict)
     lens: dict[str, LensModel | str] = field(default_factory=dict)
     extrinsics_prior_cov: dict[str, FloatArray] = field(default_factory=dict)
+    body_prior: dict[BodyKey, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
 
     def lens_of(self, camera: str) -> LensModel:
         """The lens model of ``camera`` (radtan unless :attr:`lens` names another)."""
@@ -267,8 +273,9 @@ class BAResult:
 
 
 def noise_class(group: ObservationGroup) -> str:
-    """Noise class of a group's body: ``fixed`` (base), ``platform`` or ``board``."""
-    if group.body == BASE_BODY:
+    """Noise class of a group's body: ``fixed`` (base or surveyed board), ``platform`` or
+    ``board``."""
+    if is_fixed_body(group.body):
         return "fixed"
     return "platform" if group.body[0] == "platform" else "board"
 
@@ -343,7 +350,8 @@ def _residuals(
 def check_problem(problem: BAProblem) -> None:
     """Raise :class:`BundleAdjustmentError` when the problem has no gauge or a camera has no
     observations."""
-    held_by_priors = all(c in problem.extrinsics_prior_cov for c in problem.cameras)
+    held_by_priors = bool(problem.extrinsics_prior_cov) or any(
+        g.body in problem.body_prior for g in problem.groups)
     if not held_by_priors and not any(g.body == BASE_BODY for g in problem.groups):
         raise BundleAdjustmentError(
             "no camera sees a fixed surveyed board: the base frame (gauge) is undetermined"
@@ -373,7 +381,7 @@ def group_sigma_px(group: ObservationGroup, sigma_class_px: float, options: BAOp
     ``options.static_sigma_floor_px`` added in quadrature for the views whose detector bias
     never averages out: the fixed boards' and any view standing for several identical ones
     (``n_views > 1``: a still platform seen in many frames)."""
-    repeated = group.body == BASE_BODY or group.n_views > 1
+    repeated = is_fixed_body(group.body) or group.n_views > 1
     if repeated and options.static_sigma_floor_px > 0:
         return float(np.hypot(sigma_class_px, options.static_sigma_floor_px))
     return float(sigma_class_px)
@@ -518,6 +526,10 @@ def _solve_round(
     for cam, cov in problem.extrinsics_prior_cov.items():
         graph.add(gtsam.PriorFactorPose3(keys.cam[cam], _pose3(problem.T_base_cam[cam]),
                                          gtsam.noiseModel.Gaussian.Covariance(cov)))
+    for body, (T_prior, cov) in problem.body_prior.items():
+        if body in keys.body:
+            graph.add(gtsam.PriorFactorPose3(keys.body[body], _pose3(T_prior),
+                                             gtsam.noiseModel.Gaussian.Covariance(cov)))
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(options.max_iterations)
     params.setRelativeErrorTol(1e-12)

@@ -7,6 +7,10 @@ every already located body it sees, a body from every already located camera tha
 candidate poses being averaged (rotation mean and weighted mean of translations) where several
 paths (cycles) exist. Two sweeps over all edges then re-average every node from all its
 neighbours. A camera the graph cannot reach from the base is an error that names it.
+
+Without a surveyed board (relative mode) the chaining starts from a reference camera instead,
+which is the origin; fixed boards surveyed with an uncertainty start it at their surveyed poses
+(``seeds``).
 """
 
 from __future__ import annotations
@@ -103,6 +107,9 @@ def initialise_extrinsics(
     cameras: list[str],
     edges: list[PnPEdge],
     refine_sweeps: int = 2,
+    *,
+    reference: str | None = None,
+    seeds: dict[BodyKey, FloatArray] | None = None,
 ) -> tuple[dict[str, FloatArray], dict[BodyKey, FloatArray], list[BodyKey]]:
     """Locate cameras and bodies in the base frame by chaining PnP poses from the base.
 
@@ -112,6 +119,12 @@ def initialise_extrinsics(
     edges : list[PnPEdge]
     refine_sweeps : int
         Re-averaging sweeps after every node is located.
+    reference : str, optional
+        Relative mode: this camera is the origin (``T_base_cam = I``, the "base" frame is its
+        frame) and the chaining starts from it instead of the fixed boards.
+    seeds : dict[body, (4, 4)], optional
+        Bodies located beforehand (surveyed boards at their surveyed ``T_base_body``); they
+        start the chaining with the base and keep these poses. Returned with the others.
 
     Returns
     -------
@@ -133,6 +146,11 @@ def initialise_extrinsics(
         by_body[e.body].append(e)
     T_base_cam: dict[str, FloatArray] = {}
     T_base_body: dict[BodyKey, FloatArray] = {BASE_BODY: np.eye(4)}
+    if reference is not None:
+        T_base_cam[reference] = np.eye(4)
+        del T_base_body[BASE_BODY]
+    fixed_nodes = set(seeds or {}) | {BASE_BODY}
+    T_base_body.update({b: np.asarray(T, float).copy() for b, T in (seeds or {}).items()})
 
     def locate_camera(cam: str) -> FloatArray | None:
         cand = [
@@ -171,22 +189,26 @@ def initialise_extrinsics(
         msg = (
             f"the camera graph does not connect {', '.join(cut)} to the base frame: no chain of "
             "boards seen in the same frame leads from these cameras to a fixed surveyed board"
+        ) if reference is None else (
+            f"the camera graph does not connect {', '.join(cut)} to the reference camera "
+            f"{reference}: no chain of boards seen in the same frame leads from these cameras "
+            f"to it (connected: {', '.join(sorted(T_base_cam))})"
         )
         if no_views:
             msg += f" ({', '.join(no_views)}: no usable board view at all)"
         raise CameraGraphError(msg, cut)
     for _ in range(refine_sweeps):
         for b in list(T_base_body):
-            if b != BASE_BODY:
+            if b not in fixed_nodes:
                 T = locate_body(b)
                 if T is not None:
                     T_base_body[b] = T
         for c in cameras:
             T = locate_camera(c)
-            if T is not None:
+            if T is not None and c != reference:
                 T_base_cam[c] = T
     unreached = [b for b in by_body if b not in T_base_body]
-    del T_base_body[BASE_BODY]
+    T_base_body.pop(BASE_BODY, None)
     return T_base_cam, T_base_body, unreached
 
 

@@ -22,6 +22,15 @@ from cdpr_core.types import FloatArray, IntArray
 
 BASE_BODY: tuple[str, ...] = ("base",)
 BodyKey = tuple[str, ...]
+SURVEYED = "surveyed"
+"""First element of the body key ``("surveyed", board)`` of a fixed board whose pose is a
+variable of the bundle adjustment (a survey with an uncertainty, or none in relative mode)."""
+
+
+def is_fixed_body(body: BodyKey) -> bool:
+    """Whether ``body`` stands still in the base frame: the base (fixed boards with an exact
+    survey) or a fixed board whose pose is a variable (``("surveyed", board)``)."""
+    return body == BASE_BODY or body[0] == SURVEYED
 
 
 @dataclass(frozen=True)
@@ -66,14 +75,22 @@ class TargetLayout:
         ``T_base_board`` of the surveyed fixed boards.
     platform : dict[str, (4, 4)]
         ``T_platform_board`` of the boards mounted on the platform.
+    survey_sigma : dict[str, float | None]
+        Fixed boards whose pose is a variable of the bundle adjustment (own body
+        ``("surveyed", board)``, board frame = body frame): the value is the survey's 1-sigma
+        per corner [m], or ``None`` for a board whose survey is not used (relative mode).
+        Fixed boards not listed are exact (part of the base body).
     """
 
     board_points: dict[str, FloatArray]
     fixed: dict[str, FloatArray] = field(default_factory=dict)
     platform: dict[str, FloatArray] = field(default_factory=dict)
+    survey_sigma: dict[str, float | None] = field(default_factory=dict)
 
     def body_of(self, board: str, frame_id: int) -> tuple[BodyKey, FloatArray]:
         """Return the body carrying ``board`` in ``frame_id`` and ``T_body_board`` (4, 4)."""
+        if board in self.survey_sigma:
+            return (SURVEYED, board), np.eye(4)
         if board in self.fixed:
             return BASE_BODY, self.fixed[board]
         if board in self.platform:
@@ -104,6 +121,8 @@ def body_label(body: BodyKey) -> str:
     """Human-readable name of a body (``base``, ``platform@12``, ``board3@12``)."""
     if body == BASE_BODY:
         return "base"
+    if body[0] == SURVEYED:
+        return f"{body[1]} (surveyed)"
     if body[0] == "platform":
         return f"platform@{body[1]}"
     return f"{body[1]}@{body[2]}"

@@ -10,7 +10,8 @@ Layout::
       - {name, type: checkerboard, squares: [cols, rows], square_m}      # inner corners
       - {name, type: circlegrid, squares: [cols, rows], square_m, asymmetric: false}
     platform: [{board: <name>, T_platform_board: 4x4}]    # the platform target
-    fixed:    [{board: <name>, T_base_board: 4x4}]        # surveyed reference boards
+    fixed:    [{board: <name>, T_base_board: 4x4,         # surveyed reference boards
+                survey_sigma_mm: 0.5}]                    # optional: survey 1-sigma per corner
 
 A board's points are those of OpenCV's ``cv2.aruco.CharucoBoard`` built from these parameters,
 in the board frame as OpenCV defines it (origin at the board's outer corner, ``x`` along the
@@ -343,10 +344,17 @@ class PlatformBoard:
 
 @dataclass
 class FixedBoard:
-    """A surveyed reference board and its pose ``T_base_board`` (4, 4)."""
+    """A surveyed reference board and its pose ``T_base_board`` (4, 4).
+
+    ``survey_sigma_mm``: 1-sigma of the survey of each of the board's corners [mm] (isotropic,
+    independent corners), from which ``T_base_board`` was fitted; ``None``: the pose is exact
+    (a constant of the bundle adjustment). With a sigma the pose is a variable of the bundle
+    adjustment with that prior (:mod:`cdpr_calib.gauge`).
+    """
 
     board: str
     T_base_board: FloatArray
+    survey_sigma_mm: float | None = None
 
 
 @dataclass
@@ -432,7 +440,9 @@ def targets_to_dict(t: Targets) -> dict[str, Any]:
             for p in t.platform
         ],
         "fixed": [
-            {"board": f.board, "T_base_board": np.asarray(f.T_base_board).tolist()} for f in t.fixed
+            {"board": f.board, "T_base_board": np.asarray(f.T_base_board).tolist(),
+             **({} if f.survey_sigma_mm is None else {"survey_sigma_mm": f.survey_sigma_mm})}
+            for f in t.fixed
         ],
     }
 
@@ -587,6 +597,17 @@ def aprilgrid_from_kalibr_yaml(
     return _aprilgrid_from_dict(entry, str(path), name)
 
 
+def _survey_sigma(entry: dict[str, Any], where: str) -> float | None:
+    """The optional ``survey_sigma_mm`` of a fixed board (a positive number) or ``None``."""
+    v = entry.get("survey_sigma_mm")
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v <= 0:
+        raise TargetFileError(f"{where} (board '{entry['board']}'): field 'survey_sigma_mm' "
+                              f"must be a positive number of mm, got {v!r}")
+    return float(v)
+
+
 def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
     """Validate a parsed target file."""
     data = top_level_mapping(data, source, TargetFileError)
@@ -596,10 +617,7 @@ def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
     boards = [_board_from_dict(b, source, i) for i, b in enumerate(boards_raw)]
     platform: list[PlatformBoard] = []
     fixed: list[FixedBoard] = []
-    for key, cls, tkey in (
-        ("platform", PlatformBoard, "T_platform_board"),
-        ("fixed", FixedBoard, "T_base_board"),
-    ):
+    for key, tkey in (("platform", "T_platform_board"), ("fixed", "T_base_board")):
         raw = data.get(key) or []
         if not isinstance(raw, list):
             raise TargetFileError(f"{source}: field '{key}' must be a list")
@@ -610,7 +628,11 @@ def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
                 T = _rigid(e[tkey], f"{key}[{i}] (board '{e['board']}') field '{tkey}'")
             except TargetFileError as exc:
                 raise TargetFileError(f"{source}: {exc}") from None
-            (platform if key == "platform" else fixed).append(cls(str(e["board"]), T))  # type: ignore[arg-type]
+            if key == "platform":
+                platform.append(PlatformBoard(str(e["board"]), T))
+            else:
+                fixed.append(FixedBoard(str(e["board"]), T,
+                                        _survey_sigma(e, f"{source}: fixed[{i}]")))
     try:
         return Targets(boards, platform, fixed)
     except TargetFileError as exc:

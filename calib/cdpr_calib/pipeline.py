@@ -5,7 +5,8 @@ Stages (each with a progress bar on stderr when ``progress`` is on):
 
 1. detection of every board of ``targets.yaml`` in every image (parallel, cached),
 2. per-camera intrinsics (``cv2.calibrateCamera``, or an initial guess file),
-3. extrinsics from the camera graph (PnP + chaining from the fixed surveyed boards),
+3. extrinsics from the camera graph (PnP + chaining from the fixed surveyed boards, or from
+   a reference camera in relative mode: :mod:`cdpr_calib.gauge`),
 4. one bundle adjustment of board/platform poses, extrinsics and intrinsics with robust
    reweighting and outlier rejection; covariances from the final problem,
 5. trust checks, then ``rig.yaml`` written atomically (an existing file is replaced only then).
@@ -39,11 +40,11 @@ from .camera_graph import (
     CameraGraphError,
     bodies_from_cameras,
     build_groups,
-    initialise_extrinsics,
     pnp_edges,
 )
 from .camera_model import CameraModel
 from .detect import DetectorParams, ImageDetections, detect_images, to_board_detections
+from .gauge import GaugeError, relative_layout, setup_gauge
 from .intrinsics_init import (
     IntrinsicsInitError,
     IntrinsicsInitOptions,
@@ -170,6 +171,8 @@ def layout_from_targets(targets: Targets) -> TargetLayout:
         board_points={b.name: corner_points_board(b) for b in targets.boards},
         fixed={f.board: f.T_base_board for f in targets.fixed},
         platform={p.board: p.T_platform_board for p in targets.platform},
+        survey_sigma={f.board: 1e-3 * f.survey_sigma_mm for f in targets.fixed
+                      if f.survey_sigma_mm is not None},
     )
 
 
@@ -303,6 +306,7 @@ def run_calibration(
     merge_static: bool = True,
     recording: Any = None,
     intrinsics_options: IntrinsicsInitOptions | None = None,
+    reference_camera: str | None = None,
 ) -> CalibrationOutput:
     """Calibrate the rig of an image set (no file is written except the detection cache).
 
@@ -339,6 +343,11 @@ def run_calibration(
         cover less of its image than ``min_coverage`` is not refused: it is initialised with
         a reduced lens model, refined in the bundle adjustment with the other cameras, and
         flagged (``weak_intrinsics`` and the intrinsics' 1-sigma in the summary).
+    reference_camera : str, optional
+        Relative mode with this camera at the origin (the fixed boards' surveys are then not
+        used). Without a fixed board in the targets file the calibration is in relative mode
+        anyway, with the best connected camera as the reference
+        (:func:`cdpr_calib.gauge.best_connected_camera`).
 
     Raises
     ------
@@ -353,15 +362,7 @@ def run_calibration(
         targets = load_targets(targets_path)
     except TargetFileError as exc:
         raise CalibrationError(str(exc)) from None
-    if not targets.fixed:
-        hint = ""
-        if [b.name for b in targets.boards] == ["target"]:  # read from a Kalibr target file
-            hint = (" (a Kalibr target file defines the carried board only: put it in a "
-                    "targets.yaml under 'boards' with a surveyed board under 'fixed')")
-        raise CalibrationError(
-            f"{targets_path}: no fixed surveyed board ('fixed'): the base frame cannot be "
-            f"set{hint}"
-        )
+    relative = reference_camera is not None or not targets.fixed
     reader = _open_set(set_dir, recording, Path(cache_dir) / "frames" if cache_dir else None)
     warnings.extend(getattr(reader, "warnings", []))
     guess = load_initial_guess(init) if init is not None else InitialGuess()
@@ -440,6 +441,8 @@ def run_calibration(
             f"{_smallest_marker_hint(sizes, detector or DetectorParams())}"
         )
     layout = layout_from_targets(targets)
+    if relative:
+        layout = relative_layout(layout)
     if merge_static:
         board_dets = merge_still_platform(merge_static_detections(board_dets, layout), layout)
 
@@ -481,14 +484,20 @@ def run_calibration(
     t0 = time.perf_counter()
     groups = build_groups(board_dets, layout)
     edges = pnp_edges(groups, intr)
-    if guess.T_base_cam and all(c in guess.T_base_cam for c in cameras):
-        T_base_cam = {c: guess.T_base_cam[c].copy() for c in cameras}
-        body_poses = bodies_from_cameras(T_base_cam, edges)
-    else:
-        try:
-            T_base_cam, body_poses, _ = initialise_extrinsics(cameras, edges)
-        except CameraGraphError as exc:
-            raise CalibrationError(str(exc)) from None
+    T_init = guess.T_base_cam if guess.T_base_cam and all(c in guess.T_base_cam
+                                                          for c in cameras) else None
+    try:
+        gauge = setup_gauge(cameras, edges, layout, reference=reference_camera,
+                            relative=relative, T_init=T_init)
+    except (CameraGraphError, GaugeError) as exc:
+        raise CalibrationError(str(exc)) from None
+    T_base_cam, body_poses = gauge.T_base_cam, gauge.body_poses
+    if gauge.mode == "relative":
+        why = "--reference-camera" if reference_camera is not None else \
+            f"{targets_path} has no fixed surveyed board"
+        warnings.append(f"relative mode ({why}): the cameras are in the frame of camera "
+                        f"{gauge.reference_camera}, not in the robot's base frame")
+    say(f"frame: {gauge.frame}")
     if initial_override:
         intr = {
             c: np.asarray(v, float).copy()
@@ -520,6 +529,8 @@ def run_calibration(
         used,
         fixed_intrinsics=set(cameras) if fix_intrinsics else set(),
         lens={c: guess.lens.get(c, "opencv") for c in cameras},
+        extrinsics_prior_cov=gauge.extrinsics_prior_cov,
+        body_prior=gauge.body_prior,
     )
     try:
         res = bundle_adjust(problem, ba_options, progress=say)
@@ -568,7 +579,7 @@ def run_calibration(
         role_warning = _role_warning(cameras, guess, board_dets, layout)
         if role_warning:
             warnings.append(role_warning)
-    rig = build_rig(cameras, resolution, res, guess, per_cam)
+    rig = build_rig(cameras, resolution, res, guess, per_cam, gauge.metadata())
     timings["total_s"] = time.perf_counter() - t_start
     summary = {
         "cameras": per_cam,
@@ -588,6 +599,7 @@ def run_calibration(
         "recording": getattr(reader, "sync_report", {"format": "project"}),
         "problems": problems,
         "trustworthy": not problems,
+        "gauge": gauge.metadata(),
         **{k: v for k, v in timings.items()},
     }
     return CalibrationOutput(
@@ -611,8 +623,12 @@ def build_rig(
     res: BAResult,
     guess: InitialGuess,
     per_cam: dict[str, dict[str, float]],
+    gauge: dict[str, Any] | None = None,
 ) -> Rig:
-    """The calibrated rig with covariances (base-frame convention of :class:`CameraModel`)."""
+    """The calibrated rig with covariances (base-frame convention of :class:`CameraModel`).
+
+    ``gauge``: :meth:`cdpr_calib.gauge.Gauge.metadata`, written as the metadata ``frame``
+    (what the "base" frame of ``T_base_cam`` is) and ``gauge``."""
     models = []
     for c in cameras:
         lens = lens_model(guess.lens.get(c, "opencv"))
@@ -644,6 +660,9 @@ def build_rig(
         "method": "ChArUco + calibrateCamera + camera-graph PnP chaining + GTSAM BA (IRLS Huber)",
         "cov_T_base_cam_convention": "base-frame left perturbation (dtheta rad, dt m)",
     }
+    if gauge is not None:
+        meta["frame"] = gauge["frame"]
+        meta["gauge"] = dict(gauge)
     return Rig(models, meta)
 
 
@@ -659,6 +678,8 @@ def summary_table(summary: dict[str, Any]) -> str:
             f"{s['rms_px']:7.3f} {s['rot_sigma_deg']:8.4f} {s['trans_sigma_mm']:7.2f} "
             f"{s['fx_px']:9.2f}"
         )
+    if "gauge" in summary:
+        lines.append(f"frame: {summary['gauge']['frame']}")
     for c, w in summary.get("weak_intrinsics", {}).items():
         sig = w["sigma_intrinsics"]
         lines.append(f"{c}: weak intrinsics (estimated with the other cameras' help), 1-sigma "
@@ -687,8 +708,12 @@ def calibrate_set(
     roles_from: str | Path | None = None,
     detector: DetectorParams | None = None,
     recording: Any = None,
+    reference_camera: str | None = None,
 ) -> dict[str, Any]:
     """Calibrate ``set_dir`` and write ``out_rig`` (atomically) and the report.
+
+    ``reference_camera``: relative mode with this camera at the origin
+    (:func:`run_calibration`).
 
     ``detector``: detection settings (default :class:`~cdpr_calib.detect.DetectorParams`);
     ``recording``: format, topics and frame grouping of ``set_dir``
@@ -734,6 +759,7 @@ def calibrate_set(
         log=log,
         detector=detector,
         recording=recording,
+        reference_camera=reference_camera,
     )
     summary = out.summary
     if report_dir is not None:

@@ -23,7 +23,7 @@ import matplotlib
 import numpy as np
 
 from .atomic_io import save_figure_atomic, write_text_atomic
-from .observations import BASE_BODY
+from .observations import BASE_BODY, SURVEYED, FloatArray
 from .rig_3d import write_rig_ply
 
 matplotlib.use("Agg")
@@ -131,14 +131,23 @@ def _rig_figure(out: CalibrationOutput, path: Path) -> None:
         for a in A:
             ax.plot([a[0], a[0]], [a[1], a[1]], [0.0, a[2]], "C3:", lw=0.8)
         ax.legend(loc="upper left", fontsize=7)
-    for name, T in out.layout.fixed.items():
+    for name, T_survey in out.layout.fixed.items():
+        T: FloatArray | None
+        # a board whose pose the BA estimated (surveyed with a sigma, relative mode) is drawn
+        # where the BA put it
+        T = out.result.body_poses.get((SURVEYED, name),
+                                      None if name in out.layout.survey_sigma else T_survey)
+        if T is None:
+            continue
         pts = out.layout.board_points[name] @ T[:3, :3].T + T[:3, 3]
         ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1, c="k")
         ax.text(*pts.mean(axis=0), name, fontsize=7)
     ax.set_xlabel("x base [m]")
     ax.set_ylabel("y base [m]")
     ax.set_zlabel("z base [m]")
-    ax.set_title("rig in the robot base frame (axes: base x y z; green: optical axes)")
+    frame = out.summary.get("gauge", {}).get("frame", "base")
+    ax.set_title(f"rig in the frame: {frame}\n(axes: x y z of that frame; green: optical axes)",
+                 fontsize=8)
     save_figure_atomic(fig, path, dpi=80)
     plt.close(fig)
 
@@ -190,6 +199,7 @@ def write_report(out: CalibrationOutput, folder: Path) -> Path:
 <body><h1>Rig calibration: {verdict}</h1>
 <p>corner noise {s["sigma_px"]:.3f} px, variance factor {s["variance_factor"]:.3f},
 {s["n_corners"]} corners, {s["n_rejected"]} rejected, {s["total_s"]:.1f} s.</p>
+<p>frame of the extrinsics: {html.escape(str(s.get("gauge", {}).get("frame", "base")))}</p>
 <table><tr><th>camera</th><th>frames</th><th>corners</th><th>rejected</th><th>RMS px</th>
 <th>1&sigma; rot deg</th><th>1&sigma; trans mm</th><th>fx px</th><th>1&sigma; fx px</th></tr>
 {"".join(rows)}</table>

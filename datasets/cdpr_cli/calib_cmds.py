@@ -78,6 +78,7 @@ def _calibrate(args: argparse.Namespace) -> int:
                 log=log,
                 detector=_detector(args),
                 recording=recording_options(args),
+                reference_camera=args.reference_camera,
             )
     except UntrustworthyCalibrationError as exc:
         raise UntrustworthyError(str(exc)) from None
@@ -163,6 +164,12 @@ def register(commands: Any, bench: Any) -> None:
         "--roles",
         default=None,
         help="rig.yaml whose camera roles / stereo pairs are copied (nothing else)",
+    )
+    p.add_argument(
+        "--reference-camera", default=None, metavar="NAME",
+        help="relative mode: this camera is the origin of the rig's frame (scale from the "
+             "boards; the fixed boards' surveys are not used). Without a fixed board in "
+             "--targets the best connected camera is the reference",
     )
     add_jobs_option(p, "detection workers")
     add_executor_args(p)

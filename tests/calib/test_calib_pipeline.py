@@ -208,16 +208,29 @@ def test_too_few_views_names_the_camera(image_set, tmp_path, shared_cache) -> No
     assert not (tmp_path / "rig.yaml").exists()
 
 
-def test_targets_without_fixed_board_and_bad_init_are_clear_errors(
+def test_targets_without_fixed_board_calibrate_in_relative_mode_bad_init_is_an_error(
     image_set, tmp_path, shared_cache
 ) -> None:
-    root, _ = image_set
+    root, truth = image_set
     t = yaml.safe_load((root / "targets.yaml").read_text())
     t["fixed"] = []
     p = tmp_path / "targets.yaml"
     p.write_text(yaml.safe_dump(t))
-    with pytest.raises(CalibrationError, match="fixed surveyed board"):
-        calibrate_set(root, p, tmp_path / "rig.yaml")
+    summary = calibrate_set(root, p, tmp_path / "rig.yaml", cache_dir=shared_cache)
+    ref = summary["gauge"]["reference_camera"]
+    assert summary["gauge"]["mode"] == "relative" and ref in ("cam00", "cam01", "cam02")
+    assert any("relative mode" in w and ref in w for w in summary["warnings"])
+    rig = load_rig(tmp_path / "rig.yaml")
+    assert rig.metadata["frame"].startswith(f"camera {ref}")
+    T_true = {m.name: m.T_base_cam for m in truth["models"]}
+    for m in truth["models"]:  # the truth expressed in the reference camera's frame
+        rot, tr = rotation_translation_error(rig[m.name].T_base_cam,
+                                             np.linalg.inv(T_true[ref]) @ T_true[m.name])
+        assert np.degrees(rot) < 1.0 and tr < 0.03, (m.name, np.degrees(rot), tr)
+    assert np.allclose(rig[ref].T_base_cam, np.eye(4), atol=1e-6)
+    with pytest.raises(CalibrationError, match="--reference-camera camX is not a camera.*cam00"):
+        calibrate_set(root, p, tmp_path / "rig2.yaml", cache_dir=shared_cache,
+                      reference_camera="camX")
     bad = tmp_path / "init.yaml"
     bad.write_text("cam0: {camera_model: pinhole}\n")
     with pytest.raises(CalibrationError, match="intrinsics"):

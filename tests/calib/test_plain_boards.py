@@ -143,12 +143,13 @@ def test_kalibr_yaml_of_another_target_is_a_clear_error(tmp_path: Path) -> None:
         load_targets(p)
 
 
-def test_kalibr_target_alone_cannot_set_the_base_frame(tmp_path: Path) -> None:
+def test_kalibr_target_alone_is_accepted_for_relative_mode(tmp_path: Path) -> None:
+    """No fixed board is no longer a refusal (relative mode): the empty recording is."""
     from cdpr_calib.pipeline import CalibrationError, run_calibration
 
     p = tmp_path / "checker.yaml"
     p.write_text("target_type: 'checkerboard'\ntargetCols: 6\ntargetRows: 7\n"
                  "rowSpacingMeters: 0.06\ncolSpacingMeters: 0.06\n")
-    with pytest.raises(CalibrationError, match="checker.yaml: no fixed surveyed board.*Kalibr "
-                                               "target file defines the carried board only"):
-        run_calibration(tmp_path, p)
+    (tmp_path / "rec").mkdir()
+    with pytest.raises(CalibrationError, match="rec: layout not recognised"):
+        run_calibration(tmp_path / "rec", p)

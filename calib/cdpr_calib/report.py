@@ -23,7 +23,7 @@ import matplotlib
 import numpy as np
 
 from .atomic_io import save_figure_atomic, write_text_atomic
-from .observations import BASE_BODY, SURVEYED, FloatArray
+from .observations import BASE_BODY, SURVEYED
 from .rig_3d import write_rig_ply
 
 matplotlib.use("Agg")
@@ -132,14 +132,13 @@ def _rig_figure(out: CalibrationOutput, path: Path) -> None:
             ax.plot([a[0], a[0]], [a[1], a[1]], [0.0, a[2]], "C3:", lw=0.8)
         ax.legend(loc="upper left", fontsize=7)
     for name, T_survey in out.layout.fixed.items():
-        T: FloatArray | None
         # a board whose pose the BA estimated (surveyed with a sigma, relative mode) is drawn
         # where the BA put it
-        T = out.result.body_poses.get((SURVEYED, name),
-                                      None if name in out.layout.survey_sigma else T_survey)
-        if T is None:
+        T_board = out.result.body_poses.get((SURVEYED, name),
+                                            None if name in out.layout.survey_sigma else T_survey)
+        if T_board is None:
             continue
-        pts = out.layout.board_points[name] @ T[:3, :3].T + T[:3, 3]
+        pts = out.layout.board_points[name] @ T_board[:3, :3].T + T_board[:3, 3]
         ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1, c="k")
         ax.text(*pts.mean(axis=0), name, fontsize=7)
     ax.set_xlabel("x base [m]")

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .camera_graph import PnPEdge, bodies_from_cameras, initialise_extrinsics
 from .observations import SURVEYED, BodyKey, FloatArray, TargetLayout
@@ -104,6 +105,20 @@ def survey_pose_cov(p_board: FloatArray, sigma_m: float) -> FloatArray:
     if np.linalg.cond(info) > 1e12:
         raise GaugeError("surveyed points are collinear or fewer than 3: the pose is undetermined")
     return np.asarray(float(sigma_m) ** 2 * np.linalg.inv(info), dtype=float)
+
+
+def fit_board_pose(p_board: FloatArray, p_base: FloatArray) -> FloatArray:
+    """``T_base_board`` (4, 4) that best maps a board's corners ``p_board`` (n, 3) [m] onto
+    their surveyed positions ``p_base`` (n, 3) [m] (least squares: Kabsch through
+    ``Rotation.align_vectors``): what to write in ``targets.yaml`` for a board whose corners
+    were surveyed, with ``survey_sigma_mm`` the survey's 1-sigma per corner."""
+    a, b = np.asarray(p_board, float), np.asarray(p_base, float)
+    ma, mb = a.mean(axis=0), b.mean(axis=0)
+    rot, _ = Rotation.align_vectors(b - mb, a - ma)
+    T = np.eye(4)
+    T[:3, :3] = rot.as_matrix()
+    T[:3, 3] = mb - T[:3, :3] @ ma
+    return T
 
 
 def best_connected_camera(cameras: list[str], edges: list[PnPEdge]) -> str:

@@ -62,22 +62,50 @@ def relative_trial(scene: SynthScene, reference: str | None = None,
     return ref, errors(res, truth)
 
 
-def survey_trial(scene: SynthScene, sigma_m: float, rng: np.random.Generator,
-                 exact: bool = False) -> dict[str, dict[str, float]]:
-    """Every fixed board of ``scene`` surveyed corner by corner with noise ``sigma_m`` [m]
-    (``T_base_board`` fitted to the noisy corners, :func:`cdpr_calib.gauge.fit_board_pose`),
-    then the BA with the survey prior (``exact``: the baseline that takes the fitted poses as
-    exact); errors against the truth in the base frame."""
-    fixed, sig = {}, {}
+def surveyed_corners(scene: SynthScene, sigma_m: float, rng: np.random.Generator
+                     ) -> dict[str, np.ndarray]:  # fmt: skip
+    """Per fixed board of ``scene``: its corners in the base frame (n, 3) [m] as a survey
+    with noise ``sigma_m`` per corner and axis would give them."""
+    out = {}
     for b, T in scene.layout.fixed.items():
         p = scene.layout.board_points[b]
-        p_base = p @ T[:3, :3].T + T[:3, 3] + rng.normal(0.0, sigma_m, p.shape)
-        fixed[b] = fit_board_pose(p, p_base)
-        sig[b] = sigma_m
-    layout = TargetLayout(scene.layout.board_points, fixed, dict(scene.layout.platform),
-                          {} if exact else dict(sig))  # type: ignore[arg-type]  # fmt: skip
+        out[b] = p @ T[:3, :3].T + T[:3, 3] + rng.normal(0.0, sigma_m, p.shape)
+    return out
+
+
+def survey_trial(scene: SynthScene, sigma_m: float, rng: np.random.Generator,
+                 exact: bool = False) -> dict[str, dict[str, float]]:
+    """Every fixed board of ``scene`` surveyed corner by corner (:func:`surveyed_corners`,
+    ``T_base_board`` fitted to the noisy corners, :func:`cdpr_calib.gauge.fit_board_pose`),
+    then the BA with the survey prior (``exact``: the baseline that takes the fitted poses as
+    exact); errors against the truth in the base frame."""
+    surv = surveyed_corners(scene, sigma_m, rng)
+    fixed = {b: fit_board_pose(scene.layout.board_points[b], p) for b, p in surv.items()}
+    sig: dict[str, float | None] = {} if exact else dict.fromkeys(fixed, sigma_m)
+    layout = TargetLayout(scene.layout.board_points, fixed, dict(scene.layout.platform), sig)
     _, res = solve(scene, layout)
     return errors(res, scene.T_base_cam)
+
+
+def aligned_after_trial(scene: SynthScene, sigma_m: float, rng: np.random.Generator
+                        ) -> dict[str, dict[str, float]]:  # fmt: skip
+    """Baseline: relative mode, then a rigid fit after the fact of the fixed boards' corners
+    as the BA placed them (reference camera's frame) onto their surveyed positions
+    (:func:`surveyed_corners`); the covariance is relative mode's, without the survey's."""
+    surv = surveyed_corners(scene, sigma_m, rng)
+    gauge, res = solve(scene, relative_layout(scene.layout), relative=True)
+    p_ref, p_base = [], []
+    for b, p in surv.items():
+        T = res.body_poses.get(("surveyed", b))
+        if T is not None:
+            pts = scene.layout.board_points[b]
+            p_ref.append(pts @ T[:3, :3].T + T[:3, 3])
+            p_base.append(p)
+    T_base_ref = fit_board_pose(np.concatenate(p_ref), np.concatenate(p_base))
+    res.T_base_cam = {c: T_base_ref @ T for c, T in res.T_base_cam.items()}
+    # a constant left factor leaves the right-chart covariance as it is
+    return errors(res, {c: T for c, T in scene.T_base_cam.items()
+                        if c != gauge.reference_camera})  # fmt: skip
 
 
 def summarise(per_cam: list[dict[str, dict[str, float]]]) -> dict[str, Any]:

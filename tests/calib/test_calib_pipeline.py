@@ -316,3 +316,36 @@ def test_opencv_peer_whole_rig_links_cameras_the_carried_board_does_not() -> Non
 
     no_fixed = TargetLayout(s.layout.board_points, {}, s.layout.platform)
     assert "fixed board" in opencv_whole_rig(s.cameras, res, dets, no_fixed)["error"]
+
+
+def test_surveyed_board_sigma_and_cli_reference_camera(image_set, tmp_path, shared_cache,
+                                                       capsys) -> None:  # fmt: skip
+    """A fixed board surveyed with 0.5 mm per corner: its pose a BA variable, the cameras in
+    the base frame with a covariance that includes the survey; ``--reference-camera``."""
+    root, truth = image_set
+    t = yaml.safe_load((root / "targets.yaml").read_text())
+    for f in t["fixed"]:
+        f["survey_sigma_mm"] = 0.5
+    p = tmp_path / "targets.yaml"
+    p.write_text(yaml.safe_dump(t))
+    exact = run_calibration(root, root / "targets.yaml", cache_dir=shared_cache)
+    surv = run_calibration(root, p, cache_dir=shared_cache)
+    assert exact.summary["gauge"]["mode"] == "fixed"
+    assert surv.summary["gauge"]["mode"] == "surveyed"
+    assert surv.rig.metadata["frame"].startswith("base (surveyed boards")
+    grow = []
+    for m in truth["models"]:
+        rot, tr = rotation_translation_error(surv.rig[m.name].T_base_cam, m.T_base_cam)
+        assert np.degrees(rot) < 1.0 and tr < 0.03, (m.name, np.degrees(rot), tr)
+        s_ex = exact.summary["cameras"][m.name]["trans_sigma_mm"]
+        s_sv = surv.summary["cameras"][m.name]["trans_sigma_mm"]
+        assert s_sv >= 0.99 * s_ex
+        grow.append(s_sv / s_ex)
+    assert max(grow) > 1.05, grow  # the survey's uncertainty shows in the covariance
+    out = tmp_path / "rig.yaml"
+    rc = main(["calibrate", str(root), "--targets", str(root / "targets.yaml"), "--out",
+               str(out), "--reference-camera", "cam01", "--json"])  # fmt: skip
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["gauge"]["reference_camera"] == "cam01"
+    assert np.allclose(load_rig(out)["cam01"].T_base_cam, np.eye(4), atol=1e-6)

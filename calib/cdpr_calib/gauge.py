@@ -121,6 +121,13 @@ def fit_board_pose(p_board: FloatArray, p_base: FloatArray) -> FloatArray:
     return T
 
 
+def _surveyed_points(layout: TargetLayout, board: str) -> FloatArray:
+    """The surveyed corners of ``board`` in its frame (n, 3) [m]: ``survey_corners`` or all."""
+    ids = layout.survey_corners.get(board)
+    pts = layout.board_points[board]
+    return pts if ids is None else pts[ids]
+
+
 def best_connected_camera(cameras: list[str], edges: list[PnPEdge]) -> str:
     """The camera that shares the most bodies with other cameras (sum over the bodies it sees
     of the number of other cameras seeing them); ties go to the first in ``cameras``."""
@@ -138,7 +145,7 @@ def best_connected_camera(cameras: list[str], edges: list[PnPEdge]) -> str:
 def relative_layout(layout: TargetLayout) -> TargetLayout:
     """``layout`` for relative mode: every fixed board an unknown static body."""
     return TargetLayout(layout.board_points, dict(layout.fixed), dict(layout.platform),
-                        dict.fromkeys(layout.fixed))  # fmt: skip
+                        dict.fromkeys(layout.fixed), dict(layout.survey_corners))  # fmt: skip
 
 
 def setup_gauge(
@@ -198,7 +205,7 @@ def setup_gauge(
     else:
         T_c, bodies, _ = initialise_extrinsics(cameras, edges, seeds=seeds)
     priors: dict[BodyKey, tuple[FloatArray, FloatArray]] = {
-        (SURVEYED, b): (layout.fixed[b], survey_pose_cov(layout.board_points[b], s))
+        (SURVEYED, b): (layout.fixed[b], survey_pose_cov(_surveyed_points(layout, b), s))
         for b, s in surveyed.items()
     }
     if surveyed:

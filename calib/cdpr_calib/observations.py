@@ -80,12 +80,16 @@ class TargetLayout:
         ``("surveyed", board)``, board frame = body frame): the value is the survey's 1-sigma
         per corner [m], or ``None`` for a board whose survey is not used (relative mode).
         Fixed boards not listed are exact (part of the base body).
+    survey_corners : dict[str, (k,) int]
+        Ids of the corners that were surveyed, for the boards of ``survey_sigma`` whose
+        survey did not take all corners.
     """
 
     board_points: dict[str, FloatArray]
     fixed: dict[str, FloatArray] = field(default_factory=dict)
     platform: dict[str, FloatArray] = field(default_factory=dict)
     survey_sigma: dict[str, float | None] = field(default_factory=dict)
+    survey_corners: dict[str, IntArray] = field(default_factory=dict)
 
     def body_of(self, board: str, frame_id: int) -> tuple[BodyKey, FloatArray]:
         """Return the body carrying ``board`` in ``frame_id`` and ``T_body_board`` (4, 4)."""

@@ -173,6 +173,8 @@ def layout_from_targets(targets: Targets) -> TargetLayout:
         platform={p.board: p.T_platform_board for p in targets.platform},
         survey_sigma={f.board: 1e-3 * f.survey_sigma_mm for f in targets.fixed
                       if f.survey_sigma_mm is not None},
+        survey_corners={f.board: np.asarray(f.survey_corners, dtype=np.int64)
+                        for f in targets.fixed if f.survey_corners is not None},
     )
 
 

@@ -11,7 +11,8 @@ Layout::
       - {name, type: circlegrid, squares: [cols, rows], square_m, asymmetric: false}
     platform: [{board: <name>, T_platform_board: 4x4}]    # the platform target
     fixed:    [{board: <name>, T_base_board: 4x4,         # surveyed reference boards
-                survey_sigma_mm: 0.5}]                    # optional: survey 1-sigma per corner
+                survey_sigma_mm: 0.5,                     # optional: survey 1-sigma per corner
+                survey_corners: [0, 7, 40, 47]}]          # optional: the surveyed corner ids
 
 A board's points are those of OpenCV's ``cv2.aruco.CharucoBoard`` built from these parameters,
 in the board frame as OpenCV defines it (origin at the board's outer corner, ``x`` along the
@@ -349,12 +350,14 @@ class FixedBoard:
     ``survey_sigma_mm``: 1-sigma of the survey of each of the board's corners [mm] (isotropic,
     independent corners), from which ``T_base_board`` was fitted; ``None``: the pose is exact
     (a constant of the bundle adjustment). With a sigma the pose is a variable of the bundle
-    adjustment with that prior (:mod:`cdpr_calib.gauge`).
+    adjustment with that prior (:mod:`cdpr_calib.gauge`). ``survey_corners``: ids (into the
+    board's corner list) of the corners that were surveyed; ``None``: all of them.
     """
 
     board: str
     T_base_board: FloatArray
     survey_sigma_mm: float | None = None
+    survey_corners: tuple[int, ...] | None = None
 
 
 @dataclass
@@ -441,7 +444,8 @@ def targets_to_dict(t: Targets) -> dict[str, Any]:
         ],
         "fixed": [
             {"board": f.board, "T_base_board": np.asarray(f.T_base_board).tolist(),
-             **({} if f.survey_sigma_mm is None else {"survey_sigma_mm": f.survey_sigma_mm})}
+             **({} if f.survey_sigma_mm is None else {"survey_sigma_mm": f.survey_sigma_mm}),
+             **({} if f.survey_corners is None else {"survey_corners": list(f.survey_corners)})}
             for f in t.fixed
         ],
     }
@@ -608,6 +612,25 @@ def _survey_sigma(entry: dict[str, Any], where: str) -> float | None:
     return float(v)
 
 
+def _survey_corners(entry: dict[str, Any], boards: list[BoardSpec], where: str
+                    ) -> tuple[int, ...] | None:  # fmt: skip
+    """The optional ``survey_corners`` of a fixed board: at least 3 distinct corner ids of
+    the board, or ``None``."""
+    v = entry.get("survey_corners")
+    if v is None:
+        return None
+    spec = next((b for b in boards if b.name == str(entry["board"])), None)
+    n = spec.n_corners if spec is not None else None
+    ok = isinstance(v, list) and len(set(map(str, v))) == len(v) >= 3 and all(
+        isinstance(i, int) and not isinstance(i, bool) and 0 <= i and (n is None or i < n)
+        for i in v)
+    if not ok:
+        raise TargetFileError(f"{where} (board '{entry['board']}'): field 'survey_corners' must "
+                              f"list at least 3 distinct corner ids in 0..{(n or 1) - 1}, "
+                              f"got {v!r}")
+    return tuple(int(i) for i in v)
+
+
 def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
     """Validate a parsed target file."""
     data = top_level_mapping(data, source, TargetFileError)
@@ -631,8 +654,9 @@ def targets_from_dict(data: Any, source: str = "<dict>") -> Targets:
             if key == "platform":
                 platform.append(PlatformBoard(str(e["board"]), T))
             else:
-                fixed.append(FixedBoard(str(e["board"]), T,
-                                        _survey_sigma(e, f"{source}: fixed[{i}]")))
+                where = f"{source}: fixed[{i}]"
+                fixed.append(FixedBoard(str(e["board"]), T, _survey_sigma(e, where),
+                                        _survey_corners(e, boards, where)))
     try:
         return Targets(boards, platform, fixed)
     except TargetFileError as exc:

@@ -62,27 +62,33 @@ def relative_trial(scene: SynthScene, reference: str | None = None,
     return ref, errors(res, truth)
 
 
-def surveyed_corners(scene: SynthScene, sigma_m: float, rng: np.random.Generator
-                     ) -> dict[str, np.ndarray]:  # fmt: skip
-    """Per fixed board of ``scene``: its corners in the base frame (n, 3) [m] as a survey
-    with noise ``sigma_m`` per corner and axis would give them."""
+def surveyed_corners(scene: SynthScene, sigma_m: float, rng: np.random.Generator,
+                     ids: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Per fixed board of ``scene``: its corners (those of ``ids`` where given) in the base
+    frame (n, 3) [m] as a survey with noise ``sigma_m`` per corner and axis would give them."""
     out = {}
     for b, T in scene.layout.fixed.items():
         p = scene.layout.board_points[b]
+        if ids is not None and b in ids:
+            p = p[ids[b]]
         out[b] = p @ T[:3, :3].T + T[:3, 3] + rng.normal(0.0, sigma_m, p.shape)
     return out
 
 
 def survey_trial(scene: SynthScene, sigma_m: float, rng: np.random.Generator,
-                 exact: bool = False) -> dict[str, dict[str, float]]:
-    """Every fixed board of ``scene`` surveyed corner by corner (:func:`surveyed_corners`,
-    ``T_base_board`` fitted to the noisy corners, :func:`cdpr_calib.gauge.fit_board_pose`),
-    then the BA with the survey prior (``exact``: the baseline that takes the fitted poses as
-    exact); errors against the truth in the base frame."""
-    surv = surveyed_corners(scene, sigma_m, rng)
-    fixed = {b: fit_board_pose(scene.layout.board_points[b], p) for b, p in surv.items()}
+                 exact: bool = False, ids: dict[str, np.ndarray] | None = None
+                 ) -> dict[str, dict[str, float]]:  # fmt: skip
+    """Every fixed board of ``scene`` surveyed corner by corner (:func:`surveyed_corners`;
+    only the corners ``ids`` where given), ``T_base_board`` fitted to the noisy corners
+    (:func:`cdpr_calib.gauge.fit_board_pose`), then the BA with the survey prior (``exact``:
+    the baseline that takes the fitted poses as exact); errors against the truth in the base
+    frame."""
+    surv = surveyed_corners(scene, sigma_m, rng, ids)
+    pts = scene.layout.board_points
+    fixed = {b: fit_board_pose(pts[b] if ids is None or b not in ids else pts[b][ids[b]], p)
+             for b, p in surv.items()}  # fmt: skip
     sig: dict[str, float | None] = {} if exact else dict.fromkeys(fixed, sigma_m)
-    layout = TargetLayout(scene.layout.board_points, fixed, dict(scene.layout.platform), sig)
+    layout = TargetLayout(pts, fixed, dict(scene.layout.platform), sig, dict(ids or {}))
     _, res = solve(scene, layout)
     return errors(res, scene.T_base_cam)
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.ba_problem import pose_error
@@ -102,6 +103,20 @@ def test_surveyed_board_uncertainty_in_the_ba_monte_carlo() -> None:
     assert b["nees_mean"] > 4.0 and b["pos_ratio"] > 2.0, b
 
 
+def test_four_surveyed_corners_only() -> None:
+    """Only the board's 4 outermost corners surveyed (survey_corners): a prior that assumed
+    all 48 would be too tight; with the 4 the errors stay consistent."""
+    p = grid_points()
+    ids = {"fixed0": np.array([0, 7, 40, 47])}
+    assert np.all(np.diag(survey_pose_cov(p[ids["fixed0"]], 1.0))
+                  > 2.0 * np.diag(survey_pose_cov(p, 1.0))[[0, 1, 2, 3, 4, 5]])  # fmt: skip
+    trials = [survey_trial(make_scene(n_cams=4, n_frames=30, seed=s), SIGMA_SURVEY,
+                           np.random.default_rng([s, 2]), ids=ids) for s in range(4)]  # fmt: skip
+    s = summarise(trials)
+    assert 0.5 < s["nees_mean"] < 2.0, s
+    assert s["pos_ratio"] < 1.3 and s["rot_ratio"] < 1.3, s
+
+
 @pytest.mark.slow
 def test_surveyed_boards_on_the_cogiro_site_monte_carlo() -> None:
     """Second site, four surveyed fixed boards."""
@@ -122,7 +137,17 @@ def test_survey_sigma_field_round_trip_and_bad_value(tmp_path: Path) -> None:
     save_targets(t, p)
     back = load_targets(p)
     assert back.fixed[0].survey_sigma_mm == 0.5 and back.fixed[1].survey_sigma_mm is None
-    p.write_text(p.read_text().replace("survey_sigma_mm: 0.5", "survey_sigma_mm: -1"))
+    text = p.read_text()
+    p.write_text(text.replace("survey_sigma_mm: 0.5", "survey_sigma_mm: -1"))
     with pytest.raises(TargetFileError, match=rf"{p}: fixed\[0\] \(board '.*'\): field "
                                               "'survey_sigma_mm' must be a positive number"):
+        load_targets(p)
+    t.fixed[0].survey_corners = (0, 3, 5)
+    save_targets(t, p)
+    assert load_targets(p).fixed[0].survey_corners == (0, 3, 5)
+    data = yaml.safe_load(p.read_text())
+    data["fixed"][0]["survey_corners"] = [0, 3, 100000]
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(TargetFileError, match=r"fixed\[0\] \(board '.*'\): field "
+                                              r"'survey_corners' must list at least 3 distinct"):
         load_targets(p)

@@ -5,7 +5,9 @@ camera (9 for the radtan lens ``k1 k2 p1 p2 k3``, 12 for rational, 8 for equidis
 :mod:`cdpr_calib.lens` and ``BAProblem.lens``), and the pose ``T_base_body`` (Pose3) of
 every moving body (a hand-carried board in a frame, the platform in a frame). The base body
 (fixed surveyed boards) is a constant: it fixes the gauge, so the cameras come out in the
-robot's base frame.
+robot's base frame. Boards surveyed with an uncertainty are bodies with a prior
+(``BAProblem.body_prior``), and relative mode holds one camera by a tight prior
+(``BAProblem.extrinsics_prior_cov``); see :mod:`cdpr_calib.gauge`.
 
 Each factor is one detection (one camera, one body, one frame): a GTSAM ``CustomFactor``
 whose error is the stacked pixel residuals of its corners and whose Jacobians are the

@@ -22,11 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
 from cdpr_core.types import FloatArray
-from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
+from cdpr_core.validation import StrictModel, finite_array, validate_document
+from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text
 
 GRAVITY_M_PER_S2 = 9.80665
 """Standard gravity g (m/s²)."""
@@ -37,20 +38,11 @@ class RobotFileError(ValueError):
 
 
 def _finite_vector(value: Any, n: int, what: str) -> list[float]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n,):
-        raise ValueError(f"{what} must have {n} numbers, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be finite, got {arr.tolist()}")
-    return [float(v) for v in arr]
+    return [float(v) for v in finite_array(value, (n,), what)]
 
 
 def _rigid_matrix(value: Any, what: str) -> list[list[float]]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (4, 4):
-        raise ValueError(f"{what} must be a 4x4 matrix, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} must be finite")
+    arr = finite_array(value, (4, 4), what)
     R = arr[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise ValueError(f"{what} rotation block is not a rotation matrix")
@@ -59,8 +51,7 @@ def _rigid_matrix(value: Any, what: str) -> list[list[float]]:
     return arr.tolist()
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_Strict = StrictModel
 
 
 class CableAttachment(_Strict):
@@ -97,10 +88,7 @@ class PlatformParams(_Strict):
     @field_validator("inertia", mode="before")
     @classmethod
     def _inertia(cls, v: Any) -> list[list[float]]:
-        arr = np.asarray(v, dtype=float)
-        if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"inertia must be a finite 3x3 matrix, got shape {arr.shape}")
-        return arr.tolist()
+        return finite_array(v, (3, 3), "inertia").tolist()
 
 
 class CableParams(_Strict):
@@ -259,21 +247,9 @@ def euler_xyz_deg_to_rotvec(angles_deg: Any) -> FloatArray:
     return np.asarray(Rotation.from_euler("xyz", angles_deg, degrees=True).as_rotvec())
 
 
-def _format_validation(err: ValidationError, source: str) -> str:
-    lines = [f"invalid robot file {source}:"]
-    for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "<root>"
-        lines.append(f"  field '{loc}': {e['msg']}")
-    return "\n".join(lines)
-
-
 def robot_from_dict(data: Any, source: str = "<dict>") -> RobotModel:
     """Validate a parsed robot description; errors name the field and ``source``."""
-    top_level_mapping(data, f"invalid robot file {source}", RobotFileError)
-    try:
-        return RobotModel.model_validate(data)
-    except ValidationError as err:
-        raise RobotFileError(_format_validation(err, source)) from None
+    return validate_document(RobotModel, data, source, RobotFileError)
 
 
 @dataclass(frozen=True)

@@ -51,8 +51,8 @@ def _write(tmp_path: Path, data: dict) -> Path:
     [
         (lambda d: d["platform"].update(mass_kg=-1.0), "platform.mass_kg"),
         (lambda d: d["cable"].update(rho0_kg_per_m=-0.1), "cable.rho0_kg_per_m"),
-        (lambda d: d["cables"][2].update(A_base=[1.0, 2.0]), "cables.2.A_base"),
-        (lambda d: d["cables"][0].update(B_platform=[float("nan"), 0, 0]), "cables.0.B_platform"),
+        (lambda d: d["cables"][2].update(A_base=[1.0, 2.0]), "cables[2].A_base"),
+        (lambda d: d["cables"][0].update(B_platform=[float("nan"), 0, 0]), "cables[0].B_platform"),
         (lambda d: d.pop("drum_radius_m"), "drum_radius_m"),
         (lambda d: d.update(tension_limits_N=[500, 100]), "tension_limits_N"),
     ],

@@ -22,12 +22,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from cdpr_calib.camera_model import CameraModel, CameraModelError
-from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
+from cdpr_calib.yaml_io import load_yaml_file, write_yaml_atomic
+from cdpr_core.validation import StrictModel, finite_array, validate_document
 
 REQUIRED_CAMERA_KEYS = ("name", "role", "pair", "model", "resolution", "K", "dist", "T_base_cam")
 OPTIONAL_CAMERA_KEYS = ("cov_T_base_cam", "cov_intrinsics")
@@ -120,38 +130,102 @@ def camera_to_dict(cam: CameraModel) -> dict[str, Any]:
     return d
 
 
+class PairEntry(StrictModel):
+    """``pair`` of a stereo camera: pair index and side."""
+
+    index: int = Field(ge=0)
+    side: Literal["left", "right"]
+
+
+class CameraEntry(BaseModel):
+    """One entry of ``cameras`` in ``rig.yaml``; unknown keys are kept (``CameraModel.extra``).
+
+    The lens model decides the length of ``dist`` and the size of ``cov_intrinsics``: those
+    are checked by :class:`~cdpr_calib.camera_model.CameraModel`, built from the entry
+    (:attr:`camera`).
+    """
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    name: str
+    role: Literal["pose", "stereo"]
+    pair: PairEntry | None
+    model: str
+    resolution: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]]
+    K: list[list[float]]
+    dist: list[float]
+    T_base_cam: list[list[float]]
+    cov_T_base_cam: list[list[float]] | None = None
+    cov_intrinsics: list[list[float]] | None = None
+    _camera: CameraModel | None = PrivateAttr(default=None)
+
+    @field_validator("K", "T_base_cam", "cov_T_base_cam", "cov_intrinsics", mode="before")
+    @classmethod
+    def _matrix(cls, v: Any, info: ValidationInfo) -> Any:
+        shapes = {"K": (3, 3), "T_base_cam": (4, 4), "cov_T_base_cam": (6, 6)}
+        if v is None and info.field_name in ("cov_T_base_cam", "cov_intrinsics"):
+            return None
+        name = str(info.field_name)
+        if name == "cov_intrinsics":  # square; its size is the lens model's
+            arr = finite_array(v, (-1, -1), name)
+            if arr.shape[0] != arr.shape[1]:
+                raise ValueError(f"{name} must be a square matrix, got shape {arr.shape}")
+            return arr.tolist()
+        return finite_array(v, shapes[name], name).tolist()
+
+    @field_validator("dist", mode="before")
+    @classmethod
+    def _dist(cls, v: Any) -> Any:
+        return finite_array(v, (-1,), "dist").tolist()
+
+    @model_validator(mode="after")
+    def _build(self) -> CameraEntry:
+        extra = {k: v for k, v in (self.model_extra or {}).items()}
+        try:
+            cam = CameraModel(
+                name=self.name, role=self.role,
+                pair=None if self.pair is None else self.pair.model_dump(),
+                model=self.model, resolution=self.resolution,
+                K=np.asarray(self.K, float), dist=np.asarray(self.dist, float),
+                T_base_cam=np.asarray(self.T_base_cam, float),
+                cov_T_base_cam=(None if self.cov_T_base_cam is None
+                                else np.asarray(self.cov_T_base_cam, float)),
+                cov_intrinsics=(None if self.cov_intrinsics is None
+                                else np.asarray(self.cov_intrinsics, float)),
+                extra=extra,
+            )  # fmt: skip
+        except CameraModelError as exc:
+            raise ValueError(str(exc)) from None
+        self._camera = cam
+        return self
+
+    @property
+    def camera(self) -> CameraModel:
+        """The validated camera."""
+        assert self._camera is not None
+        return self._camera
+
+
+class RigDocument(StrictModel):
+    """``rig.yaml``: a free ``metadata`` mapping and a non-empty list of cameras."""
+
+    metadata: dict[Any, Any] | None = None
+    cameras: list[CameraEntry] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> RigDocument:
+        names = [c.name for c in self.cameras]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"rig has duplicate camera names: {dup}")
+        return self
+
+
 def camera_from_dict(d: Any, source: str, index: int) -> CameraModel:
-    """Validate one camera entry; errors name ``source``, the camera and the field."""
-    if not isinstance(d, dict):
-        raise RigFileError(f"{source}: cameras[{index}] must be a mapping")
-    name = d.get("name", f"cameras[{index}]")
-    missing = [k for k in REQUIRED_CAMERA_KEYS if k not in d]
-    if missing:
-        raise RigFileError(f"{source}: camera '{name}': missing field(s) {missing}")
-    extra = {k: v for k, v in d.items() if k not in REQUIRED_CAMERA_KEYS + OPTIONAL_CAMERA_KEYS}
-    try:
-        return CameraModel(
-            name=str(d["name"]),
-            role=str(d["role"]),
-            pair=d["pair"],
-            model=str(d["model"]),
-            resolution=tuple(d["resolution"]),  # type: ignore[arg-type]
-            K=np.asarray(d["K"], dtype=float),
-            dist=np.asarray(d["dist"], dtype=float),
-            T_base_cam=np.asarray(d["T_base_cam"], dtype=float),
-            cov_T_base_cam=(
-                None if d.get("cov_T_base_cam") is None else np.asarray(d["cov_T_base_cam"], float)
-            ),
-            cov_intrinsics=(
-                None if d.get("cov_intrinsics") is None else np.asarray(d["cov_intrinsics"], float)
-            ),
-            extra=extra,
-        )
-    except (CameraModelError, ValueError, TypeError) as exc:
-        msg = str(exc)
-        if not msg.startswith("camera '"):
-            msg = f"camera '{name}': {msg}"
-        raise RigFileError(f"{source}: {msg}") from None
+    """Validate one camera entry; errors name ``source``, the entry (index and camera name)
+    and the field."""
+    doc = validate_document(RigDocument, {"cameras": [d]}, source, RigFileError)
+    return doc.cameras[0].camera
 
 
 def rig_to_dict(rig: Rig) -> dict[str, Any]:
@@ -160,19 +234,10 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
 
 
 def rig_from_dict(data: Any, source: str = "<dict>") -> Rig:
-    """Validate a parsed rig file."""
-    data = top_level_mapping(data, source, RigFileError)
-    cams = data.get("cameras")
-    if not isinstance(cams, list) or not cams:
-        raise RigFileError(f"{source}: field 'cameras' must be a non-empty list")
-    meta = data.get("metadata") or {}
-    if not isinstance(meta, dict):
-        raise RigFileError(f"{source}: field 'metadata' must be a mapping")
-    cameras = [camera_from_dict(c, source, i) for i, c in enumerate(cams)]
-    try:
-        return Rig(cameras, dict(meta))
-    except RigFileError as exc:
-        raise RigFileError(f"{source}: {exc}") from None
+    """Validate a parsed rig file (:class:`RigDocument`); errors name ``source`` and the field
+    path, e.g. ``rig.yaml: cameras[3] (cam03): camera 'cam03': field K must be finite``."""
+    doc = validate_document(RigDocument, data, source, RigFileError)
+    return Rig([c.camera for c in doc.cameras], dict(doc.metadata or {}))
 
 
 def load_rig(path: str | Path) -> Rig:

@@ -37,42 +37,63 @@ def finite_array(value: Any, shape: Sequence[int], what: str) -> FloatArray:
     value : Any
         Parsed YAML (nested lists of numbers, normally).
     shape : sequence of int
-        The expected shape, e.g. ``(3, 3)``.
+        The expected shape, e.g. ``(3, 3)``; ``-1`` matches any length along that axis.
     what : str
         The field's name for the message.
     """
-    if isinstance(value, str | bytes | dict) or (isinstance(value, bool)):
-        raise ValueError(f"{what} must be numbers of shape {tuple(shape)}, got {value!r:.60}")
+    if isinstance(value, str | bytes | dict | bool):
+        raise ValueError(f"{what} must be numbers, got {value!r:.60}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(
-            f"{what} must be numbers of shape {tuple(shape)}, got {value!r:.60}"
-        ) from None
-    if arr.shape != tuple(shape):
-        raise ValueError(f"{what} must have shape {tuple(shape)}, got {arr.shape}")
+        raise ValueError(f"{what} must be numbers, got {value!r:.60}") from None
+    fits = arr.ndim == len(shape) and all(
+        n in (-1, m) for n, m in zip(shape, arr.shape, strict=True)
+    )
+    if not fits:
+        want = "x".join("n" if n == -1 else str(n) for n in shape)
+        raise ValueError(f"{what} must have shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what} must be finite")
     return arr
 
 
-def field_path(loc: Sequence[int | str]) -> str:
-    """A pydantic error location as a field path: ``("cameras", 3, "K")`` -> ``cameras[3].K``."""
+def field_path(loc: Sequence[int | str], data: Any = None) -> str:
+    """A pydantic error location as a field path: ``("cameras", 3, "K")`` -> ``cameras[3].K``.
+
+    With the parsed document ``data``, a list entry that has a string ``name`` is labelled
+    with it: ``cameras[3] (cam03).K``.
+    """
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
+            item = data[part] if isinstance(data, list) and 0 <= part < len(data) else None
+            if isinstance(item, dict) and isinstance(item.get("name"), str):
+                out += f" ({item['name']})"
+            data = item
         else:
             out += f".{part}" if out else str(part)
-    return out or "<top level>"
+            data = data.get(part) if isinstance(data, dict) else None
+    return out
 
 
-def validation_message(err: ValidationError, source: str) -> str:
-    """One line per error of ``err``: ``<source>: <field path>: <message>``."""
+def validation_message(err: ValidationError, source: str, data: Any = None) -> str:
+    """One line per error of ``err``: ``<source>: <field path>: <message>``.
+
+    A missing field is worded on its parent (``rig.yaml: cameras[1] (cam01): missing field
+    'K'``); ``data`` (the parsed document) labels list entries by name (:func:`field_path`).
+    """
     lines = []
     for e in err.errors():
+        loc = tuple(e["loc"])
         msg = str(e["msg"]).removeprefix("Value error, ")
-        lines.append(f"{source}: {field_path(e['loc'])}: {msg}")
+        if e["type"] == "missing" and loc:
+            loc, msg = loc[:-1], f"missing field '{loc[-1]}'"
+        elif e["type"] == "extra_forbidden" and loc:
+            loc, msg = loc[:-1], f"unknown field '{loc[-1]}'"
+        path = field_path(loc, data)
+        lines.append(f"{source}: {path}: {msg}" if path else f"{source}: {msg}")
     return "\n".join(lines)
 
 
@@ -102,5 +123,5 @@ def validate_document(
     try:
         return model.model_validate(data)
     except ValidationError as err:
-        msg = validation_message(err, source)
+        msg = validation_message(err, source, data)
         raise error(f"{what}\n{msg}" if what else msg) from None

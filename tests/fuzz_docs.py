@@ -11,6 +11,7 @@ the file, never anything else.
 from __future__ import annotations
 
 import copy
+import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -20,18 +21,20 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
 FUZZ_SETTINGS = settings(
-    max_examples=150,
+    max_examples=int(os.environ.get("CDPR_FUZZ_EXAMPLES", "150")),
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
-"""Bounded runs: ~150 documents, a few seconds a reader."""
+"""Bounded runs: 150 documents, a few seconds a reader (``CDPR_FUZZ_EXAMPLES=5000`` for a
+deeper search)."""
 
 SCALARS = (
     st.none()
     | st.booleans()
     | st.integers(-(10**4), 10**4)
     | st.floats(allow_nan=True, allow_infinity=True)
-    | st.sampled_from([0, 1, -1, 2, 3, 4, 0.5, float("nan"), float("inf"), "", "x", "left"])
+    | st.sampled_from([0, 1, -1, 2, 3, 4, 0.5, float("nan"), float("inf"), "", "x", "left",
+                       "a\x00b", "../x"])
     | st.text(max_size=6)
 )
 
@@ -118,11 +121,14 @@ def keys_of(doc: Any) -> list[str]:
 
 
 def assert_reader_error(
-    doc: Any, path: Path, read: Callable[[Path], Any], error: type[Exception]
+    doc: Any, path: Path, read: Callable[[Path], Any], error: type[Exception],
+    names: str | None = None,
 ) -> None:
-    """Write ``doc`` to ``path`` and read it: it loads, or raises ``error`` naming the file."""
+    """Write ``doc`` to ``path`` and read it: it loads, or raises ``error`` whose message
+    contains ``names`` (default: the file's name)."""
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     try:
         read(path)
     except error as exc:
-        assert path.name in str(exc), f"error does not name the file: {exc}"
+        want = path.name if names is None else names
+        assert want in str(exc), f"error does not name {want}: {exc}"

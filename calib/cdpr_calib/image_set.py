@@ -35,17 +35,19 @@ import csv
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.rig_io import Rig, RigFileError, load_rig
 from cdpr_calib.targets import TargetFileError, Targets, load_targets
-from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping
+from cdpr_calib.yaml_io import load_yaml_file
 from cdpr_core.types import FloatArray
+from cdpr_core.validation import validate_document
 
 KINDS = ("calibration", "sequence")
 DATA_CSV_HEADER = ["frame_id", "timestamp_ns", "filename"]
@@ -54,6 +56,24 @@ CABLES_HEADER = [
     "frame_id", "cable", "ux", "uy", "uz", "tension_A_N", "tension_B_N", "length_m",
 ]  # fmt: skip
 BOARDS_HEADER = ["frame_id", "board", "x", "y", "z", "qw", "qx", "qy", "qz"]
+
+
+def _camera_name(name: str) -> str:
+    if "/" in name or "\\" in name or "\0" in name or name in ("", ".", ".."):
+        raise ValueError(f"bad camera name {name!r} (a folder name of the set)")
+    return name
+
+
+class ManifestDocument(BaseModel):
+    """``manifest.yaml``: ``kind``, ``cameras`` (default: the folders with a ``data.csv``),
+    ``frame_count``; any other key (``generator``, ``description`` ...) is free."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    kind: Literal["calibration", "sequence"]
+    cameras: list[Annotated[str, AfterValidator(_camera_name)]] | None = Field(
+        default=None, min_length=1)
+    frame_count: int | None = Field(default=None, ge=0)
 
 
 class DatasetError(ValueError):
@@ -194,16 +214,14 @@ class DatasetReader(FrameIndex):
             raise DatasetError(f"image set {self.root} is not a folder")
         self._root_resolved = self.root.resolve()
         mpath = self.root / "manifest.yaml"
-        manifest = top_level_mapping(load_yaml_file(mpath, "manifest", DatasetError),
-                                     str(mpath), DatasetError)
-        kind = manifest.get("kind")
-        if kind not in KINDS:
-            raise DatasetError(f"{mpath}: field 'kind' must be one of {KINDS}, got {kind!r}")
-        cams = manifest.get("cameras")
+        manifest = load_yaml_file(mpath, "manifest", DatasetError)
+        doc = validate_document(ManifestDocument, manifest, str(mpath), DatasetError)
+        kind = doc.kind
+        cams = doc.cameras
         if cams is None:
             cams = sorted(p.name for p in self.root.iterdir() if (p / "data.csv").is_file())
-        if not isinstance(cams, list) or not cams or not all(isinstance(c, str) for c in cams):
-            raise DatasetError(f"{mpath}: field 'cameras' must be a non-empty list of names")
+        if not cams:
+            raise DatasetError(f"{mpath}: cameras: no camera listed and no <camera>/data.csv")
         self.manifest: dict[str, Any] = manifest
         self.kind: str = kind
         self.cameras: list[str] = list(cams)

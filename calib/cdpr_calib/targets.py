@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping, write_yaml_atomic
 from cdpr_core.types import FloatArray
+from cdpr_core.validation import finite_array
 
 BOARD_TYPES = ("charuco", "aprilgrid", "checkerboard", "circlegrid")
 CODED_TYPES = ("charuco", "aprilgrid")
@@ -59,9 +60,10 @@ class TargetFileError(ValueError):
 
 
 def _rigid(value: Any, what: str) -> FloatArray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
-        raise TargetFileError(f"{what} must be a finite 4x4 matrix, got shape {arr.shape}")
+    try:
+        arr = finite_array(value, (4, 4), "matrix")
+    except ValueError as exc:
+        raise TargetFileError(f"{what} must be a finite 4x4 matrix ({exc})") from None
     R = arr[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
         raise TargetFileError(f"{what}: rotation block is not a rotation")
@@ -463,7 +465,7 @@ def _board_from_dict(d: Any, source: str, i: int) -> BoardSpec:
             legacy=bool(d.get("legacy", False)),
             first_marker_id=int(d.get("first_marker_id", 0)),
         )
-    except (TargetFileError, TypeError, ValueError) as exc:
+    except (TargetFileError, TypeError, ValueError, OverflowError) as exc:
         msg = str(exc)
         if not msg.startswith("board '"):
             msg = f"board '{name}': {msg}"

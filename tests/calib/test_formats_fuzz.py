@@ -12,7 +12,13 @@ from hypothesis import strategies as st
 from cdpr_calib.image_set import DatasetError, DatasetReader
 from cdpr_calib.rig_io import RigFileError, load_rig
 from cdpr_calib.targets import TargetFileError, load_targets
-from tests.fuzz_docs import FUZZ_SETTINGS, assert_reader_error, keys_of, malformed_documents
+from tests.fuzz_docs import (
+    FUZZ_SETTINGS,
+    SCALARS,
+    assert_reader_error,
+    keys_of,
+    malformed_documents,
+)
 
 PRESET = Path(__file__).resolve().parents[2] / "datasets/cdpr_datasets/presets/cogiro-12"
 RIG = yaml.safe_load((PRESET / "rig.yaml").read_text())
@@ -80,9 +86,17 @@ def _two_camera_set(root: Path) -> Path:
     return root
 
 
+CAMERA_LISTS = st.fixed_dictionaries(
+    {"kind": st.sampled_from(["sequence", "calibration"]),
+     "cameras": st.lists(st.sampled_from(["cam00", "a\x00b", "../x", "a/b", ".", ""])
+                         | SCALARS | st.text(max_size=4), min_size=1, max_size=3)})
+"""Valid kinds with random camera lists (camera names become folder names)."""
+
+
 @FUZZ_SETTINGS
-@given(doc=malformed_documents(MANIFEST, keys_of(MANIFEST)))
+@given(doc=malformed_documents(MANIFEST, keys_of(MANIFEST)) | CAMERA_LISTS)
 def test_malformed_manifest_raises_dataset_error(tmp_path: Path, doc: object) -> None:
     root = _two_camera_set(tmp_path / "set")
+    # the manifest's own errors name it; a listed camera without data.csv names that file
     assert_reader_error(doc, root / "manifest.yaml", lambda p: DatasetReader(p.parent),
-                        DatasetError)
+                        DatasetError, names=str(root))

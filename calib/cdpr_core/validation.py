@@ -12,15 +12,18 @@ expected array into a ``ValueError`` (the error pydantic reports as a field erro
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from cdpr_core.types import FloatArray
 from cdpr_core.yaml_io import top_level_mapping
 
 M = TypeVar("M", bound=BaseModel)
+
+PositiveFiniteFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+"""A number > 0 that is not inf or NaN."""
 
 
 class StrictModel(BaseModel):

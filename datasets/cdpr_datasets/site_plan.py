@@ -40,7 +40,7 @@ from cdpr_calib.rig_io import Rig, RigFileError, load_rig
 from cdpr_calib.targets import TargetFileError, Targets, load_targets
 from cdpr_calib.yaml_io import load_yaml_file, top_level_mapping
 from cdpr_core.types import FloatArray
-from cdpr_datasets.site_presets import SiteGeometry, load_site_preset, site_from_dict
+from cdpr_datasets.site_presets import SiteFileError, SiteGeometry, load_site, load_site_preset
 from cdpr_servo.robot import RobotFileError, RobotModel, load_robot
 
 SITE_PRESETS = {"cogiro": ("cogiro", "cogiro-12")}
@@ -216,13 +216,8 @@ def site_plan_from_dict(data: Any, source: str = "<dict>", base_dir: Path | None
             elif key == "targets":
                 targets = load_targets(path)
             else:
-                geo = top_level_mapping(load_yaml_file(path, "site file", SitePlanError),
-                                        str(path), SitePlanError)
-                try:
-                    geometry = site_from_dict(geo)
-                except (KeyError, TypeError, ValueError, IndexError) as exc:
-                    raise SitePlanError(f"{path}: invalid or missing field {exc}") from None
-        except (RigFileError, TargetFileError) as exc:
+                geometry = load_site(path)
+        except (RigFileError, TargetFileError, SiteFileError) as exc:
             raise SitePlanError(f"{source}: field '{key}': {exc}") from None
     for key, v in (("rig", rig), ("targets", targets), ("site", geometry)):
         if v is None:

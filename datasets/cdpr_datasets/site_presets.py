@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.camera_model import CameraModel
@@ -44,6 +44,8 @@ from cdpr_calib.targets import (
 )
 from cdpr_core.geometry import look_at
 from cdpr_core.types import FloatArray
+from cdpr_core.validation import PositiveFiniteFloat, StrictModel, finite_array, validate_document
+from cdpr_core.yaml_io import load_yaml_file
 from cdpr_servo.cable_parabolic import cable_profile_base, cable_state
 from cdpr_servo.robot import RobotModel, load_robot
 from cdpr_servo.statics import tension_distribution
@@ -98,23 +100,70 @@ def site_to_dict(site: SiteGeometry) -> dict[str, Any]:
     }
 
 
-def site_from_dict(d: dict[str, Any]) -> SiteGeometry:
-    """Inverse of :func:`site_to_dict`."""
+class SiteFileError(ValueError):
+    """A site file (``site.yaml``) is missing or invalid; the message names file and field."""
+
+
+def _vector_validator(n: int) -> Any:
+    def check(v: Any, info: ValidationInfo) -> list[float]:
+        return finite_array(v, (n,), str(info.field_name)).tolist()
+
+    return check
+
+
+class PostEntry(StrictModel):
+    """A vertical box post: centre (x, y) on the floor, size (sx, sy) and height, m."""
+
+    centre_xy: list[float]
+    size: tuple[PositiveFiniteFloat, PositiveFiniteFloat]
+    height: PositiveFiniteFloat
+
+    _centre = field_validator("centre_xy", mode="before")(_vector_validator(2))
+
+
+class SiteDocument(StrictModel):
+    """``site.yaml``: the scene geometry of :class:`SiteGeometry` (base frame, m)."""
+
+    hall_min: list[float]
+    hall_max: list[float]
+    posts: list[PostEntry] = Field(default_factory=list)
+    platform_box_min: list[float]
+    platform_box_max: list[float]
+    light_dir_base: list[float]
+
+    _vec3 = field_validator("hall_min", "hall_max", "platform_box_min", "platform_box_max",
+                            "light_dir_base", mode="before")(_vector_validator(3))
+
+    @model_validator(mode="after")
+    def _boxes(self) -> SiteDocument:
+        for lo, hi in (("hall_min", "hall_max"), ("platform_box_min", "platform_box_max")):
+            if not all(a < b for a, b in zip(getattr(self, lo), getattr(self, hi), strict=True)):
+                raise ValueError(f"{lo} must be below {hi} along x, y and z")
+        if not any(self.light_dir_base):
+            raise ValueError("light_dir_base must not be zero")
+        return self
+
+
+def site_from_dict(d: Any, source: str = "<dict>") -> SiteGeometry:
+    """Inverse of :func:`site_to_dict`: validate a parsed ``site.yaml`` (:class:`SiteDocument`);
+    errors (:class:`SiteFileError`) name ``source`` and the field, e.g. ``site.yaml:
+    posts[2].height: Input should be greater than 0``."""
+    doc = validate_document(SiteDocument, d, source, SiteFileError)
     return SiteGeometry(
-        hall_min=np.asarray(d["hall_min"], float),
-        hall_max=np.asarray(d["hall_max"], float),
-        posts=[
-            (
-                np.asarray(p["centre_xy"], float),
-                (float(p["size"][0]), float(p["size"][1])),
-                float(p["height"]),
-            )
-            for p in d["posts"]
-        ],  # fmt: skip
-        platform_box_min=np.asarray(d["platform_box_min"], float),
-        platform_box_max=np.asarray(d["platform_box_max"], float),
-        light_dir_base=np.asarray(d["light_dir_base"], float),
+        hall_min=np.asarray(doc.hall_min, float),
+        hall_max=np.asarray(doc.hall_max, float),
+        posts=[(np.asarray(p.centre_xy, float), (p.size[0], p.size[1]), p.height)
+               for p in doc.posts],
+        platform_box_min=np.asarray(doc.platform_box_min, float),
+        platform_box_max=np.asarray(doc.platform_box_max, float),
+        light_dir_base=np.asarray(doc.light_dir_base, float),
     )
+
+
+def load_site(path: str | Path) -> SiteGeometry:
+    """Read and validate a ``site.yaml`` (:class:`SiteFileError` naming file and field)."""
+    path = Path(path)
+    return site_from_dict(load_yaml_file(path, "site file", SiteFileError), str(path))
 
 
 # ---- geometry helpers -------------------------------------------------------------------
@@ -432,7 +481,7 @@ def load_site_preset(name: str = PRESET_NAME) -> tuple[Rig, Targets, SiteGeometr
     if not (folder / "rig.yaml").is_file():
         known = sorted(p.name for p in folder.parent.iterdir() if p.is_dir())
         raise ValueError(f"unknown site preset '{name}'; known presets: {known}")
-    site = site_from_dict(yaml.safe_load((folder / "site.yaml").read_text()))
+    site = load_site(folder / "site.yaml")
     return load_rig(folder / "rig.yaml"), load_targets(folder / "targets.yaml"), site
 
 

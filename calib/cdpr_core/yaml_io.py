@@ -26,7 +26,8 @@ def load_yaml_file(path: str | Path, what: str, error: type[Exception]) -> Any:
         The kind of file for the messages, e.g. ``"rig file"``.
     error : type of Exception
         Raised (``from None``) as ``cannot read <what> <path>: <reason>`` when the file cannot
-        be read, and ``<what> <path> is not valid YAML: <reason>`` when it does not parse.
+        be read or is not UTF-8 text, and ``<what> <path> is not valid YAML: <reason>`` when
+        it does not parse (or nests deeper than the parser can).
 
     Returns
     -------
@@ -38,6 +39,9 @@ def load_yaml_file(path: str | Path, what: str, error: type[Exception]) -> Any:
         text = path.read_text()
     except OSError as exc:
         raise error(f"cannot read {what} {path}: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"cannot read {what} {path}: not UTF-8 text ({exc.reason} at byte "
+                    f"{exc.start})") from None
     return parse_yaml_text(text, what, str(path), error)
 
 
@@ -50,6 +54,8 @@ def parse_yaml_text(text: str, what: str, source: str, error: type[Exception]) -
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise error(f"{what} {source} is not valid YAML: {exc}") from None
+    except RecursionError:
+        raise error(f"{what} {source} is not valid YAML: nested too deeply") from None
 
 
 def top_level_mapping(data: Any, source: str, error: type[Exception]) -> dict[str, Any]:

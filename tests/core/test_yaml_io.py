@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
 
@@ -30,3 +32,27 @@ def test_top_level_mapping():
     assert top_level_mapping({"a": 1}, "src", _KindError) == {"a": 1}
     with pytest.raises(_KindError, match=r"^src: top level must be a mapping$"):
         top_level_mapping([1], "src", _KindError)
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.binary(max_size=64) | st.text(max_size=64).map(str.encode)
+       | st.sampled_from([10, 2000]).map(lambda n: b"[" * n))
+def test_any_bytes_parse_or_raise_the_kind_error(tmp_path, data: bytes) -> None:
+    # not UTF-8, control characters, nesting deeper than the parser's stack: the file's error
+    path = tmp_path / "fuzz.yaml"
+    path.write_bytes(data)
+    try:
+        load_yaml_file(path, "thing file", _KindError)
+    except _KindError as exc:
+        assert str(path) in str(exc)
+
+
+def test_deep_nesting_and_binary_are_the_kind_error(tmp_path) -> None:
+    path = tmp_path / "deep.yaml"
+    path.write_bytes(b"[" * 3000)
+    with pytest.raises(_KindError, match="not valid YAML"):
+        load_yaml_file(path, "thing file", _KindError)
+    path.write_bytes(b"\xff\xfe\x00a: 1")
+    with pytest.raises(_KindError, match=r"cannot read thing file .*deep\.yaml"):
+        load_yaml_file(path, "thing file", _KindError)

@@ -194,8 +194,8 @@ class CameraEntry(BaseModel):
                                 else np.asarray(self.cov_intrinsics, float)),
                 extra=extra,
             )  # fmt: skip
-        except CameraModelError as exc:
-            raise ValueError(str(exc)) from None
+        except CameraModelError as exc:  # the entry's path already names the camera
+            raise ValueError(str(exc).removeprefix(f"camera '{self.name}': ")) from None
         self._camera = cam
         return self
 
@@ -235,7 +235,7 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
 
 def rig_from_dict(data: Any, source: str = "<dict>") -> Rig:
     """Validate a parsed rig file (:class:`RigDocument`); errors name ``source`` and the field
-    path, e.g. ``rig.yaml: cameras[3] (cam03): camera 'cam03': field K must be finite``."""
+    path, e.g. ``rig.yaml: cameras[3] (cam03).K: K must be finite``."""
     doc = validate_document(RigDocument, data, source, RigFileError)
     return Rig([c.camera for c in doc.cameras], dict(doc.metadata or {}))
 

@@ -132,11 +132,12 @@ def test_rig_yaml_model_field(tmp_path) -> None:
     assert load_rig(tmp_path / "again.yaml").cameras[2].dist.shape == (8,)
     d["cameras"][1]["model"] = "kannala"
     write_yaml_atomic(d, tmp_path / "bad.yaml")
-    with pytest.raises(RigFileError, match=r"bad.yaml: camera 'cam01': field 'model'.*'kannala'"):
+    with pytest.raises(RigFileError,
+                       match=r"bad.yaml: cameras\[1\] \(cam01\): field 'model'.*'kannala'"):
         load_rig(tmp_path / "bad.yaml")
     d["cameras"][1]["model"] = "equidistant"
     d["cameras"][1]["dist"] = DIST["opencv"]
     write_yaml_atomic(d, tmp_path / "bad2.yaml")
-    with pytest.raises(RigFileError, match=r"bad2.yaml: camera 'cam01': field 'dist' "
+    with pytest.raises(RigFileError, match=r"bad2.yaml: cameras\[1\] \(cam01\): field 'dist' "
                                            r"\(equidistant lens: k1 k2 k3 k4\)"):
         load_rig(tmp_path / "bad2.yaml")

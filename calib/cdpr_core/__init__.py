@@ -10,6 +10,9 @@ What it offers
 - ``cdpr_core.types``: the array types (``FloatArray``, ``IntArray`` ...).
 - ``cdpr_core.atomic_io``: files that appear complete or not at all.
 - ``cdpr_core.yaml_io``: YAML reading whose errors name the file, and atomic YAML writing.
+- ``cdpr_core.validation``: the file formats as pydantic models: ``validate_document``
+  (errors ``<file>: <field path>: <message>`` in the format's error class), ``StrictModel``,
+  ``finite_array``.
 - ``cdpr_core.progress``: the progress bar of long loops.
 - ``cdpr_core.exports``: lazy package-level names (this package's own too: ``import
   cdpr_core`` loads nothing until a name is used).
@@ -48,6 +51,9 @@ _EXPORTS = {
     "FloatArray": "cdpr_core.types",
     "ImageU8": "cdpr_core.types",
     "IntArray": "cdpr_core.types",
+    "StrictModel": "cdpr_core.validation",
+    "finite_array": "cdpr_core.validation",
+    "validate_document": "cdpr_core.validation",
     "load_yaml_file": "cdpr_core.yaml_io",
     "parse_yaml_text": "cdpr_core.yaml_io",
     "top_level_mapping": "cdpr_core.yaml_io",
@@ -77,6 +83,9 @@ if TYPE_CHECKING:
     from cdpr_core.types import FloatArray as FloatArray
     from cdpr_core.types import ImageU8 as ImageU8
     from cdpr_core.types import IntArray as IntArray
+    from cdpr_core.validation import StrictModel as StrictModel
+    from cdpr_core.validation import finite_array as finite_array
+    from cdpr_core.validation import validate_document as validate_document
     from cdpr_core.yaml_io import load_yaml_file as load_yaml_file
     from cdpr_core.yaml_io import parse_yaml_text as parse_yaml_text
     from cdpr_core.yaml_io import top_level_mapping as top_level_mapping

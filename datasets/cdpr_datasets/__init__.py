@@ -2,7 +2,8 @@
 
 What it offers
 --------------
-- Site presets: ``load_site_preset`` (rig, targets and site geometry of the 12-camera hall).
+- Site presets: ``load_site_preset`` (rig, targets and site geometry of the 12-camera hall);
+  ``load_site`` reads a ``site.yaml`` (``SiteFileError`` naming file and field).
 - Set generation: ``SetSpec`` and ``make_set`` (a calibration set or a sequence of the paper's
   task, rendered with the sensor noise and the cables' true shape), ``make_demo_sets``.
 - ``DatasetWriter`` (the set layout; the reader is ``cdpr_calib.DatasetReader``).
@@ -16,6 +17,8 @@ from cdpr_core.exports import lazy_exports
 
 _EXPORTS = {
     "load_site_preset": "cdpr_datasets.site_presets",
+    "load_site": "cdpr_datasets.site_presets",
+    "SiteFileError": "cdpr_datasets.site_presets",
     "SetSpec": "cdpr_datasets.make_sets",
     "make_demo_sets": "cdpr_datasets.make_sets",
     "make_set": "cdpr_datasets.make_sets",
@@ -30,4 +33,6 @@ if TYPE_CHECKING:
     from cdpr_datasets.make_sets import SetSpec as SetSpec
     from cdpr_datasets.make_sets import make_demo_sets as make_demo_sets
     from cdpr_datasets.make_sets import make_set as make_set
+    from cdpr_datasets.site_presets import SiteFileError as SiteFileError
+    from cdpr_datasets.site_presets import load_site as load_site
     from cdpr_datasets.site_presets import load_site_preset as load_site_preset

@@ -38,6 +38,8 @@ TARGETS_SMALL = {
     "platform": TARGETS["platform"][:1],
     "fixed": TARGETS["fixed"][:1],
 }
+SURVEY_KEYS = ["survey_sigma_mm", "survey_corners"]
+"""Optional keys of a fixed board (the survey's uncertainty), in the fuzz vocabulary."""
 KALIBR = [
     {"target_type": "aprilgrid", "tagCols": 6, "tagRows": 6, "tagSize": 0.088,
      "tagSpacing": 0.3},
@@ -68,7 +70,7 @@ def test_malformed_rig_raises_rig_file_error(tmp_path: Path, doc: object) -> Non
 
 
 @FUZZ_SETTINGS
-@given(doc=malformed_documents(TARGETS_SMALL, keys_of(TARGETS_SMALL)))
+@given(doc=malformed_documents(TARGETS_SMALL, keys_of(TARGETS_SMALL) + SURVEY_KEYS))
 def test_malformed_targets_raise_target_file_error(tmp_path: Path, doc: object) -> None:
     assert_reader_error(doc, tmp_path / "targets.yaml", load_targets, TargetFileError)
 

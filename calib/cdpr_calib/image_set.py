@@ -199,6 +199,19 @@ class FrameIndex:
         """Timestamp (ns) of ``camera``'s image at ``frame_id``."""
         return self.entry(camera, frame_id).timestamp_ns
 
+    def origin(self, camera: str, frame_id: int) -> str:
+        """Where the image of ``camera`` at ``frame_id`` comes from, for messages (its file;
+        readers of recordings name the bag topic and message)."""
+        return str(self.entry(camera, frame_id).path)
+
+    def image(self, camera: str, frame_id: int) -> NDArray[np.uint8]:
+        """The image of ``camera`` at ``frame_id`` as 8-bit grey (h, w)."""
+        path = self.entry(camera, frame_id).path
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise DatasetError(f"cannot decode image {self.origin(camera, frame_id)}")
+        return np.asarray(img, dtype=np.uint8)
+
 
 class DatasetReader(FrameIndex):
     """Load and validate any set in the project's set layout.
@@ -254,15 +267,6 @@ class DatasetReader(FrameIndex):
                 raise DatasetError(f"{path} line {line}: image {img} does not exist")
             out[fid] = ImageEntry(fid, ts, img)
         return out
-
-    # -- frames and images: FrameIndex
-    def image(self, camera: str, frame_id: int) -> NDArray[np.uint8]:
-        """The image of ``camera`` at ``frame_id`` as 8-bit grey (h, w)."""
-        path = self.entry(camera, frame_id).path
-        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise DatasetError(f"cannot decode image {path}")
-        return np.asarray(img, dtype=np.uint8)
 
     # -- metadata files
     def _yaml_path(self, name: str) -> Path:

@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -153,14 +152,6 @@ class RecordingReader(FrameIndex):
         message index), for messages."""
         self.entry(camera, frame_id)
         return self._origin[camera][int(frame_id)]
-
-    def image(self, camera: str, frame_id: int) -> NDArray[np.uint8]:
-        """The image of ``camera`` at ``frame_id`` as 8-bit grey (h, w)."""
-        path = self.entry(camera, frame_id).path
-        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise DatasetError(f"cannot decode image {self.origin(camera, frame_id)}")
-        return np.asarray(img, dtype=np.uint8)
 
     # -- files a recording does not have
     def has(self, name: str) -> bool:

@@ -54,6 +54,31 @@ def _ratio(err2: Sequence[float], sigma: float) -> float:
     return float(np.sqrt(np.mean(err2)) / sigma)
 
 
+class _PoseRatios:
+    """Per pose: measured RMS errors of estimated poses over the predicted sigma of ``cov``
+    (6, 6), rotation first [rad, m]; collected over poses, returned as the checks' dict."""
+
+    def __init__(self) -> None:
+        self.rt: list[float] = []
+        self.rr: list[float] = []
+        self.pt: list[float] = []
+        self.pr: list[float] = []
+
+    def add(self, T_est: Sequence[FloatArray], T: FloatArray, cov: FloatArray) -> None:
+        e = [pose_error_base(Te, T) for Te in T_est]
+        st, sr = float(np.sqrt(np.trace(cov[3:, 3:]))), float(np.sqrt(np.trace(cov[:3, :3])))
+        self.rt.append(_ratio([float(v[3:] @ v[3:]) for v in e], st))
+        self.rr.append(_ratio([float(v[:3] @ v[:3]) for v in e], sr))
+        self.pt.append(st)
+        self.pr.append(sr)
+
+    def result(self, trials: int) -> dict[str, Any]:
+        return {"translation_ratio": self.rt, "rotation_ratio": self.rr,
+                "predicted_translation_mm": [1e3 * v for v in self.pt],
+                "predicted_rotation_deg": [float(np.degrees(v)) for v in self.pr],
+                "trials": trials}
+
+
 def calibration_check(plan: SitePlan, trials: int, seed: int = 0) -> dict[str, Any]:
     """Per camera: measured RMS rotation / translation error of ``trials`` bundle adjustments
     over the predicted sigma; and the ratios pooled over the cameras
@@ -114,13 +139,13 @@ def pose_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, seed: i
     s = plan.noise.pose_px
     fusion = PoseFusion(cams, sigma_px=s, estimate_sigma="never", huber_k=10.0)
     rng = np.random.default_rng([seed, 17])
-    rt, rr, pt, pr = [], [], [], []
+    ratios = _PoseRatios()
     for T in poses:
         obs = platform_observations(cams, target, T, [plan.detect_factor(c.name) for c in cams])
         cov = pose_bound(cams, obs, T, s)
         if not np.all(np.isfinite(cov)):
             continue
-        et, er = [], []
+        T_est = []
         for _ in range(trials):
             noisy = [CameraCorners(o.cam_index, o.board, o.corner_id,
                                    o.uv + rng.normal(0.0, s, o.uv.shape), o.p_platform)
@@ -128,17 +153,9 @@ def pose_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, seed: i
             T0 = T.copy()
             T0[:3, :3] = Rotation.from_rotvec(rng.normal(0, 1e-3, 3)).as_matrix() @ T[:3, :3]
             T0[:3, 3] += rng.normal(0, 2e-3, 3)
-            e = pose_error_base(fusion.fuse(noisy, T0).T_base_platform, T)
-            er.append(float(e[:3] @ e[:3]))
-            et.append(float(e[3:] @ e[3:]))
-        st, sr = float(np.sqrt(np.trace(cov[3:, 3:]))), float(np.sqrt(np.trace(cov[:3, :3])))
-        rt.append(_ratio(et, st))
-        rr.append(_ratio(er, sr))
-        pt.append(st)
-        pr.append(sr)
-    return {"translation_ratio": rt, "rotation_ratio": rr,
-            "predicted_translation_mm": [1e3 * v for v in pt],
-            "predicted_rotation_deg": [float(np.degrees(v)) for v in pr], "trials": trials}
+            T_est.append(fusion.fuse(noisy, T0).T_base_platform)
+        ratios.add(T_est, T, cov)
+    return ratios.result(trials)
 
 
 def tangent_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, seed: int = 0,
@@ -217,22 +234,11 @@ def rig_pose_check(plan: SitePlan, poses: Sequence[FloatArray], trials: int, see
             moved.append(replace(c, K=K, dist=dist, T_base_cam=T, cov_T_base_cam=None,
                                  cov_intrinsics=None, extra=dict(c.extra)))
         draws.append(PoseFusion(moved, sigma_px=s, estimate_sigma="never", huber_k=10.0))
-    rt, rr, pt, pr = [], [], [], []
+    ratios = _PoseRatios()
     for T in poses:
         obs = platform_observations(cams, target, T, [plan.detect_factor(c.name) for c in cams])
         cov = pose_rig_covariance(cams, obs, T, s, cal)
         if not obs or not np.all(np.isfinite(cov)):
             continue
-        et, er = [], []
-        for fusion in draws:
-            e = pose_error_base(fusion.fuse(obs, T).T_base_platform, T)
-            er.append(float(e[:3] @ e[:3]))
-            et.append(float(e[3:] @ e[3:]))
-        st, sr = float(np.sqrt(np.trace(cov[3:, 3:]))), float(np.sqrt(np.trace(cov[:3, :3])))
-        rt.append(_ratio(et, st))
-        rr.append(_ratio(er, sr))
-        pt.append(st)
-        pr.append(sr)
-    return {"translation_ratio": rt, "rotation_ratio": rr,
-            "predicted_translation_mm": [1e3 * v for v in pt],
-            "predicted_rotation_deg": [float(np.degrees(v)) for v in pr], "trials": trials}
+        ratios.add([fusion.fuse(obs, T).T_base_platform for fusion in draws], T, cov)
+    return ratios.result(trials)

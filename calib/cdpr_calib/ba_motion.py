@@ -46,6 +46,7 @@ from .observations import BodyKey, FloatArray
 from .projection import observation_jacobians
 
 if TYPE_CHECKING:
+    from .ba_information import MarginalsLike
     from .ba_problem import BAProblem, ObservationGroup
 
 
@@ -338,7 +339,7 @@ class MotionVariables:
         st.scale = {b: float(values.atVector(k)[0]) for b, k in self.k_scale.items()}
         return st
 
-    def sigmas(self, marg: gtsam.Marginals, cov_scale: float
+    def sigmas(self, marg: MarginalsLike, cov_scale: float
                ) -> tuple[dict[str, float], dict[str, float]]:  # fmt: skip
         """1-sigma of the offsets [s] (0 for the reference) and of the scales."""
         s_dt = {c: float(np.sqrt(cov_scale * marg.marginalCovariance(k)[0, 0]))

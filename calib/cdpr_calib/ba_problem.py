@@ -26,9 +26,10 @@ by the a-posteriori variance factor.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gtsam
@@ -37,6 +38,15 @@ from numpy.typing import NDArray
 
 from cdpr_core.geometry import rotation_translation_error
 
+from .ba_information import (
+    DenseMarginals,
+    MarginalsLike,
+    SingularInformation,
+    dropped_views_warning,
+    uninformative_views,
+    weak_tie_warning,
+    weak_ties,
+)
 from .ba_motion import BoardScaleModel, MotionModel, MotionState, MotionVariables, timed_error
 from .lens import RADTAN, LensModel, lens_model
 from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label, is_fixed_body
@@ -211,6 +221,20 @@ class BAOptions:
         A corner enters the estimate of ``s`` when it has at least ``min_views_for_shared``
         inlier views; a camera's class needs ``min_corners_for_shared`` such corners, else
         ``s = 0`` for it.
+    drop_uninformative_views : bool
+        Leave out (with a warning, :attr:`BAResult.warnings`) the views that carry no
+        information on the rig: a moving body seen by one camera alone whose intrinsics are
+        fixed (:func:`cdpr_calib.ba_information.uninformative_views`). They change no
+        estimate but the body's own pose, and each costs conditioning: on a half-resolution
+        set whose pose camera was tied to the others by three 4-corner platform views only,
+        its two lone wand views made GTSAM's Cholesky give up (Levenberg-Marquardt took
+        100 iterations per round instead of 2, the covariance failed).
+    min_tie_corners : int
+        A camera whose views shared with another camera or a survey hold fewer corners than
+        this is reported as weakly tied (:func:`cdpr_calib.ba_information.weak_ties`): 24,
+        one 6 x 4 corner board view; four 4-corner platform views (16 corners) tied such
+        cameras at 33-48 mm (1-sigma, largest axis) where the camera sharing a wand view
+        had 6 mm.
     """
 
     sigma_px_init: float = 1.0
@@ -229,6 +253,8 @@ class BAOptions:
     shared_bias_classes: tuple[str, ...] = ("platform",)
     min_views_for_shared: int = 4
     min_corners_for_shared: int = 8
+    drop_uninformative_views: bool = True
+    min_tie_corners: int = 24
 
 
 @dataclass
@@ -286,6 +312,12 @@ class BAResult:
         With :attr:`BAProblem.board_scale`: each listed board's scale factor and 1-sigma.
     twists : dict[body, (6,)]
         Body twists ``(omega, v)`` of the moving board frames [rad/s, m/s].
+    warnings : list[str]
+        What the solver did that the user should know: views left out
+        (:attr:`BAOptions.drop_uninformative_views`), weakly tied cameras, a covariance from
+        the dense fallback (:class:`cdpr_calib.ba_information.DenseMarginals`).
+    dropped_groups : list[ObservationGroup]
+        The views left out (not in :attr:`groups`).
     """
 
     T_base_cam: dict[str, FloatArray]
@@ -317,6 +349,8 @@ class BAResult:
     twists: dict[BodyKey, FloatArray] = field(default_factory=dict)
     cov_joint: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     joint_cameras: list[tuple[str, int]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    dropped_groups: list[ObservationGroup] = field(default_factory=list)
 
     def camera_stats(self) -> dict[str, dict[str, float]]:
         """Per camera: frames used, corners used (inliers), rejected corners, RMS [px]."""
@@ -736,6 +770,12 @@ def bundle_adjust(
     t0 = time.perf_counter()
     opts = options or BAOptions()
     check_problem(problem)
+    notes: list[str] = []
+    dropped: list[ObservationGroup] = []
+    if opts.drop_uninformative_views:
+        problem, dropped = _without_uninformative_views(problem)
+        if dropped:
+            notes.append(dropped_views_warning(dropped))
     bodies_used = sorted({g.body for g in problem.groups if g.body != BASE_BODY})
     points_used = tuple(sorted({o.point for o in problem.point_observations}))
     keys = _Keys(problem.cameras, bodies_used, points_used)
@@ -845,12 +885,7 @@ def bundle_adjust(
     joint_cameras: list[tuple[str, int]] = []
     cov_scale = variance_factor if opts.scale_covariance else 1.0
     if opts.compute_covariance:
-        try:
-            marg = gtsam.Marginals(graph, values)
-        except RuntimeError as exc:
-            raise BundleAdjustmentError(
-                f"the final problem is singular (a camera or board pose is not constrained): {exc}"
-            ) from exc
+        marg = _marginals(problem, graph, values, keys, extra, notes, opts.min_tie_corners)
         for c in problem.cameras:
             try:
                 cov_cam[c] = cov_scale * marg.marginalCovariance(keys.cam[c])
@@ -867,6 +902,7 @@ def bundle_adjust(
             cov_joint, joint_cameras = joint_camera_covariance(problem, marg, keys, cov_scale)
     else:
         sig_dt, sig_s = {}, {}
+    notes.extend(_weak_tie_notes(problem, T_c, cov_cam, opts.min_tie_corners))
     return BAResult(
         T_base_cam=T_c,
         intrinsics=intr,
@@ -897,10 +933,94 @@ def bundle_adjust(
         twists=motion.twist,
         cov_joint=cov_joint,
         joint_cameras=joint_cameras,
+        warnings=notes,
+        dropped_groups=dropped,
     )
 
 
-def joint_camera_covariance(problem: BAProblem, marg: gtsam.Marginals, keys: _Keys,
+def _without_uninformative_views(problem: BAProblem
+                                 ) -> tuple[BAProblem, list[ObservationGroup]]:  # fmt: skip
+    """``problem`` without the views of :func:`cdpr_calib.ba_information.uninformative_views`
+    (and without their bodies' initial poses), and the views left out."""
+    drop = set(uninformative_views(problem))
+    if not drop:
+        return problem, []
+    kept = [g for i, g in enumerate(problem.groups) if i not in drop]
+    bodies = {g.body for g in kept}
+    out = replace(problem, groups=kept,
+                  body_poses={b: T for b, T in problem.body_poses.items() if b in bodies})
+    return out, [problem.groups[i] for i in sorted(drop)]
+
+
+def _key_labels(problem: BAProblem, keys: _Keys, extra: MotionVariables) -> dict[int, str]:
+    """Readable names of the problem's GTSAM keys (for messages)."""
+    out = {k: f"{c} pose" for c, k in keys.cam.items()}
+    out.update({k: f"{c} intrinsics" for c, k in keys.intr.items()})
+    out.update({k: f"{body_label(b)} pose" for b, k in keys.body.items()})
+    out.update({k: f"point {p}" for p, k in keys.point.items()})
+    out.update({k: f"{body_label(b)} twist" for b, k in extra.k_twist.items()})
+    out.update({k: f"{c} time offset" for c, k in extra.k_offset.items()})
+    out.update({k: f"{b} scale" for b, k in extra.k_scale.items()})
+    return out
+
+
+def _marginals(problem: BAProblem, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+               keys: _Keys, extra: MotionVariables, notes: list[str], min_tie_corners: int
+               ) -> MarginalsLike:  # fmt: skip
+    """``gtsam.Marginals`` of the final problem; where its sparse Cholesky gives up, the dense
+    fallback :class:`cdpr_calib.ba_information.DenseMarginals` (with a note in ``notes``).
+
+    Raises
+    ------
+    BundleAdjustmentError
+        The information matrix is singular (names the variables of its null directions and
+        the weakly tied cameras with their views), or too large for the fallback.
+    """
+    try:
+        return gtsam.Marginals(graph, values)
+    except RuntimeError as exc:
+        labels = _key_labels(problem, keys, extra)
+        near = re.search(r"Symbol: ([A-Za-z])(\d+)", str(exc))
+        first = "near the " + labels.get(gtsam.symbol(near[1], int(near[2])), near[0]) \
+            if near else type(exc).__name__
+        try:
+            dense = DenseMarginals(graph, values, labels)
+        except SingularInformation as sing:
+            weak = weak_ties(problem.cameras, problem.groups, problem.body_prior,
+                             min_tie_corners)
+            ties = " ".join(weak_tie_warning(c, g, None, None) + "." for c, g in weak.items())
+            raise BundleAdjustmentError(
+                f"the final problem is singular (a camera or board pose is not constrained): "
+                f"{sing}. {ties}".strip()) from exc
+        except ValueError as big:
+            raise BundleAdjustmentError(
+                f"the final problem is singular or too badly conditioned for GTSAM's "
+                f"Cholesky (it gave up {first}), and {big}") from exc
+    notes.append(
+        f"GTSAM's sparse Cholesky gave up on the final problem ({first}); its covariances come "
+        f"from the dense information matrix instead (eigen-decomposition: not singular, "
+        f"condition number {dense.condition:.1e} once scaled to unit diagonal): a camera is "
+        "badly tied to the others")
+    return dense
+
+
+def _weak_tie_notes(problem: BAProblem, T_base_cam: dict[str, FloatArray],
+                    cov_cam: dict[str, FloatArray], min_corners: int) -> list[str]:
+    """One warning per weakly tied camera (:func:`cdpr_calib.ba_information.weak_ties`), with
+    its position 1-sigma [mm] (largest axis, base frame) where the covariance is known."""
+    weak = weak_ties(problem.cameras, problem.groups, problem.body_prior, min_corners)
+    if not weak:
+        return []
+    sig = {}
+    for c, cov in cov_cam.items():
+        R = T_base_cam[c][:3, :3]
+        sig[c] = 1e3 * float(np.sqrt(np.max(np.linalg.eigvalsh(R @ cov[3:, 3:] @ R.T))))
+    med = float(np.median(list(sig.values()))) if sig else None
+    return [weak_tie_warning(c, g, sig.get(c), med if c in sig else None)
+            for c, g in weak.items()]
+
+
+def joint_camera_covariance(problem: BAProblem, marg: MarginalsLike, keys: _Keys,
                             scale: float) -> tuple[FloatArray, list[tuple[str, int]]]:
     """Joint marginal covariance of every camera's ``(xi_cam, intrinsics)`` (see
     :attr:`BAResult.cov_joint`) from GTSAM's ``jointMarginalCovariance`` over the camera

@@ -29,6 +29,7 @@ import numpy as np
 from cdpr_core.geometry import cov_base_from_body
 from cdpr_core.progress import progress_bar
 
+from .ba_information import camera_ties, tie_corners, tie_text
 from .ba_motion import BoardScaleModel, MotionModel
 from .ba_problem import (
     BAOptions,
@@ -717,9 +718,13 @@ def _bundle_adjust(cameras: list[str], intr: dict[str, FloatArray],
         raise CalibrationError(str(exc)) from None
 
 
-def _trust_checks(cameras: list[str], res: BAResult, lim: TrustLimits, weak: dict[str, str]
+def _trust_checks(cameras: list[str], res: BAResult, lim: TrustLimits, weak: dict[str, str],
+                  body_prior: dict[Any, Any] | None = None
                   ) -> tuple[dict[str, dict[str, float]], list[str]]:
-    """Stage 5: each camera's figures and the :class:`TrustLimits` it breaks.
+    """Stage 5: each camera's figures and the :class:`TrustLimits` it breaks (a camera whose
+    extrinsic sigma is too large is named with the views that tie it to the others,
+    :func:`cdpr_calib.ba_information.camera_ties`; ``body_prior``: the gauge's surveyed
+    boards).
 
     Returns
     -------
@@ -730,6 +735,7 @@ def _trust_checks(cameras: list[str], res: BAResult, lim: TrustLimits, weak: dic
         One sentence per broken limit, naming the camera; empty when trustworthy.
     """
     stats = res.camera_stats()
+    ties = camera_ties(res.groups, body_prior or {})
     problems = []
     per_cam: dict[str, dict[str, float]] = {}
     for c in cameras:
@@ -750,7 +756,8 @@ def _trust_checks(cameras: list[str], res: BAResult, lim: TrustLimits, weak: dic
             problems.append(
                 f"{c}: extrinsic 1-sigma {rot_s:.3f} deg / {tr_s:.1f} mm exceeds "
                 f"{lim.max_rot_sigma_deg} deg / {lim.max_trans_sigma_mm} mm "
-                "(add views that link this camera to the others)"
+                f"(tied to the others by {tie_corners(ties.get(c, []))} corners only: "
+                f"{tie_text(ties.get(c, []))}; add views that link this camera to the others)"
             )
         tot = s["corners"] + s["rejected"]
         if tot > 0 and s["rejected"] / tot > lim.max_rejected_fraction:
@@ -954,10 +961,12 @@ def run_calibration(
         warnings.extend(motion_warn)
     res = _bundle_adjust(cameras, intr, T_base_cam, body_poses, used, fix_intrinsics, guess,
                          gauge, ba_options, say, points, models)
+    warnings.extend(res.warnings)
     timings["ba_s"] = time.perf_counter() - t0
 
     # 5. trust checks, roles, rig and summary
-    per_cam, problems = _trust_checks(cameras, res, limits or TrustLimits(), weak)
+    per_cam, problems = _trust_checks(cameras, res, limits or TrustLimits(), weak,
+                                      gauge.body_prior)
     _note_roles(reader, cameras, guess, res, resolution, board_dets, layout, warnings)
     rig = build_rig(cameras, resolution, res, guess, per_cam, gauge.metadata())
     estimated = motion_summary(res)

@@ -88,6 +88,7 @@ def _make(args: argparse.Namespace) -> int:
         wand_fps=args.wand_fps,
         camera_time_offset_s=_time_offsets(args.camera_time_offset_ms),
         board_scale=args.board_scale,
+        trigger_jitter_s=1e-3 * args.trigger_jitter_ms,
     )
     poses = None
     if args.poses is not None:
@@ -199,6 +200,10 @@ def register(commands: Any, bench: Any) -> None:
     mk.add_argument("--camera-time-offset-ms", nargs="+", default=None, metavar="CAM=MS",
                     help="free-running cameras: CAM's image stamped t is taken at t + MS ms "
                          "(needs --wand-fps; truth in sync_truth.yaml)")
+    mk.add_argument("--trigger-jitter-ms", type=float, default=0.0, metavar="MS",
+                    help="each camera's capture delay in each frame is drawn from N(0, MS^2) "
+                         "ms (seeded; the moving carried board with --wand-fps, the platform "
+                         "in sequences; truth in sync_truth.yaml) (default: 0, no jitter)")
     mk.add_argument("--board-scale", type=float, default=1.0,
                     help="printed size of the carried board over its targets.yaml size "
                          "(e.g. 1.003: printed 0.3 %% too large)")

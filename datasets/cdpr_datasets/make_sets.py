@@ -57,6 +57,7 @@ from cdpr_datasets.site_presets import (
     site_to_dict,
 )
 from cdpr_datasets.survey_plates import plate_quad, site_survey_plates, survey_document
+from cdpr_datasets.trigger_jitter import capture_jitter_s, jitter_table, validate_jitter_s
 from cdpr_servo.cable_parabolic import CableState, cable_profile_base, cable_state
 from cdpr_servo.robot import RobotModel, euler_xyz_deg_to_rotvec, load_robot, robot_to_dict
 from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
@@ -86,8 +87,13 @@ class FramePlan:
     readout_poses: list[FloatArray] = field(default_factory=list)  # rolling-shutter bands
     note: str = ""
     camera_boards: dict[str, list[tuple[str, FloatArray]]] = field(default_factory=dict)
-    """Carried boards as a camera whose clock is off sees them (at ``t + dt_c``), where
-    they differ from ``boards`` (the poses at the frame's time stamp, the truth files')."""
+    """Carried boards as a camera whose clock is off sees them (at ``t + dt_c``, plus its
+    trigger jitter), where they differ from ``boards`` (the poses at the frame's time stamp,
+    the truth files')."""
+    camera_plans: dict[str, FramePlan] = field(default_factory=dict)
+    """Sequences with trigger jitter: the frame as a camera whose exposure starts at
+    ``t + j`` sees it (platform, sub-exposures, rolling-shutter bands), rendered instead of
+    this one for that camera (:mod:`cdpr_datasets.trigger_jitter`)."""
 
 
 @dataclass
@@ -119,6 +125,10 @@ class SetSpec:
     board_scale: float = 1.0
     """Printed size of the carried board over its nominal size (targets.yaml keeps the
     nominal size; truth in ``sync_truth.yaml``)."""
+    trigger_jitter_s: float = 0.0
+    """1-sigma of each camera's random capture delay in each frame [s]
+    (:mod:`cdpr_datasets.trigger_jitter`): calibration sets with a moving board, sequences
+    along the task's motion law. Truth in ``sync_truth.yaml``."""
     sensor: SensorParams | None = None  # replaces the noise preset's sensor (benchmarks)
     site_errors: SiteErrors | None = None  # replaces the noise preset's site errors
 
@@ -150,6 +160,7 @@ class SetSpec:
                                  f"got {1e3 * dt:g} ms")
         if not 0.9 <= self.board_scale <= 1.1:
             raise ValueError(f"--board-scale must be in [0.9, 1.1], got {self.board_scale}")
+        validate_jitter_s(self.trigger_jitter_s)
 
 
 # ---- plans --------------------------------------------------------------------------------
@@ -315,16 +326,20 @@ def _burst_trajectory(T_view: FloatArray, rng: np.random.Generator) -> Any:
 
 
 def wand_bursts(plans: list[FramePlan], fps: float, time_offset_s: dict[str, float] | None,
-                seed: int) -> list[FramePlan]:  # fmt: skip
+                seed: int, jitter_s: float = 0.0, cam_index: dict[str, int] | None = None
+                ) -> list[FramePlan]:  # fmt: skip
     """Make the carried board move: each wand view of ``plans`` becomes a burst of
     :data:`WAND_BURST_FRAMES` frames at ``fps`` along a smooth motion centred (in time) on the
     view's pose, bursts :data:`WAND_BURST_GAP_S` apart; the other frames follow, 0.5 s apart.
     ``time_offset_s``: each camera sees the board where it is at ``t + dt_c``
-    (:attr:`FramePlan.camera_boards`); the boards in the truth are at ``t``. The total
-    number of frames is that of ``plans``.
+    (:attr:`FramePlan.camera_boards`); the boards in the truth are at ``t``. ``jitter_s``:
+    each camera of ``cam_index`` (name -> index in the rig) sees it at ``t + dt_c + j``, ``j``
+    its trigger jitter in the frame (:func:`cdpr_datasets.trigger_jitter.capture_jitter_s`).
+    The total number of frames is that of ``plans``.
     """
     rng = np.random.default_rng([seed, 7])
     offsets = {c: dt for c, dt in (time_offset_s or {}).items() if dt != 0.0}
+    jittered = (cam_index or {}) if jitter_s > 0 else {}
     wand = [p for p in plans if p.boards]
     rest = [p for p in plans if not p.boards]
     out: list[FramePlan] = []
@@ -338,7 +353,10 @@ def wand_bursts(plans: list[FramePlan], fps: float, time_offset_s: dict[str, flo
         t_mid = (WAND_BURST_FRAMES - 1) / (2 * fps)
         for i in range(min(WAND_BURST_FRAMES, n_wand - len(out))):
             tau = i / fps - t_mid  # the burst's middle is the planned view
-            cams = {c: [(name, traj.pose(tau + dt))] for c, dt in offsets.items()}
+            delay = {c: offsets.get(c, 0.0) + capture_jitter_s(seed, len(out), ci, jitter_s)
+                     for c, ci in jittered.items()}
+            delay.update({c: dt for c, dt in offsets.items() if c not in delay})
+            cams = {c: [(name, traj.pose(tau + dt))] for c, dt in delay.items() if dt != 0.0}
             out.append(FramePlan(len(out), int(round((t + i / fps) * 1e9)), view.T_base_platform,
                                  [(name, traj.pose(tau))], note=view.note, camera_boards=cams))
         t += (WAND_BURST_FRAMES - 1) / fps + WAND_BURST_GAP_S
@@ -380,24 +398,45 @@ def decay_poses(T0: FloatArray, T1: FloatArray, t_s: FloatArray, gain_per_s: flo
     return out
 
 
+def _task_frame(T0: FloatArray, T1: FloatArray, k: int, t: float, readout_s: float,
+                bands: int, stamp_s: float | None = None) -> FramePlan:  # fmt: skip
+    """Frame ``k`` of the task as captured at time ``t`` [s] (stamped ``stamp_s``, default
+    ``t``): the decay law's pose, sub-exposure poses and rolling-shutter band poses."""
+    sub = decay_poses(T0, T1, t + np.linspace(-0.5, 0.5, 4) * EXPOSURE_S, SEQUENCE_GAIN_PER_S)
+    (T,) = decay_poses(T0, T1, np.array([t]), SEQUENCE_GAIN_PER_S)
+    ro = (decay_poses(T0, T1, np.array(band_times(t, readout_s, bands)),
+                      SEQUENCE_GAIN_PER_S) if readout_s > 0 else [])  # fmt: skip
+    stamp = t if stamp_s is None else stamp_s
+    return FramePlan(k, int(round(stamp * 1e9)), T, [], sub, ro, note="task")
+
+
 def sequence_plan(robot: RobotModel, n_frames: int, poses: list[FloatArray] | None = None,
                   period_s: float = SEQUENCE_PERIOD_S, readout_s: float = 0.0,
-                  bands: int = 16) -> list[FramePlan]:  # fmt: skip
+                  bands: int = 16, jitter_s: float = 0.0,
+                  cam_index: dict[str, int] | None = None, seed: int = 0
+                  ) -> list[FramePlan]:  # fmt: skip
     """Frames of a sequence; sub-exposure poses for motion blur and, with ``readout_s``, the
     poses of the rolling-shutter bands (:func:`rolling_shutter.band_times`) from the decay law.
+    ``jitter_s``: each camera of ``cam_index`` (name -> index in the rig) captures frame ``k``
+    at ``t_k + j`` (:func:`cdpr_datasets.trigger_jitter.capture_jitter_s`), its frame as it
+    sees it in :attr:`FramePlan.camera_plans` (the decay law only: not with ``poses``).
     """
     T0 = robot.task_pose([0.0, 0.0, 0.0], np.zeros(3))
     T1 = robot.task_pose([2.0, 1.0, 1.0], euler_xyz_deg_to_rotvec([0.0, 10.0, 20.0]))
     plans = []
+    if jitter_s > 0 and poses is not None:
+        raise ValueError("--trigger-jitter-ms needs the task's motion law between frames: "
+                         "not with --poses")
     if poses is None:
         for k in range(n_frames):
             t = k * period_s
-            sub = decay_poses(T0, T1, t + np.linspace(-0.5, 0.5, 4) * EXPOSURE_S,
-                              SEQUENCE_GAIN_PER_S)  # fmt: skip
-            (T,) = decay_poses(T0, T1, np.array([t]), SEQUENCE_GAIN_PER_S)
-            ro = (decay_poses(T0, T1, np.array(band_times(t, readout_s, bands)),
-                              SEQUENCE_GAIN_PER_S) if readout_s > 0 else [])  # fmt: skip
-            plans.append(FramePlan(k, int(round(t * 1e9)), T, [], sub, ro, note="task"))
+            pl = _task_frame(T0, T1, k, t, readout_s, bands)
+            if jitter_s > 0:
+                pl.camera_plans = {
+                    c: _task_frame(T0, T1, k, t + capture_jitter_s(seed, k, ci, jitter_s),
+                                   readout_s, bands, stamp_s=t)
+                    for c, ci in (cam_index or {}).items()}
+            plans.append(pl)
     else:
         for k, T in enumerate(poses):
             plans.append(FramePlan(k, int(round(k * period_s * 1e9)), np.asarray(T, float)))
@@ -475,7 +514,8 @@ def _render_chunk(ctx: _RenderContext, task: _RenderTask) -> list[tuple[int, int
                      lambda: _camera_renderer(ctx, task.camera))  # fmt: skip
     out: list[tuple[int, int, bytes]] = []
     cache: dict[bytes, CableState] = {}
-    for pl in task.plans:
+    for frame in task.plans:
+        pl = frame.camera_plans.get(task.camera, frame)  # as this camera captured it
         key = pl.T_base_platform.tobytes()
         if key not in cache:
             cache = {key: cable_truth(ctx.robot, pl.T_base_platform)}
@@ -526,25 +566,31 @@ def set_plans(spec: SetSpec, robot: RobotModel, rig: Rig, targets: Targets, site
     Raises
     ------
     ValueError
-        Time offsets without a moving board, of cameras the rig does not have, or a board
-        scale or moving board on a sequence (no carried board there).
+        Time offsets or trigger jitter without a moving board, offsets of cameras the rig
+        does not have, a board scale or moving board on a sequence (no carried board there),
+        trigger jitter on a sequence of given poses.
     """
     unknown = sorted(set(spec.camera_time_offset_s or {}) - set(rig.names))
     if unknown:
         raise ValueError(f"camera time offsets of unknown cameras {unknown}; the rig has "
                          f"{rig.names}")
+    rendered = spec.cameras or rig.names
+    cam_index = {c: i for i, c in enumerate(rig.names) if c in rendered}
     if spec.kind != "calibration":
         if spec.camera_time_offset_s or spec.board_scale != 1.0 or spec.wand_fps is not None:
             raise ValueError("--wand-fps, --camera-time-offset-ms and --board-scale are for "
                              "calibration sets (the carried board)")
         return sequence_plan(robot, spec.frames or DEFAULT_SEQUENCE_FRAMES, poses,
-                             readout_s=readout_s, bands=bands)
+                             readout_s=readout_s, bands=bands, jitter_s=spec.trigger_jitter_s,
+                             cam_index=cam_index, seed=spec.seed)  # fmt: skip
     plans = calibration_plan(robot, rig, targets, site, spec.frames or DEFAULT_CALIBRATION_FRAMES,
                              spec.seed)  # fmt: skip
     if spec.wand_fps is not None:
-        return wand_bursts(plans, spec.wand_fps, spec.camera_time_offset_s, spec.seed)
-    if spec.camera_time_offset_s:
-        raise ValueError("camera time offsets need a moving board (--wand-fps)")
+        return wand_bursts(plans, spec.wand_fps, spec.camera_time_offset_s, spec.seed,
+                           spec.trigger_jitter_s, cam_index)  # fmt: skip
+    if spec.camera_time_offset_s or spec.trigger_jitter_s > 0:
+        raise ValueError("camera time offsets and trigger jitter need a moving board "
+                         "(--wand-fps)")
     return plans
 
 
@@ -654,22 +700,42 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
                 "wand_fps": spec.wand_fps,
                 "camera_time_offset_s": dict(spec.camera_time_offset_s or {}),
                 "board_scale": spec.board_scale,
+                "trigger_jitter_s": spec.trigger_jitter_s,
             },
             frame_notes={pl.frame_id: pl.note for pl in plans if pl.note},
             description=f"synthetic CoGiRo {spec.kind} set ({spec.noise} noise)",
         )
-        if spec.kind == "calibration" and (spec.camera_time_offset_s or spec.board_scale != 1):
-            w.write_yaml("sync_truth.yaml", {
-                "camera_time_offset_s": {c: float((spec.camera_time_offset_s or {}).get(c, 0.0))
-                                         for c in names},
-                "board_scale": {CARRIED_BOARD: float(spec.board_scale)},
-                "convention": "the image of a camera stamped t was taken at t + offset; the "
-                              "carried board is printed board_scale times its size in "
-                              "targets.yaml",
-            })
+        if spec.camera_time_offset_s or spec.board_scale != 1 or spec.trigger_jitter_s > 0:
+            w.write_yaml("sync_truth.yaml", sync_truth(spec, names, cam_index,
+                                                       [pl.frame_id for pl in plans]))
     return Path(out)
 
 
+
+
+def sync_truth(spec: SetSpec, names: list[str], cam_index: dict[str, int],
+               frame_ids: list[int]) -> dict[str, Any]:  # fmt: skip
+    """``sync_truth.yaml`` of a set: each camera's constant time offset [s], its trigger
+    jitter in every frame [s] (with ``trigger_jitter_s``; lists in the order of
+    ``frame_ids``) and the carried board's printed scale (calibration sets)."""
+    out: dict[str, Any] = {
+        "camera_time_offset_s": {c: float((spec.camera_time_offset_s or {}).get(c, 0.0))
+                                 for c in names},
+    }
+    convention = "the image of a camera stamped t was taken at t + offset"
+    if spec.trigger_jitter_s > 0:
+        out["trigger_jitter_sigma_s"] = float(spec.trigger_jitter_s)
+        out["frame_ids"] = list(frame_ids)
+        out["trigger_jitter_s"] = jitter_table(frame_ids, names, cam_index, spec.seed,
+                                               spec.trigger_jitter_s)  # fmt: skip
+        convention = ("the image of a camera of frame k stamped t_k was taken at t_k + offset "
+                      "+ trigger_jitter_s[camera][k]")
+    if spec.kind == "calibration":
+        out["board_scale"] = {CARRIED_BOARD: float(spec.board_scale)}
+        convention += ("; the carried board is printed board_scale times its size in "
+                       "targets.yaml")
+    out["convention"] = convention
+    return out
 
 
 def make_demo_sets(out_dir: str | Path, seed: int = 0, resolution_scale: float = 0.25,

@@ -12,7 +12,16 @@ radiances with its own knobs and ships its own ``targets.yaml``:
   ``jpeg``, ``survey`` (the fixed boards' surveyed poses, their sigma stated in
   ``targets.yaml``), ``survey_exact`` (the same poses without a sigma: the calibration takes
   them as exact), ``bow`` (the hand-held board bowed; rendered separately);
-- ``realistic``: everything together.
+- ``realistic``: everything together;
+- sources the ``realistic`` preset leaves out (they are properties of the recording, not of
+  the site's images), each alone on top of ``clean``: ``time_offset`` (free-running cameras
+  whose clocks are a few ms apart, while the carried board moves), ``jitter`` (each camera's
+  capture delay drawn per frame, :mod:`cdpr_datasets.trigger_jitter`) and ``board_scale``
+  (the carried board printed slightly too large). For the first two, each carried-board view
+  is the board passing through the planned pose at the frame's time stamp at a hand-carried
+  speed (:func:`moving_view_twists`), so the truth is ``clean``'s and only what a late
+  camera sees differs. The calibration does not estimate offsets or scale (its default):
+  the rows are the cost of leaving them unmodelled.
 
 Each variant's calibration set is calibrated (``cdpr_calib.pipeline.run_calibration``,
 intrinsics fixed at their true values, so that a small set suffices and the figures are the
@@ -35,23 +44,29 @@ from typing import Any
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cdpr_calib.rig_io import save_rig
 from cdpr_core.progress import progress_bar
+from cdpr_core.types import FloatArray
 from cdpr_datasets.dataset_io import DatasetWriter
 from cdpr_datasets.frame_effects import frame_sensor_image, jpeg_roundtrip
 from cdpr_datasets.make_sets import (
     FramePlan,
+    SetSpec,
     cable_truth,
     calibration_plan,
     frame_state,
+    scaled_carried_board,
     sequence_plan,
+    sync_truth,
 )
 from cdpr_datasets.render import NOISE_PRESETS, CameraRenderer, SensorParams
 from cdpr_datasets.scene import build_static_scene
 from cdpr_datasets.sensor_model import gain_map, sensor_to_dict
 from cdpr_datasets.site_errors import SITE_ERROR_PRESETS, SiteErrors, surveyed_targets
 from cdpr_datasets.site_presets import load_site_preset, site_to_dict
+from cdpr_datasets.trigger_jitter import capture_jitter_s
 from cdpr_servo.robot import load_robot, robot_to_dict
 
 
@@ -63,6 +78,71 @@ class Variant:
     sensor: SensorParams
     errors: SiteErrors
     what: str
+    time_offset_s: dict[str, float] | None = None
+    """Per camera: its images are taken this much after their time stamp [s]."""
+    jitter_s: float = 0.0
+    """1-sigma of each camera's capture delay per frame [s]."""
+    board_scale: float = 1.0
+    """Printed size of the carried board over its ``targets.yaml`` size."""
+
+    def delay_s(self, camera: str, cam_index: int, frame_id: int, seed: int) -> float:
+        """When camera ``camera`` takes its image of frame ``frame_id``, after the stamp [s]."""
+        return (self.time_offset_s or {}).get(camera, 0.0) + \
+            capture_jitter_s(seed, frame_id, cam_index, self.jitter_s)
+
+    def render_key(self, targets: Any) -> tuple[tuple[tuple[str, float], ...], float]:
+        """What the carried board looks like: its bow per board and its printed scale."""
+        return tuple(sorted(self.errors.bow_m(targets).items())), self.board_scale
+
+
+TIME_OFFSET_MS = 5.0
+"""Half-range of the ``time_offset`` variant's offsets [ms]: free-running cameras whose
+images are stamped on arrival at the host, transfer latencies a few ms apart (an
+assumption; a hardware-triggered rig has none)."""
+JITTER_MS = 1.0
+"""The ``jitter`` variant's 1-sigma [ms]: a software trigger through the host and the
+network (an assumption; GenICam and FLIR's notes say software triggers are not time
+accurate; a hardware trigger's jitter is at most one sensor line time, 10-60 us)."""
+BOARD_SCALE = 1.002
+"""The ``board_scale`` variant's printed scale: 0.2 % too large (printers scale by
+0.1-0.5 %, :mod:`cdpr_calib.ba_motion`)."""
+WAND_SPEED = ((0.2, 0.4), (0.2, 0.3))
+"""Speed of the moving carried board in the offset and jitter variants: [m/s], [rad/s]."""
+
+
+def time_offsets(cameras: list[str], seed: int, half_range_s: float) -> dict[str, float]:
+    """The ``time_offset`` variant's offsets: the first camera 0, the others uniform in
+    ``+-half_range_s`` [s], seeded."""
+    rng = np.random.default_rng([seed, 0x0FF])
+    return {c: 0.0 if i == 0 else float(rng.uniform(-half_range_s, half_range_s))
+            for i, c in enumerate(cameras)}  # fmt: skip
+
+
+def moving_view_twists(plans: list[FramePlan], seed: int
+                       ) -> dict[int, tuple[FloatArray, FloatArray]]:  # fmt: skip
+    """Per frame with a carried board: the board's linear [m/s, base frame] and angular
+    [rad/s, board frame] velocity through its planned pose, random directions, speeds in
+    :data:`WAND_SPEED`, seeded per frame."""
+    out = {}
+    for pl in plans:
+        if not pl.boards:
+            continue
+        rng = np.random.default_rng([seed, 0xB0A, pl.frame_id])
+        dirs = rng.normal(size=(2, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        out[pl.frame_id] = (dirs[0] * rng.uniform(*WAND_SPEED[0]),
+                            dirs[1] * rng.uniform(*WAND_SPEED[1]))
+    return out
+
+
+def moved_board(T_base_board: FloatArray, twist: tuple[FloatArray, FloatArray], dt_s: float
+                ) -> FloatArray:  # fmt: skip
+    """The board ``dt_s`` [s] after it passes through ``T_base_board`` at constant velocity
+    ``twist`` (:func:`moving_view_twists`)."""
+    T = np.array(T_base_board, dtype=float)
+    T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(twist[1] * dt_s).as_matrix()
+    T[:3, 3] += twist[0] * dt_s
+    return T
 
 
 def variants(base: str = "clean", full: str = "realistic") -> list[Variant]:
@@ -95,6 +175,13 @@ def variants(base: str = "clean", full: str = "realistic") -> list[Variant]:
         Variant("bow", b, SiteErrors(board_bow_mm=site.board_bow_mm),
                 f"hand-held board bowed {site.board_bow_mm:g} mm"),
         Variant(full, f, site, "all of the above together"),
+        Variant("time_offset", b, none, f"free-running cameras, offsets within "
+                f"+-{TIME_OFFSET_MS:g} ms, board moving 0.2-0.4 m/s (not in {full})",
+                time_offset_s={}),  # filled per rig by run_realism_bench
+        Variant("jitter", b, none, f"trigger jitter {JITTER_MS:g} ms per camera and frame, "
+                f"board moving 0.2-0.4 m/s (not in {full})", jitter_s=1e-3 * JITTER_MS),
+        Variant("board_scale", b, none, f"carried board printed {100 * (BOARD_SCALE - 1):g} % "
+                f"large (not in {full})", board_scale=BOARD_SCALE),
     ]
 
 
@@ -106,12 +193,13 @@ def _write_sets(kind: str, rig: Any, targets: Any, site: Any, robot: Any,
     """
     from cdpr_calib.targets import targets_to_dict
 
-    states = [frame_state(robot, pl.T_base_platform, pl.boards,
-                          cable_truth(robot, pl.T_base_platform)) for pl in plans]  # fmt: skip
-    groups: dict[tuple[tuple[str, float], ...], list[Variant]] = {}
-    for v in vs:
-        groups.setdefault(tuple(sorted(v.errors.bow_m(targets).items())), []).append(v)
-    scenes = {g: build_static_scene(site, targets, bow_m=dict(g)) for g in groups}
+    cables = [cable_truth(robot, pl.T_base_platform) for pl in plans]
+    states = [frame_state(robot, pl.T_base_platform, pl.boards, cs)
+              for pl, cs in zip(plans, cables, strict=True)]  # fmt: skip
+    twists = moving_view_twists(plans, seed)
+    keys = {v.name: v.render_key(targets) for v in vs}
+    scenes = {k: build_static_scene(site, scaled_carried_board(targets, k[1]), bow_m=dict(k[0]))
+              for k in set(keys.values())}  # fmt: skip
     bar = progress_bar(total=len(plans) * len(rig.names), desc=f"rendering {kind}",
                        unit="img", enabled=progress)  # fmt: skip
     with ExitStack() as stack:
@@ -124,24 +212,42 @@ def _write_sets(kind: str, rig: Any, targets: Any, site: Any, robot: Any,
                                              np.random.default_rng([seed, 0x5E5])))
             if v.errors.any:
                 w.write_yaml("groundtruth/targets.yaml", targets_to_dict(targets))
+            if kind == "calibration" and (v.time_offset_s or v.jitter_s or v.board_scale != 1):
+                spec = SetSpec(kind=kind, seed=seed, camera_time_offset_s=v.time_offset_s,
+                               board_scale=v.board_scale, trigger_jitter_s=v.jitter_s)
+                w.write_yaml("sync_truth.yaml", sync_truth(spec, rig.names, cam_index,
+                                                           [pl.frame_id for pl in plans]))
             w.write_robot(robot_to_dict(robot))
             w.write_yaml("site.yaml", site_to_dict(site))
+        base_key = keys[vs[0].name]
         for cam in rig.cameras:
-            rend = {g: CameraRenderer(cam, scenes[g], NOISE_PRESETS["clean"]) for g in groups}
+            rend = {k: CameraRenderer(cam, sc, NOISE_PRESETS["clean"]) for k, sc in scenes.items()}
             gains = {v.name: gain_map(v.sensor, cam.width, cam.height) for v in vs}
-            for pl, st in zip(plans, states, strict=True):
-                for g, members in groups.items():
-                    rad, depth = rend[g].radiance(st)
-                    for v in members:
-                        rng = np.random.default_rng([seed, pl.frame_id, cam_index[cam.name]])
-                        img = frame_sensor_image(v.sensor, cam, rad, depth, gains[v.name], rng)
-                        img = jpeg_roundtrip(img, v.sensor.jpeg_quality)
-                        ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-                        if not ok:
-                            raise OSError(f"cannot encode frame {pl.frame_id} of {cam.name}")
-                        w = writers[v.name]
-                        w.image_path(cam.name, pl.frame_id).write_bytes(png.tobytes())
-                        w.record_image(cam.name, pl.frame_id, pl.timestamp_ns)
+            ci = cam_index[cam.name]
+            for pl, st, cs in zip(plans, states, cables, strict=True):
+                # one radiance per distinct image: the board's look and when this camera saw it
+                radiance: dict[tuple[Any, float], tuple[Any, Any]] = {}
+                for v in vs:
+                    if pl.boards:
+                        look, dt = keys[v.name], v.delay_s(cam.name, ci, pl.frame_id, seed)
+                    else:  # without the carried board every variant's image is the same
+                        look, dt = base_key, 0.0
+                    if (look, dt) not in radiance:
+                        own = st if dt == 0.0 else frame_state(
+                            robot, pl.T_base_platform,
+                            [(n, moved_board(T, twists[pl.frame_id], dt)) for n, T in pl.boards],
+                            cs)
+                        radiance[(look, dt)] = rend[look].radiance(own)
+                    rad, depth = radiance[(look, dt)]
+                    rng = np.random.default_rng([seed, pl.frame_id, cam_index[cam.name]])
+                    img = frame_sensor_image(v.sensor, cam, rad, depth, gains[v.name], rng)
+                    img = jpeg_roundtrip(img, v.sensor.jpeg_quality)
+                    ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    if not ok:
+                        raise OSError(f"cannot encode frame {pl.frame_id} of {cam.name}")
+                    w = writers[v.name]
+                    w.image_path(cam.name, pl.frame_id).write_bytes(png.tobytes())
+                    w.record_image(cam.name, pl.frame_id, pl.timestamp_ns)
                 bar.update(1)
         bar.close()
         for v in vs:
@@ -160,7 +266,10 @@ def _write_sets(kind: str, rig: Any, targets: Any, site: Any, robot: Any,
             w.set_manifest(generator={"name": "cdpr_datasets.realism_bench",
                                       "variant": v.name, "seed": seed, "frames": len(plans),
                                       "sensor": sensor_to_dict(v.sensor),
-                                      "site_errors": v.errors.to_dict()},
+                                      "site_errors": v.errors.to_dict(),
+                                      "camera_time_offset_s": dict(v.time_offset_s or {}),
+                                      "trigger_jitter_s": v.jitter_s,
+                                      "board_scale": v.board_scale},
                            description=f"realism benchmark, variant {v.name}")  # fmt: skip
 
 
@@ -229,7 +338,13 @@ def run_realism_bench(resolution_scale: float = 0.5, calibration_frames: int = 1
     cam_index = {c: i for i, c in enumerate(rig_full.names)}
     rig_plan = rig_full.scaled(resolution_scale)
     rig = replace(rig_plan, cameras=[c for c in rig_plan.cameras if c.name in names])
-    vs = [v for v in variants() if only is None or v.name in only or v.name == "clean"]
+    # the render stage renders exactly ``only`` (the measure stage needs clean first)
+    vs = [v for v in variants() if only is None or v.name in only
+          or (v.name == "clean" and stage != "render")]
+    if not vs:
+        raise ValueError(f"no variant named {only}; known: {[v.name for v in variants()]}")
+    vs = [replace(v, time_offset_s=time_offsets(names, seed, 1e-3 * TIME_OFFSET_MS))
+          if v.time_offset_s is not None else v for v in vs]
     vs = [replace(v, sensor=replace(v.sensor, pixel_pitch_um=v.sensor.pixel_pitch_um
                                     / resolution_scale)) for v in vs]  # fmt: skip
     rows: list[dict[str, Any]] = []

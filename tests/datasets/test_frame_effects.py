@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
+from scipy.spatial.transform import Rotation
 
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.targets import BoardSpec, FixedBoard, Targets
@@ -309,3 +310,43 @@ def test_rolling_shutter_sequence_set(tmp_path: object) -> None:
     diff = np.abs(a.image("cam00", 0).astype(int) - b.image("cam00", 0).astype(int))
     assert diff.max() > 5 and int((diff > 2).sum()) > 50  # it moved ~16 mm during the readout
     np.testing.assert_allclose(a.groundtruth_platform()[1], b.groundtruth_platform()[1])
+
+
+def test_realism_bench_timing_and_scale_variants_against_exact_truth() -> None:
+    """The time-offset, jitter and board-scale rows change one thing each: when a camera
+    sees the moving board (offset + its own per-frame jitter) or the board's printed size;
+    the board passes through the planned pose at the stamp, so the truth is clean's."""
+    from cdpr_datasets.make_sets import FramePlan
+    from cdpr_datasets.realism_bench import (
+        BOARD_SCALE,
+        JITTER_MS,
+        moved_board,
+        moving_view_twists,
+        time_offsets,
+        variants,
+    )
+    from cdpr_datasets.trigger_jitter import capture_jitter_s
+
+    vs = {v.name: v for v in variants()}
+    cams = ["cam00", "cam01", "cam02"]
+    off = time_offsets(cams, 0, 5e-3)
+    assert off["cam00"] == 0.0 and all(0 < abs(off[c]) <= 5e-3 for c in cams[1:])
+    v_off = replace(vs["time_offset"], time_offset_s=off)
+    assert v_off.delay_s("cam02", 2, 7, 0) == off["cam02"]
+    assert vs["jitter"].delay_s("cam02", 2, 7, 0) == capture_jitter_s(0, 7, 2, 1e-3 * JITTER_MS)
+    assert vs["board_scale"].board_scale == BOARD_SCALE
+    assert vs["board_scale"].delay_s("cam02", 2, 7, 0) == 0.0
+    for name in ("time_offset", "jitter", "board_scale"):
+        assert vs[name].sensor == vs["clean"].sensor and not vs[name].errors.any
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 2.0, 1.5]
+    plans = [FramePlan(0, 0, np.eye(4), [("wand", T)]), FramePlan(1, 0, np.eye(4), [])]
+    tw = moving_view_twists(plans, 0)
+    assert list(tw) == [0]  # only the frames with a carried board move
+    v, w = tw[0]
+    assert 0.2 <= np.linalg.norm(v) <= 0.4 and 0.2 <= np.linalg.norm(w) <= 0.3
+    np.testing.assert_allclose(moved_board(T, tw[0], 0.0), T, atol=1e-15)
+    T_later = moved_board(T, tw[0], 4e-3)
+    np.testing.assert_allclose(T_later[:3, 3] - T[:3, 3], 4e-3 * v, atol=1e-15)
+    angle = np.linalg.norm(Rotation.from_matrix(T[:3, :3].T @ T_later[:3, :3]).as_rotvec())
+    assert angle == pytest.approx(4e-3 * np.linalg.norm(w), rel=1e-9)

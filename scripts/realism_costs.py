@@ -31,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--calib-frames", type=int, default=16, help="calibration frame sets")
     p.add_argument("--sequence-frames", type=int, default=4, help="sequence frame sets")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--only", nargs="*", default=None, help="variants to run (clean always)")
+    p.add_argument("--only", nargs="*", default=None,
+                   help="variants to run (measure: clean always, first; render: exactly these)")
     p.add_argument("--work", type=Path, default=None, help="keep the sets in this folder")
     p.add_argument("--md", type=Path, default=None, help="write the markdown table here")
     p.add_argument("--png", type=Path, default=None, help="write the ratio bar chart here")

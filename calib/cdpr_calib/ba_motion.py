@@ -263,7 +263,7 @@ class MotionVariables:
         self.scaled_boards = boards
         self.k_twist = {b: gtsam.symbol("w", i) for i, b in enumerate(self.twisted)}
         self.k_offset = {c: gtsam.symbol("o", i) for i, c in enumerate(offset_cams)}
-        self.k_scale = {b: gtsam.symbol("q", i) for i, b in enumerate(boards)}
+        self.k_scale = {b: gtsam.symbol("s", i) for i, b in enumerate(boards)}  # q: points
 
     @property
     def active(self) -> bool:

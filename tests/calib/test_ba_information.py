@@ -212,3 +212,19 @@ def test_dense_marginals_name_the_variables_of_a_null_direction() -> None:
     labels = {gtsam.symbol("x", i): f"pose {i}" for i in range(4)}
     with pytest.raises(SingularInformation, match="null direction.*pose"):
         DenseMarginals(graph, values, labels)
+
+
+def test_board_scale_and_surveyed_point_keys_do_not_collide(scene) -> None:
+    """Failed before: both used the GTSAM symbol 'q', so a problem with surveyed points and
+    an estimated board scale inserted one key twice."""
+    from cdpr_calib.ba_motion import BoardScaleModel, MotionVariables
+    from cdpr_calib.ba_problem import _Keys
+
+    problem, _ = scene
+    p = replace(problem, board_scale=BoardScaleModel({"wand"}))
+    bodies = sorted({g.body for g in p.groups if g.body[0] != "base"})
+    extra = MotionVariables(p, bodies)
+    keys = _Keys(p.cameras, bodies, ("m0", "m1"))
+    assert extra.k_scale and not set(extra.k_scale.values()) & set(keys.point.values())
+    labels = {gtsam.DefaultKeyFormatter(k) for k in extra.k_scale.values()}
+    assert labels == {"s0"}

@@ -43,6 +43,7 @@ from .ba_information import (
     MarginalsLike,
     SingularInformation,
     dropped_views_warning,
+    tie_text,
     uninformative_views,
     weak_tie_warning,
     weak_ties,
@@ -226,8 +227,8 @@ class BAOptions:
         information on the rig: a moving body seen by one camera alone whose intrinsics are
         fixed (:func:`cdpr_calib.ba_information.uninformative_views`). They change no
         estimate but the body's own pose, and each costs conditioning: on a half-resolution
-        set whose pose camera was tied to the others by three 4-corner platform views only,
-        its two lone wand views made GTSAM's Cholesky give up (Levenberg-Marquardt took
+        set whose pose cameras were tied to each other by four 4-corner platform views only,
+        their lone wand views made GTSAM's Cholesky give up (Levenberg-Marquardt took
         100 iterations per round instead of 2, the covariance failed).
     min_tie_corners : int
         A camera whose views shared with another camera or a survey hold fewer corners than
@@ -946,6 +947,14 @@ def _without_uninformative_views(problem: BAProblem
     if not drop:
         return problem, []
     kept = [g for i, g in enumerate(problem.groups) if i not in drop]
+    alone = sorted({problem.groups[i].camera for i in drop} - {g.camera for g in kept}
+                   - {o.camera for o in problem.point_observations})
+    if alone:
+        c = alone[0]
+        raise BundleAdjustmentError(
+            f"{c} only sees boards that no other camera and no survey holds "
+            f"({tie_text([g for g in problem.groups if g.camera == c])}): its pose is not tied "
+            "to the base frame")
     bodies = {g.body for g in kept}
     out = replace(problem, groups=kept,
                   body_poses={b: T for b, T in problem.body_poses.items() if b in bodies})

@@ -23,7 +23,14 @@ from cdpr_calib.ba_information import (
     weak_ties,
 )
 from cdpr_calib.ba_motion import MotionModel
-from cdpr_calib.ba_problem import BAOptions, BAProblem, BAResult, bundle_adjust, pose_error
+from cdpr_calib.ba_problem import (
+    BAOptions,
+    BAProblem,
+    BAResult,
+    BundleAdjustmentError,
+    bundle_adjust,
+    pose_error,
+)
 from cdpr_calib.camera_graph import build_groups, pnp_edges
 from cdpr_calib.gauge import fit_board_pose, setup_gauge
 from cdpr_calib.observations import BoardDetection, TargetLayout
@@ -228,3 +235,12 @@ def test_board_scale_and_surveyed_point_keys_do_not_collide(scene) -> None:
     assert extra.k_scale and not set(extra.k_scale.values()) & set(keys.point.values())
     labels = {gtsam.DefaultKeyFormatter(k) for k in extra.k_scale.values()}
     assert labels == {"s0"}
+
+
+def test_a_camera_seen_only_in_lone_views_is_named(scene) -> None:
+    problem, _ = scene
+    # cam02 without its platform views: only its two lone wand views are left
+    p = replace(problem, groups=[g for g in problem.groups
+                                 if g.camera != "cam02" or g.body[0] != "platform"])
+    with pytest.raises(BundleAdjustmentError, match="cam02 only sees boards.*wand@2"):
+        bundle_adjust(p, BAOptions())

@@ -229,7 +229,10 @@ class BAOptions:
         estimate but the body's own pose, and each costs conditioning: on a half-resolution
         set whose pose cameras were tied to each other by four 4-corner platform views only,
         their lone wand views made GTSAM's Cholesky give up (Levenberg-Marquardt took
-        100 iterations per round instead of 2, the covariance failed).
+        100 iterations per round instead of 2, the covariance failed). Their residuals are
+        still reported: after the solve each of their bodies is fitted to the solved camera
+        (:attr:`BAResult.groups` and :attr:`BAResult.residuals` include them; they do not
+        enter the noise estimate, the variance factor or the covariance).
     min_tie_corners : int
         A camera whose views shared with another camera or a survey hold fewer corners than
         this is reported as weakly tied (:func:`cdpr_calib.ba_information.weak_ties`): 24,
@@ -318,7 +321,8 @@ class BAResult:
         (:attr:`BAOptions.drop_uninformative_views`), weakly tied cameras, a covariance from
         the dense fallback (:class:`cdpr_calib.ba_information.DenseMarginals`).
     dropped_groups : list[ObservationGroup]
-        The views left out (not in :attr:`groups`).
+        The views left out of the solve (at the end of :attr:`groups`, with the residuals of
+        their bodies fitted to the solved cameras).
     """
 
     T_base_cam: dict[str, FloatArray]
@@ -773,6 +777,7 @@ def bundle_adjust(
     check_problem(problem)
     notes: list[str] = []
     dropped: list[ObservationGroup] = []
+    full_problem = problem
     if opts.drop_uninformative_views:
         problem, dropped = _without_uninformative_views(problem)
         if dropped:
@@ -904,6 +909,12 @@ def bundle_adjust(
     else:
         sig_dt, sig_s = {}, {}
     notes.extend(_weak_tie_notes(problem, T_c, cov_cam, opts.min_tie_corners))
+    groups, inliers = problem.groups, masks
+    if dropped:  # their residuals, each body fitted to the solved camera (as the joint BA would)
+        lone_res, lone_masks, lone_bodies = _fit_lone_views(full_problem, dropped, T_c, opts)
+        groups, residuals = [*groups, *dropped], [*residuals, *lone_res]
+        inliers = [*masks, *lone_masks]
+        bodies = {**bodies, **lone_bodies}
     return BAResult(
         T_base_cam=T_c,
         intrinsics=intr,
@@ -916,8 +927,8 @@ def bundle_adjust(
         shared_bias_px=dict(shared[1]) if shared is not None else {},
         variance_factor=variance_factor,
         residuals=residuals,
-        inliers=masks,
-        groups=problem.groups,
+        inliers=inliers,
+        groups=groups,
         rounds=rounds,
         iterations=total_iter,
         runtime_s=time.perf_counter() - t0,
@@ -959,6 +970,26 @@ def _without_uninformative_views(problem: BAProblem
     out = replace(problem, groups=kept,
                   body_poses={b: T for b, T in problem.body_poses.items() if b in bodies})
     return out, [problem.groups[i] for i in sorted(drop)]
+
+
+def _fit_lone_views(problem: BAProblem, lone: list[ObservationGroup],
+                    T_base_cam: dict[str, FloatArray], opts: BAOptions
+                    ) -> tuple[list[FloatArray], list[NDArray[np.bool_]],
+                               dict[BodyKey, FloatArray]]:  # fmt: skip
+    """Residuals, inlier masks and body poses of the views left out of the bundle adjustment
+    (:func:`_without_uninformative_views`): each body's pose fitted to its views with the
+    camera held where the bundle adjustment put it (a prior it cannot move: the views carry
+    no information on it), with the same robust reweighting, so that the cameras' residual
+    statistics and the report still show them."""
+    cams = sorted({g.camera for g in lone})
+    sub = BAProblem(
+        cams, {c: problem.intrinsics[c] for c in cams}, {c: T_base_cam[c] for c in cams},
+        {g.body: problem.body_poses[g.body] for g in lone}, lone,
+        fixed_intrinsics=set(cams), lens={c: problem.lens.get(c, RADTAN) for c in cams},
+        extrinsics_prior_cov={c: 1e-12 * np.eye(6) for c in cams})
+    res = bundle_adjust(sub, replace(opts, compute_covariance=False,
+                                     drop_uninformative_views=False, min_tie_corners=0))
+    return res.residuals, res.inliers, res.body_poses
 
 
 def _key_labels(problem: BAProblem, keys: _Keys, extra: MotionVariables) -> dict[int, str]:

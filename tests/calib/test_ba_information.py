@@ -136,13 +136,19 @@ def test_lone_views_no_longer_make_the_problem_singular(scene) -> None:
     problem, T_true = scene
     res = bundle_adjust(problem, BAOptions())
     assert len(res.dropped_groups) == 8
-    assert len(res.groups) == len(problem.groups) - 8
     dropped = next(w for w in res.warnings if "left out" in w)
     assert "cam02: wand@2" in dropped and "wand@6" in dropped
-    # same optimum as the full problem: the cameras within 4 sigma of the truth
+    # the cameras within 4 sigma of the truth
     assert max(_errors_in_sigmas(res, T_true).values()) < 4.0
-    # a lone view's board pose is not in the result (it was never a variable)
-    assert ("board", "wand", "2") not in res.body_poses
+    # the lone views keep their residuals (fitted to the solved cameras): the per-camera
+    # statistics are those of the joint problem
+    assert len(res.groups) == len(problem.groups) and ("board", "wand", "2") in res.body_poses
+    joint = bundle_adjust(problem, BAOptions(drop_uninformative_views=False,
+                                             compute_covariance=False))  # fmt: skip
+    for c, st in res.camera_stats().items():
+        ref = joint.camera_stats()[c]
+        assert st["corners"] == ref["corners"] and st["frames"] == ref["frames"], c
+        assert st["rms_px"] == pytest.approx(ref["rms_px"], rel=0.05), c
 
 
 def test_dense_fallback_gives_the_covariance_gtsam_could_not(scene) -> None:

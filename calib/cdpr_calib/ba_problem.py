@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from cdpr_core.geometry import rotation_translation_error
 
 from .ba_motion import BoardScaleModel, MotionModel, MotionState, MotionVariables, timed_error
+from .joint_prior import JointExtrinsicsPrior, joint_prior_factor
 from .lens import RADTAN, LensModel, lens_model
 from .observations import BASE_BODY, BodyKey, FloatArray, IntArray, body_label, is_fixed_body
 from .projection import observation_jacobians, transform_points
@@ -111,6 +112,11 @@ class BAProblem:
         :attr:`BAResult.cov_T_base_cam`). With a prior on every camera the problem needs no
         fixed board: the priors hold the gauge (rig refinement, :mod:`cdpr_calib.rig_refine`).
         A tight prior on one camera holds it too (relative mode, :mod:`cdpr_calib.gauge`).
+    extrinsics_prior_joint : JointExtrinsicsPrior, optional
+        One joint Gaussian prior around the initial ``T_base_cam`` of several cameras, with
+        their cross-camera correlations (:mod:`cdpr_calib.joint_prior`: the calibration's
+        joint covariance as the prior of a rig refinement); its cameras must not also have a
+        per-camera prior in ``extrinsics_prior_cov``.
     body_prior : dict[body, ((4, 4), (6, 6))]
         Optional Gaussian prior ``(T_base_body, covariance)`` on moving bodies, covariance in
         the right-perturbation chart ``(omega, v)`` [rad, m]: a fixed board surveyed with an
@@ -137,6 +143,7 @@ class BAProblem:
     intrinsics_prior_sigma: dict[str, FloatArray] = field(default_factory=dict)
     lens: dict[str, LensModel | str] = field(default_factory=dict)
     extrinsics_prior_cov: dict[str, FloatArray] = field(default_factory=dict)
+    extrinsics_prior_joint: JointExtrinsicsPrior | None = None
     body_prior: dict[BodyKey, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
     survey_points: dict[str, tuple[FloatArray, float]] = field(default_factory=dict)
     point_observations: list[PointObservation] = field(default_factory=list)
@@ -426,7 +433,16 @@ def check_problem(problem: BAProblem) -> None:
     unsurveyed = sorted({o.point for o in problem.point_observations} - set(problem.survey_points))
     if unsurveyed:
         raise BundleAdjustmentError(f"observed points without a survey: {', '.join(unsurveyed)}")
-    held_by_priors = bool(problem.extrinsics_prior_cov) or any(
+    jp = problem.extrinsics_prior_joint
+    if jp is not None:
+        unknown = sorted(set(jp.cameras) - set(problem.cameras))
+        both = sorted(set(jp.cameras) & set(problem.extrinsics_prior_cov))
+        if unknown:
+            raise BundleAdjustmentError(f"joint extrinsics prior on unknown camera(s) {unknown}")
+        if both:
+            raise BundleAdjustmentError(f"camera(s) {both} have both a joint and a per-camera "
+                                        "extrinsics prior")
+    held_by_priors = bool(problem.extrinsics_prior_cov) or jp is not None or any(
         g.body in problem.body_prior for g in problem.groups) or \
         len({o.point for o in problem.point_observations}) >= 3
     if not held_by_priors and not any(g.body == BASE_BODY for g in problem.groups):
@@ -620,6 +636,10 @@ def _solve_round(
     for cam, cov in problem.extrinsics_prior_cov.items():
         graph.add(gtsam.PriorFactorPose3(keys.cam[cam], _pose3(problem.T_base_cam[cam]),
                                          gtsam.noiseModel.Gaussian.Covariance(cov)))
+    jp = problem.extrinsics_prior_joint
+    if jp is not None:
+        graph.add(joint_prior_factor([keys.cam[c] for c in jp.cameras],
+                                     [problem.T_base_cam[c] for c in jp.cameras], jp.cov_right))
     for body, (T_prior, cov) in problem.body_prior.items():
         if body in keys.body:
             graph.add(gtsam.PriorFactorPose3(keys.body[body], _pose3(T_prior),

@@ -18,10 +18,17 @@ gives their 1-sigma (from the priors, which the data leave untouched), i.e. the 
 platform pose error that refinement cannot remove. What the data do correct is the cameras'
 disagreement with each other.
 
-Cross-camera correlations: ``rig.yaml`` carries per-camera marginals only, so the prior is
-block-diagonal (each camera independent). The refined rig's covariances are again the
-per-camera marginals of the posterior (its strong cross-camera correlation, the common rigid
-motion, is not stored either).
+Cross-camera correlations: a calibrated rig carries the cameras' joint covariance
+(:attr:`Rig.joint_covariance`, ``rig_covariance.npz`` beside ``rig.yaml``). When it does, the
+prior of the refined cameras is their joint marginal, one GTSAM factor over all of them
+(:mod:`cdpr_calib.joint_prior`): the shared error of the calibration (the common motion its
+boards left) is counted once, and what the data say about one camera reaches the others
+through the correlations. Cameras the joint covariance does not cover (or every camera, for a
+rig with per-camera covariances only, or with ``RefineOptions.joint_prior`` off) get their own
+``PriorFactorPose3`` (block-diagonal). The refined rig carries the posterior's joint
+covariance of the refined cameras (extrinsics from GTSAM's joint marginal; intrinsics that were
+not refined keep their own covariance, without cross terms), so that it is itself a valid
+prior; the cameras' ``cov_T_base_cam`` are its diagonal blocks.
 
 Fixed boards
 ------------
@@ -64,8 +71,10 @@ from .ba_problem import (
     group_sigma_px,
 )
 from .camera_model import CameraModel
+from .joint_prior import JointExtrinsicsPrior, joint_cov_right_from_base
 from .observations import BASE_BODY, BoardDetection, TargetLayout, merge_static_detections
 from .projection import K_dist_to_intrinsics, intrinsics_to_K_dist, observation_jacobians
+from .rig_covariance import RigCovariance
 from .rig_io import Rig
 
 PLATFORM_BOARD = "platform"
@@ -113,6 +122,9 @@ class RefineOptions:
     fixed_only_cameras : bool
         Refine the cameras that see fixed boards but not the platform (from those boards and
         their prior); else they are held.
+    joint_prior : bool
+        Use the rig's joint covariance (:attr:`Rig.joint_covariance`) as one joint prior over
+        the refined cameras it covers; off: per-camera priors from ``cov_T_base_cam`` only.
     ba : BAOptions
         Solver settings (robust reweighting, noise model); the covariances are not scaled by
         the variance factor (the corner noise is estimated, the prior is known).
@@ -121,6 +133,7 @@ class RefineOptions:
     refine_intrinsics: bool = False
     min_corners: int = 4
     fixed_only_cameras: bool = True
+    joint_prior: bool = True
     ba: BAOptions = field(
         default_factory=lambda: BAOptions(sigma_px_init=0.2, scale_covariance=False))
 
@@ -148,6 +161,11 @@ class RefineResult:
         when there are some.
     fixed_boards : dict[str, list[str]]
         Per camera, the fixed boards whose merged view entered the refinement.
+    joint_prior_cameras : the cameras whose prior was the rig's joint covariance (empty:
+        per-camera priors only).
+    cov_joint_base : (6 k, 6 k)
+        Posterior joint covariance of the refined cameras' extrinsics (order of ``refined``),
+        base-frame convention of ``cov_T_base_cam`` per camera.
     """
 
     rig: Rig
@@ -157,6 +175,8 @@ class RefineResult:
     ba: BAResult
     gauge_sigma: dict[str, float]
     fixed_boards: dict[str, list[str]] = field(default_factory=dict)
+    joint_prior_cameras: list[str] = field(default_factory=list)
+    cov_joint_base: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready figures: per refined camera the change (deg, mm), the prior and
@@ -172,6 +192,7 @@ class RefineResult:
             "gauge_held_by_prior": dict(self.gauge_sigma) if not self.fixed_boards else None,
             "common_motion_sigma": dict(self.gauge_sigma),
             "fixed_boards": {c: list(b) for c, b in self.fixed_boards.items()},
+            "joint_prior_cameras": list(self.joint_prior_cameras),
             "sigma_px": self.ba.sigma_px,
             "variance_factor": self.ba.variance_factor,
             "rounds": self.ba.rounds,
@@ -188,16 +209,32 @@ cov_base_from_right = cov_base_from_body
 """Inverse of :func:`cov_right_from_base` (:func:`cdpr_core.geometry.cov_base_from_body`)."""
 
 
+def common_motion_basis(centres_base: FloatArray, p_ref_base: FloatArray) -> FloatArray:
+    """How a common rigid motion ``(omega, v)`` of the rig about ``p_ref_base`` (3,) moves each
+    camera: (6 k, 6), per camera ``dtheta_i = omega``, ``dt_i = v - [t_i - p_ref]x omega``
+    (base-frame convention of ``cov_T_base_cam``; ``centres_base`` (k, 3) the ``t_i`` [m])."""
+    c = np.asarray(centres_base, float).reshape(-1, 3)
+    G = np.zeros((6 * len(c), 6))
+    for i, t in enumerate(c):
+        G[6 * i: 6 * i + 6] = np.eye(6)
+        G[6 * i + 3: 6 * i + 6, :3] = -skew(t - np.asarray(p_ref_base, float))
+    return G
+
+
 def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray,
                         extra_info: dict[str, FloatArray] | None = None,
+                        joint_cov_base: FloatArray | None = None,
                         ) -> tuple[FloatArray, dict[str, float]]:  # fmt: skip
     """Covariance of the common rigid motion of ``cameras`` that platform views cannot see.
 
     A rigid motion ``(omega, v)`` of the whole rig (base frame, about ``p_ref_base``) moves
     camera ``i`` by ``dtheta_i = omega``, ``dt_i = v - [t_i - p_ref]x omega`` (the convention of
-    ``cov_T_base_cam``); its information is the sum of the cameras' prior informations mapped
-    that way, and the data add none. At ``p_ref_base`` (e.g. the platform) it is the pose error
-    that the rig's common error leaves after any refinement from platform views.
+    ``cov_T_base_cam``; :func:`common_motion_basis` ``G``); its information is the prior's
+    information mapped that way, ``G^T L G``, and the data add none. ``L`` is the inverse of
+    ``joint_cov_base`` when given (the cameras' joint prior, :mod:`cdpr_calib.joint_prior`),
+    else block-diagonal from each camera's ``cov_T_base_cam``. At ``p_ref_base`` (e.g. the
+    platform) it is the pose error that the rig's common error leaves after any refinement from
+    platform views.
 
     With ``extra_info`` (per camera a (6, 6) information in the same base-frame convention,
     e.g. :func:`fixed_board_information`) the data that do see the common motion are added:
@@ -209,23 +246,31 @@ def common_motion_sigma(cameras: list[CameraModel], p_ref_base: FloatArray,
     cameras : cameras with ``cov_T_base_cam``.
     p_ref_base : (3,) reference point, base frame [m].
     extra_info : dict[str, (6, 6)], optional
+    joint_cov_base : (6 k, 6 k), optional
+        Joint prior covariance of ``cameras`` (in that order).
 
     Returns
     -------
     cov : (6, 6) over ``(omega [rad], v [m])`` at ``p_ref_base``.
     sigma : ``rot_deg`` and ``trans_mm``, the largest axis.
     """
-    info = np.zeros((6, 6))
-    for c in cameras:
-        if c.cov_T_base_cam is None:
-            raise RigRefineError(f"camera '{c.name}': no cov_T_base_cam in the rig")
-        G = np.eye(6)
-        G[3:, :3] = -skew(c.T_base_cam[:3, 3] - p_ref_base)
-        L = np.linalg.inv(c.cov_T_base_cam)
+    k = len(cameras)
+    if joint_cov_base is not None:
+        if np.shape(joint_cov_base) != (6 * k, 6 * k):
+            raise RigRefineError(f"joint prior covariance of shape {np.shape(joint_cov_base)} "
+                                 f"for {k} cameras")
+        L = np.linalg.inv(np.asarray(joint_cov_base, float))
+    else:
+        L = np.zeros((6 * k, 6 * k))
+        for i, c in enumerate(cameras):
+            if c.cov_T_base_cam is None:
+                raise RigRefineError(f"camera '{c.name}': no cov_T_base_cam in the rig")
+            L[6 * i: 6 * i + 6, 6 * i: 6 * i + 6] = np.linalg.inv(c.cov_T_base_cam)
+    for i, c in enumerate(cameras):
         if extra_info is not None and c.name in extra_info:
-            L = L + extra_info[c.name]
-        info += G.T @ L @ G
-    cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+            L[6 * i: 6 * i + 6, 6 * i: 6 * i + 6] += extra_info[c.name]
+    G = common_motion_basis(np.array([c.T_base_cam[:3, 3] for c in cameras]), p_ref_base)
+    cov = np.asarray(np.linalg.inv(G.T @ L @ G), dtype=np.float64)
     return cov, {
         "rot_deg": float(np.degrees(np.sqrt(np.max(np.linalg.eigvalsh(cov[:3, :3]))))),
         "trans_mm": float(1e3 * np.sqrt(np.max(np.linalg.eigvalsh(cov[3:, 3:])))),
@@ -396,26 +441,35 @@ def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, Fl
             intr_sigma[name] = d
         else:
             fixed_intr.add(name)
+    jc = rig.joint_covariance if opts.joint_prior else None
+    joint_cams = [c for c in refined if jc is not None and c in jc.cameras]
+    joint = None
+    if jc is not None and joint_cams:
+        joint = JointExtrinsicsPrior(tuple(joint_cams), joint_cov_right_from_base(
+            [rig.camera(c).T_base_cam for c in joint_cams], jc.extrinsics(joint_cams)))
+        for c in joint_cams:
+            del prior_cov[c]
     problem = BAProblem(
         cameras=refined, intrinsics=intr0,
         T_base_cam={c: rig.camera(c).T_base_cam.copy() for c in refined},
         body_poses={("platform", str(int(f))): np.asarray(T, float)
                     for f, T in platform_poses.items()},
         groups=groups, fixed_intrinsics=fixed_intr, intrinsics_prior_sigma=intr_sigma,
-        extrinsics_prior_cov=prior_cov)
+        extrinsics_prior_cov=prior_cov, extrinsics_prior_joint=joint)
     try:
-        res = bundle_adjust(problem, opts.ba)
+        res = bundle_adjust(problem, replace(opts.ba, joint_covariance=True))
     except BundleAdjustmentError as exc:
         raise RigRefineError(f"rig refinement failed: {exc}") from None
     stats = res.camera_stats()
+    post = posterior_joint(rig, res)
+    cov_ext = post.extrinsics(refined)
     new_cams = []
     for cam in rig.cameras:
         if cam.name not in seen:
             new_cams.append(cam)
             continue
         T = res.T_base_cam[cam.name]
-        cov = cov_base_from_right(T, res.cov_T_base_cam[cam.name])
-        cov = 0.5 * (cov + cov.T)
+        cov = post.block(cam.name)[:6, :6]
         K, dist = intrinsics_to_K_dist(res.intrinsics[cam.name])
         ang = float(np.degrees(np.linalg.norm(
             _rotvec(cam.T_base_cam[:3, :3].T @ T[:3, :3]))))
@@ -444,8 +498,11 @@ def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, Fl
             boards.setdefault(g.camera, []).append(g.board)
     pcams = [rig.camera(c) for c in refined if c in platform_cams]
     finfo = fixed_board_information(res, problem, opts.ba) if boards else None
-    _, gauge = common_motion_sigma(pcams, p_mean, finfo)
-    cov_cm0, _ = common_motion_sigma(pcams, np.zeros(3), finfo)
+    jprior = None
+    if jc is not None and all(c.name in jc.cameras for c in pcams):
+        jprior = jc.extrinsics([c.name for c in pcams])
+    _, gauge = common_motion_sigma(pcams, p_mean, finfo, jprior)
+    cov_cm0, _ = common_motion_sigma(pcams, np.zeros(3), finfo, jprior)
     if boards:
         gauge_text = (
             "base frame observed through the fixed boards "
@@ -463,12 +520,37 @@ def refine_rig(rig: Rig, views: list[PlatformView], platform_poses: dict[int, Fl
         "refined_intrinsics": sorted(set(refined) - fixed_intr),
         "fixed_boards": boards,
         "gauge": gauge_text,
-        "prior_correlations": "per-camera marginals only (rig.yaml stores no cross-camera "
-                              "covariance)",
+        "prior_correlations": (
+            f"joint covariance of {', '.join(joint_cams)} (rig_covariance.npz)"
+            + (f"; per-camera marginals for {', '.join(sorted(prior_cov))}" if prior_cov
+               else "")) if joint_cams else
+        "per-camera marginals only (the rig has no joint covariance)",
         "common_motion_cov_base_origin": cov_cm0.tolist(),
         "sigma_px": res.sigma_px, "variance_factor": res.variance_factor,
     }
-    return RefineResult(Rig(new_cams, meta), refined, held, poses, res, gauge, boards)
+    meta.pop("joint_covariance", None)
+    return RefineResult(Rig(new_cams, meta, post), refined, held, poses, res, gauge, boards,
+                        joint_cams, cov_ext)
+
+
+def posterior_joint(rig: Rig, res: BAResult) -> RigCovariance:
+    """The refinement's joint covariance of its cameras in the rig's convention
+    (:mod:`cdpr_calib.rig_covariance`): GTSAM's joint marginal (:attr:`BAResult.cov_joint`)
+    moved to the base-frame convention; a camera whose intrinsics were not refined keeps its
+    own ``cov_intrinsics`` (zeros without one) and no cross terms with them."""
+    from .pipeline import joint_rig_covariance
+
+    jc = joint_rig_covariance(res)
+    if jc is None:
+        raise RigRefineError("the refinement computed no joint covariance")
+    cov = jc.cov.copy()
+    for c, (o, size) in jc.offsets().items():
+        n = size - 6
+        if not np.any(res.cov_joint[o + 6: o + size, o + 6: o + size]):
+            ci = rig.camera(c).cov_intrinsics
+            if ci is not None and np.shape(ci) == (n, n):
+                cov[o + 6: o + size, o + 6: o + size] = ci
+    return RigCovariance(jc.cameras, jc.n_intrinsics, cov)
 
 
 def _rotvec(R: FloatArray) -> FloatArray:
@@ -483,6 +565,7 @@ __all__ = [
     "RefineOptions",
     "RefineResult",
     "RigRefineError",
+    "common_motion_basis",
     "common_motion_cov_at",
     "common_motion_sigma",
     "cov_base_from_right",
@@ -490,5 +573,6 @@ __all__ = [
     "fixed_board_information",
     "fixed_groups",
     "largest_sigma",
+    "posterior_joint",
     "refine_rig",
 ]

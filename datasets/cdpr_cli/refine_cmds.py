@@ -39,6 +39,9 @@ def register(commands: Any, bench: Any) -> None:
                    help="refine from the platform views only (no fixed-board side)")
     b.add_argument("--cases", nargs="+", default=None, metavar="CASE",
                    help="refinement cases to run (default: all; see refine_bench.CASES)")
+    b.add_argument("--calibration-scale", type=float, default=1.0,
+                   help="scale of the planned calibrations' errors in the N-frame cases "
+                        "(their Cramér–Rao joint covariance times its square; default 1.0)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_bench)
 
@@ -124,7 +127,8 @@ def _bench(args: argparse.Namespace) -> int:
     try:
         out = run_refine_bench(n_seeds=args.seeds, n_frames=args.frames,
                                progress=sys.stderr.isatty(), cases=args.cases,
-                               fixed=not args.no_fixed)
+                               fixed=not args.no_fixed,
+                               calibration_scale=args.calibration_scale)
     except ValueError as exc:
         print(f"cdpr bench refine: {exc}", file=sys.stderr)
         return 2

@@ -30,6 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.observations import BoardDetection
+from cdpr_calib.rig_covariance import RigCovariance
 from cdpr_calib.rig_io import Rig
 from cdpr_calib.rig_refine import (
     PlatformView,
@@ -69,6 +70,99 @@ def draw_rig(rig_true: Rig, cov: FloatArray, rng: np.random.Generator) -> Rig:
     cams = [replace(perturb_camera(c, L @ rng.normal(size=6)), cov_T_base_cam=cov.copy())
             for c in rig_true.cameras]
     return Rig(cams, dict(rig_true.metadata))
+
+
+def short_calibration_covariance(rig_true: Rig, targets: Targets, frames: int = 60,
+                                 seed: int = 0) -> RigCovariance:
+    """Joint covariance of the extrinsics of every camera of ``rig_true`` after a
+    ``frames``-frame calibration of the site: the bundle adjustment's Cramér–Rao bound of the
+    planned calibration set (:func:`cdpr_datasets.plan_calib.calibration_bound`; the view plan
+    of ``cdpr dataset make --kind calibration``, the planner's default noise and
+    detectability), in the rig's convention (:mod:`cdpr_calib.rig_covariance`). The cameras'
+    errors are correlated (they share the boards and the gauge). The intrinsics' rows are
+    zero: the benchmark keeps them true (the extrinsics' block is their marginal, the
+    intrinsics' uncertainty included)."""
+    from cdpr_calib.joint_prior import joint_cov_base_from_right
+    from cdpr_datasets.plan_calib import N_CAM, calibration_bound, calibration_scene
+    from cdpr_datasets.site_plan import preset_site_plan
+
+    plan = preset_site_plan("cogiro")
+    plan.rig, plan.targets = rig_true, targets
+    plan.calibration = replace(plan.calibration, frames=int(frames), seed=int(seed))
+    bound = calibration_bound(calibration_scene(plan))
+    if bound.singular:
+        raise ValueError(f"a {frames}-frame calibration does not determine cameras "
+                         f"{bound.singular}")
+    names = list(bound.joint_cameras)
+    idx = np.concatenate([np.arange(N_CAM * i, N_CAM * i + 6) for i in range(len(names))])
+    ext = joint_cov_base_from_right([rig_true.camera(c).T_base_cam for c in names],
+                                    bound.cov_joint[np.ix_(idx, idx)])
+    n_i = [rig_true.camera(c).lens.n_intrinsics for c in names]
+    N = sum(6 + n for n in n_i)
+    cov = np.zeros((N, N))
+    offs = np.cumsum([0] + [6 + n for n in n_i])[:-1]
+    for a, oa in enumerate(offs):
+        for b, ob in enumerate(offs):
+            cov[oa: oa + 6, ob: ob + 6] = ext[6 * a: 6 * a + 6, 6 * b: 6 * b + 6]
+    return RigCovariance(tuple(names), tuple(n_i), cov)
+
+
+def draw_rig_joint(rig_true: Rig, cov: RigCovariance, rng: np.random.Generator,
+                   scale: float = 1.0) -> Rig:
+    """A calibrated rig whose cameras' errors are drawn jointly (correlated) from
+    ``scale**2 * cov`` (extrinsics; intrinsics kept true); it carries that joint covariance
+    and its per-camera blocks as ``cov_T_base_cam``."""
+    names = list(cov.cameras)
+    C = scale**2 * cov.extrinsics(names)
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    xi = V @ (np.sqrt(np.clip(w, 0.0, None)) * rng.normal(size=len(w)))
+    full = RigCovariance(cov.cameras, cov.n_intrinsics, scale**2 * cov.cov)
+    cams = []
+    for c in rig_true.cameras:
+        if c.name not in names:
+            cams.append(c)
+            continue
+        i = names.index(c.name)
+        cams.append(replace(perturb_camera(c, xi[6 * i: 6 * i + 6]),
+                            cov_T_base_cam=full.block(c.name)[:6, :6].copy(),
+                            cov_intrinsics=None))
+    return Rig(cams, dict(rig_true.metadata), full)
+
+
+def error_split(rig: Rig, rig_true: Rig, names: list[str], cov_base: FloatArray,
+                cov_ref_base: FloatArray, p_ref_base: FloatArray) -> dict[str, Any]:
+    """The camera-centre errors of ``rig`` split into the common rigid motion of ``names``
+    and the rest (their relative geometry), with the covariances that predict them.
+
+    The common motion ``G g`` (:func:`cdpr_calib.rig_refine.common_motion_basis`, about
+    ``p_ref_base``) is fitted by generalised least squares in the metric of
+    ``cov_ref_base`` (6 k, 6 k; the calibration's joint covariance, the same for every rig
+    compared): ``P = G (G^T W G)^-1 G^T W``, ``W = cov_ref^-1``. The relative (gauge-aligned)
+    error is ``(I - P) e`` and its covariance ``(I - P) cov (I - P)^T``; ``cov_base`` is the
+    rig's own joint covariance of the extrinsics of ``names``. Per camera the centre's
+    error norm [mm] and the predicted RMS ``sqrt(trace)`` [mm]: ``base`` (as is), ``relative``
+    and ``common``; medians over the cameras."""
+    from cdpr_calib.rig_refine import common_motion_basis
+
+    e = np.concatenate([pose_error_base(rig.camera(n).T_base_cam, rig_true.camera(n).T_base_cam)
+                        for n in names])
+    G = common_motion_basis(np.array([rig_true.camera(n).T_base_cam[:3, 3] for n in names]),
+                            p_ref_base)
+    W = np.linalg.inv(cov_ref_base)
+    P = G @ np.linalg.solve(G.T @ W @ G, G.T @ W)
+    Q = np.eye(len(e)) - P
+    parts = {"base": (e, cov_base), "relative": (Q @ e, Q @ cov_base @ Q.T),
+             "common": (P @ e, P @ cov_base @ P.T)}
+    out: dict[str, Any] = {}
+    for key, (x, C) in parts.items():
+        err = [1e3 * float(np.linalg.norm(x[6 * i + 3: 6 * i + 6])) for i in range(len(names))]
+        sig = [1e3 * float(np.sqrt(np.trace(C[6 * i + 3: 6 * i + 6, 6 * i + 3: 6 * i + 6])))
+               for i in range(len(names))]
+        rot = [float(np.degrees(np.linalg.norm(x[6 * i: 6 * i + 3]))) for i in range(len(names))]
+        out[key] = {"centre_mm_median": float(np.median(err)),
+                    "centre_sigma_mm_median": float(np.median(sig)),
+                    "rot_deg_median": float(np.median(rot))}
+    return out
 
 
 def sequence_poses(n: int, T_center: FloatArray, rng: np.random.Generator,
@@ -179,15 +273,18 @@ def platform_views(names: list[str], frames: list[list[CameraCorners]]) -> list[
 
 def estimate_poses(pose_cams: list[Any], frames: list[list[CameraCorners]], sigma_px: float,
                    rig_uncertainty: bool = False, common_cov_origin: FloatArray | None = None,
+                   rig_covariance: RigCovariance | None = None,
                    ) -> list[tuple[FloatArray, FloatArray] | None]:  # fmt: skip
     """Fused platform pose (4, 4) and covariance (6, 6) per frame (None when lost).
 
     ``rig_uncertainty``: add the cameras' ``cov_T_base_cam`` as independent
     (:class:`PoseFusion`); ``common_cov_origin``: add the rig's common rigid motion
-    (:func:`cdpr_calib.rig_refine.common_motion_cov_at`, the refined rig's unobservable part).
+    (:func:`cdpr_calib.rig_refine.common_motion_cov_at`, the refined rig's unobservable part);
+    ``rig_covariance``: add the pose covariance of the rig's joint covariance instead.
     """
     gp = GeneralizedPnP(pose_cams)
-    fu = PoseFusion(pose_cams, sigma_px=sigma_px, rig_uncertainty=rig_uncertainty)
+    fu = PoseFusion(pose_cams, sigma_px=sigma_px, rig_uncertainty=rig_uncertainty
+                    or rig_covariance is not None, rig_covariance=rig_covariance)
     out: list[tuple[FloatArray, FloatArray] | None] = []
     for obs in frames:
         g = gp.estimate(obs) if obs else None
@@ -230,6 +327,18 @@ def rig_errors(rig: Rig, rig_true: Rig, names: list[str]) -> dict[str, float]:
     return {"rot_deg_median": float(np.median(rot)), "rot_deg_max": float(np.max(rot)),
             "trans_mm_median": float(np.median(tr)), "trans_mm_max": float(np.max(tr)),
             "nees_mean": float(np.mean(nees)) if nees else float("nan")}
+
+
+def _per_axis_sigma(rig: Rig, names: list[str]) -> dict[str, list[float]]:
+    """Per camera of ``names``, the RMS per-axis 1-sigma of ``cov_T_base_cam``: rotation
+    [deg] and translation [mm]."""
+    out: dict[str, list[float]] = {"rot_deg_per_axis": [], "mm_per_axis": []}
+    for n in names:
+        C = rig.camera(n).cov_T_base_cam
+        assert C is not None
+        out["rot_deg_per_axis"].append(float(np.degrees(np.sqrt(np.trace(C[:3, :3]) / 3))))
+        out["mm_per_axis"].append(float(1e3 * np.sqrt(np.trace(C[3:, 3:]) / 3)))
+    return out
 
 
 def second_site(seed: int = 3) -> tuple[Rig, Targets, FloatArray]:
@@ -308,9 +417,19 @@ def _ratios(r: dict[str, Any], refined: str = "refined") -> dict[str, float]:
 def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
                 sigma_rot_deg: float, sigma_mm: float, n_frames: int = 150,
                 n_test: int = 60, sigma_px: float = 0.08, seed: int = 0,
-                fixed_bias_px: float = 0.04, fixed: bool = True) -> dict[str, Any]:
+                fixed_bias_px: float = 0.04, fixed: bool = True,
+                calibration: RigCovariance | None = None, calibration_scale: float = 1.0
+                ) -> dict[str, Any]:  # fmt: skip
     """One benchmark case: draw the rig, refine it from ``n_frames`` frames, compare the rig
     and the pose on ``n_test`` fresh frames with the true, drawn and refined rigs.
+
+    ``calibration``: the joint covariance of a short calibration
+    (:func:`short_calibration_covariance`, times ``calibration_scale**2``): the rig is drawn
+    from it (:func:`draw_rig_joint`, correlated) instead of per camera from
+    ``sigma_rot_deg`` / ``sigma_mm``, the refinement's prior is that joint covariance, the
+    same rig is also refined with the per-camera marginals only (``refined_blockdiag``, platform
+    views), the pose covariances use the rigs' joint covariances, and the camera-centre errors
+    are split into common motion and relative geometry (:func:`error_split`, ``split_*``).
 
     ``fixed``: also refine with the fixed boards the cameras detect (:func:`visible_fixed`,
     :func:`fixed_frames`; ``fixed_bias_px`` their repeated error) and report it as
@@ -320,7 +439,10 @@ def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
     pose_true = rig_true.by_role("pose")
     names = [c.name for c in pose_true]
     tgt = S.target_from_platform(PlatformTarget.from_targets(targets))
-    drawn = draw_rig(rig_true, calibration_cov(sigma_rot_deg, sigma_mm), rng)
+    joint = calibration is not None
+    drawn = draw_rig_joint(rig_true, calibration, rng, calibration_scale) \
+        if calibration is not None else \
+        draw_rig(rig_true, calibration_cov(sigma_rot_deg, sigma_mm), rng)
     poses = sequence_poses(n_frames, T_center, rng)
     frames = project_frames(pose_true, tgt, poses, sigma_px, rng)
     pose_drawn = [drawn.camera(n) for n in names]
@@ -332,6 +454,11 @@ def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
     rigs = {"true": rig_true, "drawn": drawn, "refined": res.rig}
     out: dict[str, Any] = {"frames": n_frames, "test_frames": n_test, "sigma_px": sigma_px,
                            "calibration_sigma": {"rot_deg": sigma_rot_deg, "mm": sigma_mm}}
+    if joint:
+        res_b = refine_rig(drawn, views, start, RefineOptions(joint_prior=False))
+        rigs["refined_blockdiag"] = res_b.rig
+        out["calibration_sigma"] = {"joint": True, "scale": calibration_scale, **{
+            k: float(np.median(v)) for k, v in _per_axis_sigma(drawn, names).items()}}
     cms = {"refined": np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])}
     res_f = None
     if fixed:
@@ -352,12 +479,19 @@ def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
               and res_f is not None and c.name in res_f.fixed_boards]
     for key, rig in rigs.items():
         cams = [rig.camera(n) for n in names]
+        jcov = rig.joint_covariance if joint and key != "true" else None
         out[f"pose_{key}"] = _pose_stats(
             estimate_poses(cams, test, sigma_px, rig_uncertainty=key == "drawn",
-                           common_cov_origin=cms.get(key)), test_poses)
+                           common_cov_origin=None if jcov is not None else cms.get(key),
+                           rig_covariance=jcov), test_poses)
+        if joint and key != "true":
+            assert drawn.joint_covariance is not None and rig.joint_covariance is not None
+            out[f"split_{key}"] = error_split(
+                rig, rig_true, names, rig.joint_covariance.extrinsics(names),
+                drawn.joint_covariance.extrinsics(names), T_center[:3, 3])
         if key != "true":
             out[f"rig_{key}"] = rig_errors(rig, rig_true, names)
-            if stereo and key != "refined":
+            if stereo and key in ("drawn", "refined_fixed"):
                 out[f"rig_stereo_{key}"] = rig_errors(rig, rig_true, stereo)
     out["ratios"] = _ratios(out)
     out["refinement"] = res.summary()
@@ -368,16 +502,24 @@ def refine_case(rig_true: Rig, targets: Targets, T_center: FloatArray, *,
 
 
 CASES = {
-    "preset_short_calibration": ("preset", 0.016, 0.5),
-    "second_site_short_calibration": ("second", 0.016, 0.5),
-    "preset_well_calibrated": ("preset", 0.0015, 0.15),
-    "preset_floor_board_short_calibration": ("preset+floor", 0.016, 0.5),
+    "preset_short_calibration": ("preset", 0.016, 0.5, 0),
+    "second_site_short_calibration": ("second", 0.016, 0.5, 0),
+    "preset_well_calibrated": ("preset", 0.0015, 0.15, 0),
+    "preset_floor_board_short_calibration": ("preset+floor", 0.016, 0.5, 0),
+    "preset_60frame_calibration": ("preset", 0.0, 0.0, 60),
+    "preset_floor_board_60frame_calibration": ("preset+floor", 0.0, 0.0, 60),
+    "second_site_60frame_calibration": ("second", 0.0, 0.0, 60),
+    "preset_300frame_calibration": ("preset", 0.0, 0.0, 300),
 }
-"""Benchmark cases: site, calibration 1-sigma per axis (deg, mm). The short calibration's
-sigma gives the median camera errors of a short calibration measured on a foreign site
-(0.024 deg / 0.74 mm); the well-calibrated one those of the 300-frame calibration.
+"""Benchmark cases: site, calibration 1-sigma per axis (deg, mm), frames of a planned
+calibration. Frames 0: every camera drawn independently from the isotropic sigma; the short
+calibration's sigma gives the median camera errors of a short calibration measured on a
+foreign site (0.024 deg / 0.74 mm), the well-calibrated one those of the 300-frame
+calibration. Frames > 0: the rig drawn jointly from the Cramér–Rao joint covariance of a
+calibration of that many frames of the site (:func:`short_calibration_covariance`, times
+the bench's ``calibration_scale**2``), which is also the refinement's prior (joint).
 ``preset+floor``: the preset with :data:`FLOOR_WHAT_IF` (a what-if: the preset's own floor
-boards are too small for its pose cameras to detect)."""
+boards are too small for its pose cameras to detect; its calibration sees the board too)."""
 
 _MEAN_KEYS = ("trans_mm_mean", "rot_deg_mean", "nees_mean")
 
@@ -398,36 +540,69 @@ def _max_change(runs: list[dict[str, Any]], key: str, names: set[str] | None = N
 
 def run_refine_bench(n_seeds: int = 5, n_frames: int = 150, n_test: int = 60,
                      sigma_px: float = 0.08, cases: list[str] | None = None,
-                     progress: bool = False, fixed: bool = True) -> dict[str, Any]:
+                     progress: bool = False, fixed: bool = True,
+                     calibration_scale: float = 1.0) -> dict[str, Any]:
     """Every case of :data:`CASES` over ``n_seeds`` rig draws: the means over the draws of
     the pose figures (true / drawn / refined rig; ``fixed``: also the rig refined with the
     fixed boards) and of the rig's median errors, with the ratios the targets are stated in,
     and the per-draw ratios' worst value."""
 
     out: dict[str, Any] = {"seeds": n_seeds, "frames": n_frames, "test_frames": n_test,
-                           "sigma_px": sigma_px, "cases": {}}
+                           "sigma_px": sigma_px, "calibration_scale": calibration_scale,
+                           "cases": {}}
     names = cases or list(CASES)
     unknown = sorted(set(names) - set(CASES))
     if unknown:
         raise ValueError(f"unknown refine bench case(s) {unknown}; cases: {sorted(CASES)}")
     todo = [(c, s) for c in names for s in range(n_seeds)]
     per: dict[str, list[dict[str, Any]]] = {c: [] for c in names}
+    cal_cache: dict[tuple[str, int], RigCovariance] = {}
     for case, seed in progress_bar(todo, desc="refine bench", enabled=progress):
-        site, s_rot, s_mm = CASES[case]
+        site, s_rot, s_mm, cal_frames = CASES[case]
         rig, targets, T_c = _site(site)
+        cal = None
+        if cal_frames:
+            if (site, cal_frames) not in cal_cache:
+                cal_cache[(site, cal_frames)] = short_calibration_covariance(rig, targets,
+                                                                             cal_frames)
+            cal = cal_cache[(site, cal_frames)]
         per[case].append(refine_case(rig, targets, T_c, sigma_rot_deg=s_rot, sigma_mm=s_mm,
                                      n_frames=n_frames, n_test=n_test, sigma_px=sigma_px,
-                                     seed=seed, fixed=fixed))
+                                     seed=seed, fixed=fixed, calibration=cal,
+                                     calibration_scale=calibration_scale))
     for case, runs in per.items():
         agg: dict[str, Any] = {"calibration_sigma": runs[0]["calibration_sigma"]}
-        for key in ("pose_true", "pose_drawn", "pose_refined", "pose_refined_fixed"):
+        if CASES[case][3]:
+            agg["calibration_frames"] = CASES[case][3]
+        for key in ("pose_true", "pose_drawn", "pose_refined", "pose_refined_fixed",
+                    "pose_refined_blockdiag"):
             if key in runs[0]:
                 agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in _MEAN_KEYS}
         for key in ("rig_drawn", "rig_refined", "rig_refined_fixed", "rig_stereo_drawn",
-                    "rig_stereo_refined_fixed"):
+                    "rig_stereo_refined_fixed", "rig_refined_blockdiag"):
             if key in runs[0]:
                 agg[key] = {k: float(np.mean([r[key][k] for r in runs])) for k in runs[0][key]}
+        for key in ("split_drawn", "split_refined", "split_refined_fixed",
+                    "split_refined_blockdiag"):
+            if key in runs[0]:
+                agg[key] = {part: {k: float(np.mean([r[key][part][k] for r in runs]))
+                                   for k in runs[0][key][part]} for part in runs[0][key]}
         agg["ratios"] = _ratios(agg)
+        if "pose_refined_blockdiag" in agg:
+            agg["ratios_blockdiag"] = _ratios(agg, "refined_blockdiag")
+        for key in ("refined", "refined_fixed"):
+            if f"split_{key}" in agg:
+                d, r = agg["split_drawn"], agg[f"split_{key}"]
+                agg[f"centre_ratios_{key}"] = {
+                    "base_measured": d["base"]["centre_mm_median"]
+                    / r["base"]["centre_mm_median"],
+                    "base_predicted": d["base"]["centre_sigma_mm_median"]
+                    / r["base"]["centre_sigma_mm_median"],
+                    "relative_measured": d["relative"]["centre_mm_median"]
+                    / r["relative"]["centre_mm_median"],
+                    "relative_predicted": d["relative"]["centre_sigma_mm_median"]
+                    / r["relative"]["centre_sigma_mm_median"],
+                }
         agg["gauge_held_by_prior"] = runs[0]["refinement"]["gauge_held_by_prior"]
         agg["max_change_over_prior_sigma"] = _max_change(runs, "refinement")
         agg["refine_runtime_s_mean"] = float(np.mean([r["refinement"]["runtime_s"]

@@ -154,11 +154,12 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
 
     reader, cams, targets, warnings = open_set(set_dir, init_rig)
     rig0 = load_rig(init_rig)
-    if "refinement" in rig0.metadata:
+    if "refinement" in rig0.metadata and rig0.joint_covariance is None:
         warnings.append(
-            f"{init_rig} is a refined rig: its covariances are marginals of a refinement, and "
-            "as a prior they would count the unobservable common motion once per camera; "
-            "the calibration's rig is the right prior")
+            f"{init_rig} is a refined rig without its joint covariance: its covariances are "
+            "marginals of a refinement, and as a prior they would count the unobservable "
+            "common motion once per camera; the calibration's rig (or a refined rig with its "
+            "rig_covariance.npz) is the right prior")
     names = [c.name for c in cams if c.role == "pose"]
     views: list[PlatformView] = []
     start: dict[int, FloatArray] = {}
@@ -189,8 +190,12 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
                      fixed_views=fixed or None, fixed_points_base=points or None)
     save_rig(res.rig, out_rig)
     cm0 = np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])
-    fu0 = PoseFusion([rig0.camera(n) for n in names], sigma_px=s_px, rig_uncertainty=True)
+    fu0 = PoseFusion([rig0.camera(n) for n in names], sigma_px=s_px, rig_uncertainty=True,
+                     rig_covariance=rig0.joint_covariance)
+    # after: the refined rig's joint covariance (the posterior's, common motion included)
     fu1 = PoseFusion([res.rig.camera(n) for n in names], sigma_px=s_px)
+    fu1_cov = PoseFusion([res.rig.camera(n) for n in names], sigma_px=s_px,
+                         rig_covariance=res.rig.joint_covariance)
     after: dict[int, tuple[FloatArray, FloatArray]] = {}
     mon = monitor_for(res.rig, names, s_px)
     degraded = 0
@@ -199,8 +204,11 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
         f0 = fu0.fuse(obs, start[fid])
         before[fid] = (f0.T_base_platform, f0.cov_pose)
         f1 = fu1.fuse(obs, start[fid])
-        after[fid] = (f1.T_base_platform, f1.cov_pose + common_motion_cov_at(
-            cm0, f1.T_base_platform[:3, 3]))
+        if res.rig.joint_covariance is not None:
+            after[fid] = (f1.T_base_platform, fu1_cov.fuse(obs, start[fid]).cov_pose)
+        else:
+            after[fid] = (f1.T_base_platform, f1.cov_pose + common_motion_cov_at(
+                cm0, f1.T_base_platform[:3, 3]))
         ts = reader.timestamp_ns(names[obs[0].cam_index], fid) * 1e-9 \
             if reader.has_image(names[obs[0].cam_index], fid) else float(fid)
         m = Measurement(0, f1.T_base_platform, f1.cov_pose)

@@ -27,7 +27,8 @@ def _perceive(args: argparse.Namespace) -> int:
         with cli_executor(args):
             summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
                                    priors=_priors(args), targets_path=args.targets,
-                                   recording=recording_options(args))
+                                   recording=recording_options(args),
+                                   monitor_cameras=args.monitor_cameras)
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -35,6 +36,9 @@ def _perceive(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {args.out}: {summary['frames']} frames, {summary['poses']} poses, "
               f"{summary['cable_tangents']} cable tangents", file=sys.stderr)
+        for d in summary.get("degraded_frames", []):
+            print(f"frame {d['frame_id']}: camera(s) {', '.join(d['cameras'])} excluded from "
+                  "the pose (moved against the rig)", file=sys.stderr)
     return 0
 
 
@@ -94,6 +98,11 @@ def register(commands: Any, bench: Any) -> None:
     add_jobs_option(p, "parallel workers (frame chunks)")
     add_executor_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--monitor-cameras", action="store_true",
+                   help="test every pose camera against the others each frame (a statistical "
+                        "test on its residuals); a moved camera is left out of the pose until "
+                        "re-estimated and the degraded frames are listed in the summary "
+                        "(default: off)")
     add_recording_options(p)
     p.set_defaults(func=_perceive)
     b = bench.add_parser("perception", help="perception accuracy and timing vs ground truth")

@@ -397,6 +397,32 @@ def with_floor_board(targets: Targets) -> Targets:
     return _add_board(targets, dict(FLOOR_WHAT_IF), "floor what-if")
 
 
+FLOOR_BOARDS = ("floor0", "floor1", "floor2", "floor3")
+"""The ``cogiro-12`` preset's surveyed floor boards (6 x 4 squares of 0.25 m)."""
+
+
+def with_scaled_floor_boards(targets: Targets, scale: float,
+                             boards: tuple[str, ...] = FLOOR_BOARDS) -> Targets:
+    """``targets`` with the fixed ``boards`` printed ``scale`` times larger (squares and
+    markers), each with the same centre, orientation and marker ids: a site-design variant
+    whose floor boards the pose cameras can detect (``scale`` 1.6: 0.4 m squares)."""
+    from cdpr_calib.targets import FixedBoard
+
+    specs = [replace(b, square_m=b.square_m * scale, marker_m=b.marker_m * scale)
+             if b.name in boards else b for b in targets.boards]
+    fixed = []
+    for fb in targets.fixed:
+        if fb.board not in boards:
+            fixed.append(fb)
+            continue
+        w, h = targets.board(fb.board).size_m
+        T = np.array(fb.T_base_board, float)
+        centre = T[:3, :3] @ np.array([w / 2, h / 2, 0.0]) + T[:3, 3]
+        T[:3, 3] = centre - T[:3, :3] @ np.array([scale * w / 2, scale * h / 2, 0.0])
+        fixed.append(FixedBoard(fb.board, T))
+    return Targets(specs, list(targets.platform), fixed)
+
+
 def _ratios(r: dict[str, Any], refined: str = "refined") -> dict[str, float]:
     """The ratios the targets are stated in, from ``pose_true|drawn|<refined>`` and
     ``rig_drawn|<refined>`` figures."""
@@ -510,6 +536,8 @@ CASES = {
     "preset_floor_board_60frame_calibration": ("preset+floor", 0.0, 0.0, 60),
     "second_site_60frame_calibration": ("second", 0.0, 0.0, 60),
     "preset_300frame_calibration": ("preset", 0.0, 0.0, 300),
+    "preset_floor40_60frame_calibration": ("preset+floor40", 0.0, 0.0, 60),
+    "preset_floor50_60frame_calibration": ("preset+floor50", 0.0, 0.0, 60),
 }
 """Benchmark cases: site, calibration 1-sigma per axis (deg, mm), frames of a planned
 calibration. Frames 0: every camera drawn independently from the isotropic sigma; the short
@@ -519,7 +547,11 @@ calibration. Frames > 0: the rig drawn jointly from the Cramér–Rao joint cova
 calibration of that many frames of the site (:func:`short_calibration_covariance`, times
 the bench's ``calibration_scale**2``), which is also the refinement's prior (joint).
 ``preset+floor``: the preset with :data:`FLOOR_WHAT_IF` (a what-if: the preset's own floor
-boards are too small for its pose cameras to detect; its calibration sees the board too)."""
+boards are too small for its pose cameras to detect; its calibration sees the board too).
+``preset+floor40`` / ``preset+floor50``: the preset's four floor boards printed with 0.4 m /
+0.5 m squares (:func:`with_scaled_floor_boards`; same centres), a site-design variant that
+the pose cameras detect (each sees 1-3 / 3-4 of them by the planner's proxy); the
+calibration is planned with them too."""
 
 _MEAN_KEYS = ("trans_mm_mean", "rot_deg_mean", "nees_mean")
 
@@ -528,8 +560,11 @@ def _site(site: str) -> tuple[Rig, Targets, FloatArray]:
     if site == "second":
         return second_site()
     rig, targets, T_c = preset_site()
-    return (rig, with_floor_board(targets), T_c) if site == "preset+floor" else \
-        (rig, targets, T_c)
+    if site == "preset+floor":
+        return rig, with_floor_board(targets), T_c
+    if site.startswith("preset+floor"):  # preset+floor40: the floor boards' squares in cm
+        return rig, with_scaled_floor_boards(targets, float(site[12:]) / 25.0), T_c
+    return rig, targets, T_c
 
 
 def _max_change(runs: list[dict[str, Any]], key: str, names: set[str] | None = None) -> float:

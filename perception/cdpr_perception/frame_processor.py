@@ -113,6 +113,13 @@ class ProcessorConfig:
         given the rig's joint covariance (a calibrated rig), False never.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
         in the filters and projections).
+    monitor_cameras : run the camera health monitor on the pose cameras every frame
+        (:mod:`cdpr_perception.camera_health_loop`): a camera whose residuals with the others
+        jump or drift is left out of the pose until re-estimated and re-admitted, and
+        ``Measurement.degraded_cameras`` names it; off by default.
+    health : the monitor's settings (:class:`cdpr_calib.camera_health.HealthOptions`; None:
+        its defaults). Its corner noise is ``sigma_px`` (a refined rig's per-camera estimate
+        when the rig carries one).
     """
 
     sigma_px: float = 0.05
@@ -135,6 +142,8 @@ class ProcessorConfig:
     densify_below: int = 8
     initial_pose: FloatArray | None = None
     rig_uncertainty: bool | None = None
+    monitor_cameras: bool = False
+    health: Any = None
 
 
 @dataclass
@@ -145,7 +154,10 @@ class FrameExtras:
     ``total``; with ``threads > 1`` the cables overlap the others); ``cpu_s``: CPU time per
     stage (``time.thread_time`` summed over the threads that ran it); ``lock_check``: the
     camera whose lock was verified this frame and the outcome (``'cam02: ok'``,
-    ``'cam02: conflict ...'``, ``'cam02: no markers'``), empty when none was.
+    ``'cam02: conflict ...'``, ``'cam02: no markers'``), empty when none was; ``health``:
+    the camera health monitor's status of the frame (``ProcessorConfig.monitor_cameras``);
+    ``detected_corners``: every pose camera's detected corners, before the pose's outlier
+    rejection (``fused_corners``: those the pose was fused from).
     """
 
     single_camera: dict[str, FloatArray] = field(default_factory=dict)
@@ -158,6 +170,8 @@ class FrameExtras:
     fused_corners: list[CameraCorners] = field(default_factory=list)
     sigma_px: float = float("nan")
     cov_rig: FloatArray | None = None
+    health: Any = None
+    detected_corners: list[CameraCorners] = field(default_factory=list)
 
 
 class FrameProcessor:
@@ -192,6 +206,12 @@ class FrameProcessor:
                                  estimate_sigma=self.cfg.estimate_sigma,
                                  rig_covariance=rig_covariance,
                                  rig_uncertainty=self.cfg.rig_uncertainty)
+        self.monitor: Any = None
+        if self.cfg.monitor_cameras:
+            from cdpr_perception.camera_health_loop import monitor_for
+
+            self.monitor = monitor_for(self.pose_cams, [c.name for c in self.pose_cams],
+                                       self.cfg.sigma_px, self.cfg.health)
         self.cable_prior: CablePrior | None = copy.deepcopy(cable_prior)
         self.last_pose: FloatArray | None = None
         self.prev_pose: FloatArray | None = None
@@ -430,6 +450,7 @@ class FrameProcessor:
                 d.message = res.message
             d.time_s = dt
         extras.timing_s["detection"] = time.perf_counter() - t0
+        extras.detected_corners = list(obs)
         self._n_frames += 1
         # ---- pose
         t0, c0 = time.perf_counter(), time.thread_time()
@@ -472,6 +493,9 @@ class FrameProcessor:
                     d.message = (d.message + "; " if d.message else "") + f"fusion failed: {exc}"
         extras.timing_s["graph"] = time.perf_counter() - t0
         extras.cpu_s["graph"] = time.thread_time() - c0
+        excluded: list[str] = []
+        if self.monitor is not None:
+            T_est, cov, excluded = self.monitor_frame(T_est, cov, extras, timestamp_ns)
         self.prev_pose = self.last_pose if T_est is not None else None
         self.last_pose = T_est
         # ---- cables
@@ -497,7 +521,37 @@ class FrameProcessor:
             extras.timing_s["cables"] = extras.cpu_s["cables"] = 0.0
         extras.timing_s["total"] = time.perf_counter() - t_all
         extras.cpu_s["total"] = sum(extras.cpu_s.values())
-        return Measurement(int(timestamp_ns), T_est, cov, cables, diags), extras
+        m = Measurement(int(timestamp_ns), T_est, cov, cables, diags)
+        if excluded:
+            from cdpr_perception.camera_health_loop import mark_degraded
+
+            mark_degraded(m, excluded)
+        return m, extras
+
+    def monitor_frame(self, T_est: FloatArray | None, cov: FloatArray | None,
+                      extras: FrameExtras, timestamp_ns: int
+                      ) -> tuple[FloatArray | None, FloatArray | None, list[str]]:  # fmt: skip
+        """The health monitor's update with the frame's fused pose ``T_est`` (4, 4), its
+        covariance (6, 6) and every detected corner (``extras.detected_corners``, else
+        ``extras.fused_corners``); a camera the monitor excludes is left out of the pose
+        (fused again from ``extras.fused_corners`` without it) and of
+        ``extras.fused_corners``. :meth:`process` calls it with ``monitor_cameras``. Returns
+        the pose, its covariance and the excluded cameras."""
+        from cdpr_perception.camera_health_loop import apply_health
+
+        t0, c0 = time.perf_counter(), time.thread_time()
+        m = Measurement(int(timestamp_ns), T_est, cov)
+        names = [c.name for c in self.pose_cams]
+        st = apply_health(self.monitor, names, self.fusion, m, extras.fused_corners,
+                          1e-9 * timestamp_ns, self._n_frames - 1,
+                          extras.detected_corners or None)
+        extras.health = st
+        if st.excluded:
+            extras.fused_corners = [o for o in extras.fused_corners
+                                    if names[o.cam_index] not in st.excluded]
+        extras.timing_s["health"] = time.perf_counter() - t0
+        extras.cpu_s["health"] = time.thread_time() - c0
+        return m.T_base_platform, m.cov_pose, list(st.excluded)
 
     def _far(self, T_a: FloatArray, T_b: FloatArray | None) -> bool:
         """Whether two poses differ by more than ``cable_repredict_m`` (or a tenth of it in

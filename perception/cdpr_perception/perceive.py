@@ -276,12 +276,20 @@ def iter_measurements(
         yield fid, m, ex
 
 
-def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors, SourceArgs | None]
-                ) -> list[list[str]]:
+def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors, SourceArgs | None],
+                config: ProcessorConfig | None = None,
+                degraded: list[dict[str, Any]] | None = None) -> list[list[str]]:
+    """Rows of ``frames``; the frames whose measurement is degraded (the camera health
+    monitor excluded a camera) are appended to ``degraded``."""
     set_dir, rig_path, frames, priors, source = args
     k = _n_cables(priors)
-    return [measurement_row(fid, m, k) for fid, m, _ in
-            iter_measurements(set_dir, rig_path, frames, priors=priors, source=source)]
+    rows = []
+    for fid, m, _ in iter_measurements(set_dir, rig_path, frames, config, priors=priors,
+                                       source=source):
+        if m.degraded and degraded is not None:
+            degraded.append({"frame_id": int(fid), "cameras": list(m.degraded_cameras)})
+        rows.append(measurement_row(fid, m, k))
+    return rows
 
 
 def _cable_chunk(shared: tuple[str, str | None, PerceptionPriors, SourceArgs | None],
@@ -309,7 +317,8 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
                  priors: PerceptionPriors | None = None, *,
                  targets_path: str | Path | None = None,
                  recording: Any = None,
-                 executor: Executor | None = None) -> dict[str, Any]:
+                 executor: Executor | None = None,
+                 monitor_cameras: bool = False) -> dict[str, Any]:
     """Measure every frame of a set and write ``out_csv`` atomically.
 
     ``priors``: the robot's cable prior (None: no cable tangents, ``measurements.csv`` without
@@ -324,17 +333,22 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
     ``targets_path`` and ``recording`` (:class:`cdpr_calib.recordings.RecordingOptions`): for
     recordings in another layout than the project's; bags and videos are decoded once into a
     temporary folder.
+
+    ``monitor_cameras``: run the camera health monitor on the pose cameras
+    (``ProcessorConfig.monitor_cameras``): a camera moved against the rig is left out of the
+    pose while it is re-estimated; the summary lists the degraded frames and their cameras.
     """
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="cdpr-perceive-") as scratch:
         return _perceive_set(set_dir, rig_path, out_csv, jobs, log, priors,
-                             (targets_path, recording, scratch), executor)
+                             (targets_path, recording, scratch), executor, monitor_cameras)
 
 
 def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
                   jobs: int, log: Callable[[str], None] | None, priors: PerceptionPriors | None,
-                  source: SourceArgs, executor: Executor | None = None) -> dict[str, Any]:
+                  source: SourceArgs, executor: Executor | None = None,
+                  monitor_cameras: bool = False) -> dict[str, Any]:
     log = log or (lambda s: print(s, file=sys.stderr))
     priors = priors or PerceptionPriors()
     reader, _, _, warnings = open_set(set_dir, rig_path, *source)
@@ -344,13 +358,19 @@ def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str
     k = _n_cables(priors)
     frames = reader.frames()
     rig_s = None if rig_path is None else str(rig_path)
+    degraded: list[dict[str, Any]] = []
     with executor_scope(jobs, executor) as ex:
         if (ex.jobs <= 1 and ex.kind == "local") or len(frames) < 2:
-            rows = _chunk_rows((str(set_dir), rig_s, frames, priors, source))
+            rows = _chunk_rows((str(set_dir), rig_s, frames, priors, source),
+                               ProcessorConfig(monitor_cameras=monitor_cameras), degraded)
         else:
             poses = [(fid, m) for fid, m, _ in
-                     iter_measurements(set_dir, rig_path, frames, ProcessorConfig(cables=False),
+                     iter_measurements(set_dir, rig_path, frames,
+                                       ProcessorConfig(cables=False,
+                                                       monitor_cameras=monitor_cameras),
                                        priors, source)]  # fmt: skip
+            degraded += [{"frame_id": int(fid), "cameras": list(m.degraded_cameras)}
+                         for fid, m in poses if m.degraded]
             n = min(ex.jobs, len(frames))
             chunks = [[poses[i] for i in c] for c in np.array_split(np.arange(len(poses)), n)]
             rows = []
@@ -372,4 +392,5 @@ def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str
     return {"frames": len(rows), "poses": n_pose, "cable_tangents": n_cab,
             "cables": k, "warnings": warnings, "skipped_images": skipped,
             "recording": getattr(reader, "sync_report", {"format": "project"}),
-            "out": str(out_csv)}
+            "out": str(out_csv),
+            **({"degraded_frames": degraded} if monitor_cameras else {})}

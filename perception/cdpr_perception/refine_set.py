@@ -29,22 +29,19 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
 from cdpr_calib.observations import BoardDetection
-from cdpr_calib.projection import K_dist_to_intrinsics
 from cdpr_calib.rig_io import Rig, load_rig, save_rig
 from cdpr_calib.rig_refine import (
     PlatformView,
     RefineOptions,
     RigRefineError,
     common_motion_cov_at,
-    cov_right_from_base,
     refine_rig,
 )
 from cdpr_calib.targets import Targets, corner_points_board
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
-from cdpr_perception.camera_health_loop import apply_health
+from cdpr_perception.camera_health_loop import apply_health, monitor_for
 from cdpr_perception.measurement import Measurement
 from cdpr_perception.observations import CameraCorners
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
@@ -86,22 +83,6 @@ def rig_figures(rig: Rig, truth: Rig, names: list[str]) -> dict[str, Any]:
     if all("nees" in d for d in per.values()):
         out["nees_mean"] = float(np.mean([d["nees"] for d in per.values()]))
     return out
-
-
-def monitor_for(rig: Rig, names: list[str], sigma_px: float,
-                options: HealthOptions | None = None) -> CameraHealthMonitor:
-    """A :class:`CameraHealthMonitor` for the pose cameras ``names`` of ``rig`` (corner noise:
-    the refinement's per-camera estimate when the rig carries one, else ``sigma_px``)."""
-    cams = {}
-    for n in names:
-        c = rig.camera(n)
-        cams[n] = {
-            "T_base_cam": c.T_base_cam, "intrinsics": K_dist_to_intrinsics(c.K, c.dist),
-            "cov_T_base_cam_right": None if c.cov_T_base_cam is None
-            else cov_right_from_base(c.T_base_cam, c.cov_T_base_cam),
-            "sigma_px": float(c.extra.get("refinement", {}).get("sigma_px", sigma_px)),
-        }
-    return CameraHealthMonitor(cams, options)
 
 
 FixedViews = tuple[list[BoardDetection], dict[str, FloatArray], list[str]]

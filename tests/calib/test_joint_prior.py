@@ -228,3 +228,24 @@ def test_short_calibration_covariance_is_correlated_and_carried_by_the_draw(pres
     blk = cov.block(a, b)[:6, :6]
     assert np.abs(blk).max() > 0  # cross-camera correlation present
     np.testing.assert_allclose(drawn.camera(a).cov_T_base_cam, cov.block(a)[:6, :6])
+
+
+def test_larger_floor_boards_keep_their_centres_and_are_detected_by_every_pose_camera(
+        preset) -> None:
+    from cdpr_calib.targets import corner_points_board
+
+    rig_true, targets, _ = preset
+    big = B.with_scaled_floor_boards(targets, 1.6)
+    for name in B.FLOOR_BOARDS:
+        a, b = targets.board(name), big.board(name)
+        assert np.isclose(b.square_m, 1.6 * a.square_m) and b.first_marker_id == a.first_marker_id
+        pa, pb = B.fixed_points_base(targets)[name], B.fixed_points_base(big)[name]
+        np.testing.assert_allclose(pa.mean(axis=0), pb.mean(axis=0), atol=1e-9)
+        assert len(pb) == len(corner_points_board(a))
+    pose = {c.name for c in rig_true.by_role("pose")}
+    seen = {c for c, board in B.visible_fixed(rig_true.cameras, big) if board in B.FLOOR_BOARDS}
+    assert seen == pose
+    # as shipped (0.25 m squares) only one pose camera detects a floor board
+    seen0 = {c for c, board in B.visible_fixed(rig_true.cameras, targets)
+             if board in B.FLOOR_BOARDS}
+    assert len(seen0) == 1

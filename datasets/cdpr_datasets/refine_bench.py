@@ -10,6 +10,13 @@ and the platform pose is estimated on *other* frames (fresh noise) with the true
 the refined rig (:class:`cdpr_perception.pose_fusion.PoseFusion`), so that the figures compare
 rigs, not fits to the refinement's own frames.
 
+Short calibration with its joint covariance (the ``*_60frame_calibration`` cases): the rig is
+drawn jointly, with the cross-camera correlations, from the Cramér–Rao joint covariance of a
+calibration of the site with that many frames (:func:`short_calibration_covariance`,
+:func:`draw_rig_joint`); the refinement's prior is that joint covariance; the camera-centre
+errors and their covariances are split into the pose cameras' common rigid motion and their
+relative geometry (:func:`error_split`).
+
 Fixed boards: the surveyed boards of ``targets.yaml`` that a camera detects by the planner's
 proxy (:func:`cdpr_datasets.plan_calib.visible_corners`: squares at least 40 px wide, board
 facing the camera within 70 deg, at least 8 corners) are projected in every frame too, with

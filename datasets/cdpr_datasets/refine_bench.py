@@ -104,13 +104,21 @@ def short_calibration_covariance(rig_true: Rig, targets: Targets, frames: int = 
     idx = np.concatenate([np.arange(N_CAM * i, N_CAM * i + 6) for i in range(len(names))])
     ext = joint_cov_base_from_right([rig_true.camera(c).T_base_cam for c in names],
                                     bound.cov_joint[np.ix_(idx, idx)])
-    n_i = [rig_true.camera(c).lens.n_intrinsics for c in names]
+    return extrinsics_only_covariance(rig_true, names, ext)
+
+
+def extrinsics_only_covariance(rig: Rig, names: list[str], cov_ext: FloatArray
+                               ) -> RigCovariance:  # fmt: skip
+    """A :class:`RigCovariance` of ``names`` whose extrinsics' joint covariance is
+    ``cov_ext`` (6 k, 6 k; base-frame convention) and whose intrinsics' rows are zero (known
+    intrinsics), each block sized for the camera's lens in ``rig``."""
+    n_i = [rig.camera(c).lens.n_intrinsics for c in names]
     N = sum(6 + n for n in n_i)
     cov = np.zeros((N, N))
     offs = np.cumsum([0] + [6 + n for n in n_i])[:-1]
     for a, oa in enumerate(offs):
         for b, ob in enumerate(offs):
-            cov[oa: oa + 6, ob: ob + 6] = ext[6 * a: 6 * a + 6, 6 * b: 6 * b + 6]
+            cov[oa: oa + 6, ob: ob + 6] = cov_ext[6 * a: 6 * a + 6, 6 * b: 6 * b + 6]
     return RigCovariance(tuple(names), tuple(n_i), cov)
 
 

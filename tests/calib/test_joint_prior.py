@@ -15,7 +15,6 @@ from cdpr_calib.joint_prior import (
     joint_cov_right_from_base,
     joint_prior_factor,
 )
-from cdpr_calib.rig_covariance import RigCovariance
 from cdpr_calib.rig_io import Rig, load_rig, save_rig
 from cdpr_calib.rig_refine import (
     RefineOptions,
@@ -103,18 +102,10 @@ def _setup(rig_true: Rig, targets: object, T_c: np.ndarray, drawn: Rig, n: int, 
 def _with_joint(rig: Rig, cov_ext: np.ndarray, names: list[str]) -> Rig:
     """``rig`` carrying the joint extrinsics covariance ``cov_ext`` of ``names`` (no
     intrinsics uncertainty) and its blocks as ``cov_T_base_cam``."""
-    n_i = [rig.camera(c).lens.n_intrinsics for c in names]
-    N = sum(6 + n for n in n_i)
-    cov = np.zeros((N, N))
-    offs = np.cumsum([0] + [6 + n for n in n_i])[:-1]
-    for a, oa in enumerate(offs):
-        for b, ob in enumerate(offs):
-            cov[oa: oa + 6, ob: ob + 6] = cov_ext[6 * a: 6 * a + 6, 6 * b: 6 * b + 6]
-    cams = [replace(c, cov_T_base_cam=cov_ext[6 * names.index(c.name): 6 * names.index(c.name)
-                                              + 6, 6 * names.index(c.name):
-                                              6 * names.index(c.name) + 6].copy(),
-                    cov_intrinsics=None) if c.name in names else c for c in rig.cameras]
-    return Rig(cams, dict(rig.metadata), RigCovariance(tuple(names), tuple(n_i), cov))
+    jc = B.extrinsics_only_covariance(rig, names, cov_ext)
+    cams = [replace(c, cov_T_base_cam=jc.block(c.name)[:6, :6], cov_intrinsics=None)
+            if c.name in names else c for c in rig.cameras]
+    return Rig(cams, dict(rig.metadata), jc)
 
 
 def test_block_diagonal_joint_prior_is_the_per_camera_priors(preset) -> None:

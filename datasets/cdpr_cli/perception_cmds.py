@@ -28,7 +28,8 @@ def _perceive(args: argparse.Namespace) -> int:
             summary = perceive_set(args.set, args.rig, args.out, jobs=args.jobs,
                                    priors=_priors(args), targets_path=args.targets,
                                    recording=recording_options(args),
-                                   monitor_cameras=args.monitor_cameras)
+                                   monitor_cameras=args.monitor_cameras,
+                                   online_refine_every=args.online_refine_every)
     except (PerceptionError, ValueError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
@@ -103,6 +104,10 @@ def register(commands: Any, bench: Any) -> None:
                         "test on its residuals); a moved camera is left out of the pose until "
                         "re-estimated and the degraded frames are listed in the summary "
                         "(default: off)")
+    p.add_argument("--online-refine-every", type=int, default=0, metavar="N",
+                   help="refine the rig from the platform views every N frames in a "
+                        "background process and use each refined rig for the pose (the rig "
+                        "needs its calibration covariances; default: 0, off)")
     add_recording_options(p)
     p.set_defaults(func=_perceive)
     b = bench.add_parser("perception", help="perception accuracy and timing vs ground truth")

@@ -120,6 +120,13 @@ class ProcessorConfig:
     health : the monitor's settings (:class:`cdpr_calib.camera_health.HealthOptions`; None:
         its defaults). Its corner noise is ``sigma_px`` (a refined rig's per-camera estimate
         when the rig carries one).
+    online_refine_every : refine the rig from the platform views every this many frames in a
+        background process (:class:`cdpr_perception.online_refine.OnlineRefiner`; the given
+        cameras and joint covariance are the prior of every refinement, so they need
+        ``cov_T_base_cam``) and use each refined rig for the pose from the frame it is done
+        (the health monitor, if on, restarts with it); 0 (default): off.
+    online_refine_window, online_refine_stride : frames kept per refinement, keeping every
+        ``stride``-th frame.
     """
 
     sigma_px: float = 0.05
@@ -144,6 +151,9 @@ class ProcessorConfig:
     rig_uncertainty: bool | None = None
     monitor_cameras: bool = False
     health: Any = None
+    online_refine_every: int = 0
+    online_refine_window: int = 150
+    online_refine_stride: int = 4
 
 
 @dataclass
@@ -207,11 +217,21 @@ class FrameProcessor:
                                  rig_covariance=rig_covariance,
                                  rig_uncertainty=self.cfg.rig_uncertainty)
         self.monitor: Any = None
-        if self.cfg.monitor_cameras:
-            from cdpr_perception.camera_health_loop import monitor_for
+        self._start_monitor()
+        self.online: Any = None
+        self._rig_version = 0
+        if self.cfg.online_refine_every > 0:
+            from cdpr_calib.rig_io import Rig
+            from cdpr_perception.online_refine import OnlineRefiner
 
-            self.monitor = monitor_for(self.pose_cams, [c.name for c in self.pose_cams],
-                                       self.cfg.sigma_px, self.cfg.health)
+            missing = [c.name for c in self.pose_cams if c.cov_T_base_cam is None]
+            if missing:
+                raise ValueError(f"online refinement needs the rig's covariances: camera(s) "
+                                 f"{missing} have no cov_T_base_cam")
+            self.online = OnlineRefiner(
+                Rig(list(cameras), {}, rig_covariance), [c.name for c in self.pose_cams],
+                every_n=self.cfg.online_refine_every, window=self.cfg.online_refine_window,
+                stride=self.cfg.online_refine_stride)
         self.cable_prior: CablePrior | None = copy.deepcopy(cable_prior)
         self.last_pose: FloatArray | None = None
         self.prev_pose: FloatArray | None = None
@@ -226,6 +246,27 @@ class FrameProcessor:
             from cdpr_perception.ridge_kernel import warm_up
 
             warm_up()  # the compiled ridge kernels, from numba's cache
+
+    def _start_monitor(self) -> None:
+        """(Re)start the camera health monitor on the current pose cameras."""
+        if self.cfg.monitor_cameras:
+            from cdpr_perception.camera_health_loop import monitor_for
+
+            self.monitor = monitor_for(self.pose_cams, [c.name for c in self.pose_cams],
+                                       self.cfg.sigma_px, self.cfg.health)
+
+    def _use_rig(self, rig: Any) -> None:
+        """Use the refined ``rig``'s pose cameras (same names and order) for the pose from
+        now on: the generalized PnP, the fusion (with the rig's joint covariance) and the
+        health monitor are rebuilt around them."""
+        self.pose_cams = [rig.camera(c.name) for c in self.pose_cams]
+        self.gpnp = GeneralizedPnP(self.pose_cams)
+        cov = rig.joint_covariance
+        self.fusion = PoseFusion(self.pose_cams, sigma_px=self.cfg.sigma_px,
+                                 estimate_sigma=self.cfg.estimate_sigma,
+                                 rig_covariance=cov if cov is not None else
+                                 self.rig_covariance, rig_uncertainty=self.cfg.rig_uncertainty)
+        self._start_monitor()
 
     def reset(self) -> None:
         """Forget the previous pose (next frame is a cold start)."""
@@ -398,10 +439,13 @@ class FrameProcessor:
         return self._pool
 
     def close(self) -> None:
-        """Stop the worker threads (a later :meth:`process` starts them again)."""
+        """Stop the worker threads and the online refinement's worker process (a later
+        :meth:`process` starts them again)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if self.online is not None:
+            self.online.close()
 
     def __enter__(self) -> FrameProcessor:
         return self
@@ -496,6 +540,13 @@ class FrameProcessor:
         excluded: list[str] = []
         if self.monitor is not None:
             T_est, cov, excluded = self.monitor_frame(T_est, cov, extras, timestamp_ns)
+        if self.online is not None:
+            c0 = time.thread_time()
+            self.online.add(self._n_frames - 1, T_est, extras.fused_corners)
+            if self.online.version != self._rig_version:  # a refinement was swapped in
+                self._rig_version = self.online.version
+                self._use_rig(self.online.rig)
+            extras.cpu_s["online_refine"] = time.thread_time() - c0
         self.prev_pose = self.last_pose if T_est is not None else None
         self.last_pose = T_est
         # ---- cables

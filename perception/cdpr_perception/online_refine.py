@@ -10,10 +10,13 @@ assignment (:attr:`OnlineRefiner.rig`, :attr:`OnlineRefiner.version`): the track
 whichever rig is current and never waits. A refinement still running when the next is due is
 not doubled: the next starts when it is done.
 
-The prior of every refinement is the *calibration's* rig, not the last refined one: a rig file
-holds per-camera marginals, and feeding a refined rig's marginals back as independent priors
-would count the unobservable common motion (which every refined marginal carries) once per
-camera and make the rig look ever more certain in the base frame.
+The prior of every refinement is the *calibration's* rig (with its joint covariance when it
+has one), not the last refined one: successive windows share frames, and a refined rig as
+prior would count them again (and, taken as per-camera marginals, the unobservable common
+motion once per camera), making the rig look ever more certain.
+
+In the perception loop: ``ProcessorConfig.online_refine_every`` (:mod:`cdpr_perception.
+frame_processor`) runs one beside the tracking and swaps each refined rig into the pose.
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ folders, videos, ROS bags); recordings other than the project's need ``rig_path`
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import sys
 from collections.abc import Callable, Iterator
@@ -267,13 +268,16 @@ def iter_measurements(
     fp = FrameProcessor(cams, targets, priors.cables,
                         with_home_prior(config, priors.home_T_base_platform),
                         rig_covariance=rig_covariance_of(rig_path))
-    for fid in reader.frames() if frames is None else frames:
-        imgs, ts, errors = load_frame(reader, cams, fid)
-        m, ex = fp.process(imgs, ts)
-        for d in m.cameras:
-            if d.camera in errors:
-                d.message = errors[d.camera]
-        yield fid, m, ex
+    try:
+        for fid in reader.frames() if frames is None else frames:
+            imgs, ts, errors = load_frame(reader, cams, fid)
+            m, ex = fp.process(imgs, ts)
+            for d in m.cameras:
+                if d.camera in errors:
+                    d.message = errors[d.camera]
+            yield fid, m, ex
+    finally:
+        fp.close()  # worker threads, the online refinement's process
 
 
 def _chunk_rows(args: tuple[str, str | None, list[int], PerceptionPriors, SourceArgs | None],
@@ -318,7 +322,8 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
                  targets_path: str | Path | None = None,
                  recording: Any = None,
                  executor: Executor | None = None,
-                 monitor_cameras: bool = False) -> dict[str, Any]:
+                 monitor_cameras: bool = False, online_refine_every: int = 0
+                 ) -> dict[str, Any]:  # fmt: skip
     """Measure every frame of a set and write ``out_csv`` atomically.
 
     ``priors``: the robot's cable prior (None: no cable tangents, ``measurements.csv`` without
@@ -337,20 +342,25 @@ def perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str 
     ``monitor_cameras``: run the camera health monitor on the pose cameras
     (``ProcessorConfig.monitor_cameras``): a camera moved against the rig is left out of the
     pose while it is re-estimated; the summary lists the degraded frames and their cameras.
+    ``online_refine_every > 0``: refine the rig in the background every that many frames
+    (``ProcessorConfig.online_refine_every``; the rig needs its covariances).
     """
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="cdpr-perceive-") as scratch:
         return _perceive_set(set_dir, rig_path, out_csv, jobs, log, priors,
-                             (targets_path, recording, scratch), executor, monitor_cameras)
+                             (targets_path, recording, scratch), executor,
+                             ProcessorConfig(monitor_cameras=monitor_cameras,
+                                             online_refine_every=online_refine_every))
 
 
 def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str | Path,
                   jobs: int, log: Callable[[str], None] | None, priors: PerceptionPriors | None,
                   source: SourceArgs, executor: Executor | None = None,
-                  monitor_cameras: bool = False) -> dict[str, Any]:
+                  loop: ProcessorConfig | None = None) -> dict[str, Any]:
     log = log or (lambda s: print(s, file=sys.stderr))
     priors = priors or PerceptionPriors()
+    loop = loop or ProcessorConfig()
     reader, _, _, warnings = open_set(set_dir, rig_path, *source)
     warnings += priors.warnings
     for w in warnings:
@@ -362,12 +372,11 @@ def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str
     with executor_scope(jobs, executor) as ex:
         if (ex.jobs <= 1 and ex.kind == "local") or len(frames) < 2:
             rows = _chunk_rows((str(set_dir), rig_s, frames, priors, source),
-                               ProcessorConfig(monitor_cameras=monitor_cameras), degraded)
+                               dataclasses.replace(loop), degraded)
         else:
             poses = [(fid, m) for fid, m, _ in
                      iter_measurements(set_dir, rig_path, frames,
-                                       ProcessorConfig(cables=False,
-                                                       monitor_cameras=monitor_cameras),
+                                       dataclasses.replace(loop, cables=False),
                                        priors, source)]  # fmt: skip
             degraded += [{"frame_id": int(fid), "cameras": list(m.degraded_cameras)}
                          for fid, m in poses if m.degraded]
@@ -393,4 +402,4 @@ def _perceive_set(set_dir: str | Path, rig_path: str | Path | None, out_csv: str
             "cables": k, "warnings": warnings, "skipped_images": skipped,
             "recording": getattr(reader, "sync_report", {"format": "project"}),
             "out": str(out_csv),
-            **({"degraded_frames": degraded} if monitor_cameras else {})}
+            **({"degraded_frames": degraded} if loop.monitor_cameras else {})}

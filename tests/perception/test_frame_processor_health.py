@@ -94,3 +94,46 @@ def test_cli_perceive_monitor_cameras_reports_no_degraded_frame_on_an_unmoved_ri
     assert rc == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["poses"] == 2 and out["degraded_frames"] == []
+
+
+def test_online_refinement_in_the_loop_swaps_the_refined_rig_into_the_pose(site) -> None:
+    """Rendered half-resolution frames of a rig whose pose cameras carry a short
+    calibration's error: the background refinement (every 8 frames over the last 8) is
+    swapped into the processor's pose cameras, which then point closer to the truth."""
+    cams, targets, T_c = site
+    true_pose = [c.scaled(0.5) for c in cams if c.role == "pose"]
+    rng = np.random.default_rng(3)
+    cov = B.calibration_cov(0.016, 0.5)
+    drawn = [dataclasses.replace(B.perturb_camera(c, np.linalg.cholesky(cov)
+                                                  @ rng.normal(size=6)), cov_T_base_cam=cov)
+             for c in true_pose]
+    fp = FrameProcessor(drawn, targets, None, ProcessorConfig(
+        cables=False, online_refine_every=8, online_refine_window=8, online_refine_stride=1))
+    try:
+        for f, T in enumerate(B.sequence_poses(8, T_c, rng)):
+            imgs = {c.name: S.render_platform_boards(c, targets, T,
+                                                     rng=np.random.default_rng(f * 10 + i))
+                    for i, c in enumerate(true_pose)}
+            m, ex = fp.process(imgs, f)
+            assert m.pose_valid and "online_refine" in ex.cpu_s
+        assert fp.online.wait() or fp.online.version == 1
+        fp.process(imgs, 99)  # the next frame picks up the refined rig
+    finally:
+        fp.close()
+    assert fp.online.version == 1 and not fp.online.errors
+
+    def rot_err(cs) -> float:
+        return float(np.median([np.degrees(np.linalg.norm(pose_error_base(
+            c.T_base_cam, t.T_base_cam)[:3])) for c, t in zip(cs, true_pose, strict=True)]))
+
+    assert [c.name for c in fp.pose_cams] == [c.name for c in true_pose]
+    assert fp.pose_cams[0] is not drawn[0]
+    assert rot_err(fp.pose_cams) < 0.6 * rot_err(drawn), (rot_err(fp.pose_cams), rot_err(drawn))
+
+
+def test_online_refinement_needs_the_rig_covariances(site) -> None:
+    cams, targets, _ = site
+    bare = [dataclasses.replace(c, cov_T_base_cam=None) for c in cams]
+    with pytest.raises(ValueError, match="cov_T_base_cam"):
+        FrameProcessor(bare, targets, None, ProcessorConfig(cables=False,
+                                                            online_refine_every=10))

@@ -113,6 +113,20 @@ class ProcessorConfig:
         given the rig's joint covariance (a calibrated rig), False never.
     cable_threads : measure the cables in this many threads (OpenCV and numpy release the GIL
         in the filters and projections).
+    monitor_cameras : run the camera health monitor on the pose cameras every frame
+        (:mod:`cdpr_perception.camera_health_loop`): a camera whose residuals with the others
+        jump or drift is left out of the pose until re-estimated and re-admitted, and
+        ``Measurement.degraded_cameras`` names it; off by default.
+    health : the monitor's settings (:class:`cdpr_calib.camera_health.HealthOptions`; None:
+        its defaults). Its corner noise is ``sigma_px`` (a refined rig's per-camera estimate
+        when the rig carries one).
+    online_refine_every : refine the rig from the platform views every this many frames in a
+        background process (:class:`cdpr_perception.online_refine.OnlineRefiner`; the given
+        cameras and joint covariance are the prior of every refinement, so they need
+        ``cov_T_base_cam``) and use each refined rig for the pose from the frame it is done
+        (the health monitor, if on, restarts with it); 0 (default): off.
+    online_refine_window, online_refine_stride : frames kept per refinement, keeping every
+        ``stride``-th frame.
     """
 
     sigma_px: float = 0.05
@@ -135,6 +149,11 @@ class ProcessorConfig:
     densify_below: int = 8
     initial_pose: FloatArray | None = None
     rig_uncertainty: bool | None = None
+    monitor_cameras: bool = False
+    health: Any = None
+    online_refine_every: int = 0
+    online_refine_window: int = 150
+    online_refine_stride: int = 4
 
 
 @dataclass
@@ -145,7 +164,10 @@ class FrameExtras:
     ``total``; with ``threads > 1`` the cables overlap the others); ``cpu_s``: CPU time per
     stage (``time.thread_time`` summed over the threads that ran it); ``lock_check``: the
     camera whose lock was verified this frame and the outcome (``'cam02: ok'``,
-    ``'cam02: conflict ...'``, ``'cam02: no markers'``), empty when none was.
+    ``'cam02: conflict ...'``, ``'cam02: no markers'``), empty when none was; ``health``:
+    the camera health monitor's status of the frame (``ProcessorConfig.monitor_cameras``);
+    ``detected_corners``: every pose camera's detected corners, before the pose's outlier
+    rejection (``fused_corners``: those the pose was fused from).
     """
 
     single_camera: dict[str, FloatArray] = field(default_factory=dict)
@@ -158,6 +180,8 @@ class FrameExtras:
     fused_corners: list[CameraCorners] = field(default_factory=list)
     sigma_px: float = float("nan")
     cov_rig: FloatArray | None = None
+    health: Any = None
+    detected_corners: list[CameraCorners] = field(default_factory=list)
 
 
 class FrameProcessor:
@@ -192,6 +216,22 @@ class FrameProcessor:
                                  estimate_sigma=self.cfg.estimate_sigma,
                                  rig_covariance=rig_covariance,
                                  rig_uncertainty=self.cfg.rig_uncertainty)
+        self.monitor: Any = None
+        self._start_monitor()
+        self.online: Any = None
+        self._rig_version = 0
+        if self.cfg.online_refine_every > 0:
+            from cdpr_calib.rig_io import Rig
+            from cdpr_perception.online_refine import OnlineRefiner
+
+            missing = [c.name for c in self.pose_cams if c.cov_T_base_cam is None]
+            if missing:
+                raise ValueError(f"online refinement needs the rig's covariances: camera(s) "
+                                 f"{missing} have no cov_T_base_cam")
+            self.online = OnlineRefiner(
+                Rig(list(cameras), {}, rig_covariance), [c.name for c in self.pose_cams],
+                every_n=self.cfg.online_refine_every, window=self.cfg.online_refine_window,
+                stride=self.cfg.online_refine_stride)
         self.cable_prior: CablePrior | None = copy.deepcopy(cable_prior)
         self.last_pose: FloatArray | None = None
         self.prev_pose: FloatArray | None = None
@@ -206,6 +246,27 @@ class FrameProcessor:
             from cdpr_perception.ridge_kernel import warm_up
 
             warm_up()  # the compiled ridge kernels, from numba's cache
+
+    def _start_monitor(self) -> None:
+        """(Re)start the camera health monitor on the current pose cameras."""
+        if self.cfg.monitor_cameras:
+            from cdpr_perception.camera_health_loop import monitor_for
+
+            self.monitor = monitor_for(self.pose_cams, [c.name for c in self.pose_cams],
+                                       self.cfg.sigma_px, self.cfg.health)
+
+    def _use_rig(self, rig: Any) -> None:
+        """Use the refined ``rig``'s pose cameras (same names and order) for the pose from
+        now on: the generalized PnP, the fusion (with the rig's joint covariance) and the
+        health monitor are rebuilt around them."""
+        self.pose_cams = [rig.camera(c.name) for c in self.pose_cams]
+        self.gpnp = GeneralizedPnP(self.pose_cams)
+        cov = rig.joint_covariance
+        self.fusion = PoseFusion(self.pose_cams, sigma_px=self.cfg.sigma_px,
+                                 estimate_sigma=self.cfg.estimate_sigma,
+                                 rig_covariance=cov if cov is not None else
+                                 self.rig_covariance, rig_uncertainty=self.cfg.rig_uncertainty)
+        self._start_monitor()
 
     def reset(self) -> None:
         """Forget the previous pose (next frame is a cold start)."""
@@ -378,10 +439,13 @@ class FrameProcessor:
         return self._pool
 
     def close(self) -> None:
-        """Stop the worker threads (a later :meth:`process` starts them again)."""
+        """Stop the worker threads and the online refinement's worker process (a later
+        :meth:`process` starts them again)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if self.online is not None:
+            self.online.close()
 
     def __enter__(self) -> FrameProcessor:
         return self
@@ -430,6 +494,7 @@ class FrameProcessor:
                 d.message = res.message
             d.time_s = dt
         extras.timing_s["detection"] = time.perf_counter() - t0
+        extras.detected_corners = list(obs)
         self._n_frames += 1
         # ---- pose
         t0, c0 = time.perf_counter(), time.thread_time()
@@ -472,6 +537,16 @@ class FrameProcessor:
                     d.message = (d.message + "; " if d.message else "") + f"fusion failed: {exc}"
         extras.timing_s["graph"] = time.perf_counter() - t0
         extras.cpu_s["graph"] = time.thread_time() - c0
+        excluded: list[str] = []
+        if self.monitor is not None:
+            T_est, cov, excluded = self.monitor_frame(T_est, cov, extras, timestamp_ns)
+        if self.online is not None:
+            c0 = time.thread_time()
+            self.online.add(self._n_frames - 1, T_est, extras.fused_corners)
+            if self.online.version != self._rig_version:  # a refinement was swapped in
+                self._rig_version = self.online.version
+                self._use_rig(self.online.rig)
+            extras.cpu_s["online_refine"] = time.thread_time() - c0
         self.prev_pose = self.last_pose if T_est is not None else None
         self.last_pose = T_est
         # ---- cables
@@ -497,7 +572,37 @@ class FrameProcessor:
             extras.timing_s["cables"] = extras.cpu_s["cables"] = 0.0
         extras.timing_s["total"] = time.perf_counter() - t_all
         extras.cpu_s["total"] = sum(extras.cpu_s.values())
-        return Measurement(int(timestamp_ns), T_est, cov, cables, diags), extras
+        m = Measurement(int(timestamp_ns), T_est, cov, cables, diags)
+        if excluded:
+            from cdpr_perception.camera_health_loop import mark_degraded
+
+            mark_degraded(m, excluded)
+        return m, extras
+
+    def monitor_frame(self, T_est: FloatArray | None, cov: FloatArray | None,
+                      extras: FrameExtras, timestamp_ns: int
+                      ) -> tuple[FloatArray | None, FloatArray | None, list[str]]:  # fmt: skip
+        """The health monitor's update with the frame's fused pose ``T_est`` (4, 4), its
+        covariance (6, 6) and every detected corner (``extras.detected_corners``, else
+        ``extras.fused_corners``); a camera the monitor excludes is left out of the pose
+        (fused again from ``extras.fused_corners`` without it) and of
+        ``extras.fused_corners``. :meth:`process` calls it with ``monitor_cameras``. Returns
+        the pose, its covariance and the excluded cameras."""
+        from cdpr_perception.camera_health_loop import apply_health
+
+        t0, c0 = time.perf_counter(), time.thread_time()
+        m = Measurement(int(timestamp_ns), T_est, cov)
+        names = [c.name for c in self.pose_cams]
+        st = apply_health(self.monitor, names, self.fusion, m, extras.fused_corners,
+                          1e-9 * timestamp_ns, self._n_frames - 1,
+                          extras.detected_corners or None)
+        extras.health = st
+        if st.excluded:
+            extras.fused_corners = [o for o in extras.fused_corners
+                                    if names[o.cam_index] not in st.excluded]
+        extras.timing_s["health"] = time.perf_counter() - t0
+        extras.cpu_s["health"] = time.thread_time() - c0
+        return m.T_base_platform, m.cov_pose, list(st.excluded)
 
     def _far(self, T_a: FloatArray, T_b: FloatArray | None) -> bool:
         """Whether two poses differ by more than ``cable_repredict_m`` (or a tenth of it in

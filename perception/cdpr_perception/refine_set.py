@@ -29,22 +29,19 @@ from typing import Any
 
 import numpy as np
 
-from cdpr_calib.camera_health import CameraHealthMonitor, HealthOptions
 from cdpr_calib.observations import BoardDetection
-from cdpr_calib.projection import K_dist_to_intrinsics
 from cdpr_calib.rig_io import Rig, load_rig, save_rig
 from cdpr_calib.rig_refine import (
     PlatformView,
     RefineOptions,
     RigRefineError,
     common_motion_cov_at,
-    cov_right_from_base,
     refine_rig,
 )
 from cdpr_calib.targets import Targets, corner_points_board
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
-from cdpr_perception.camera_health_loop import apply_health
+from cdpr_perception.camera_health_loop import apply_health, monitor_for
 from cdpr_perception.measurement import Measurement
 from cdpr_perception.observations import CameraCorners
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
@@ -86,22 +83,6 @@ def rig_figures(rig: Rig, truth: Rig, names: list[str]) -> dict[str, Any]:
     if all("nees" in d for d in per.values()):
         out["nees_mean"] = float(np.mean([d["nees"] for d in per.values()]))
     return out
-
-
-def monitor_for(rig: Rig, names: list[str], sigma_px: float,
-                options: HealthOptions | None = None) -> CameraHealthMonitor:
-    """A :class:`CameraHealthMonitor` for the pose cameras ``names`` of ``rig`` (corner noise:
-    the refinement's per-camera estimate when the rig carries one, else ``sigma_px``)."""
-    cams = {}
-    for n in names:
-        c = rig.camera(n)
-        cams[n] = {
-            "T_base_cam": c.T_base_cam, "intrinsics": K_dist_to_intrinsics(c.K, c.dist),
-            "cov_T_base_cam_right": None if c.cov_T_base_cam is None
-            else cov_right_from_base(c.T_base_cam, c.cov_T_base_cam),
-            "sigma_px": float(c.extra.get("refinement", {}).get("sigma_px", sigma_px)),
-        }
-    return CameraHealthMonitor(cams, options)
 
 
 FixedViews = tuple[list[BoardDetection], dict[str, FloatArray], list[str]]
@@ -154,11 +135,12 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
 
     reader, cams, targets, warnings = open_set(set_dir, init_rig)
     rig0 = load_rig(init_rig)
-    if "refinement" in rig0.metadata:
+    if "refinement" in rig0.metadata and rig0.joint_covariance is None:
         warnings.append(
-            f"{init_rig} is a refined rig: its covariances are marginals of a refinement, and "
-            "as a prior they would count the unobservable common motion once per camera; "
-            "the calibration's rig is the right prior")
+            f"{init_rig} is a refined rig without its joint covariance: its covariances are "
+            "marginals of a refinement, and as a prior they would count the unobservable "
+            "common motion once per camera; the calibration's rig (or a refined rig with its "
+            "rig_covariance.npz) is the right prior")
     names = [c.name for c in cams if c.role == "pose"]
     views: list[PlatformView] = []
     start: dict[int, FloatArray] = {}
@@ -189,8 +171,12 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
                      fixed_views=fixed or None, fixed_points_base=points or None)
     save_rig(res.rig, out_rig)
     cm0 = np.asarray(res.rig.metadata["refinement"]["common_motion_cov_base_origin"])
-    fu0 = PoseFusion([rig0.camera(n) for n in names], sigma_px=s_px, rig_uncertainty=True)
+    fu0 = PoseFusion([rig0.camera(n) for n in names], sigma_px=s_px, rig_uncertainty=True,
+                     rig_covariance=rig0.joint_covariance)
+    # after: the refined rig's joint covariance (the posterior's, common motion included)
     fu1 = PoseFusion([res.rig.camera(n) for n in names], sigma_px=s_px)
+    fu1_cov = PoseFusion([res.rig.camera(n) for n in names], sigma_px=s_px,
+                         rig_covariance=res.rig.joint_covariance)
     after: dict[int, tuple[FloatArray, FloatArray]] = {}
     mon = monitor_for(res.rig, names, s_px)
     degraded = 0
@@ -199,8 +185,11 @@ def refine_sequence(set_dir: str | Path, init_rig: str | Path, out_rig: str | Pa
         f0 = fu0.fuse(obs, start[fid])
         before[fid] = (f0.T_base_platform, f0.cov_pose)
         f1 = fu1.fuse(obs, start[fid])
-        after[fid] = (f1.T_base_platform, f1.cov_pose + common_motion_cov_at(
-            cm0, f1.T_base_platform[:3, 3]))
+        if res.rig.joint_covariance is not None:
+            after[fid] = (f1.T_base_platform, fu1_cov.fuse(obs, start[fid]).cov_pose)
+        else:
+            after[fid] = (f1.T_base_platform, f1.cov_pose + common_motion_cov_at(
+                cm0, f1.T_base_platform[:3, 3]))
         ts = reader.timestamp_ns(names[obs[0].cam_index], fid) * 1e-9 \
             if reader.has_image(names[obs[0].cam_index], fid) else float(fid)
         m = Measurement(0, f1.T_base_platform, f1.cov_pose)

@@ -48,6 +48,10 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                    help="sub-exposures averaged over a 20 ms exposure (1: none)")
     g.add_argument("--roi-margin", type=float, default=None, metavar="PX",
                    help="render only around the platform and cables with this margin")
+    g.add_argument("--roi-supersample", choices=["adaptive", "full"], default="adaptive",
+                   help="with --roi-margin: supersample the platform box only along its edges "
+                        "(adaptive) or every pixel of its tiles as full frames do (full) "
+                        "(default adaptive)")
     g.add_argument("--render-noise", default="nominal", help="renderer noise preset")
     g.add_argument("--no-rig-uncertainty", dest="rig_uncertainty", action="store_false",
                    help="leave the calibrated rig's uncertainty (its joint covariance file) out "
@@ -63,6 +67,7 @@ def render_options(resolution_scale: float, rig: Path | None = None, latency: in
     parse a command line (``cdpr demo``, scripts)."""
     return argparse.Namespace(resolution_scale=resolution_scale, render_noise="nominal",
                               latency=latency, motion_blur=1, roi_margin=None,
+                              roi_supersample="adaptive",
                               fault=list(faults or []), robot="cogiro", rig=rig,
                               rig_uncertainty=True)
 
@@ -85,7 +90,8 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
         cfg = RenderedSensorConfig(
             resolution_scale=args.resolution_scale, noise=args.render_noise,
             deadline_s=max(args.latency, 0) * period_s, blur_samples=args.motion_blur,
-            roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault))
+            roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault),
+            roi_supersample=getattr(args, "roi_supersample", "adaptive"))
         processor = ProcessorConfig(initial_pose=None if parked_T_base_platform is None else
                                     np.asarray(parked_T_base_platform, dtype=float),
                                     rig_uncertainty=None if getattr(args, "rig_uncertainty", True)
@@ -208,6 +214,7 @@ def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]
                  resolution_scale=args.resolution_scale, latency_periods=cfg.latency_periods,
                  max_lost_measurements=cfg.max_lost_measurements, faults=list(args.fault),
                  motion_blur_samples=args.motion_blur, roi_margin_px=args.roi_margin,
+                 roi_supersample=getattr(args, "roi_supersample", "adaptive"),
                  render_setup_cpu_s=float(setup[0]) if setup else None)
     stats.update(perception_figures(results))
     return stats
@@ -302,6 +309,7 @@ def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
         "render_roi_cpu_s_mean": roi,
         "loop_render_mode": "roi" if wrapped.loop_roi else "full",
         "roi_margin_px": args.roi_margin if wrapped.loop_roi else args.compare_roi_margin,
+        "roi_supersample": args.roi_supersample,
         "roi_to_full_render_ratio": (roi / full) if full and roi else None,
         "render_plus_perceive_cpu_s_roi": (roi + perceive) if roi else None,
         "render_plus_perceive_cpu_s_full": (full + perceive) if full else None,

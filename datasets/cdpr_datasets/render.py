@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig
 from cdpr_core.types import FloatArray
+from cdpr_datasets.adaptive_box import draw_box_adaptive
 from cdpr_datasets.cable_raster import CableView, draw_cable
 from cdpr_datasets.frame_effects import frame_sensor_image, jpeg_roundtrip
 from cdpr_datasets.ray_map import (
@@ -169,6 +170,9 @@ class CameraRenderer:
         self.static_rad, self.static_depth = _STATIC[skey]
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._work: tuple[F32, F32] | None = None  # ROI mode's radiance and depth buffers
+        self.static_ss: dict[int, tuple[F32, F32]] = {}
+        """Supersampled static tiles of the adaptive ROI mode (:mod:`cdpr_datasets.
+        adaptive_box`), by flat tile index."""
         self._static_e: F32 | None = None
         self._static_sd: F32 | None = None
         self._static_sensor()  # blurred static electrons and noise sigma: part of the set-up
@@ -261,12 +265,16 @@ class CameraRenderer:
                     hit |= m[tv, np.clip((u + du) // T, 0, self.ntx - 1)]
             ok &= hit
         u, v, tid = u[ok], v[ok], tid[ok]
+        return self.pixel_samples(u, v, ss), np.repeat(tid, ss * ss), u, v
+
+    def pixel_samples(self, u: NDArray[np.intp], v: NDArray[np.intp], ss: int) -> F32:
+        """Normalised ``xy`` (n ss², 2) of the ``ss x ss`` sub-pixel sample rays of the pixels
+        ``(u, v)`` (pixel-major, :func:`sample_offsets`), from the ray map."""
         oa, ob = sample_offsets(ss)
         ia, ib = np.floor(oa).astype(np.int64), np.floor(ob).astype(np.int64)
         fa = np.array([np.float32(a - i) for a, i in zip(oa, ia, strict=True)], np.float32)
         fb = np.array([np.float32(b - i) for b, i in zip(ob, ib, strict=True)], np.float32)
-        xy = sample_rays(self.rays, u.astype(np.int64), v.astype(np.int64), ia, ib, fa, fb)
-        return xy, np.repeat(tid, ss * ss), u, v
+        return sample_rays(self.rays, u.astype(np.int64), v.astype(np.int64), ia, ib, fa, fb)
 
     def _trace(self, xy: F32, tid: NDArray[np.intp], tiles: NDArray[np.intp],
                quads: Sequence[_Prepared],
@@ -277,6 +285,17 @@ class CameraRenderer:
         Rays are ``C + s D`` with ``D = R (x, y, 1)`` (base frame), so ``s`` is the camera
         depth. Columns are kept as separate 1-D arrays (fast in numpy).
         """
+        D, s_best, face, hit, box_face = self._intersect(xy, tid, tiles, quads, boxes)
+        return self._shade(D, s_best, face, hit, box_face, quads, boxes), s_best
+
+    def _intersect(self, xy: F32, tid: NDArray[np.intp], tiles: NDArray[np.intp],
+                   quads: Sequence[_Prepared],
+                   boxes: Sequence[tuple[BoxPrim, NDArray[np.bool_]]] = ()
+                   ) -> tuple[list[F32], F32, NDArray[np.int8], NDArray[np.int64],
+                              NDArray[np.int8]]:  # fmt: skip
+        """The nearest hit of sample rays (as :meth:`_trace`): the ray directions ``D``
+        (3 columns, base frame), camera depth, hall face, hit (-1 hall, ``-2 - b`` box ``b``,
+        ``q`` quad ``q``) and box face of each ray."""
         R = self.R.astype(np.float32)
         x = xy[:, 0]
         y = xy[:, 1]
@@ -322,6 +341,15 @@ class CameraRenderer:
                   box_C, box_lo64.astype(np.float32), box_hi64.astype(np.float32), box_lo64,
                   box_hi64, box_tiles, q_n, q_num, q_ex, q_ey, q_coex, q_coey, q_size, q_tiles,
                   s_best, face, hit, box_face)
+        return D, s_best, face, hit, box_face
+
+    def _shade(self, D: list[F32], s_best: F32, face: NDArray[np.int8], hit: NDArray[np.int64],
+               box_face: NDArray[np.int8], quads: Sequence[_Prepared],
+               boxes: Sequence[tuple[BoxPrim, NDArray[np.bool_]]] = ()) -> F32:
+        """Radiance of the rays of :meth:`_intersect` (textures and shading of each hit)."""
+        C = self.C
+        N = len(s_best)
+        hall = self.scene.hall
         rad = np.empty(N, dtype=np.float32)
         # hall
         env = np.flatnonzero(hit == -1)
@@ -350,30 +378,8 @@ class CameraRenderer:
             sel = np.flatnonzero(hit == -2 - bi)
             if len(sel) == 0:
                 continue
-            Rb = box.T_base_box[:3, :3].astype(np.float32)
-            Cb = (box.T_base_box[:3, :3].T @ (C - box.T_base_box[:3, 3])).astype(np.float32)
-            s = s_best[sel]
-            Ds = [D[0][sel], D[1][sel], D[2][sel]]
-            Pb = np.stack(
-                [Cb[k] + s * (Ds[0] * Rb[0, k] + Ds[1] * Rb[1, k] + Ds[2] * Rb[2, k])
-                 for k in range(3)], axis=1,
-            )  # fmt: skip
-            fsel = box_face[sel]
-            vals = np.full(len(sel), np.float32(box.albedo), dtype=np.float32)
-            for fc in np.unique(fsel):
-                m = fsel == fc
-                if int(fc) in box.face_boards:
-                    tex, T_bb = box.face_boards[int(fc)]
-                    rel = Pb[m] - T_bb[:3, 3].astype(np.float32)
-                    lx = rel @ T_bb[:3, 0].astype(np.float32) + np.float32(tex.margin)
-                    ly = rel @ T_bb[:3, 1].astype(np.float32) + np.float32(tex.margin)
-                    pw, ph = tex.plate_size
-                    inside = (lx >= 0) & (ly >= 0) & (lx < pw) & (ly < ph)
-                    sub = vals[m]
-                    sub[inside] = tex.albedo(lx[inside], ly[inside])
-                    vals[m] = sub
-                vals[m] *= np.float32(box.face_shade(int(fc)))
-            rad[sel] = vals
+            rad[sel] = self._box_radiance(box, [D[0][sel], D[1][sel], D[2][sel]], s_best[sel],
+                                          box_face[sel])
         for qi, pq in enumerate(quads):
             sel = np.flatnonzero(hit == qi)
             if len(sel) == 0:
@@ -384,7 +390,33 @@ class CameraRenderer:
                 continue
             lx, ly = self._quad_local(q, [D[0][sel], D[1][sel], D[2][sel]], s_best[sel])
             rad[sel] = q.texture.albedo(lx, ly) * np.float32(q.shade)
-        return rad, s_best
+        return rad
+
+    def _box_radiance(self, box: BoxPrim, Ds: list[F32], s: F32, fsel: NDArray[np.int8]
+                      ) -> F32:  # fmt: skip
+        """Radiance of the rays ``C + s D`` (``Ds``: 3 columns) that hit the faces ``fsel`` of
+        ``box``: the board printed on the face (exact texture) or the box's albedo, shaded."""
+        Rb = box.T_base_box[:3, :3].astype(np.float32)
+        Cb = (box.T_base_box[:3, :3].T @ (self.C - box.T_base_box[:3, 3])).astype(np.float32)
+        Pb = np.stack(
+            [Cb[k] + s * (Ds[0] * Rb[0, k] + Ds[1] * Rb[1, k] + Ds[2] * Rb[2, k])
+             for k in range(3)], axis=1,
+        )  # fmt: skip
+        vals = np.full(len(s), np.float32(box.albedo), dtype=np.float32)
+        for fc in np.flatnonzero(np.bincount(fsel, minlength=6)):  # the faces hit, sorted
+            m = fsel == fc
+            if int(fc) in box.face_boards:
+                tex, T_bb = box.face_boards[int(fc)]
+                rel = Pb[m] - T_bb[:3, 3].astype(np.float32)
+                lx = rel @ T_bb[:3, 0].astype(np.float32) + np.float32(tex.margin)
+                ly = rel @ T_bb[:3, 1].astype(np.float32) + np.float32(tex.margin)
+                pw, ph = tex.plate_size
+                inside = (lx >= 0) & (ly >= 0) & (lx < pw) & (ly < ph)
+                sub = vals[m]
+                sub[inside] = tex.albedo(lx[inside], ly[inside])
+                vals[m] = sub
+            vals[m] *= np.float32(box.face_shade(int(fc)))
+        return vals
 
     def _quad_local(self, q: Quad, Ds: list[F32], s: F32) -> tuple[F32, F32]:
         """Local quad coordinates of the points ``C + s D``."""
@@ -455,17 +487,22 @@ class CameraRenderer:
 
     def _draw_moving(self, state: FrameState, rad: F32, depth: F32,
                      work_t: NDArray[np.bool_] | None,
-                     near: tuple[NDArray[np.bool_], int] | None = None) -> NDArray[np.bool_]:
+                     near: tuple[NDArray[np.bool_], int] | None = None,
+                     adaptive: bool = False) -> NDArray[np.bool_]:
         """The moving parts of ``state`` drawn over ``rad``/``depth`` (in the tiles ``work_t``
         only, None: everywhere; the moving quads only within ``near = (tiles, pad)``);
-        returns the tiles changed."""
+        returns the tiles changed. ``adaptive``: supersample only the edges of the platform
+        box (:mod:`cdpr_datasets.adaptive_box`; when the box is the only moving quad)."""
         dyn, boxes, dirty = self._dynamic(state)
         if work_t is not None:
             dirty &= work_t
         tl = np.flatnonzero(dirty.ravel())
         self.stats = RenderStats(dirty_tiles=len(tl))
         touched = dirty.copy()
-        if len(tl):
+        if len(tl) and adaptive and not dyn and self.sensor.supersample > 1:
+            drawn, sup = draw_box_adaptive(self, tl, self._static_quads, boxes, rad, depth, near)
+            self.stats.extra.update(box_pixels=drawn, supersampled_pixels=sup)
+        elif len(tl):
             quads = [*self._static_quads, *dyn]
             r, d, u, v = self._render_tiles(tl, quads, self.sensor.supersample, boxes=boxes,
                                             near=near)
@@ -570,7 +607,8 @@ class CameraRenderer:
         return out
 
     def render_into(self, state: FrameState | Sequence[FrameState], rng: np.random.Generator,
-                    rois: Sequence[Roi], out: NDArray[np.uint8]) -> list[Roi]:
+                    rois: Sequence[Roi], out: NDArray[np.uint8], *, adaptive: bool = False
+                    ) -> list[Roi]:  # fmt: skip
         """ROI mode: render the tiles that meet ``rois`` into ``out`` and nothing else.
 
         The radiance is computed only on those tiles and a PSF margin around them (the static
@@ -585,6 +623,9 @@ class CameraRenderer:
         state, rng : as :meth:`render`.
         rois : pixel rectangles to cover (tile granularity: whole tiles are written).
         out : (h, w) image written in place (the caller's background elsewhere).
+        adaptive : supersample the platform box only along its edges
+            (:mod:`cdpr_datasets.adaptive_box`: equivalent, not identical, to the full
+            render's pixels; used when the box is the only moving quad).
 
         Returns
         -------
@@ -619,7 +660,8 @@ class CameraRenderer:
             for x0, y0, x1, y1 in work_rects:  # a fresh static layer where we draw
                 rad[y0:y1, x0:x1] = self.static_rad[y0:y1, x0:x1]
                 depth[y0:y1, x0:x1] = self.static_depth[y0:y1, x0:x1]
-            self._draw_moving(st, rad, depth, work_t, (roi_t, pad) if pad < T else None)
+            self._draw_moving(st, rad, depth, work_t, (roi_t, pad) if pad < T else None,
+                              adaptive)
             if len(states) > 1:
                 if acc is None:
                     acc = np.zeros_like(rad)

@@ -184,6 +184,10 @@ class RenderedSensorConfig:
     cable_samples : samples of each cable's centreline handed to the renderer.
     roi_cable_reach_m : ROI mode: horizontal span from the drawing point of the cable drawn
         in the stereo cameras, m; None: perception's fitted span plus 0.5 m.
+    roi_supersample : ROI mode: ``"adaptive"`` supersamples the platform box only along its
+        edges (:mod:`cdpr_datasets.adaptive_box`: equivalent to the full render, not
+        identical), ``"full"`` every pixel of its tiles (each written pixel equals the full
+        frame's).
     """
 
     resolution_scale: float = 0.5
@@ -197,6 +201,7 @@ class RenderedSensorConfig:
     faults: tuple[CameraFault, ...] = ()
     cable_samples: int = 400
     roi_cable_reach_m: float | None = None
+    roi_supersample: Literal["adaptive", "full"] = "adaptive"
 
 
 class RenderedSensor:
@@ -224,6 +229,9 @@ class RenderedSensor:
                              f"{sorted(NOISE_PRESETS)}")
         if self.cfg.blur_samples < 1:
             raise ValueError("blur_samples must be >= 1")
+        if self.cfg.roi_supersample not in ("adaptive", "full"):
+            raise ValueError(f"roi_supersample must be 'adaptive' or 'full', got "
+                             f"'{self.cfg.roi_supersample}'")
         check_rigs_match(render_rig, perception_rig)
         self.robot = robot
         self.targets = targets
@@ -312,7 +320,8 @@ class RenderedSensor:
             for x0, y0, x1, y1 in prev:  # the background back where the last frame drew
                 canvas[y0:y1, x0:x1] = static[y0:y1, x0:x1]
             rng = np.random.default_rng([*seed, k])
-            written = r.render_into(states, rng, rois[name], canvas)
+            written = r.render_into(states, rng, rois[name], canvas,
+                                    adaptive=self.cfg.roi_supersample == "adaptive")
             self._canvas[name] = (canvas, written)
             imgs[name] = canvas
         return imgs

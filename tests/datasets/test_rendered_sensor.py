@@ -21,6 +21,7 @@ every fault in its own window, so the default suite checks each in a few seconds
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -226,7 +227,8 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
     from cdpr_datasets.make_sets import cable_polylines, cable_truth
     from cdpr_perception.frame_processor import FrameProcessor
 
-    rcfg = RenderedSensorConfig(resolution_scale=0.25, noise="clean", roi_margin_px=24.0)
+    rcfg = RenderedSensorConfig(resolution_scale=0.25, noise="clean", roi_margin_px=24.0,
+                                roi_supersample="full")
     sensor = site_rendered_sensor(robot, "cogiro", rcfg)
     T = robot.home_T_base_platform
     st = cable_truth(robot, T)
@@ -254,6 +256,16 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
         assert area / len(roi) < 0.3
         m_full, _ = other.process(full, 0)
         m_roi, _ = p.process(roi, 0)
+        # the adaptive supersampling of the platform box: the same pixels but for rare misses
+        sensor.cfg = replace(rcfg, roi_supersample="adaptive")
+        adaptive = sensor.render(truth, 24.0)
+        differ, n_px = 0, 0
+        for name, img in adaptive.items():
+            for x0, y0, x1, y1 in sensor._canvas[name][1]:
+                differ += int(np.count_nonzero(img[y0:y1, x0:x1] != full[name][y0:y1, x0:x1]))
+                n_px += (x1 - x0) * (y1 - y0)
+        assert differ <= 1e-3 * n_px, (differ, n_px)
+        m_ad, _ = p.process(adaptive, 0)
     finally:
         sensor.close()
         other.close()
@@ -261,6 +273,9 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
     assert m_full.T_base_platform is not None and m_roi.T_base_platform is not None
     d = m_full.T_base_platform - m_roi.T_base_platform
     assert np.abs(d[:3, 3]).max() < 1e-5 and np.abs(d[:3, :3]).max() < 1e-5
+    assert m_ad.T_base_platform is not None
+    d = m_full.T_base_platform - m_ad.T_base_platform
+    assert np.abs(d[:3, 3]).max() < 2e-5 and np.abs(d[:3, :3]).max() < 2e-5
     n = 0
     for a, b in zip(m_full.cables, m_roi.cables, strict=True):
         assert (a.u_A_base is None) == (b.u_A_base is None)

@@ -35,6 +35,9 @@ class CableView:
         not projected (the lens model folds back there).
     tile_pitch : (nty, ntx) angular size of a pixel per tile, rad.
     tile : tile size, px.
+    tile_xy : (nty, ntx, 4) normalised bounds ``(x_min, x_max, y_min, y_max)`` of each tile's
+        rays, or None; with ``norm_step`` (the largest normalised size of a pixel) they let a
+        tile-masked drawing drop the segments far from the masked tiles before projecting.
     """
 
     cam: CameraModel
@@ -44,6 +47,8 @@ class CableView:
     r_valid: float
     tile_pitch: FloatArray
     tile: int
+    tile_xy: FloatArray | None = None
+    norm_step: float = 0.0
 
     @property
     def w(self) -> int:
@@ -84,11 +89,13 @@ def draw_cable(view: CableView, rad: F32, depth: F32, poly_base: FloatArray, rad
         ra = np.linalg.norm(a[:, :2] / za[:, None], axis=1)
         rb = np.linalg.norm(b[:, :2] / zb[:, None], axis=1)
     keep &= (ra < view.r_valid) & (rb < view.r_valid)
+    K = view.cam.K
+    f = 0.5 * (K[0, 0] + K[1, 1])
+    if tile_mask is not None and view.tile_xy is not None and np.any(keep):
+        keep &= _near_masked_tiles(view, tile_mask, a, b, radius * f)
     a, b = a[keep], b[keep]
     if len(a) == 0:
         return 0
-    K = view.cam.K
-    f = 0.5 * (K[0, 0] + K[1, 1])
 
     pa, pb = view.cam.project_cam(a), view.cam.project_cam(b)  # through the lens model
     zmin = np.minimum(a[:, 2], b[:, 2])
@@ -115,6 +122,25 @@ def draw_cable(view: CableView, rad: F32, depth: F32, poly_base: FloatArray, rad
         y0[live], y1[live], view.rays, tile_mask, view.tile,
         np.ascontiguousarray(view.tile_pitch, dtype=np.float64), float(radius), val, rad,
         depth, touched))
+
+
+def _near_masked_tiles(view: CableView, tile_mask: NDArray[np.bool_], a: FloatArray,
+                       b: FloatArray, radius_f: float) -> NDArray[np.bool_]:
+    """Whether each camera-frame segment ``a -> b`` can reach the bounding box of the masked
+    tiles in normalised coordinates, with a margin of its tube's half width plus 6.5 px
+    (more than the 2.5 px of its pixel box): a cheap, conservative cut before projecting."""
+    assert view.tile_xy is not None
+    tb = view.tile_xy[tile_mask]
+    if len(tb) == 0:
+        return np.zeros(len(a), dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        na = a[:, :2] / a[:, 2:3]
+        nb = b[:, :2] / b[:, 2:3]
+        m = (radius_f / np.minimum(a[:, 2], b[:, 2]) + 6.5) * view.norm_step
+    lo = np.minimum(na, nb) - m[:, None]
+    hi = np.maximum(na, nb) + m[:, None]
+    return np.asarray((hi[:, 0] >= tb[:, 0].min()) & (lo[:, 0] <= tb[:, 1].max())
+                      & (hi[:, 1] >= tb[:, 2].min()) & (lo[:, 1] <= tb[:, 3].max()))
 
 
 def _boxes_touch_tiles(tile_mask: NDArray[np.bool_], tile: int, x0: NDArray[np.int64],

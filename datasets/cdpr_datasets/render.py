@@ -156,7 +156,7 @@ class CameraRenderer:
         self.ntx = -(-self.w // T)
         self._tile_bounds()
         self.cable_view = CableView(cam, self.rays, self.R, self.C, self.r_valid,
-                                    self.tile_pitch, self.tile)
+                                    self.tile_pitch, self.tile, self.tile_xy, self.norm_step)
         self.gain = gain_map(sensor, self.w, self.h)
         self.stats = RenderStats()
         self._static_quads = [
@@ -196,6 +196,11 @@ class CameraRenderer:
                 pitch[ty, tx] = np.sqrt(np.linalg.norm(du) * np.linalg.norm(dv)) / (1 + r2) ** 0.75
         self.tile_xy = xb
         self.tile_pitch = pitch
+        self.norm_step = float(max(np.abs(np.diff(self.rays[..., 0], axis=1)).max(),
+                                   np.abs(np.diff(self.rays[..., 1], axis=0)).max(),
+                                   np.abs(np.diff(self.rays[..., 0], axis=0)).max(),
+                                   np.abs(np.diff(self.rays[..., 1], axis=1)).max()))
+        """Largest normalised step between neighbouring pixels' rays."""
         corners = self.rays[[0, 0, -1, -1], [0, -1, 0, -1]].astype(float)
         self.r_valid = float(np.max(np.linalg.norm(corners, axis=1))) * 1.05
 
@@ -597,14 +602,13 @@ class CameraRenderer:
     def tile_rects(self, tiles: NDArray[np.bool_]) -> list[Roi]:
         """The tiles as pixel rectangles, one per run of consecutive tiles in a tile row."""
         T = self.tile
-        out: list[Roi] = []
-        for ty in np.flatnonzero(tiles.any(axis=1)).tolist():
-            d = np.diff(np.concatenate([[0], tiles[ty].astype(np.int8), [0]]))
-            y0, y1 = ty * T, min((ty + 1) * T, self.h)
-            for a, b in zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(),
-                            strict=True):
-                out.append((a * T, y0, min(b * T, self.w), y1))
-        return out
+        padded = np.zeros((tiles.shape[0], tiles.shape[1] + 2), dtype=np.int8)
+        padded[:, 1:-1] = tiles
+        d = np.diff(padded, axis=1)
+        sy, sx = np.nonzero(d == 1)  # row-major: runs in order along each row
+        _, ex = np.nonzero(d == -1)
+        return [(int(a) * T, int(ty) * T, min(int(b) * T, self.w), min((int(ty) + 1) * T, self.h))
+                for ty, a, b in zip(sy.tolist(), sx.tolist(), ex.tolist(), strict=True)]
 
     def render_into(self, state: FrameState | Sequence[FrameState], rng: np.random.Generator,
                     rois: Sequence[Roi], out: NDArray[np.uint8], *, adaptive: bool = False

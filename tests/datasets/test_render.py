@@ -181,3 +181,32 @@ def test_render_into_matches_full_render_in_its_tiles() -> None:
     out2 = np.full_like(full, 7)
     r.render_into(state, np.random.default_rng(0), rois, out2)
     np.testing.assert_array_equal(out2, out)
+
+
+def test_cable_cut_before_projection_keeps_every_pixel() -> None:
+    """A tile-masked cable drawing drops the segments far from the masked tiles before
+    projecting them: the drawing is the same as without that cut."""
+    from dataclasses import replace as dc_replace
+
+    from cdpr_datasets.cable_raster import _near_masked_tiles, draw_cable
+
+    r, state = _cable_and_carried_board()
+    poly = np.asarray(state.cables[0], float)
+    every = np.zeros((r.nty, r.ntx), dtype=bool)
+    draw_cable(r.cable_view, r.static_rad.copy(), r.static_depth.copy(), poly, 0.003, every)
+    ty, tx = np.nonzero(every)
+    mask = np.zeros_like(every)
+    mask[ty[:3], tx[:3]] = True  # a few of the cable's tiles
+    assert 2 <= mask.sum() < 0.5 * every.sum()
+    out = []
+    for view in (r.cable_view, dc_replace(r.cable_view, tile_xy=None)):
+        rad, depth = r.static_rad.copy(), r.static_depth.copy()
+        touched = np.zeros_like(mask)
+        n = draw_cable(view, rad, depth, poly, 0.003, touched, mask)
+        out.append((n, rad, touched))
+    assert out[0][0] == out[1][0] > 0
+    p = (poly - r.C) @ r.R
+    near = _near_masked_tiles(r.cable_view, mask, p[:-1], p[1:], 0.003 * r.cam.K[0, 0])
+    assert 0 < near.sum() < 0.5 * len(near)  # the cut drops most segments
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    np.testing.assert_array_equal(out[0][2], out[1][2])

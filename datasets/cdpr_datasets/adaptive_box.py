@@ -184,7 +184,11 @@ def _static_supersampled(r: CameraRenderer, tiles: NDArray[np.intp], x0: int, y0
     cache = r.static_ss
     need = np.array([t for t in tiles.tolist() if t not in cache], dtype=np.intp)
     if len(need):
-        rr, dd, uu, vv = r._render_tiles(need, r._static_quads, r.sensor.supersample)
+        ss = r.sensor.supersample
+        xy, tid, uu, vv = r._samples(need, ss)
+        r9, d9 = _trace(r, xy, tid, need, r._static_quads, [], [])
+        rr = r9.reshape(-1, ss * ss).mean(axis=1, dtype=np.float32)
+        dd = d9.reshape(-1, ss * ss).min(axis=1)
         tl_of = (vv // T) * r.ntx + uu // T
         order = np.argsort(tl_of, kind="stable")
         starts = np.searchsorted(tl_of[order], need)

@@ -123,16 +123,17 @@ def draw_box_adaptive(r: CameraRenderer, tiles: NDArray[np.intp], quads: Sequenc
     edge |= fine.reshape(eh, ew)
     inner = (slice(y0 - ey0, y1 - ey0), slice(x0 - ex0, x1 - ex0))
     edge_in = edge[inner] & draw
-    flat_static = draw & ~edge[inner] & (cls2[inner] == _STATIC_CLASS)
+    rad_v, depth_v = rad[y0:y1, x0:x1], depth[y0:y1, x0:x1]
+    flat = draw & ~edge[inner]
+    is_static = cls2[inner] == _STATIC_CLASS
+    flat_static = flat & is_static
     if np.any(flat_static):
         st_rad, st_depth = _static_supersampled(r, tiles, x0, y0, x1, y1)
-        fv, fu = np.nonzero(flat_static)
-        rad[fv + y0, fu + x0] = st_rad[fv, fu]
-        depth[fv + y0, fu + x0] = st_depth[fv, fu]
-    flat_box = draw & ~edge[inner] & (cls2[inner] != _STATIC_CLASS)
-    fv, fu = np.nonzero(flat_box)
-    rad[fv + y0, fu + x0] = val2[inner][fv, fu]
-    depth[fv + y0, fu + x0] = s.reshape(eh, ew)[inner][fv, fu]
+        np.copyto(rad_v, st_rad, where=flat_static)
+        np.copyto(depth_v, st_depth, where=flat_static)
+    flat_box = flat & ~is_static
+    np.copyto(rad_v, val2[inner], where=flat_box)
+    np.copyto(depth_v, s.reshape(eh, ew)[inner], where=flat_box)
     # edge pixels whose neighbours all see the box: their samples against the box alone
     all_box = cv2.erode((cls2 != _STATIC_CLASS).astype(np.uint8), k3,
                         borderType=cv2.BORDER_CONSTANT, borderValue=0)[inner] > 0

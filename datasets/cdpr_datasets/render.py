@@ -170,6 +170,7 @@ class CameraRenderer:
         self.static_rad, self.static_depth = _STATIC[skey]
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._work: tuple[F32, F32] | None = None  # ROI mode's radiance and depth buffers
+        self._work_drawn = np.zeros((self.nty, self.ntx), dtype=bool)  # tiles not static there
         self.static_ss: dict[int, tuple[F32, F32]] = {}
         """Supersampled static tiles of the adaptive ROI mode (:mod:`cdpr_datasets.
         adaptive_box`), by flat tile index."""
@@ -600,15 +601,28 @@ class CameraRenderer:
         return m
 
     def tile_rects(self, tiles: NDArray[np.bool_]) -> list[Roi]:
-        """The tiles as pixel rectangles, one per run of consecutive tiles in a tile row."""
+        """The tiles as pixel rectangles: the runs of consecutive tiles in a tile row, a run
+        repeated in the next rows merged into one rectangle (disjoint, covering the tiles)."""
         T = self.tile
         padded = np.zeros((tiles.shape[0], tiles.shape[1] + 2), dtype=np.int8)
         padded[:, 1:-1] = tiles
         d = np.diff(padded, axis=1)
         sy, sx = np.nonzero(d == 1)  # row-major: runs in order along each row
         _, ex = np.nonzero(d == -1)
-        return [(int(a) * T, int(ty) * T, min(int(b) * T, self.w), min((int(ty) + 1) * T, self.h))
-                for ty, a, b in zip(sy.tolist(), sx.tolist(), ex.tolist(), strict=True)]
+        rows: dict[tuple[int, int], list[int]] = {}  # run -> [first row, last row]
+        out: list[tuple[int, int, int, int]] = []
+        for ty, a, b in zip(sy.tolist(), sx.tolist(), ex.tolist(), strict=True):
+            span = rows.get((a, b))
+            if span is not None and span[1] == ty - 1:
+                span[1] = ty  # the same run in the next tile row: one taller rectangle
+                continue
+            if span is not None:
+                out.append((a, span[0], b, span[1]))
+            rows[(a, b)] = [ty, ty]
+        out += [(a, t0, b, t1) for (a, b), (t0, t1) in rows.items()]
+        out.sort(key=lambda r: (r[1], r[0]))
+        return [(a * T, t0 * T, min(b * T, self.w), min((t1 + 1) * T, self.h))
+                for a, t0, b, t1 in out]
 
     def render_into(self, state: FrameState | Sequence[FrameState], rng: np.random.Generator,
                     rois: Sequence[Roi], out: NDArray[np.uint8], *, adaptive: bool = False
@@ -658,14 +672,16 @@ class CameraRenderer:
         work_rects = self.tile_rects(work_t)
         if self._work is None:
             self._work = (self.static_rad.copy(), self.static_depth.copy())
+            self._work_drawn = np.zeros((self.nty, self.ntx), dtype=bool)
         rad, depth = self._work
         acc = None
         for i, st in enumerate(states):
-            for x0, y0, x1, y1 in work_rects:  # a fresh static layer where we draw
+            # the work layers are the static layer but in the tiles drawn since: restore those
+            for x0, y0, x1, y1 in self.tile_rects(self._work_drawn):
                 rad[y0:y1, x0:x1] = self.static_rad[y0:y1, x0:x1]
                 depth[y0:y1, x0:x1] = self.static_depth[y0:y1, x0:x1]
-            self._draw_moving(st, rad, depth, work_t, (roi_t, pad) if pad < T else None,
-                              adaptive)
+            self._work_drawn = self._draw_moving(
+                st, rad, depth, work_t, (roi_t, pad) if pad < T else None, adaptive)
             if len(states) > 1:
                 if acc is None:
                     acc = np.zeros_like(rad)
@@ -674,6 +690,7 @@ class CameraRenderer:
                 if i == len(states) - 1:
                     for x0, y0, x1, y1 in work_rects:
                         rad[y0:y1, x0:x1] = acc[y0:y1, x0:x1] / np.float32(len(states))
+                    self._work_drawn = self._work_drawn | work_t
         for x0, y0, x1, y1 in rects:
             ay0, ay1 = max(0, y0 - pad), min(self.h, y1 + pad)
             ax0, ax1 = max(0, x0 - pad), min(self.w, x1 + pad)

@@ -303,6 +303,9 @@ def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
         "final_translation_error_mm": res.summary["final_translation_error_mm"],
         "cpu_per_period_s": per,
         "cpu_per_period_total_s": float(sum(per.values())),
+        "render_cpu_s_first_period": (float(res.history["sensor_cpu_render_s"][0])
+                                      if "sensor_cpu_render_s" in res.history
+                                      and res.history["sensor_cpu_render_s"].size else None),
         "render_plus_perceive_cpu_s": per["render"] + perceive,
         "goal_render_plus_perceive_cpu_s": 0.25,
         "render_full_cpu_s_mean": full,

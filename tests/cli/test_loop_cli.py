@@ -60,4 +60,5 @@ def test_bench_loop_json(capsys: pytest.CaptureFixture[str]) -> None:
         assert d["cpu_per_period_s"][stage] >= 0
     assert d["render_full_cpu_s_mean"] > 0 and d["render_roi_cpu_s_mean"] > 0
     assert d["roi_to_full_render_ratio"] > 0
+    assert d["roi_supersample"] == "adaptive" and d["render_cpu_s_first_period"] > 0
     assert d["roi_vs_full_pose_diff_mm_mean"] < 5

@@ -44,7 +44,9 @@ from pathlib import Path
 from typing import Literal
 
 import cv2
+import numba
 import numpy as np
+from numpy.typing import NDArray
 
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig, RigFileError, load_rig
@@ -512,18 +514,44 @@ def _rois_of_polyline(cam: CameraModel, poly: FloatArray, margin: float,
     ins = cam.in_image(uv, -margin)
     if not np.any(ins):
         return []
-    out: list[Roi] = []
+    boxes = _polyline_pieces(np.ascontiguousarray(uv, dtype=np.float64),
+                             np.ascontiguousarray(ins, dtype=np.bool_), float(piece_px),
+                             float(margin), int(w), int(h))
+    return [(int(a), int(b), int(c), int(d)) for a, b, c, d in boxes.tolist()]
+
+
+@numba.njit(cache=True, nogil=True)
+def _polyline_pieces(uv: FloatArray, ins: NDArray[np.bool_], piece_px: float, margin: float,
+                     w: int, h: int) -> NDArray[np.int64]:  # pragma: no cover - compiled
+    """The pieces of :func:`_rois_of_polyline`: from each piece's first point, the next
+    point at least ``piece_px`` away along u or v (or the last point) ends it; each piece with
+    a point inside the image (``ins``) gives its bounding box with ``margin``, clipped
+    (:func:`_clip_roi`'s arithmetic). Returns (k, 4) ``x0, y0, x1, y1``."""
+    n = uv.shape[0]
+    out = np.empty((max(n, 1), 4), dtype=np.int64)
+    k = 0
     start = 0
-    n = len(uv)
     while start < n - 1:
         stop = start + 1
-        while stop < n - 1 and np.max(np.abs(uv[stop] - uv[start])) < piece_px:
+        while stop < n - 1 and max(abs(uv[stop, 0] - uv[start, 0]),
+                                   abs(uv[stop, 1] - uv[start, 1])) < piece_px:
             stop += 1
-        seg = uv[start:stop + 1]
-        if np.any(ins[start:stop + 1]):
-            out += _clip_roi(cam, seg, margin)
+        seen = False
+        umin, vmin, umax, vmax = np.inf, np.inf, -np.inf, -np.inf
+        for i in range(start, stop + 1):
+            seen = seen or ins[i]
+            umin, umax = min(umin, uv[i, 0]), max(umax, uv[i, 0])
+            vmin, vmax = min(vmin, uv[i, 1]), max(vmax, uv[i, 1])
+        if seen:
+            x0 = max(0, int(math.floor(umin - margin)))
+            y0 = max(0, int(math.floor(vmin - margin)))
+            x1 = min(w, int(math.ceil(umax + margin)) + 1)
+            y1 = min(h, int(math.ceil(vmax + margin)) + 1)
+            if x1 > x0 and y1 > y0:
+                out[k, 0], out[k, 1], out[k, 2], out[k, 3] = x0, y0, x1, y1
+                k += 1
         start = stop
-    return out
+    return out[:k]
 
 
 def check_rigs_match(render_rig: Rig, perception_rig: Rig) -> None:

@@ -283,3 +283,42 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
             n += 1
             assert np.degrees(np.arccos(min(1.0, float(a.u_A_base @ b.u_A_base)))) < 1e-3
     assert n >= 4
+
+
+def test_cable_band_pieces_follow_the_projected_polyline(robot: RobotModel) -> None:
+    """The stereo cameras' ROI pieces (compiled) against the plain greedy split: from each
+    piece's first point to the next point >= piece_px away along u or v, the piece's box with
+    the margin, clipped, kept when a point of it is in the image."""
+    from cdpr_datasets.make_sets import cable_polylines, cable_truth
+    from cdpr_datasets.rendered_sensor import _clip_roi, _rois_of_polyline
+    from cdpr_datasets.site_presets import load_site_preset
+
+    def plain(cam, poly, margin, piece_px):  # type: ignore[no-untyped-def]
+        front = cam.points_in_front(poly)
+        uv = cam.project(poly[front])
+        ins = cam.in_image(uv, -margin)
+        if not np.any(front) or not np.any(ins):
+            return []
+        out, start = [], 0
+        while start < len(uv) - 1:
+            stop = start + 1
+            while stop < len(uv) - 1 and np.max(np.abs(uv[stop] - uv[start])) < piece_px:
+                stop += 1
+            if np.any(ins[start:stop + 1]):
+                out += _clip_roi(cam, uv[start:stop + 1], margin)
+            start = stop
+        return out
+
+    rig, _, _ = load_site_preset("cogiro-12")
+    rig = rig.scaled(0.25)
+    n = 0
+    for dz in (0.0, -0.6):
+        T = robot.home_T_base_platform.copy()
+        T[:3, 3] += [0.4, -0.3, dz]
+        for poly in cable_polylines(cable_truth(robot, T)):
+            for cam in rig.cameras:
+                for piece in (8.0, 32.0):
+                    want = plain(cam, poly, 6.0, piece)
+                    assert _rois_of_polyline(cam, poly, 6.0, piece) == want
+                    n += len(want)
+    assert n > 100

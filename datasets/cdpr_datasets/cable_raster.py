@@ -8,6 +8,7 @@ in front of the depth already there.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,22 +82,35 @@ def draw_cable(view: CableView, rad: F32, depth: F32, poly_base: FloatArray, rad
     -------
     The number of pixels changed.
     """
-    p = (poly_base - view.C) @ view.R  # camera frame
-    a, b = p[:-1], p[1:]
-    za, zb = a[:, 2], b[:, 2]
-    keep = (za > NEAR_M) & (zb > NEAR_M)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ra = np.linalg.norm(a[:, :2] / za[:, None], axis=1)
-        rb = np.linalg.norm(b[:, :2] / zb[:, None], axis=1)
-    keep &= (ra < view.r_valid) & (rb < view.r_valid)
+    return draw_cables(view, rad, depth, [poly_base], radius, touched, tile_mask)
+
+
+def draw_cables(view: CableView, rad: F32, depth: F32, polys_base: Sequence[FloatArray],
+                radius: float, touched: NDArray[np.bool_],
+                tile_mask: NDArray[np.bool_] | None = None) -> int:  # fmt: skip
+    """:func:`draw_cable` of each polyline in turn (the same pixels), with the segments of
+    all of them projected and clipped at once."""
     K = view.cam.K
     f = 0.5 * (K[0, 0] + K[1, 1])
-    if tile_mask is not None and view.tile_xy is not None and np.any(keep):
-        keep &= _near_masked_tiles(view, tile_mask, a, b, radius * f)
-    a, b = a[keep], b[keep]
-    if len(a) == 0:
+    seg_a, seg_b, seg_id = [], [], []
+    for i, poly in enumerate(polys_base):
+        p = (np.asarray(poly, float) - view.C) @ view.R  # camera frame
+        a, b = p[:-1], p[1:]
+        za, zb = a[:, 2], b[:, 2]
+        keep = (za > NEAR_M) & (zb > NEAR_M)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ra = np.linalg.norm(a[:, :2] / za[:, None], axis=1)
+            rb = np.linalg.norm(b[:, :2] / zb[:, None], axis=1)
+        keep &= (ra < view.r_valid) & (rb < view.r_valid)
+        if tile_mask is not None and view.tile_xy is not None and np.any(keep):
+            keep &= _near_masked_tiles(view, tile_mask, a, b, radius * f)
+        if np.any(keep):
+            seg_a.append(a[keep])
+            seg_b.append(b[keep])
+            seg_id.append(np.full(int(keep.sum()), i))
+    if not seg_a:
         return 0
-
+    a, b, ids = np.concatenate(seg_a), np.concatenate(seg_b), np.concatenate(seg_id)
     pa, pb = view.cam.project_cam(a), view.cam.project_cam(b)  # through the lens model
     zmin = np.minimum(a[:, 2], b[:, 2])
     half_px = radius * f / zmin
@@ -114,14 +128,16 @@ def draw_cable(view: CableView, rad: F32, depth: F32, poly_base: FloatArray, rad
         tile_mask = np.ones(touched.shape, dtype=bool)
     elif np.any(live):
         live &= _boxes_touch_tiles(tile_mask, view.tile, x0, x1, y0, y1)
-    if not np.any(live):
-        return 0
     val = np.float32(CABLE_ALBEDO * (AMBIENT + 0.5 * (1 - AMBIENT)))
-    return int(draw_segments(
-        np.ascontiguousarray(a[live]), np.ascontiguousarray(b[live]), x0[live], x1[live],
-        y0[live], y1[live], view.rays, tile_mask, view.tile,
-        np.ascontiguousarray(view.tile_pitch, dtype=np.float64), float(radius), val, rad,
-        depth, touched))
+    pitch = np.ascontiguousarray(view.tile_pitch, dtype=np.float64)
+    n = 0
+    for i in np.unique(ids[live]).tolist():  # in the polylines' order
+        sel = live & (ids == i)
+        n += int(draw_segments(
+            np.ascontiguousarray(a[sel]), np.ascontiguousarray(b[sel]), x0[sel], x1[sel],
+            y0[sel], y1[sel], view.rays, tile_mask, view.tile, pitch, float(radius), val, rad,
+            depth, touched))
+    return n
 
 
 def _near_masked_tiles(view: CableView, tile_mask: NDArray[np.bool_], a: FloatArray,

@@ -46,7 +46,7 @@ from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig
 from cdpr_core.types import FloatArray
 from cdpr_datasets.adaptive_box import draw_box_adaptive
-from cdpr_datasets.cable_raster import CableView, draw_cable
+from cdpr_datasets.cable_raster import CableView, draw_cables
 from cdpr_datasets.frame_effects import frame_sensor_image, jpeg_roundtrip
 from cdpr_datasets.ray_map import (
     MEMORY_CACHE_ITEMS,
@@ -514,10 +514,10 @@ class CameraRenderer:
                                             near=near)
             rad[v, u] = r
             depth[v, u] = d
-        for poly in state.cables:
-            self.stats.cable_pixels += draw_cable(
-                self.cable_view, rad, depth, np.asarray(poly, float),
-                0.5 * state.cable_diameter_m, touched, work_t)
+        if state.cables:
+            self.stats.cable_pixels += draw_cables(
+                self.cable_view, rad, depth, state.cables, 0.5 * state.cable_diameter_m,
+                touched, work_t)
         return touched
 
     def _dynamic(self, state: FrameState) -> tuple[list[_Prepared],

@@ -8,6 +8,7 @@ in front of the depth already there.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,9 @@ class CableView:
         not projected (the lens model folds back there).
     tile_pitch : (nty, ntx) angular size of a pixel per tile, rad.
     tile : tile size, px.
+    tile_xy : (nty, ntx, 4) normalised bounds ``(x_min, x_max, y_min, y_max)`` of each tile's
+        rays, or None; with ``norm_step`` (the largest normalised size of a pixel) they let a
+        tile-masked drawing drop the segments far from the masked tiles before projecting.
     """
 
     cam: CameraModel
@@ -44,6 +48,8 @@ class CableView:
     r_valid: float
     tile_pitch: FloatArray
     tile: int
+    tile_xy: FloatArray | None = None
+    norm_step: float = 0.0
 
     @property
     def w(self) -> int:
@@ -76,20 +82,35 @@ def draw_cable(view: CableView, rad: F32, depth: F32, poly_base: FloatArray, rad
     -------
     The number of pixels changed.
     """
-    p = (poly_base - view.C) @ view.R  # camera frame
-    a, b = p[:-1], p[1:]
-    za, zb = a[:, 2], b[:, 2]
-    keep = (za > NEAR_M) & (zb > NEAR_M)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ra = np.linalg.norm(a[:, :2] / za[:, None], axis=1)
-        rb = np.linalg.norm(b[:, :2] / zb[:, None], axis=1)
-    keep &= (ra < view.r_valid) & (rb < view.r_valid)
-    a, b = a[keep], b[keep]
-    if len(a) == 0:
-        return 0
+    return draw_cables(view, rad, depth, [poly_base], radius, touched, tile_mask)
+
+
+def draw_cables(view: CableView, rad: F32, depth: F32, polys_base: Sequence[FloatArray],
+                radius: float, touched: NDArray[np.bool_],
+                tile_mask: NDArray[np.bool_] | None = None) -> int:  # fmt: skip
+    """:func:`draw_cable` of each polyline in turn (the same pixels), with the segments of
+    all of them projected and clipped at once."""
     K = view.cam.K
     f = 0.5 * (K[0, 0] + K[1, 1])
-
+    seg_a, seg_b, seg_id = [], [], []
+    for i, poly in enumerate(polys_base):
+        p = (np.asarray(poly, float) - view.C) @ view.R  # camera frame
+        a, b = p[:-1], p[1:]
+        za, zb = a[:, 2], b[:, 2]
+        keep = (za > NEAR_M) & (zb > NEAR_M)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ra = np.linalg.norm(a[:, :2] / za[:, None], axis=1)
+            rb = np.linalg.norm(b[:, :2] / zb[:, None], axis=1)
+        keep &= (ra < view.r_valid) & (rb < view.r_valid)
+        if tile_mask is not None and view.tile_xy is not None and np.any(keep):
+            keep &= _near_masked_tiles(view, tile_mask, a, b, radius * f)
+        if np.any(keep):
+            seg_a.append(a[keep])
+            seg_b.append(b[keep])
+            seg_id.append(np.full(int(keep.sum()), i))
+    if not seg_a:
+        return 0
+    a, b, ids = np.concatenate(seg_a), np.concatenate(seg_b), np.concatenate(seg_id)
     pa, pb = view.cam.project_cam(a), view.cam.project_cam(b)  # through the lens model
     zmin = np.minimum(a[:, 2], b[:, 2])
     half_px = radius * f / zmin
@@ -107,14 +128,35 @@ def draw_cable(view: CableView, rad: F32, depth: F32, poly_base: FloatArray, rad
         tile_mask = np.ones(touched.shape, dtype=bool)
     elif np.any(live):
         live &= _boxes_touch_tiles(tile_mask, view.tile, x0, x1, y0, y1)
-    if not np.any(live):
-        return 0
     val = np.float32(CABLE_ALBEDO * (AMBIENT + 0.5 * (1 - AMBIENT)))
-    return int(draw_segments(
-        np.ascontiguousarray(a[live]), np.ascontiguousarray(b[live]), x0[live], x1[live],
-        y0[live], y1[live], view.rays, tile_mask, view.tile,
-        np.ascontiguousarray(view.tile_pitch, dtype=np.float64), float(radius), val, rad,
-        depth, touched))
+    pitch = np.ascontiguousarray(view.tile_pitch, dtype=np.float64)
+    n = 0
+    for i in np.unique(ids[live]).tolist():  # in the polylines' order
+        sel = live & (ids == i)
+        n += int(draw_segments(
+            np.ascontiguousarray(a[sel]), np.ascontiguousarray(b[sel]), x0[sel], x1[sel],
+            y0[sel], y1[sel], view.rays, tile_mask, view.tile, pitch, float(radius), val, rad,
+            depth, touched))
+    return n
+
+
+def _near_masked_tiles(view: CableView, tile_mask: NDArray[np.bool_], a: FloatArray,
+                       b: FloatArray, radius_f: float) -> NDArray[np.bool_]:
+    """Whether each camera-frame segment ``a -> b`` can reach the bounding box of the masked
+    tiles in normalised coordinates, with a margin of its tube's half width plus 6.5 px
+    (more than the 2.5 px of its pixel box): a cheap, conservative cut before projecting."""
+    assert view.tile_xy is not None
+    tb = view.tile_xy[tile_mask]
+    if len(tb) == 0:
+        return np.zeros(len(a), dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        na = a[:, :2] / a[:, 2:3]
+        nb = b[:, :2] / b[:, 2:3]
+        m = (radius_f / np.minimum(a[:, 2], b[:, 2]) + 6.5) * view.norm_step
+    lo = np.minimum(na, nb) - m[:, None]
+    hi = np.maximum(na, nb) + m[:, None]
+    return np.asarray((hi[:, 0] >= tb[:, 0].min()) & (lo[:, 0] <= tb[:, 1].max())
+                      & (hi[:, 1] >= tb[:, 2].min()) & (lo[:, 1] <= tb[:, 3].max()))
 
 
 def _boxes_touch_tiles(tile_mask: NDArray[np.bool_], tile: int, x0: NDArray[np.int64],

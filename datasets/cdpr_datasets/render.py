@@ -45,7 +45,8 @@ from numpy.typing import NDArray
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import Rig
 from cdpr_core.types import FloatArray
-from cdpr_datasets.cable_raster import CableView, draw_cable
+from cdpr_datasets.adaptive_box import draw_box_adaptive
+from cdpr_datasets.cable_raster import CableView, draw_cables
 from cdpr_datasets.frame_effects import frame_sensor_image, jpeg_roundtrip
 from cdpr_datasets.ray_map import (
     MEMORY_CACHE_ITEMS,
@@ -155,7 +156,7 @@ class CameraRenderer:
         self.ntx = -(-self.w // T)
         self._tile_bounds()
         self.cable_view = CableView(cam, self.rays, self.R, self.C, self.r_valid,
-                                    self.tile_pitch, self.tile)
+                                    self.tile_pitch, self.tile, self.tile_xy, self.norm_step)
         self.gain = gain_map(sensor, self.w, self.h)
         self.stats = RenderStats()
         self._static_quads = [
@@ -169,6 +170,10 @@ class CameraRenderer:
         self.static_rad, self.static_depth = _STATIC[skey]
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._work: tuple[F32, F32] | None = None  # ROI mode's radiance and depth buffers
+        self._work_drawn = np.zeros((self.nty, self.ntx), dtype=bool)  # tiles not static there
+        self.static_ss: dict[int, tuple[F32, F32]] = {}
+        """Supersampled static tiles of the adaptive ROI mode (:mod:`cdpr_datasets.
+        adaptive_box`), by flat tile index."""
         self._static_e: F32 | None = None
         self._static_sd: F32 | None = None
         self._static_sensor()  # blurred static electrons and noise sigma: part of the set-up
@@ -192,6 +197,11 @@ class CameraRenderer:
                 pitch[ty, tx] = np.sqrt(np.linalg.norm(du) * np.linalg.norm(dv)) / (1 + r2) ** 0.75
         self.tile_xy = xb
         self.tile_pitch = pitch
+        self.norm_step = float(max(np.abs(np.diff(self.rays[..., 0], axis=1)).max(),
+                                   np.abs(np.diff(self.rays[..., 1], axis=0)).max(),
+                                   np.abs(np.diff(self.rays[..., 0], axis=0)).max(),
+                                   np.abs(np.diff(self.rays[..., 1], axis=1)).max()))
+        """Largest normalised step between neighbouring pixels' rays."""
         corners = self.rays[[0, 0, -1, -1], [0, -1, 0, -1]].astype(float)
         self.r_valid = float(np.max(np.linalg.norm(corners, axis=1))) * 1.05
 
@@ -261,12 +271,16 @@ class CameraRenderer:
                     hit |= m[tv, np.clip((u + du) // T, 0, self.ntx - 1)]
             ok &= hit
         u, v, tid = u[ok], v[ok], tid[ok]
+        return self.pixel_samples(u, v, ss), np.repeat(tid, ss * ss), u, v
+
+    def pixel_samples(self, u: NDArray[np.intp], v: NDArray[np.intp], ss: int) -> F32:
+        """Normalised ``xy`` (n ss², 2) of the ``ss x ss`` sub-pixel sample rays of the pixels
+        ``(u, v)`` (pixel-major, :func:`sample_offsets`), from the ray map."""
         oa, ob = sample_offsets(ss)
         ia, ib = np.floor(oa).astype(np.int64), np.floor(ob).astype(np.int64)
         fa = np.array([np.float32(a - i) for a, i in zip(oa, ia, strict=True)], np.float32)
         fb = np.array([np.float32(b - i) for b, i in zip(ob, ib, strict=True)], np.float32)
-        xy = sample_rays(self.rays, u.astype(np.int64), v.astype(np.int64), ia, ib, fa, fb)
-        return xy, np.repeat(tid, ss * ss), u, v
+        return sample_rays(self.rays, u.astype(np.int64), v.astype(np.int64), ia, ib, fa, fb)
 
     def _trace(self, xy: F32, tid: NDArray[np.intp], tiles: NDArray[np.intp],
                quads: Sequence[_Prepared],
@@ -277,6 +291,17 @@ class CameraRenderer:
         Rays are ``C + s D`` with ``D = R (x, y, 1)`` (base frame), so ``s`` is the camera
         depth. Columns are kept as separate 1-D arrays (fast in numpy).
         """
+        D, s_best, face, hit, box_face = self._intersect(xy, tid, tiles, quads, boxes)
+        return self._shade(D, s_best, face, hit, box_face, quads, boxes), s_best
+
+    def _intersect(self, xy: F32, tid: NDArray[np.intp], tiles: NDArray[np.intp],
+                   quads: Sequence[_Prepared],
+                   boxes: Sequence[tuple[BoxPrim, NDArray[np.bool_]]] = ()
+                   ) -> tuple[list[F32], F32, NDArray[np.int8], NDArray[np.int64],
+                              NDArray[np.int8]]:  # fmt: skip
+        """The nearest hit of sample rays (as :meth:`_trace`): the ray directions ``D``
+        (3 columns, base frame), camera depth, hall face, hit (-1 hall, ``-2 - b`` box ``b``,
+        ``q`` quad ``q``) and box face of each ray."""
         R = self.R.astype(np.float32)
         x = xy[:, 0]
         y = xy[:, 1]
@@ -322,6 +347,15 @@ class CameraRenderer:
                   box_C, box_lo64.astype(np.float32), box_hi64.astype(np.float32), box_lo64,
                   box_hi64, box_tiles, q_n, q_num, q_ex, q_ey, q_coex, q_coey, q_size, q_tiles,
                   s_best, face, hit, box_face)
+        return D, s_best, face, hit, box_face
+
+    def _shade(self, D: list[F32], s_best: F32, face: NDArray[np.int8], hit: NDArray[np.int64],
+               box_face: NDArray[np.int8], quads: Sequence[_Prepared],
+               boxes: Sequence[tuple[BoxPrim, NDArray[np.bool_]]] = ()) -> F32:
+        """Radiance of the rays of :meth:`_intersect` (textures and shading of each hit)."""
+        C = self.C
+        N = len(s_best)
+        hall = self.scene.hall
         rad = np.empty(N, dtype=np.float32)
         # hall
         env = np.flatnonzero(hit == -1)
@@ -350,30 +384,8 @@ class CameraRenderer:
             sel = np.flatnonzero(hit == -2 - bi)
             if len(sel) == 0:
                 continue
-            Rb = box.T_base_box[:3, :3].astype(np.float32)
-            Cb = (box.T_base_box[:3, :3].T @ (C - box.T_base_box[:3, 3])).astype(np.float32)
-            s = s_best[sel]
-            Ds = [D[0][sel], D[1][sel], D[2][sel]]
-            Pb = np.stack(
-                [Cb[k] + s * (Ds[0] * Rb[0, k] + Ds[1] * Rb[1, k] + Ds[2] * Rb[2, k])
-                 for k in range(3)], axis=1,
-            )  # fmt: skip
-            fsel = box_face[sel]
-            vals = np.full(len(sel), np.float32(box.albedo), dtype=np.float32)
-            for fc in np.unique(fsel):
-                m = fsel == fc
-                if int(fc) in box.face_boards:
-                    tex, T_bb = box.face_boards[int(fc)]
-                    rel = Pb[m] - T_bb[:3, 3].astype(np.float32)
-                    lx = rel @ T_bb[:3, 0].astype(np.float32) + np.float32(tex.margin)
-                    ly = rel @ T_bb[:3, 1].astype(np.float32) + np.float32(tex.margin)
-                    pw, ph = tex.plate_size
-                    inside = (lx >= 0) & (ly >= 0) & (lx < pw) & (ly < ph)
-                    sub = vals[m]
-                    sub[inside] = tex.albedo(lx[inside], ly[inside])
-                    vals[m] = sub
-                vals[m] *= np.float32(box.face_shade(int(fc)))
-            rad[sel] = vals
+            rad[sel] = self._box_radiance(box, [D[0][sel], D[1][sel], D[2][sel]], s_best[sel],
+                                          box_face[sel])
         for qi, pq in enumerate(quads):
             sel = np.flatnonzero(hit == qi)
             if len(sel) == 0:
@@ -384,7 +396,33 @@ class CameraRenderer:
                 continue
             lx, ly = self._quad_local(q, [D[0][sel], D[1][sel], D[2][sel]], s_best[sel])
             rad[sel] = q.texture.albedo(lx, ly) * np.float32(q.shade)
-        return rad, s_best
+        return rad
+
+    def _box_radiance(self, box: BoxPrim, Ds: list[F32], s: F32, fsel: NDArray[np.int8]
+                      ) -> F32:  # fmt: skip
+        """Radiance of the rays ``C + s D`` (``Ds``: 3 columns) that hit the faces ``fsel`` of
+        ``box``: the board printed on the face (exact texture) or the box's albedo, shaded."""
+        Rb = box.T_base_box[:3, :3].astype(np.float32)
+        Cb = (box.T_base_box[:3, :3].T @ (self.C - box.T_base_box[:3, 3])).astype(np.float32)
+        Pb = np.stack(
+            [Cb[k] + s * (Ds[0] * Rb[0, k] + Ds[1] * Rb[1, k] + Ds[2] * Rb[2, k])
+             for k in range(3)], axis=1,
+        )  # fmt: skip
+        vals = np.full(len(s), np.float32(box.albedo), dtype=np.float32)
+        for fc in np.flatnonzero(np.bincount(fsel, minlength=6)):  # the faces hit, sorted
+            m = fsel == fc
+            if int(fc) in box.face_boards:
+                tex, T_bb = box.face_boards[int(fc)]
+                rel = Pb[m] - T_bb[:3, 3].astype(np.float32)
+                lx = rel @ T_bb[:3, 0].astype(np.float32) + np.float32(tex.margin)
+                ly = rel @ T_bb[:3, 1].astype(np.float32) + np.float32(tex.margin)
+                pw, ph = tex.plate_size
+                inside = (lx >= 0) & (ly >= 0) & (lx < pw) & (ly < ph)
+                sub = vals[m]
+                sub[inside] = tex.albedo(lx[inside], ly[inside])
+                vals[m] = sub
+            vals[m] *= np.float32(box.face_shade(int(fc)))
+        return vals
 
     def _quad_local(self, q: Quad, Ds: list[F32], s: F32) -> tuple[F32, F32]:
         """Local quad coordinates of the points ``C + s D``."""
@@ -455,26 +493,31 @@ class CameraRenderer:
 
     def _draw_moving(self, state: FrameState, rad: F32, depth: F32,
                      work_t: NDArray[np.bool_] | None,
-                     near: tuple[NDArray[np.bool_], int] | None = None) -> NDArray[np.bool_]:
+                     near: tuple[NDArray[np.bool_], int] | None = None,
+                     adaptive: bool = False) -> NDArray[np.bool_]:
         """The moving parts of ``state`` drawn over ``rad``/``depth`` (in the tiles ``work_t``
         only, None: everywhere; the moving quads only within ``near = (tiles, pad)``);
-        returns the tiles changed."""
+        returns the tiles changed. ``adaptive``: supersample only the edges of the platform
+        box (:mod:`cdpr_datasets.adaptive_box`; when the box is the only moving quad)."""
         dyn, boxes, dirty = self._dynamic(state)
         if work_t is not None:
             dirty &= work_t
         tl = np.flatnonzero(dirty.ravel())
         self.stats = RenderStats(dirty_tiles=len(tl))
         touched = dirty.copy()
-        if len(tl):
+        if len(tl) and adaptive and not dyn and self.sensor.supersample > 1:
+            drawn, sup = draw_box_adaptive(self, tl, self._static_quads, boxes, rad, depth, near)
+            self.stats.extra.update(box_pixels=drawn, supersampled_pixels=sup)
+        elif len(tl):
             quads = [*self._static_quads, *dyn]
             r, d, u, v = self._render_tiles(tl, quads, self.sensor.supersample, boxes=boxes,
                                             near=near)
             rad[v, u] = r
             depth[v, u] = d
-        for poly in state.cables:
-            self.stats.cable_pixels += draw_cable(
-                self.cable_view, rad, depth, np.asarray(poly, float),
-                0.5 * state.cable_diameter_m, touched, work_t)
+        if state.cables:
+            self.stats.cable_pixels += draw_cables(
+                self.cable_view, rad, depth, state.cables, 0.5 * state.cable_diameter_m,
+                touched, work_t)
         return touched
 
     def _dynamic(self, state: FrameState) -> tuple[list[_Prepared],
@@ -558,19 +601,32 @@ class CameraRenderer:
         return m
 
     def tile_rects(self, tiles: NDArray[np.bool_]) -> list[Roi]:
-        """The tiles as pixel rectangles, one per run of consecutive tiles in a tile row."""
+        """The tiles as pixel rectangles: the runs of consecutive tiles in a tile row, a run
+        repeated in the next rows merged into one rectangle (disjoint, covering the tiles)."""
         T = self.tile
-        out: list[Roi] = []
-        for ty in np.flatnonzero(tiles.any(axis=1)).tolist():
-            d = np.diff(np.concatenate([[0], tiles[ty].astype(np.int8), [0]]))
-            y0, y1 = ty * T, min((ty + 1) * T, self.h)
-            for a, b in zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(),
-                            strict=True):
-                out.append((a * T, y0, min(b * T, self.w), y1))
-        return out
+        padded = np.zeros((tiles.shape[0], tiles.shape[1] + 2), dtype=np.int8)
+        padded[:, 1:-1] = tiles
+        d = np.diff(padded, axis=1)
+        sy, sx = np.nonzero(d == 1)  # row-major: runs in order along each row
+        _, ex = np.nonzero(d == -1)
+        rows: dict[tuple[int, int], list[int]] = {}  # run -> [first row, last row]
+        out: list[tuple[int, int, int, int]] = []
+        for ty, a, b in zip(sy.tolist(), sx.tolist(), ex.tolist(), strict=True):
+            span = rows.get((a, b))
+            if span is not None and span[1] == ty - 1:
+                span[1] = ty  # the same run in the next tile row: one taller rectangle
+                continue
+            if span is not None:
+                out.append((a, span[0], b, span[1]))
+            rows[(a, b)] = [ty, ty]
+        out += [(a, t0, b, t1) for (a, b), (t0, t1) in rows.items()]
+        out.sort(key=lambda r: (r[1], r[0]))
+        return [(a * T, t0 * T, min(b * T, self.w), min((t1 + 1) * T, self.h))
+                for a, t0, b, t1 in out]
 
     def render_into(self, state: FrameState | Sequence[FrameState], rng: np.random.Generator,
-                    rois: Sequence[Roi], out: NDArray[np.uint8]) -> list[Roi]:
+                    rois: Sequence[Roi], out: NDArray[np.uint8], *, adaptive: bool = False
+                    ) -> list[Roi]:  # fmt: skip
         """ROI mode: render the tiles that meet ``rois`` into ``out`` and nothing else.
 
         The radiance is computed only on those tiles and a PSF margin around them (the static
@@ -585,6 +641,9 @@ class CameraRenderer:
         state, rng : as :meth:`render`.
         rois : pixel rectangles to cover (tile granularity: whole tiles are written).
         out : (h, w) image written in place (the caller's background elsewhere).
+        adaptive : supersample the platform box only along its edges
+            (:mod:`cdpr_datasets.adaptive_box`: equivalent, not identical, to the full
+            render's pixels; used when the box is the only moving quad).
 
         Returns
         -------
@@ -613,13 +672,16 @@ class CameraRenderer:
         work_rects = self.tile_rects(work_t)
         if self._work is None:
             self._work = (self.static_rad.copy(), self.static_depth.copy())
+            self._work_drawn = np.zeros((self.nty, self.ntx), dtype=bool)
         rad, depth = self._work
         acc = None
         for i, st in enumerate(states):
-            for x0, y0, x1, y1 in work_rects:  # a fresh static layer where we draw
+            # the work layers are the static layer but in the tiles drawn since: restore those
+            for x0, y0, x1, y1 in self.tile_rects(self._work_drawn):
                 rad[y0:y1, x0:x1] = self.static_rad[y0:y1, x0:x1]
                 depth[y0:y1, x0:x1] = self.static_depth[y0:y1, x0:x1]
-            self._draw_moving(st, rad, depth, work_t, (roi_t, pad) if pad < T else None)
+            self._work_drawn = self._draw_moving(
+                st, rad, depth, work_t, (roi_t, pad) if pad < T else None, adaptive)
             if len(states) > 1:
                 if acc is None:
                     acc = np.zeros_like(rad)
@@ -628,6 +690,7 @@ class CameraRenderer:
                 if i == len(states) - 1:
                     for x0, y0, x1, y1 in work_rects:
                         rad[y0:y1, x0:x1] = acc[y0:y1, x0:x1] / np.float32(len(states))
+                    self._work_drawn = self._work_drawn | work_t
         for x0, y0, x1, y1 in rects:
             ay0, ay1 = max(0, y0 - pad), min(self.h, y1 + pad)
             ax0, ax1 = max(0, x0 - pad), min(self.w, x1 + pad)

@@ -21,6 +21,7 @@ every fault in its own window, so the default suite checks each in a few seconds
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -226,7 +227,8 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
     from cdpr_datasets.make_sets import cable_polylines, cable_truth
     from cdpr_perception.frame_processor import FrameProcessor
 
-    rcfg = RenderedSensorConfig(resolution_scale=0.25, noise="clean", roi_margin_px=24.0)
+    rcfg = RenderedSensorConfig(resolution_scale=0.25, noise="clean", roi_margin_px=24.0,
+                                roi_supersample="full")
     sensor = site_rendered_sensor(robot, "cogiro", rcfg)
     T = robot.home_T_base_platform
     st = cable_truth(robot, T)
@@ -254,6 +256,16 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
         assert area / len(roi) < 0.3
         m_full, _ = other.process(full, 0)
         m_roi, _ = p.process(roi, 0)
+        # the adaptive supersampling of the platform box: the same pixels but for rare misses
+        sensor.cfg = replace(rcfg, roi_supersample="adaptive")
+        adaptive = sensor.render(truth, 24.0)
+        differ, n_px = 0, 0
+        for name, img in adaptive.items():
+            for x0, y0, x1, y1 in sensor._canvas[name][1]:
+                differ += int(np.count_nonzero(img[y0:y1, x0:x1] != full[name][y0:y1, x0:x1]))
+                n_px += (x1 - x0) * (y1 - y0)
+        assert differ <= 1e-3 * n_px, (differ, n_px)
+        m_ad, _ = p.process(adaptive, 0)
     finally:
         sensor.close()
         other.close()
@@ -261,6 +273,9 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
     assert m_full.T_base_platform is not None and m_roi.T_base_platform is not None
     d = m_full.T_base_platform - m_roi.T_base_platform
     assert np.abs(d[:3, 3]).max() < 1e-5 and np.abs(d[:3, :3]).max() < 1e-5
+    assert m_ad.T_base_platform is not None
+    d = m_full.T_base_platform - m_ad.T_base_platform
+    assert np.abs(d[:3, 3]).max() < 2e-5 and np.abs(d[:3, :3]).max() < 2e-5
     n = 0
     for a, b in zip(m_full.cables, m_roi.cables, strict=True):
         assert (a.u_A_base is None) == (b.u_A_base is None)
@@ -268,3 +283,42 @@ def test_roi_rendering_draws_what_perception_reads(robot: RobotModel) -> None:
             n += 1
             assert np.degrees(np.arccos(min(1.0, float(a.u_A_base @ b.u_A_base)))) < 1e-3
     assert n >= 4
+
+
+def test_cable_band_pieces_follow_the_projected_polyline(robot: RobotModel) -> None:
+    """The stereo cameras' ROI pieces (compiled) against the plain greedy split: from each
+    piece's first point to the next point >= piece_px away along u or v, the piece's box with
+    the margin, clipped, kept when a point of it is in the image."""
+    from cdpr_datasets.make_sets import cable_polylines, cable_truth
+    from cdpr_datasets.rendered_sensor import _clip_roi, _rois_of_polyline
+    from cdpr_datasets.site_presets import load_site_preset
+
+    def plain(cam, poly, margin, piece_px):  # type: ignore[no-untyped-def]
+        front = cam.points_in_front(poly)
+        uv = cam.project(poly[front])
+        ins = cam.in_image(uv, -margin)
+        if not np.any(front) or not np.any(ins):
+            return []
+        out, start = [], 0
+        while start < len(uv) - 1:
+            stop = start + 1
+            while stop < len(uv) - 1 and np.max(np.abs(uv[stop] - uv[start])) < piece_px:
+                stop += 1
+            if np.any(ins[start:stop + 1]):
+                out += _clip_roi(cam, uv[start:stop + 1], margin)
+            start = stop
+        return out
+
+    rig, _, _ = load_site_preset("cogiro-12")
+    rig = rig.scaled(0.25)
+    n = 0
+    for dz in (0.0, -0.6):
+        T = robot.home_T_base_platform.copy()
+        T[:3, 3] += [0.4, -0.3, dz]
+        for poly in cable_polylines(cable_truth(robot, T)):
+            for cam in rig.cameras:
+                for piece in (8.0, 32.0):
+                    want = plain(cam, poly, 6.0, piece)
+                    assert _rois_of_polyline(cam, poly, 6.0, piece) == want
+                    n += len(want)
+    assert n > 100

@@ -29,7 +29,7 @@ of the undistortion.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -208,9 +208,12 @@ class PoseFusion:
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         n_obs = 0
+        iso: gtsam.noiseModel.Base | None = None  # one model for every distortion-free corner
         for o in obs:
             c = self.cams[o.cam_index]
             meas, J = c.measurements(o.uv)
+            if J is None and iso is None:
+                iso = self._noise(None, robust)
             for k in range(o.n):
                 key = _L(int(o.corner_id[k]))
                 if not values.exists(key):
@@ -218,13 +221,16 @@ class PoseFusion:
                     values.insert(key, p)
                     graph.add(gtsam.PriorFactorPoint3(key, p, self._pin))
                 graph.add(gtsam.GenericProjectionFactorCal3DS2(
-                    meas[k], self._noise(None if J is None else J[k], robust), _X, key, c.cal,
+                    meas[k], iso if J is None else self._noise(J[k], robust), _X, key, c.cal,
                     c.pose_sensor))
                 n_obs += 1
         return graph, values, n_obs
 
     def _solve(self, obs: list[CameraCorners], T_init: FloatArray, sigma: float
-               ) -> tuple[FloatArray, FloatArray, int]:
+               ) -> tuple[FloatArray, Callable[[], FloatArray], int]:
+        """Optimise the pose; returns it, a function giving its marginal covariance (gtsam's
+        chart; computed on demand: a first pass that is re-solved never needs it) and the
+        iterations."""
         old = self.sigma_px
         self.sigma_px = sigma
         try:
@@ -241,8 +247,11 @@ class PoseFusion:
         opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         result = opt.optimize()
         T = np.asarray(np.linalg.inv(result.atPose3(_X).matrix()), dtype=np.float64)
-        cov_eta = gtsam.Marginals(graph, result).marginalCovariance(_X)
-        return T, cov_eta, int(opt.iterations())
+
+        def marginal() -> FloatArray:
+            return np.asarray(gtsam.Marginals(graph, result).marginalCovariance(_X))
+
+        return T, marginal, int(opt.iterations())
 
     def fuse(self, obs: list[CameraCorners], T_init: FloatArray) -> FusionResult:
         """Optimise the pose from ``T_init`` (4, 4) and return it with its marginal covariance.
@@ -260,7 +269,7 @@ class PoseFusion:
 
         Raises ValueError when fewer than 3 corners are given.
         """
-        T, cov_eta, iters = self._solve(obs, T_init, self.sigma_px)
+        T, marginal, iters = self._solve(obs, T_init, self.sigma_px)
         sigma = self.sigma_px
         kept = obs
         if self.estimate_sigma != "never":
@@ -282,7 +291,7 @@ class PoseFusion:
             if sum(o.n for o in kept) < 4:
                 kept = obs
             if sigma != self.sigma_px or sum(o.n for o in kept) != sum(o.n for o in obs):
-                T, cov_eta, it2 = self._solve(kept, T, sigma)
+                T, marginal, it2 = self._solve(kept, T, sigma)
                 iters += it2
         chi2 = 0.0
         n_obs = 0
@@ -292,7 +301,7 @@ class PoseFusion:
             rms[o.cam_index] = float(np.sqrt(np.mean(r**2)))
             chi2 += float(np.sum(r**2)) / sigma**2
             n_obs += o.n
-        cov = cov_base_from_gtsam_inverse(T, cov_eta)
+        cov = cov_base_from_gtsam_inverse(T, marginal())
         cov_rig = None
         if self.rig_uncertainty:
             cov_rig = self.rig_covariance_of(kept, T, sigma)

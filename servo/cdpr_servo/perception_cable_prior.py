@@ -19,7 +19,11 @@ from cdpr_perception.cable_prior import PerceptionPriors
 from cdpr_perception.cable_tangent import CableCurve
 from cdpr_servo.cable_parabolic import CableState, cable_state
 from cdpr_servo.robot import RobotFileError, RobotModel, load_robot
-from cdpr_servo.statics import tension_distribution
+from cdpr_servo.statics import (
+    equilibrium_system,
+    horizontal_tension_bounds,
+    tension_distribution,
+)
 
 
 def curve_of_state(state: CableState, i: int) -> CableCurve:
@@ -43,14 +47,19 @@ class RobotCablePrior:
     Parameters
     ----------
     robot : the robot (drawing points, attachment points, cable weight and diameter).
-    tension_reuse_m : the curves reuse the tension distribution (:func:`tension_distribution`,
-        3-6 ms) of an earlier pose within this distance (and rotation-matrix entries within a
-        tenth of it); it only sets the prior sag, which the fit estimates (the real
-        distribution of a redundant robot is unknown anyway), but a prior sag too far off
-        moves the far cross-sections off the cable: with 0.15 m one tangent in 240 on the
-        full-resolution sequence came out 0.02 deg off (mean 0.00183 deg against 0.00170 with
-        0.05 m, 14.3 against 14.8 ms of cable CPU). 0: recomputed when the pose moved more
-        than 1 mm.
+    tension_reuse_m : within this distance of the pose of the last full
+        :func:`tension_distribution` (a linear and a quadratic programme, 2.5-6 ms), and
+        rotation-matrix entries within a tenth of it, the curves take that distribution
+        corrected to the new pose's equilibrium instead, ``H = H_0 + W^+ (b - W H_0)``
+        (:func:`equilibrium_system`, ~0.3 ms: the least change of ``H_0`` that holds the
+        platform at the new pose), as long as it stays within the tension bounds. It only
+        sets the prior sag, which the fit estimates (the real distribution of a redundant
+        robot is unknown anyway), but a sag too far off moves the far cross-sections off the
+        cable (reusing ``H_0`` as it was, 0.15 m away, put one tangent in 240 0.02 deg off on
+        the full-resolution sequence). On the paper's task (cogiro) the corrected
+        distribution is within 0.05 % of a fresh one 5 cm away and 0.4 % at 0.5 m, where
+        ``H_0`` as it was is 1.2 % and 10 % off. 0: recomputed when the pose moved more than
+        1 mm.
 
     Notes
     -----
@@ -58,7 +67,7 @@ class RobotCablePrior:
     (``FrameProcessor`` deep-copies it), so two processors do not share it.
     """
 
-    def __init__(self, robot: RobotModel, tension_reuse_m: float = 0.05) -> None:
+    def __init__(self, robot: RobotModel, tension_reuse_m: float = 0.5) -> None:
         self.robot = robot
         self.tension_reuse_m = float(tension_reuse_m)
         self._H_cache: tuple[FloatArray, FloatArray] | None = None
@@ -75,8 +84,8 @@ class RobotCablePrior:
 
     def theta_bx(self, T_base_platform: FloatArray) -> FloatArray:
         """Horizontal tensions (k,) N at a pose (4, 4): the cached ones of a pose within
-        ``tension_reuse_m``, else :func:`tension_distribution` (which then becomes the cached
-        one).
+        ``tension_reuse_m`` corrected to this pose's equilibrium (when within the tension
+        bounds), else :func:`tension_distribution` (which then becomes the cached one).
 
         Raises
         ------
@@ -89,10 +98,27 @@ class RobotCablePrior:
             tol = self.tension_reuse_m
             if (np.linalg.norm(T0[:3, 3] - T[:3, 3]) <= max(tol, 1e-3)
                     and np.abs(T0[:3, :3] - T[:3, :3]).max() <= max(tol / 10, 1e-3)):
-                return self._H_cache[1]
+                if np.array_equal(T0, T):
+                    return self._H_cache[1]
+                H = self._corrected(self._H_cache[1], T)
+                if H is not None:
+                    return H
         H = np.asarray(tension_distribution(self.robot, T), dtype=np.float64)
         self._H_cache = (np.array(T), H)
         return H
+
+    def _corrected(self, H0: FloatArray, T: FloatArray) -> FloatArray | None:
+        """``H0`` moved to the equilibrium at ``T`` by the least change, ``H0 + W^+ (b - W
+        H0)``; None when that leaves the bounds of :func:`tension_distribution`'s
+        ``min_norm`` (end tensions within twice the lower limit and the upper limit)."""
+        W, b = equilibrium_system(self.robot, T)
+        H = H0 + np.linalg.lstsq(W, b - W @ H0, rcond=None)[0]
+        t_min, t_max = (float(v) for v in self.robot.tension_limits_N)
+        lo, hi = horizontal_tension_bounds(self.robot, T,
+                                           min(2.0 * t_min, 0.5 * (t_min + t_max)), t_max)
+        if not (np.all(np.isfinite(H)) and np.all(H >= lo) and np.all(H <= hi)):
+            return None
+        return np.asarray(H, dtype=np.float64)
 
     def curves(self, T_base_platform: FloatArray) -> list[CableCurve]:
         """The k predicted cables at a pose (4, 4), base frame, in cable order.
@@ -106,13 +132,13 @@ class RobotCablePrior:
         return [curve_of_state(state, i) for i in range(self.n_cables)]
 
 
-def priors_of_robot(robot: RobotModel, tension_reuse_m: float = 0.05) -> PerceptionPriors:
+def priors_of_robot(robot: RobotModel, tension_reuse_m: float = 0.5) -> PerceptionPriors:
     """The perception priors of a robot: its cables and its home pose."""
     return PerceptionPriors(RobotCablePrior(robot, tension_reuse_m),
                             np.asarray(robot.home_T_base_platform, dtype=np.float64))
 
 
-def priors_of_set(set_dir: str | Path, tension_reuse_m: float = 0.05) -> PerceptionPriors:
+def priors_of_set(set_dir: str | Path, tension_reuse_m: float = 0.5) -> PerceptionPriors:
     """The perception priors of an image set from its ``robot.yaml``.
 
     Never raises for a bad robot file: a set without ``robot.yaml``, or with one that does not

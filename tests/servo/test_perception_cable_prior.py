@@ -20,7 +20,12 @@ from cdpr_servo.perception_cable_prior import (
     priors_of_set,
 )
 from cdpr_servo.robot import RobotModel, robot_to_dict
-from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
+from cdpr_servo.statics import (
+    InfeasiblePoseError,
+    equilibrium_system,
+    platform_wrench_residual,
+    tension_distribution,
+)
 
 
 def _as_arrays(curves: list[CableCurve]) -> list[np.ndarray]:
@@ -52,13 +57,15 @@ def test_prior_reuses_the_tensions_of_a_near_pose_only(cogiro: RobotModel) -> No
     H0 = tension_distribution(cogiro, T0)
     for a, b in zip(_as_arrays(prior.curves(T0)), _curves_with(cogiro, T0, H0), strict=True):
         np.testing.assert_array_equal(a, b)
-    near = cogiro.task_pose([0.03, 0.0, 0.0], [0.0, 0.0, 0.0])  # 3 cm: H0 reused
+    near = cogiro.task_pose([0.03, 0.0, 0.0], [0.0, 0.0, 0.0])  # 3 cm: H0 corrected
     far = cogiro.task_pose([0.3, 0.0, 0.0], [0.0, 0.0, 0.0])  # 30 cm: recomputed
     H_far = tension_distribution(cogiro, far)
     assert np.abs(H_far - H0).max() > 1.0  # the two tension sets differ visibly
-    for a, b in zip(_as_arrays(prior.curves(near)), _curves_with(cogiro, near, H0),
+    W, b_near = equilibrium_system(cogiro, near)
+    H_corr = H0 + np.linalg.lstsq(W, b_near - W @ H0, rcond=None)[0]
+    for a, b in zip(_as_arrays(prior.curves(near)), _curves_with(cogiro, near, H_corr),
                     strict=True):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
     for a, b in zip(_as_arrays(prior.curves(far)), _curves_with(cogiro, far, H_far),
                     strict=True):
         np.testing.assert_array_equal(a, b)
@@ -69,6 +76,28 @@ def test_prior_reuses_the_tensions_of_a_near_pose_only(cogiro: RobotModel) -> No
     for a, b in zip(_as_arrays(exact.curves(near)), _curves_with(cogiro, near, H_near),
                     strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_reused_tensions_hold_the_platform_at_the_new_pose(cogiro: RobotModel) -> None:
+    """Within the reuse distance the tensions of the last full distribution are moved to the
+    new pose's equilibrium: the platform's wrench balance holds there (to 1e-9 of its weight,
+    where the stale tensions leave a visible residual), and the sag follows a fresh
+    distribution far closer than the stale tensions do (20 cm away: within 0.3 %, the stale
+    ones 4 % off)."""
+    prior = RobotCablePrior(cogiro, tension_reuse_m=0.5)
+    T0 = cogiro.task_pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    H0 = tension_distribution(cogiro, T0)
+    prior.curves(T0)
+    weight = cogiro.platform.mass_kg * 9.81
+    for dp, drot in (([0.2, 0.0, 0.0], [0.0, 0.0, 0.0]), ([0.1, -0.12, 0.08], [0.0, 0.02, 0.03])):
+        T = cogiro.task_pose(dp, drot)
+        H = prior.theta_bx(T)
+        H_fresh = tension_distribution(cogiro, T)
+        assert np.abs(platform_wrench_residual(cogiro, T, H)).max() < 1e-9 * weight
+        assert np.abs(platform_wrench_residual(cogiro, T, H0)).max() > 1e-3 * weight
+        stale, corrected = np.abs(H0 / H_fresh - 1).max(), np.abs(H / H_fresh - 1).max()
+        assert corrected < 3e-3 and stale > 10 * corrected, (stale, corrected)
+    assert prior._H_cache is not None and np.array_equal(prior._H_cache[1], H0)  # no re-solve
 
 
 def test_infeasible_pose_raises(cogiro: RobotModel) -> None:

@@ -208,21 +208,19 @@ class PoseFusion:
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         n_obs = 0
-        iso: gtsam.noiseModel.Base | None = None  # one model for every distortion-free corner
+        iso = self._noise(None, robust)  # one model for every distortion-free corner
         for o in obs:
             c = self.cams[o.cam_index]
             meas, J = c.measurements(o.uv)
-            if J is None and iso is None:
-                iso = self._noise(None, robust)
             for k in range(o.n):
+                noise = self._noise(J[k], robust) if J is not None else iso
                 key = _L(int(o.corner_id[k]))
                 if not values.exists(key):
                     p = o.p_platform[k]
                     values.insert(key, p)
                     graph.add(gtsam.PriorFactorPoint3(key, p, self._pin))
                 graph.add(gtsam.GenericProjectionFactorCal3DS2(
-                    meas[k], iso if J is None else self._noise(J[k], robust), _X, key, c.cal,
-                    c.pose_sensor))
+                    meas[k], noise, _X, key, c.cal, c.pose_sensor))
                 n_obs += 1
         return graph, values, n_obs
 

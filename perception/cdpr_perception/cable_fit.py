@@ -447,7 +447,8 @@ def fit_cables_sparse(
     Levenberg-Marquardt solve over the stacked parameters ``(gamma_i, a_i, c_i)`` (the
     problems are independent: block-diagonal Jacobian; one solver call instead of one per
     cable). ``items``: per cable (cameras, ridge points, spans, prior). Outliers are removed
-    per cable as in :func:`fit_cable_curve_sparse` and the joint solve repeated once.
+    per cable as in :func:`fit_cable_curve_sparse` and the cables that had some solved again
+    from their first solution (jointly; the others keep theirs: the problems are independent).
     """
     out: list[CableFit | None] = [None] * len(items)
     datas: dict[int, CurveData] = {}
@@ -471,22 +472,22 @@ def fit_cables_sparse(
     p0 = np.concatenate([[items[i][3].gamma, items[i][3].a, items[i][3].c] for i in idx])
     p, joint, r = solve(p0)
     rows = np.concatenate([[0], np.cumsum([sum(len(d[3]) for d in datas[i]) for i in idx])])
-    changed = False
+    changed = []
     for j, i in enumerate(idx):
         kept = _drop_outliers(r[rows[j] : rows[j + 1]], datas[i])
         if kept is not None:
-            changed = True
             datas[i] = kept
+            if sum(len(d[1]) for d in kept) >= 10:
+                changed.append(j)
+        else:
+            out[i] = _fit_result(p[3 * j : 3 * j + 3], datas[i], items[i][3], True, 1.0,
+                                 joint.part(j))
     if changed:
-        bad = [i for i in idx if sum(len(d[1]) for d in datas[i]) < 10]
-        keep_j = [j for j, i in enumerate(idx) if i not in bad]
-        idx = [idx[j] for j in keep_j]
-        if not idx:
-            return out
-        x_scale = np.tile([1e-3, 1e-3, 1e-4], len(idx))
-        p = np.concatenate([p[3 * j : 3 * j + 3] for j in keep_j])
-        p, joint, r = solve(p)
-    for j, i in enumerate(idx):
-        out[i] = _fit_result(p[3 * j : 3 * j + 3], datas[i], items[i][3], True, 1.0,
-                             joint.part(j))
+        sub = [idx[j] for j in changed]
+        x_scale = np.tile([1e-3, 1e-3, 1e-4], len(sub))
+        idx = sub
+        p, joint, r = solve(np.concatenate([p[3 * j : 3 * j + 3] for j in changed]))
+        for j, i in enumerate(idx):
+            out[i] = _fit_result(p[3 * j : 3 * j + 3], datas[i], items[i][3], True, 1.0,
+                                 joint.part(j))
     return out

@@ -54,7 +54,7 @@ def _priors(args: argparse.Namespace) -> Any:
 
 def _bench(args: argparse.Namespace) -> int:
     from cdpr_cli.main import CliError
-    from cdpr_perception.bench import run_perception_bench
+    from cdpr_perception.bench import run_perception_bench, stage_table
     from cdpr_perception.perceive import PerceptionError
     from cdpr_servo.perception_cable_prior import priors_of_set
 
@@ -72,6 +72,8 @@ def _bench(args: argparse.Namespace) -> int:
     else:
         for k, v in out.items():
             print(f"{k:36s} {v}")
+        print()
+        print(stage_table(out))
     return 0
 
 

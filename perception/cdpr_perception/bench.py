@@ -24,10 +24,15 @@ Timing: the figures above come from the processor as configured for production (
 baselines); a second processor on the same frames computes the baselines, outside the timed
 calls. Latencies are wall times of ``FrameProcessor.process`` on a frame set already in
 memory; ``latency_cpu_ms_mean`` / ``cold_cpu_ms`` are the process CPU times of the same calls
-(all threads: above the wall time when the stages overlap) and ``cpu_<stage>_ms_mean`` the
-CPU per stage. The cold frame is the first one, with the libraries already imported: the
-processor imports them when constructed (``processor_init_ms``, not part of the cold
-latency; numba alone takes ~0.4 s to import).
+(all threads: above the wall time when the stages overlap) and ``cpu_<stage>_ms_mean`` /
+``_p95`` the CPU per stage over the tracking frames (``detection``, ``pnp``, ``graph``,
+``cables``, ``total``; ``smoother``: the fixed-lag :class:`PoseSmoother` fed each frame's
+fused pose, outside the processor). ``cpu_pipeline_ms_mean`` / ``_p95`` are the processor's CPU
+plus the smoother's per frame set and ``cpu_frame_sets_per_s`` its inverse: the rate one core
+sustains, which the wall-time ``frame_sets_per_s`` on a loaded machine is not. The cold
+frame is the first one, with the libraries already imported: the processor imports them when
+constructed (``processor_init_ms``, not part of the cold latency; numba alone takes ~0.4 s to
+import).
 """
 
 from __future__ import annotations
@@ -51,8 +56,12 @@ from cdpr_perception.perceive import (
     with_home_prior,
 )
 from cdpr_perception.pose_fusion import PoseFusion, pose_error_base
+from cdpr_perception.pose_smoother import PoseSmoother
 
-__all__ = ["perceive_set", "pose_monte_carlo", "run_perception_bench"]
+STAGES = ("detection", "pnp", "graph", "cables", "smoother", "total")
+"""Stages whose CPU the bench reports (``cpu_<stage>_ms_mean`` / ``_p95``)."""
+
+__all__ = ["STAGES", "perceive_set", "pose_monte_carlo", "run_perception_bench", "stage_table"]
 
 
 def _stats(prefix: str, values: list[float]) -> dict[str, float | None]:
@@ -117,6 +126,8 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     stage: dict[str, list[float]] = {}
     cold_ms = cold_cpu_ms = float("nan")
     lat_cpu: list[float] = []
+    pipe_cpu: list[float] = []
+    smoother = PoseSmoother()
     n_verified = n_conflicts = 0
     for k, fid in enumerate(frames):
         imgs, ts, _ = load_frame(reader, cams, fid)
@@ -124,6 +135,10 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
         m, ex = fp.process(imgs, ts)
         dt_ms = (time.perf_counter() - t0) * 1e3
         cpu_ms = (time.process_time() - c0) * 1e3
+        c0 = time.process_time()
+        if m.pose_valid and m.T_base_platform is not None and m.cov_pose is not None:
+            smoother.add_frame(k, ts_s(ts, k), m.T_base_platform, m.cov_pose)
+        smooth_ms = (time.process_time() - c0) * 1e3
         _, exb = fp_base.process(imgs, ts)
         n_verified += ex.lock_check.endswith(": ok")
         n_conflicts += "conflict" in ex.lock_check
@@ -136,6 +151,8 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
                 stage.setdefault(f"time_{key}", []).append(v * 1e3)
             for key, v in ex.cpu_s.items():
                 stage.setdefault(f"cpu_{key}", []).append(v * 1e3)
+            stage.setdefault("cpu_smoother", []).append(smooth_ms)
+            pipe_cpu.append(cpu_ms + smooth_ms)
         T_true = gt_pose.get(fid)
         if T_true is None:
             continue
@@ -186,6 +203,9 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     out["cold_latency_ms"] = cold_ms
     out["frame_sets_per_s"] = 1e3 / float(np.mean(lat)) if lat else None
     out["latency_cpu_ms_mean"] = float(np.mean(lat_cpu)) if lat_cpu else None
+    out["cpu_pipeline_ms_mean"] = float(np.mean(pipe_cpu)) if pipe_cpu else None
+    out["cpu_pipeline_ms_p95"] = float(np.percentile(pipe_cpu, 95)) if pipe_cpu else None
+    out["cpu_frame_sets_per_s"] = 1e3 / float(np.mean(pipe_cpu)) if pipe_cpu else None
     out["cold_cpu_ms"] = cold_cpu_ms
     out["processor_init_ms"] = init_ms
     out["threads"] = cfg.threads
@@ -213,8 +233,32 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     out.update(_stats("line_tangent_err_deg", line_tan))
     for key, vals in stage.items():
         out[f"{key}_ms_mean"] = float(np.mean(vals))
+    for name in STAGES:
+        vals = stage.get(f"cpu_{name}", [])
+        out[f"cpu_{name}_ms_p95"] = float(np.percentile(vals, 95)) if vals else None
     out["warnings"] = warnings
     return out
+
+
+def ts_s(timestamp: Any, k: int) -> float:
+    """A frame's time stamp in seconds for the smoother (``timestamp`` in ns; the frame index
+    at 10 Hz when the set has none)."""
+    t = float(timestamp) if timestamp is not None else 0.0
+    return t * 1e-9 if t > 0 else 0.1 * k
+
+
+def stage_table(out: dict[str, Any]) -> str:
+    """The per-stage CPU of a bench result as a short text table (ms per frame set)."""
+    rows = [f"{'stage':10s} {'cpu mean':>9s} {'cpu p95':>9s}  ms/frame set, one core"]
+    for name in STAGES:
+        mean, p95 = out.get(f"cpu_{name}_ms_mean"), out.get(f"cpu_{name}_ms_p95")
+        if mean is not None and p95 is not None:
+            rows.append(f"{name:10s} {mean:9.2f} {p95:9.2f}")
+    if out.get("cpu_pipeline_ms_mean") is not None:
+        rows.append(f"{'pipeline':10s} {out['cpu_pipeline_ms_mean']:9.2f} "
+                    f"{out['cpu_pipeline_ms_p95']:9.2f}  -> "
+                    f"{out['cpu_frame_sets_per_s']:.1f} frame sets/s of CPU")
+    return "\n".join(rows)
 
 
 def pose_monte_carlo(cams: list[Any], targets: Any, T_center: Any, sigma_px: float = 0.05,

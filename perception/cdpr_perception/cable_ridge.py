@@ -305,6 +305,42 @@ def sparse_ridge(
     return RidgePoints(pts, nrm[ok], rp.strength[ok]), x[ok]
 
 
+def station_spans(x_lo: float, x_hi: float, n_stations: int) -> FloatArray:
+    """Spans (3 n + 1,) m the sparse path projects per cable: the ``n`` stations spread
+    uniformly over ``[x_lo, x_hi]``, the same 1 mm before and after (the projected tangent),
+    and the middle (the cable's depth, for its imaged width)."""
+    x = np.linspace(x_lo, x_hi, n_stations)
+    return np.concatenate([x, x - 1e-3, x + 1e-3, [0.5 * (x_lo + x_hi)]])
+
+
+def project_stations(cam: PerceptionCamera, priors: Sequence[CableCurve], x_lo: float,
+                     x_hi: float, n_stations: int) -> tuple[FloatArray, FloatArray]:
+    """Pixels (k, 3 n + 1, 2) and depths (k, 3 n + 1) m of every prior's
+    :func:`station_spans` in one camera (one projection call)."""
+    xs = station_spans(x_lo, x_hi, n_stations)
+    if not priors:
+        return np.zeros((0, len(xs), 2)), np.zeros((0, len(xs)))
+    uv, depth = project_base(cam, np.concatenate([p.points(xs) for p in priors]))
+    return uv.reshape(len(priors), len(xs), 2), depth.reshape(len(priors), len(xs))
+
+
+def station_lengths_px(cam: PerceptionCamera, uv: FloatArray, depth: FloatArray,
+                       n_stations: int) -> FloatArray:
+    """Length (k,) px of each prior's projected stations (:func:`project_stations`' ``uv``
+    (k, L, 2), ``depth`` (k, L); its first ``n_stations`` columns) inside the image, in front
+    of the camera: the polyline through them (through those inside when some are not; 0
+    with fewer than 2)."""
+    w, h = cam_resolution(cam)
+    q, z = uv[:, :n_stations], depth[:, :n_stations]
+    m = (z > 0) & (q[..., 0] >= 0) & (q[..., 0] <= w - 1) & (q[..., 1] >= 0) & \
+        (q[..., 1] <= h - 1)
+    seg = np.sqrt(np.sum(np.diff(q, axis=1) ** 2, axis=2))
+    out = np.where(m.all(axis=1), seg.sum(axis=1), 0.0)
+    for i in np.flatnonzero(~m.all(axis=1) & (m.sum(axis=1) >= 2)):  # partly outside
+        out[i] = float(np.sum(np.linalg.norm(np.diff(q[i][m[i]], axis=0), axis=1)))
+    return np.asarray(out, np.float64)
+
+
 def sparse_ridges_camera(
     image: NDArray[np.uint8],
     cam: PerceptionCamera,
@@ -314,19 +350,24 @@ def sparse_ridges_camera(
     n_stations: int,
     cfg: TangentConfig,
     diameter_m: float | None,
+    stations: tuple[FloatArray, FloatArray] | None = None,
 ) -> list[tuple[RidgePoints, FloatArray]]:
     """:func:`sparse_ridge` of several cables in one camera, each with its
     :func:`_camera_scale` (``cfg``, ``diameter_m``): one projection of all the stations and
     one sampling pass (profiles of the longest length, each cable's located on its own
-    central part: the same samples, so the same points as :func:`sparse_ridge`)."""
+    central part: the same samples, so the same points as :func:`sparse_ridge`).
+    ``stations``: the priors' :func:`project_stations` in this camera when the caller has
+    them already."""
     k = len(priors)
     if k == 0:
         return []
     x = np.linspace(x_lo, x_hi, n_stations)
-    n, dx = len(x), 1e-3
-    xs = np.concatenate([x, x - dx, x + dx, [0.5 * (x_lo + x_hi)]])
+    n = len(x)
     L = 3 * n + 1
-    uv_all, depth_all = project_base(cam, np.concatenate([p.points(xs) for p in priors]))
+    if stations is None:
+        stations = project_stations(cam, priors, x_lo, x_hi, n_stations)
+    uv_all = stations[0].reshape(k * L, 2)
+    depth_all = stations[1].reshape(k * L)
     f = float(np.mean(np.diag(cam_K(cam))[:2]))
     w, h = cam_resolution(cam)
     img: NDArray[np.uint8] = (image if image.ndim == 2

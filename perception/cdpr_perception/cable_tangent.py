@@ -31,7 +31,7 @@ module measures a cable (ROI, detector, fit, acceptance) and re-exports their na
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,9 +54,12 @@ from cdpr_perception.cable_ridge import (
     RidgeProfiles,
     detect_ridge,
     locate_ridge_1d,
+    project_stations,
     sample_cross_sections,
     sparse_ridge,
     sparse_ridges_camera,
+    station_lengths_px,
+    station_spans,
 )
 from cdpr_perception.cameras import PerceptionCamera, cam_K, cam_resolution, project_base
 from cdpr_perception.measurement import CableObservation
@@ -72,6 +75,9 @@ __all__ = [
     "sample_cross_sections",
     "sparse_ridge",
     "sparse_ridges_camera",
+    "station_spans",
+    "project_stations",
+    "station_lengths_px",
     "CableFit",
     "CurveData",
     "curve_residuals",
@@ -209,14 +215,18 @@ def measure_cables_sparse(
     cfg: TangentConfig | None = None,
     baseline: bool = True,
     diameter_m: float | None = None,
+    stations: Mapping[tuple[int, int], tuple[FloatArray, FloatArray]] | None = None,
 ) -> list[CableResult]:
     """The sparse path for several cables: per cable and camera ``cfg.n_stations``
     cross-sections of the predicted curve (:func:`sparse_ridge`) over the fitted span, then
     all cables fitted in one solve (:func:`fit_cables_sparse`). ``jobs``: per cable (cameras,
     their images or None, prior); a camera (the same object) must have the same image in
     every job: the ridges of all its cables are found in one pass
-    (:func:`sparse_ridges_camera`). Each observation is None with a reason when it fails (no
-    fallback here, see :func:`measure_cable`)."""
+    (:func:`sparse_ridges_camera`). ``stations``: the projected stations
+    (:func:`project_stations`, one prior's (L, 2) pixels and (L,) depths) keyed by
+    ``(id(camera), id(prior))``, where the caller has them already (all or none of a
+    camera's). Each observation is None with a reason when it fails (no fallback here, see
+    :func:`measure_cable`)."""
     cfg = cfg or TangentConfig()
     x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
     # ridges per camera for all the cables it sees (one projection and sampling pass)
@@ -230,8 +240,13 @@ def measure_cables_sparse(
         jj, kk = pairs[0]
         cam, img = jobs[jj][0][kk], jobs[jj][1][kk]
         assert img is not None
-        res = sparse_ridges_camera(img, cam, [jobs[j][2] for j, _ in pairs], x_lo, x_hi,
-                                   cfg.n_stations, cfg, diameter_m)
+        cam_priors = [jobs[j][2] for j, _ in pairs]
+        given = None
+        if stations is not None and all((id(cam), id(p)) in stations for p in cam_priors):
+            given = (np.stack([stations[(id(cam), id(p))][0] for p in cam_priors]),
+                     np.stack([stations[(id(cam), id(p))][1] for p in cam_priors]))
+        res = sparse_ridges_camera(img, cam, cam_priors, x_lo, x_hi, cfg.n_stations, cfg,
+                                   diameter_m, stations=given)
         found.update(zip(pairs, res, strict=True))
     staged = []
     items = []

@@ -35,8 +35,10 @@ from cdpr_perception.cable_tangent import (
     measure_cable,
     measure_cables_sparse,
     prior_samples,
+    project_stations,
     projected_lengths_px,
     roi_polyline,
+    station_lengths_px,
 )
 from cdpr_perception.cameras import PerceptionCamera, cam_resolution
 from cdpr_perception.measurement import CableObservation, CameraDiagnostics, Measurement
@@ -570,9 +572,32 @@ class FrameProcessor:
         pts = prior_samples(priors, x_lo, x_hi)
         L = np.array([projected_lengths_px(c, priors, x_lo, x_hi, samples_base=pts)
                       for c in self.stereo_cams]).reshape(len(self.stereo_cams), len(priors))
+        return self._select_cameras(L)
+
+    def _select_cameras(self, L: FloatArray) -> list[list[PerceptionCamera]]:
+        """Per cable, the stereo cameras whose projected length ``L[camera, cable]`` (px) is
+        >= 100 px and >= 30 % of the best camera's (:meth:`_cameras_for`)."""
         best = L.max(axis=0, initial=0.0)
         return [[c for j, c in enumerate(self.stereo_cams) if L[j, i] >= max(100.0, 0.3 * best[i])]
-                for i in range(len(priors))]
+                for i in range(L.shape[1])]
+
+    def _stations_all(self, priors: Sequence[CableCurve]
+                      ) -> tuple[list[list[PerceptionCamera]],
+                                 dict[tuple[int, int], tuple[FloatArray, FloatArray]]]:
+        """The sparse path's stations of every prior projected in every stereo camera (one
+        projection per camera, :func:`project_stations`) and the cameras of each cable chosen
+        from them (:meth:`_select_cameras` on the stations' projected lengths, instead of
+        :meth:`_cameras_for_all`'s separate projection)."""
+        tc = self.cfg.tangent
+        x_lo, x_hi = tc.x_start_m, tc.x_start_m + tc.fit_length_m
+        L = np.zeros((len(self.stereo_cams), len(priors)))
+        stations: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
+        for j, c in enumerate(self.stereo_cams):
+            uv, depth = project_stations(c, priors, x_lo, x_hi, tc.n_stations)
+            L[j] = station_lengths_px(c, uv, depth, tc.n_stations)
+            for i, p in enumerate(priors):
+                stations[(id(c), id(p))] = (uv[i], depth[i])
+        return self._select_cameras(L), stations
 
     def measure_cables(self, images: Mapping[str, Any], T_base_platform: FloatArray | None
                        ) -> tuple[list[CableObservation], list[CameraDiagnostics]]:
@@ -604,20 +629,21 @@ class FrameProcessor:
             diags.append(CameraDiagnostics(cam.name, message=msg))
         tc = self.cfg.tangent
         diameter = float(self.cable_prior.diameter_m)
-        cams_of = self._cameras_for_all(priors)
-
         sparse: dict[int, tuple[CableObservation, FloatArray | None]] = {}
         full_cfg = tc
         if tc.method == "sparse":
             # all cables on the sparse path in one fit; the full path for those it misses
+            cams_of, stations = self._stations_all(priors)
             seen = [i for i in range(k) if cams_of[i]]
             res_sp = measure_cables_sparse(
                 [(cams_of[i], [imgs[c.name] for c in cams_of[i]], priors[i]) for i in seen],
-                tc, baseline=self.cfg.baselines, diameter_m=diameter)
+                tc, baseline=self.cfg.baselines, diameter_m=diameter, stations=stations)
             sparse = {i: (r.observation, r.baseline_u_A_base)
                       for i, r in zip(seen, res_sp, strict=True)
                       if r.observation.u_A_base is not None}
             full_cfg = dataclasses.replace(tc, method="full")
+        else:
+            cams_of = self._cameras_for_all(priors)
 
         def one(i: int) -> tuple[CableObservation, FloatArray | None]:
             if i in sparse:

@@ -71,3 +71,45 @@ def test_bench_reports_the_cpu_of_every_stage(seq) -> None:  # type: ignore[no-u
     table = stage_table(r)
     for name in (*STAGES, "pipeline"):
         assert name in table
+
+
+def test_shared_station_projection_gives_the_same_lengths_and_ridges() -> None:
+    """The frame processor projects every cable's stations once per camera and reuses them
+    for both the choice of cameras and the ridges: the stations' projected lengths match
+    :func:`projected_lengths_px` over the same span (to 1e-6 relative: 32 points instead of
+    40 on a nearly straight curve; 0 for a cable out of view; for one partly out of view, the
+    polyline of the part inside, within one station spacing), and the ridges found from the
+    given stations are those found from the camera's own projection, to the bit."""
+    from cdpr_perception import cable_tangent as C
+    from cdpr_perception import synthetic as S
+
+    A = np.array([-7.3, -5.3, 5.4])
+    B = np.array([0.3, 0.2, 1.5])
+    d = B - A
+    bx = float(np.hypot(d[0], d[1]))
+    curves = [C.CableCurve(A, float(np.arctan2(d[1], d[0])), float((d[2] - c * bx**2) / bx), c)
+              for c in (7.5e-4, 6e-4)]
+    curves.append(C.CableCurve(A + [0, 0, 50.0], curves[0].gamma, curves[0].a, curves[0].c))
+    cams = S.stereo_pair_looking_at(A, B - A, resolution=(960, 720), focal_px=1050.0)
+    cfg = C.TangentConfig()
+    x_lo, x_hi = cfg.x_start_m, cfg.x_start_m + cfg.fit_length_m
+    half_out = C.CableCurve(A, curves[0].gamma + 1.2, curves[0].a + 0.3, curves[0].c)
+    for cam in cams:
+        uv, depth = C.project_stations(cam, [*curves, half_out], x_lo, x_hi, cfg.n_stations)
+        assert uv.shape == (4, 3 * cfg.n_stations + 1, 2)
+        got = C.station_lengths_px(cam, uv, depth, cfg.n_stations)
+        want = C.projected_lengths_px(cam, [*curves, half_out], x_lo, x_hi)
+        assert got[2] == 0.0 and want[2] == 0.0 and got[0] > 100
+        np.testing.assert_allclose(got[:2], want[:2], rtol=1e-6)
+        spacing = got[0] / (cfg.n_stations - 1)
+        assert 0 < got[3] < 0.5 * got[0] and abs(got[3] - want[3]) < spacing
+    pts = np.concatenate([t.points(np.linspace(0, 3, 3000)) for t in curves[:2]])
+    img = S.render_cable(cams[0], pts, 3.0, rng=np.random.default_rng(9))
+    own = C.sparse_ridges_camera(img, cams[0], curves[:2], x_lo, x_hi, cfg.n_stations, cfg, 0.01)
+    given = C.sparse_ridges_camera(img, cams[0], curves[:2], x_lo, x_hi, cfg.n_stations, cfg,
+                                   0.01, stations=C.project_stations(cams[0], curves[:2], x_lo,
+                                                                     x_hi, cfg.n_stations))
+    for (rp, x), (rq, y) in zip(own, given, strict=True):
+        assert rp.n >= 20
+        np.testing.assert_array_equal(rp.uv, rq.uv)
+        np.testing.assert_array_equal(x, y)

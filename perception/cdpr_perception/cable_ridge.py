@@ -313,15 +313,29 @@ def station_spans(x_lo: float, x_hi: float, n_stations: int) -> FloatArray:
     return np.concatenate([x, x - 1e-3, x + 1e-3, [0.5 * (x_lo + x_hi)]])
 
 
-def project_stations(cam: PerceptionCamera, priors: Sequence[CableCurve], x_lo: float,
-                     x_hi: float, n_stations: int) -> tuple[FloatArray, FloatArray]:
-    """Pixels (k, 3 n + 1, 2) and depths (k, 3 n + 1) m of every prior's
-    :func:`station_spans` in one camera (one projection call)."""
+def station_points(priors: Sequence[CableCurve], x_lo: float, x_hi: float,
+                   n_stations: int) -> FloatArray:
+    """Base-frame points (k (3 n + 1), 3) of every prior at its :func:`station_spans`, in
+    prior order (the same for every camera)."""
     xs = station_spans(x_lo, x_hi, n_stations)
     if not priors:
-        return np.zeros((0, len(xs), 2)), np.zeros((0, len(xs)))
-    uv, depth = project_base(cam, np.concatenate([p.points(xs) for p in priors]))
-    return uv.reshape(len(priors), len(xs), 2), depth.reshape(len(priors), len(xs))
+        return np.zeros((0, 3))
+    return np.concatenate([p.points(xs) for p in priors])
+
+
+def project_stations(cam: PerceptionCamera, priors: Sequence[CableCurve], x_lo: float,
+                     x_hi: float, n_stations: int, points_base: FloatArray | None = None
+                     ) -> tuple[FloatArray, FloatArray]:
+    """Pixels (k, 3 n + 1, 2) and depths (k, 3 n + 1) m of every prior's
+    :func:`station_spans` in one camera (one projection call); ``points_base``: their
+    :func:`station_points`, to share between cameras."""
+    L = 3 * int(n_stations) + 1
+    if not priors:
+        return np.zeros((0, L, 2)), np.zeros((0, L))
+    if points_base is None:
+        points_base = station_points(priors, x_lo, x_hi, n_stations)
+    uv, depth = project_base(cam, points_base)
+    return uv.reshape(len(priors), L, 2), depth.reshape(len(priors), L)
 
 
 def station_lengths_px(cam: PerceptionCamera, uv: FloatArray, depth: FloatArray,

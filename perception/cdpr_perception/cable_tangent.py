@@ -59,6 +59,7 @@ from cdpr_perception.cable_ridge import (
     sparse_ridge,
     sparse_ridges_camera,
     station_lengths_px,
+    station_points,
     station_spans,
 )
 from cdpr_perception.cameras import PerceptionCamera, cam_K, cam_resolution, project_base
@@ -76,6 +77,7 @@ __all__ = [
     "sparse_ridge",
     "sparse_ridges_camera",
     "station_spans",
+    "station_points",
     "project_stations",
     "station_lengths_px",
     "CableFit",

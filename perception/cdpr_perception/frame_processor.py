@@ -39,6 +39,7 @@ from cdpr_perception.cable_tangent import (
     projected_lengths_px,
     roi_polyline,
     station_lengths_px,
+    station_points,
 )
 from cdpr_perception.cameras import PerceptionCamera, cam_resolution
 from cdpr_perception.measurement import CableObservation, CameraDiagnostics, Measurement
@@ -592,8 +593,9 @@ class FrameProcessor:
         x_lo, x_hi = tc.x_start_m, tc.x_start_m + tc.fit_length_m
         L = np.zeros((len(self.stereo_cams), len(priors)))
         stations: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
+        pts = station_points(priors, x_lo, x_hi, tc.n_stations)
         for j, c in enumerate(self.stereo_cams):
-            uv, depth = project_stations(c, priors, x_lo, x_hi, tc.n_stations)
+            uv, depth = project_stations(c, priors, x_lo, x_hi, tc.n_stations, pts)
             L[j] = station_lengths_px(c, uv, depth, tc.n_stations)
             for i, p in enumerate(priors):
                 stations[(id(c), id(p))] = (uv[i], depth[i])

@@ -377,7 +377,8 @@ class _JointProblem(_CachedProblem):
     """Several cables' curve problems stacked: residuals (cable-major order, each cable's
     cameras in order) and a block-diagonal Jacobian (each cable's 3 parameters see only its
     own points), evaluated with one ``cv2.projectPoints`` call per camera for all the cables
-    it sees."""
+    it sees; the arithmetic of :func:`_curve_rows` runs once on all the points (the cameras'
+    rotations stacked per point), not once per camera."""
 
     def __init__(self, datas: Sequence[CurveData], A_bases: Sequence[FloatArray]) -> None:
         super().__init__()
@@ -401,17 +402,43 @@ class _JointProblem(_CachedProblem):
                 np.concatenate([it[2] for it in items]),
                 np.concatenate([it[3] for it in items]), np.concatenate([it[4] for it in items]),
                 np.concatenate([it[5] for it in items]), np.concatenate([it[6] for it in items])))
+        # every point in group order: its cable, row, measurement, span, drawing point and
+        # its camera's T_cam_base rotation and translation
+        empty: dict[int, NDArray[Any]] = {3: np.zeros(0, np.intp), 4: np.zeros(0, np.intp),
+                                          5: np.zeros((0, 2)), 6: np.zeros((0, 2)),
+                                          7: np.zeros(0), 8: np.zeros((0, 3))}
+
+        def cat(k: int) -> NDArray[Any]:
+            return np.concatenate([gr[k] for gr in self.groups]) if self.groups else empty[k]
+
+        self._cj, self._rows = cat(3), cat(4)
+        self._uv, self._nrm, self._x, self._A = cat(5), cat(6), cat(7), cat(8)
+        sizes = [len(gr[7]) for gr in self.groups]
+        self._R = np.repeat(np.array([gr[0] for gr in self.groups]).reshape(-1, 3, 3), sizes,
+                            axis=0)
+        self._t = np.repeat(np.array([gr[1] for gr in self.groups]).reshape(-1, 3), sizes,
+                            axis=0)
+        ends = np.cumsum(sizes)
+        self._slices = [slice(int(e - n), int(e)) for e, n in zip(ends, sizes, strict=True)]
+        self._cols = 3 * self._cj[:, None] + np.arange(3)
 
     def _evaluate(self, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         P3 = np.asarray(p, float).reshape(-1, 3)
+        g, a, c = P3[self._cj, 0], P3[self._cj, 1], P3[self._cj, 2]
+        cg, sg, x = np.cos(g), np.sin(g), self._x
+        P = self._A + np.column_stack([cg * x, sg * x, a * x + c * x**2])
+        p_cam = np.einsum("nij,nj->ni", self._R, P) + self._t
+        proj = np.empty((len(x), 2))
+        J_p = np.empty((len(x), 2, 3))
+        for gr, sl in zip(self.groups, self._slices, strict=True):
+            proj[sl], J_p[sl], _ = gr[2].project_cam_with_jacobians(p_cam[sl])
+        r_pts = np.einsum("ij,ij->i", self._uv - proj, self._nrm)
+        nJ = np.einsum("nj,njk->nk", np.einsum("ni,nij->nj", self._nrm, J_p), self._R)
         r = np.zeros(self.m)
         J = np.zeros((self.m, 3 * self.k))
-        for R, t, cam, cj, rows, uv, nrm, x, A in self.groups:
-            g, a, c = P3[cj, 0], P3[cj, 1], P3[cj, 2]
-            r_cam, J_cam = _curve_rows(R, t, cam, A, np.cos(g), np.sin(g), a, c, uv, nrm, x)
-            r[rows] = r_cam
-            for k in range(3):
-                J[rows, 3 * cj + k] = J_cam[:, k]
+        r[self._rows] = r_pts
+        J[self._rows[:, None], self._cols] = np.column_stack(
+            [nJ[:, 0] * sg * x - nJ[:, 1] * cg * x, -nJ[:, 2] * x, -nJ[:, 2] * x**2])
         return r, J
 
     def part(self, j: int) -> _CablePart:

@@ -113,3 +113,53 @@ def test_shared_station_projection_gives_the_same_lengths_and_ridges() -> None:
         assert rp.n >= 20
         np.testing.assert_array_equal(rp.uv, rq.uv)
         np.testing.assert_array_equal(x, y)
+
+
+def test_joint_problem_rows_match_the_per_camera_form_and_finite_differences() -> None:
+    """The joint cable problem evaluates all points at once (the cameras' rotations stacked
+    per point): its residuals and Jacobian equal the per-camera ``_curve_rows`` form (to
+    1e-12 relative) and its Jacobian matches central differences of its residuals."""
+    from cdpr_perception import cable_fit as F
+    from cdpr_perception import cable_tangent as C
+    from cdpr_perception import synthetic as S
+    from cdpr_perception.cameras import project_base
+
+    A = np.array([-7.3, -5.3, 5.4])
+    B = np.array([0.3, 0.2, 1.5])
+    d = B - A
+    bx = float(np.hypot(d[0], d[1]))
+    cams = S.stereo_pair_looking_at(A, B - A, resolution=(960, 720), focal_px=1050.0)
+    rng = np.random.default_rng(3)
+    datas, As = [], []
+    for c, dg in ((7.5e-4, 0.0), (6e-4, 0.01)):
+        cur = C.CableCurve(A, float(np.arctan2(d[1], d[0])) + dg, float((d[2] - c * bx**2) / bx), c)
+        x = np.linspace(0.05, 2.05, 25)
+        data = []
+        for cam in cams:
+            uv, _ = project_base(cam, cur.points(x))
+            nrm = rng.normal(size=(len(x), 2))
+            nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+            data.append((cam, uv + rng.normal(0, 0.2, uv.shape), nrm, x))
+        datas.append(data)
+        As.append(A)
+    prob = F._JointProblem(datas, As)
+    p = np.array([float(np.arctan2(d[1], d[0])) + 1e-3, -0.52, 7e-4,
+                  float(np.arctan2(d[1], d[0])) + 0.012, -0.5, 6.5e-4])
+    r, J = prob.fun(p), prob.jac(p)
+    r_ref = np.zeros_like(r)
+    J_ref = np.zeros_like(J)
+    for R, t, cam, cj, rows, uv, nrm, x, Ab in prob.groups:  # the per-camera form
+        g, a, c = p[3 * cj], p[3 * cj + 1], p[3 * cj + 2]
+        rc, Jc = F._curve_rows(R, t, cam, Ab, np.cos(g), np.sin(g), a, c, uv, nrm, x)
+        r_ref[rows] = rc
+        for k in range(3):
+            J_ref[rows, 3 * cj + k] = Jc[:, k]
+    np.testing.assert_allclose(r, r_ref, rtol=0, atol=1e-12 * np.abs(r_ref).max())
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-12 * np.abs(J_ref).max())
+    fd = np.zeros_like(J)
+    for k, h in enumerate([1e-6, 1e-6, 1e-8] * 2):
+        e = np.zeros(len(p))
+        e[k] = h
+        fd[:, k] = (F._JointProblem._evaluate(prob, p + e)[0]
+                    - F._JointProblem._evaluate(prob, p - e)[0]) / (2 * h)
+    np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * np.abs(J).max())

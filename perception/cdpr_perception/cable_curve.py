@@ -54,3 +54,15 @@ def u_A_from_params(gamma: float, a: float) -> FloatArray:
     t = np.array([np.cos(gamma), np.sin(gamma), a])
     return -t / np.linalg.norm(t)
 
+
+def u_A_jacobian(gamma: float, a: float) -> FloatArray:
+    """``d u_A / d (gamma, a)`` (3, 2) of :func:`u_A_from_params`: with ``t = (cos gamma,
+    sin gamma, a)``, ``|t| = sqrt(1 + a^2)`` and ``u = -t / |t|``, ``du/dgamma = -(-sin gamma,
+    cos gamma, 0) / |t|`` (``t`` is orthogonal to its gamma derivative) and ``du/da = -e_z /
+    |t| + a t / |t|^3``."""
+    cg, sg = np.cos(gamma), np.sin(gamma)
+    n = np.sqrt(1.0 + a * a)
+    return np.array([[sg / n, a * cg / n**3],
+                     [-cg / n, a * sg / n**3],
+                     [0.0, -1.0 / n + a * a / n**3]])
+

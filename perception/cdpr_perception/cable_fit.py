@@ -22,7 +22,7 @@ from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
 from cdpr_core.types import FloatArray
-from cdpr_perception.cable_curve import CableCurve, u_A_from_params
+from cdpr_perception.cable_curve import CableCurve, u_A_jacobian
 from cdpr_perception.cable_ridge import RidgePoints
 from cdpr_perception.cameras import (
     PerceptionCamera,
@@ -195,15 +195,10 @@ def _fit_result(p: FloatArray, data: CurveData, prior: CableCurve, fit_curvature
         return None
     cur = CableCurve(A, float(p[0]), float(p[1]), float(p[2]) if fit_curvature else prior.c)
     u = cur.u_A()
-    # Jacobian of u_A wrt (gamma, a) by central differences, into the tangent basis
+    # Jacobian of u_A wrt (gamma, a) (c does not move it), into the tangent basis
     E = tangent_basis(u)
-    Ju = np.zeros((3, len(p)))
-    for k in range(2):
-        d = np.zeros(2)
-        d[k] = 1e-7
-        Ju[:, k] = (u_A_from_params(p[0] + d[0], p[1] + d[1])
-                    - u_A_from_params(p[0] - d[0], p[1] - d[1])) / 2e-7
-    cov_t = E @ Ju @ cov_p @ Ju.T @ E.T
+    Ju = u_A_jacobian(float(p[0]), float(p[1]))
+    cov_t = E @ Ju @ cov_p[:2, :2] @ Ju.T @ E.T
     rms = float(np.sqrt(np.mean(r[inl] ** 2)))
     cov_full = np.zeros((3, 3))
     cov_full[: len(p), : len(p)] = cov_p

@@ -35,7 +35,9 @@ def tangent_basis(u: FloatArray) -> FloatArray:
     axis[int(np.argmin(np.abs(u)))] = 1.0
     e1 = axis - u * float(u @ axis)
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(u, e1)
+    # u x e1 written out (np.cross costs ~15 us on 3-vectors; this is on every tangent)
+    e2 = np.array([u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2],
+                   u[0] * e1[1] - u[1] * e1[0]])
     return np.stack([e1, e2])
 
 

@@ -163,3 +163,23 @@ def test_joint_problem_rows_match_the_per_camera_form_and_finite_differences() -
         fd[:, k] = (F._JointProblem._evaluate(prob, p + e)[0]
                     - F._JointProblem._evaluate(prob, p - e)[0]) / (2 * h)
     np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * np.abs(J).max())
+
+
+def test_u_A_jacobian_matches_finite_differences_and_the_basis_is_orthonormal() -> None:
+    """The analytic ``d u_A / d (gamma, a)`` of the cable fit's covariance against central
+    differences of :func:`u_A_from_params` (1e-9), at slopes of either sign; the tangent
+    basis (its cross product written out) is orthonormal, right-handed with ``u`` and equal
+    to numpy's cross product."""
+    from cdpr_perception.cable_curve import u_A_from_params, u_A_jacobian
+    from cdpr_perception.measurement import tangent_basis
+
+    for gamma, a in ((0.63, -0.52), (-2.4, 0.8), (3.1, 0.0)):
+        fd = np.column_stack([
+            (u_A_from_params(gamma + h[0], a + h[1]) - u_A_from_params(gamma - h[0], a - h[1]))
+            / 2e-6 for h in ((1e-6, 0.0), (0.0, 1e-6))])
+        np.testing.assert_allclose(u_A_jacobian(gamma, a), fd, atol=1e-9)
+        u = u_A_from_params(gamma, a)
+        E = tangent_basis(u)
+        np.testing.assert_allclose(E @ E.T, np.eye(2), atol=1e-15)
+        np.testing.assert_allclose(E @ u, 0.0, atol=1e-15)
+        np.testing.assert_allclose(E[1], np.cross(u, E[0]), atol=1e-16)

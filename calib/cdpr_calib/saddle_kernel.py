@@ -1,5 +1,5 @@
-"""Compiled per-corner iteration of :func:`cdpr_calib.saddle_refine.refine_saddles` (numba,
-``nogil``, cached on disk).
+"""Compiled per-corner iteration of :func:`cdpr_calib.saddle_refine.refine_saddles` and the
+per-corner :func:`cdpr_calib.saddle_refine.symmetry_score` (numba, ``nogil``, cached on disk).
 
 The same damped Gauss-Newton iteration as the module's numpy formulation (same residuals, same
 central-difference Jacobian 0.5 px either side, same damping schedule and stopping rules), run
@@ -130,9 +130,43 @@ def refine_kernel(img: NDArray[np.generic], uv: NDArray[np.float64],
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def symmetry_kernel(img: NDArray[np.generic], uv: NDArray[np.float64],
+                    dx: NDArray[np.float64], dy: NDArray[np.float64],
+                    w: NDArray[np.float64]) -> NDArray[np.float64]:  # pragma: no cover
+    """:func:`cdpr_calib.saddle_refine.symmetry_score` (n,) of the points ``uv`` (n, 2) on
+    the half-disc offsets ``(dx, dy)`` (m,) with weights ``w`` (m,), read from the image in
+    place: the cost over the weighted variance of the disc's grey values."""
+    n = uv.shape[0]
+    m = dx.shape[0]
+    out = np.empty(n)
+    vp = np.empty(m)
+    vm = np.empty(m)
+    for k in range(n):
+        qx, qy = uv[k, 0], uv[k, 1]
+        sp = 0.0
+        sm = 0.0
+        for i in range(m):
+            vp[i] = _bilinear(img, qx + dx[i], qy + dy[i])
+            vm[i] = _bilinear(img, qx - dx[i], qy - dy[i])
+            sp += vp[i]
+            sm += vm[i]
+        mean = 0.5 * (sp / m + sm / m)
+        var = 0.0
+        cost = 0.0
+        for i in range(m):
+            w2 = w[i] * w[i]
+            var += w2 * ((vp[i] - mean) ** 2 + (vm[i] - mean) ** 2)
+            cost += w2 * (vp[i] - vm[i]) ** 2
+        out[k] = cost / max(var, 1e-12)
+    return out
+
+
 def warm_up() -> None:
-    """Compile (or load from the cache) the kernel for 8-bit and float64 images."""
+    """Compile (or load from the cache) the kernels for 8-bit and float64 images."""
     uv = np.array([[4.0, 4.0]])
     r = np.array([2], np.int64)
+    d = np.array([1.0])
     for img in (np.zeros((9, 9), np.uint8), np.zeros((9, 9), np.float64)):
         refine_kernel(img, uv, r, 1, 1e-5, 0.5, 0.5)
+        symmetry_kernel(img, uv, d, d, d)

@@ -122,26 +122,19 @@ def symmetry_score(gray: NDArray[np.generic], uv: FloatArray, radius: int) -> Fl
     0 for a perfectly point-symmetric neighbourhood, ~1 for an unrelated one (e.g. a point
     that converged onto a marker's bits); scale- and contrast-free.
     """
-    q = np.asarray(uv, np.float64).reshape(-1, 2)
+    from cdpr_calib.saddle_kernel import symmetry_kernel
+
+    q = np.ascontiguousarray(np.asarray(uv, np.float64).reshape(-1, 2))
     if len(q) == 0:
         return np.zeros(0)
-    # only the region the discs reach, as float (not a float copy of a whole 12 MP image)
-    h, wd = gray.shape[:2]
-    r = int(radius)
-    x0 = int(min(max(np.floor(q[:, 0].min()) - r - 2, 0), max(wd - 2, 0)))
-    y0 = int(min(max(np.floor(q[:, 1].min()) - r - 2, 0), max(h - 2, 0)))
-    x1 = int(min(max(np.ceil(q[:, 0].max()) + r + 3, x0 + 2), wd))
-    y1 = int(min(max(np.ceil(q[:, 1].max()) + r + 3, y0 + 2), h))
-    img = np.asarray(gray[y0:y1, x0:x1], np.float64)
-    q = q - np.array([x0, y0], np.float64)
-    dx, dy, w = _offsets(r)
-    vp, _, _ = _bilinear_with_gradient(img, q[:, :1] + dx, q[:, 1:] + dy)
-    vm, _, _ = _bilinear_with_gradient(img, q[:, :1] - dx, q[:, 1:] - dy)
-    m = 0.5 * (vp.mean(axis=1, keepdims=True) + vm.mean(axis=1, keepdims=True))
-    w2 = w * w
-    var = np.sum(w2 * ((vp - m) ** 2 + (vm - m) ** 2), axis=1)
-    cost = np.sum(w2 * (vp - vm) ** 2, axis=1)
-    return np.asarray(cost / np.maximum(var, 1e-12), np.float64)
+    img = np.asarray(gray)
+    if img.ndim != 2:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.dtype not in (np.uint8, np.float64):
+        img = img.astype(np.float64)
+    dx, dy, w = _offsets(int(radius))
+    # compiled, on the image in place (the same bilinear interpolant, clamped to the image)
+    return np.asarray(symmetry_kernel(img, q, dx, dy, w), np.float64)
 
 
 def refine_saddles(gray: NDArray[np.generic], uv: FloatArray,

@@ -103,3 +103,35 @@ def test_per_corner_radii_equal_one_call_per_radius_and_image_dtype() -> None:
     assert np.allclose(refine_saddles(gray.astype(np.float32), start, radii), both, atol=1e-9)
     radii[0] = 0
     assert np.array_equal(refine_saddles(gray, start, radii)[0], start[0])
+
+
+def _bilinear_reference(f: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of the float image ``f`` at ``(x, y)``, clamped to the image."""
+    h, w = f.shape
+    x = np.clip(x, 0.0, w - 1.000001)
+    y = np.clip(y, 0.0, h - 1.000001)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    top = f[y0, x0] + fx * (f[y0, x0 + 1] - f[y0, x0])
+    bot = f[y0 + 1, x0] + fx * (f[y0 + 1, x0 + 1] - f[y0 + 1, x0])
+    return top + fy * (bot - top)
+
+
+def test_compiled_symmetry_score_is_the_formula() -> None:
+    """The compiled symmetry score equals the formula written with numpy (the symmetry
+    residuals' cost over the weighted variance of both half-discs' bilinear samples, clamped
+    to the image) to 1e-12, for 8-bit and float images, points near and beyond the border."""
+    gray, truth = _oblique_board(seed=7)
+    rng = np.random.default_rng(8)
+    pts = np.concatenate([truth, rng.uniform(-3.0, 203.0, (40, 2))])
+    for img in (gray, gray.astype(np.float64)):
+        f = img.astype(np.float64)
+        for radius in (3, 6):
+            dx, dy, wt = _offsets(radius)
+            vp = _bilinear_reference(f, pts[:, :1] + dx, pts[:, 1:] + dy)
+            vm = _bilinear_reference(f, pts[:, :1] - dx, pts[:, 1:] - dy)
+            m = 0.5 * (vp.mean(axis=1, keepdims=True) + vm.mean(axis=1, keepdims=True))
+            var = np.sum(wt**2 * ((vp - m) ** 2 + (vm - m) ** 2), axis=1)
+            want = np.sum(wt**2 * (vp - vm) ** 2, axis=1) / np.maximum(var, 1e-12)
+            np.testing.assert_allclose(symmetry_score(img, pts, radius), want, rtol=1e-12,
+                                       atol=1e-12)

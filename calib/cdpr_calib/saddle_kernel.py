@@ -170,3 +170,4 @@ def warm_up() -> None:
     for img in (np.zeros((9, 9), np.uint8), np.zeros((9, 9), np.float64)):
         refine_kernel(img, uv, r, 1, 1e-5, 0.5, 0.5)
         symmetry_kernel(img, uv, d, d, d)
+        symmetry_kernel(img[:, :8], uv, d, d, d)  # a crop of an image (not contiguous)

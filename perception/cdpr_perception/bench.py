@@ -137,7 +137,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
         cpu_ms = (time.process_time() - c0) * 1e3
         c0 = time.process_time()
         if m.pose_valid and m.T_base_platform is not None and m.cov_pose is not None:
-            smoother.add_frame(k, ts_s(ts, k), m.T_base_platform, m.cov_pose)
+            smoother.add_frame(k, _time_s(ts, k), m.T_base_platform, m.cov_pose)
         smooth_ms = (time.process_time() - c0) * 1e3
         _, exb = fp_base.process(imgs, ts)
         n_verified += ex.lock_check.endswith(": ok")
@@ -240,7 +240,7 @@ def run_perception_bench(set_dir: str | Path, rig_path: str | Path | None = None
     return out
 
 
-def ts_s(timestamp: Any, k: int) -> float:
+def _time_s(timestamp: Any, k: int) -> float:
     """A frame's time stamp in seconds for the smoother (``timestamp`` in ns; the frame index
     at 10 Hz when the set has none)."""
     t = float(timestamp) if timestamp is not None else 0.0

@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cdpr_calib.rig_io import load_rig  # noqa: E402
-from cdpr_calib.targets import load_targets  # noqa: E402
+from cdpr_calib.rig_io import Rig, load_rig  # noqa: E402
+from cdpr_calib.targets import Targets, load_targets  # noqa: E402
 from cdpr_datasets import make_sets  # noqa: E402
-from cdpr_datasets.site_presets import load_site  # noqa: E402
+from cdpr_datasets.site_presets import SiteGeometry, load_site  # noqa: E402
 from tests.datasets.plan_sites import ROBOT, hall_site  # noqa: E402
 
 
@@ -37,7 +36,7 @@ def main() -> None:
     hall_site(site_dir)
     make_sets.SITE_PRESETS["hall"] = (ROBOT, "hall-8")
 
-    def hall_files(name: str) -> tuple[Any, Any, Any]:
+    def hall_files(name: str = "hall-8") -> tuple[Rig, Targets, SiteGeometry]:
         return (load_rig(site_dir / "rig.yaml"), load_targets(site_dir / "targets.yaml"),
                 load_site(site_dir / "site.yaml"))
 

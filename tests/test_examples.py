@@ -12,6 +12,7 @@ import pytest
 
 from tests.calib.calib_images import make_image_set
 from tests.perception.sequence_set import write_sequence_set
+from tests.shared_sets import shared_set
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "scripts" / "examples"
 
@@ -28,8 +29,8 @@ def load_example(name: str) -> ModuleType:
 def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """The calibration example run on a 3-camera, 12-frame rendered set."""
     root = tmp_path_factory.mktemp("example_calib")
-    make_image_set(root / "set", n_cams=3, n_frames=12, seed=0)
-    out = load_example("calibrate_rig").main(["--set", str(root / "set"),
+    set_dir, _ = shared_set(tmp_path_factory, make_image_set, n_cams=3, n_frames=12, seed=0)
+    out = load_example("calibrate_rig").main(["--set", str(set_dir),
                                               "--out", str(root / "out")])  # fmt: skip
     return root / "out", out
 
@@ -46,9 +47,11 @@ def test_calibrate_rig_example_recovers_the_true_rig(calibrated) -> None:
         assert abs(c["focal_err_rel"]) < 3e-3 and c["rms_px"] < 0.3, (name, c)
 
 
-def test_perceive_sequence_example_measures_pose_and_tangents(tmp_path: Path) -> None:
-    write_sequence_set(tmp_path / "set", n_frames=2, seed=3, pose_scale=0.5, stereo_scale=0.4)
-    out = load_example("perceive_sequence").main(["--set", str(tmp_path / "set"),
+def test_perceive_sequence_example_measures_pose_and_tangents(
+        tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:  # fmt: skip
+    set_dir, _ = shared_set(tmp_path_factory, write_sequence_set, n_frames=2, seed=3,
+                            pose_scale=0.5, stereo_scale=0.4)  # fmt: skip
+    out = load_example("perceive_sequence").main(["--set", str(set_dir),
                                                   "--out", str(tmp_path / "out")])  # fmt: skip
     assert out["frames"] == 2 and out["poses"] == 2 and out["cable_tangents"] >= 12
     assert (tmp_path / "out" / "measurements.csv").is_file()

@@ -8,6 +8,7 @@ import numpy as np
 
 from cdpr_calib.detect import DetectorParams, detect_images
 from cdpr_datasets.dataset_io import DatasetReader
+from tests.shared_sets import shared_set
 
 from .calib_images import make_image_set
 
@@ -24,9 +25,8 @@ def _corner_errors_px(dets, reader, truth) -> np.ndarray:
             errs.append(np.linalg.norm(models[d.camera].project(p) - px, axis=1))
     return np.concatenate(errs)
 
-def test_detection_accuracy_cache_and_parallel(tmp_path) -> None:
-    root = tmp_path / "set"
-    truth = make_image_set(root, n_cams=2, n_frames=3, seed=3)
+def test_detection_accuracy_cache_and_parallel(tmp_path, tmp_path_factory) -> None:
+    root, truth = shared_set(tmp_path_factory, make_image_set, n_cams=2, n_frames=3, seed=3)
     r = DatasetReader(root)
     images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
     cache = tmp_path / "cache"

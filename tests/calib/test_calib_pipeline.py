@@ -18,15 +18,14 @@ from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.pipeline import CalibrationError, calibrate_set, run_calibration
 from cdpr_calib.rig_io import Rig, load_rig, save_rig
 from cdpr_cli.main import main
+from tests.shared_sets import shared_set
 
 from .calib_images import make_image_set
 
 
 @pytest.fixture(scope="module")
 def image_set(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    root = tmp_path_factory.mktemp("calibset") / "set"
-    truth = make_image_set(root, n_cams=3, n_frames=12, seed=0)
-    return root, truth
+    return shared_set(tmp_path_factory, make_image_set, n_cams=3, n_frames=12, seed=0)
 
 
 @pytest.fixture(scope="module")

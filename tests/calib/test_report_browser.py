@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 
 from cdpr_calib.pipeline import calibrate_set
+from tests.shared_sets import shared_set
 
 from .calib_images import make_image_set
 
@@ -86,8 +87,8 @@ def broken_links(report: Path, links: list[str]) -> list[str]:
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("report_browser")
-    make_image_set(root / "set", n_cams=2, n_frames=6, seed=1)
-    calibrate_set(root / "set", root / "set" / "targets.yaml", root / "rig.yaml",
+    set_dir, _ = shared_set(tmp_path_factory, make_image_set, n_cams=2, n_frames=6, seed=1)
+    calibrate_set(set_dir, set_dir / "targets.yaml", root / "rig.yaml",
                   report_dir=root / "report", jobs=1)  # fmt: skip
     return root / "report"
 

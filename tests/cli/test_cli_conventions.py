@@ -82,18 +82,20 @@ def test_quiet_prints_nothing_on_stderr(capsys: pytest.CaptureFixture[str]) -> N
 
 
 def test_untrustworthy_calibration_is_exit_3(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+    tmp_path_factory: pytest.TempPathFactory,
 ) -> None:
     """A calibration whose trust checks fail (here: an RMS limit no real fit meets) exits 3
     and writes no rig."""
     from cdpr_calib import pipeline
     from tests.calib.calib_images import make_image_set
+    from tests.shared_sets import shared_set
 
-    make_image_set(tmp_path / "set", n_cams=2, n_frames=6, seed=1)
+    set_dir, _ = shared_set(tmp_path_factory, make_image_set, n_cams=2, n_frames=6, seed=1)
     strict = pipeline.TrustLimits(max_rms_px=1e-9)
     monkeypatch.setattr(pipeline, "TrustLimits", lambda: strict)
-    rc = main(["calibrate", str(tmp_path / "set"), "--targets",
-               str(tmp_path / "set" / "targets.yaml"), "--out", str(tmp_path / "rig.yaml"),
+    rc = main(["calibrate", str(set_dir), "--targets",
+               str(set_dir / "targets.yaml"), "--out", str(tmp_path / "rig.yaml"),
                "--jobs", "1", "--json"])  # fmt: skip
     out = capsys.readouterr().out
     assert rc == EXIT_UNTRUSTWORTHY, out

@@ -28,6 +28,7 @@ from cdpr_servo.perception_cable_prior import priors_of_set
 from tests.calib.calib_images import make_image_set
 from tests.core import executor_tasks as tasks
 from tests.perception.sequence_set import write_sequence_set
+from tests.shared_sets import shared_set
 
 ray = pytest.importorskip("ray")
 
@@ -78,7 +79,8 @@ def test_ray_refills_a_finished_slot_before_handing_back_its_result(
 
 
 def test_set_rendered_and_detected_through_ray_is_identical(
-        ray_ex: RayExecutor, tmp_path: Path) -> None:  # fmt: skip
+        ray_ex: RayExecutor, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:  # fmt: skip
     spec = SetSpec("cogiro", "calibration", 5, 4, 0.2, "nominal", cameras=["cam00", "cam04"])
     local = make_set(spec, tmp_path / "local", jobs=1, progress=False,
                      executor=LocalExecutor(1))  # fmt: skip
@@ -89,8 +91,7 @@ def test_set_rendered_and_detected_through_ray_is_identical(
     mr = (remote / "manifest.yaml").read_text().splitlines()
     assert [a for a, b in zip(ml, mr, strict=True) if a != b and "render_time_s" not in a] == []
     # detection needs larger boards than a 0.2-scale site shows: the calibration tests' images
-    root = tmp_path / "boards"
-    make_image_set(root, n_cams=2, n_frames=3, seed=3)
+    root, _ = shared_set(tmp_path_factory, make_image_set, n_cams=2, n_frames=3, seed=3)
     r = DatasetReader(root)
     images = [(c, f, r.entry(c, f).path) for c in r.cameras for f in r.camera_frames(c)]
     d_local = detect_images(images, r.targets(), jobs=1)

@@ -21,15 +21,15 @@ from cdpr_perception.perceive import (
 from cdpr_perception.pose_fusion import pose_error_base
 from cdpr_servo.perception_cable_prior import RobotCablePrior, priors_of_set
 from cdpr_servo.robot import load_robot
+from tests.shared_sets import shared_set
 
 from .sequence_set import write_sequence_set
 
 
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):
-    out = tmp_path_factory.mktemp("perc") / "seq"
-    write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.5, stereo_scale=0.4)
-    return out
+    return shared_set(tmp_path_factory, write_sequence_set, n_frames=2, seed=3, pose_scale=0.5,
+                      stereo_scale=0.4)[0]
 
 
 def test_perceive_set_writes_readable_csv(seq, tmp_path):

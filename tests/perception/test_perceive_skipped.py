@@ -16,15 +16,15 @@ from cdpr_cli.main import main
 from cdpr_datasets.recording_formats import write_euroc
 from cdpr_perception.perceive import perceive_set, read_measurements_csv
 from cdpr_servo.perception_cable_prior import priors_of_set
+from tests.shared_sets import shared_set
 
 from .sequence_set import write_sequence_set
 
 
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):
-    out = tmp_path_factory.mktemp("skip") / "seq"
-    write_sequence_set(out, n_frames=2, seed=3, pose_scale=0.5, stereo_scale=0.4)
-    return out
+    return shared_set(tmp_path_factory, write_sequence_set, n_frames=2, seed=3, pose_scale=0.5,
+                      stereo_scale=0.4)[0]
 
 
 def test_truncated_and_wrong_size_images_are_named(seq, tmp_path, capsys) -> None:

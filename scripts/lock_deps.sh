@@ -12,7 +12,7 @@ PY=${PYTHON:-python3}
 {
   echo "# The versions cdpr-vision is tested with (CI and scripts/setup.sh install exactly these)."
   echo "# CPython $("$tmp/venv/bin/python" -c 'import sys; print(*sys.version_info[:2], sep=".")') on $(uname -s) $(uname -m). Regenerate with scripts/lock_deps.sh; test against the"
-  echo "# newest releases with scripts/test_latest.sh (CI runs it too, as a non-blocking step)."
+  echo "# newest releases with scripts/test_latest.sh (CI runs it when they differ from these)."
   "$tmp/venv/bin/python" -m pip freeze --exclude-editable | grep -v '^#' | grep -iv '^cdpr'
 } > constraints.txt.new
 mv constraints.txt.new constraints.txt

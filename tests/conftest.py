@@ -1,9 +1,10 @@
 """Test-run wide settings: how pytest-xdist shares the tests out, and the shared sets' check.
 
-- With ``-n N`` and no ``--dist`` given, the tests of one file run in one worker
-  (``--dist loadfile``): a module's fixtures (a rendered set, a calibration) are then built
-  once, not once in each worker that draws one of its tests. ``--dist load`` (or any other)
-  on the command line still wins.
+- With ``-n N`` and no ``--dist`` given, the tests of a module that has module-scoped fixtures
+  (a rendered set, a calibration) run in one worker, so the fixture is built once, not once
+  in each worker that draws one of its tests; every other test goes to whichever worker is
+  free (pytest-xdist's ``--dist loadgroup``, the group being the module). ``--dist load``
+  (or any other) on the command line still wins.
 - The sets that :func:`tests.shared_sets.shared_set` renders once per run must come out of the
   run as they went in.
 """
@@ -11,22 +12,29 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
 
 import pytest
 
 from tests.shared_sets import check_unchanged
 
+_GROUP_SCOPES = {"module", "class", "package"}
 
-@pytest.hookimpl(optionalhook=True)
-def pytest_xdist_make_scheduler(config: pytest.Config, log: Any) -> Any:
-    if config.getvalue("dist") != "load" or any(
+
+def pytest_configure(config: pytest.Config) -> None:
+    if getattr(config.option, "dist", None) == "load" and not any(
         a == "-d" or a.startswith("--dist") for a in config.invocation_params.args
     ):
-        return None  # the user's choice (or xdist's own default for it)
-    from xdist.scheduler import LoadFileScheduling
+        config.option.dist = "loadgroup"  # xdist's default for -n is "load": not asked for
 
-    return LoadFileScheduling(config, log)
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not getattr(config.option, "loadgroup", False):
+        return  # not an xdist worker of a loadgroup run
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is not None and any(d.scope in _GROUP_SCOPES
+                                    for defs in info.name2fixturedefs.values() for d in defs):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
 
 
 @pytest.fixture(scope="session", autouse=True)

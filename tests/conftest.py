@@ -5,12 +5,17 @@
   in each worker that draws one of its tests; every other test goes to whichever worker is
   free (pytest-xdist's ``--dist loadgroup``, the group being the module). ``--dist load``
   (or any other) on the command line still wins.
+- With ``-n N``, each worker's numerical libraries use ``cores // N`` threads (OpenBLAS,
+  OpenMP, OpenCV; unless the environment sets them): the workers are the parallelism, as the
+  project's own process pools do it (``cdpr_core.executor``). N workers each starting a
+  thread per core would oversubscribe the cores, and OpenBLAS's threads spin while they wait.
 - The sets that :func:`tests.shared_sets.shared_set` renders once per run must come out of the
   run as they went in.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
@@ -25,6 +30,11 @@ def pytest_configure(config: pytest.Config) -> None:
         a == "-d" or a.startswith("--dist") for a in config.invocation_params.args
     ):
         config.option.dist = "loadgroup"  # xdist's default for -n is "load": not asked for
+    workers = getattr(config.option, "numprocesses", None)
+    if isinstance(workers, int) and workers > 1:  # the controller: the workers inherit these
+        threads = str(max(1, (os.cpu_count() or 1) // workers))
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
+            os.environ.setdefault(var, threads)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

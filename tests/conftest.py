@@ -17,12 +17,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
 from tests.shared_sets import check_unchanged
 
 _GROUP_SCOPES = {"module", "class", "package"}
+_GROUP_MODULES = "cdpr_group_modules"  # workerinput key: the controller chose the grouping
+_auto_group = pytest.StashKey[bool]()
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -30,6 +33,9 @@ def pytest_configure(config: pytest.Config) -> None:
         a == "-d" or a.startswith("--dist") for a in config.invocation_params.args
     ):
         config.option.dist = "loadgroup"  # xdist's default for -n is "load": not asked for
+        config.stash[_auto_group] = True
+    if getattr(config, "workerinput", {}).get(_GROUP_MODULES):
+        config.option.loadgroup = True  # a worker parses the arguments itself: no -n, no --dist
     workers = getattr(config.option, "numprocesses", None)
     if isinstance(workers, int) and workers > 1:  # the controller: the workers inherit these
         threads = str(max(1, (os.cpu_count() or 1) // workers))
@@ -37,9 +43,14 @@ def pytest_configure(config: pytest.Config) -> None:
             os.environ.setdefault(var, threads)
 
 
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node: Any) -> None:  # the controller, once per worker
+    node.workerinput[_GROUP_MODULES] = node.config.stash.get(_auto_group, False)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if not getattr(config.option, "loadgroup", False):
-        return  # not an xdist worker of a loadgroup run
+    if not getattr(config, "workerinput", {}).get(_GROUP_MODULES):
+        return  # not an xdist worker of a run grouped here
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
         if info is not None and any(d.scope in _GROUP_SCOPES

@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -176,28 +178,71 @@ def stage_cpu(results: list[Any]) -> dict[str, float]:
     return out
 
 
-def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]:
-    """``cdpr servo sim --measure render``: the runs of every seed; the JSON object."""
-    from cdpr_core.progress import progress_bar
-    from cdpr_servo import plots
-    from cdpr_servo.closed_loop import nominal_convergence_time_s, run, save_result, task_poses
-    from cdpr_servo.closed_loop import table3_statistics as stats_of
+def render_seed(shared: tuple[argparse.Namespace, Any], seed: int) -> tuple[Any, float]:
+    """One seed of ``servo sim --measure render``, a task of the executor (a worker loads
+    the robot itself); ``shared = (args, cfg)``. Returns the run's ``SimResult`` and the
+    renderer's set-up CPU (s)."""
+    from cdpr_servo.sim_tasks import worker_robot
+
+    args, cfg = shared
+    return _run_seed(args, cfg, worker_robot(cfg.robot), seed)
+
+
+def _run_seed(args: argparse.Namespace, cfg: Any, robot: Any, seed: int) -> tuple[Any, float]:
+    from cdpr_servo.closed_loop import run, task_poses
     from cdpr_servo.plant import PlantLimitError
     from cdpr_servo.statics import InfeasiblePoseError
+
+    sensor = rendered_sensor(args, robot, seed, cfg.period_s, task_poses(robot, cfg)[0])
+    try:
+        res = run(replace(cfg, seed=seed), robot, sensor)
+    except (InfeasiblePoseError, PlantLimitError) as exc:
+        raise _error(f"cannot start the simulation of {args.robot}: {exc}") from None
+    finally:
+        sensor.close()
+    return res, float(sensor.setup_cpu_s)
+
+
+def _seed_runs(args: argparse.Namespace, cfg: Any, robot: Any, seeds: list[int]
+               ) -> Iterator[tuple[int, Any, float, str]]:  # fmt: skip
+    """``(seed, SimResult, set-up CPU, worker "pid@host")`` per seed, in seed order. With
+    ``--jobs 1`` or one seed the runs are made here one after the other (a bad option is the
+    CLI's own error); else each seed is a task of the ``--executor`` layer, in a worker
+    process of its own."""
+    from cdpr_core.progress import progress_bar
+
+    if args.jobs == 1 or len(seeds) == 1:
+        here = f"{os.getpid()}@{os.uname().nodename}"
+        for s in progress_bar(seeds, desc="servo sim (render)", enabled=len(seeds) >= 2):
+            res, setup_cpu_s = _run_seed(args, cfg, robot, s)
+            yield s, res, setup_cpu_s, here
+        return
+    from cdpr_cli.execution import cli_executor
+
+    with cli_executor(args) as ex:
+        for r in progress_bar(ex.map(render_seed, seeds, shared=(args, cfg)), total=len(seeds),
+                              desc="servo sim (render)"):  # fmt: skip
+            if not r.ok:
+                raise _error(f"cannot run the simulation of {args.robot} (seed "
+                             f"{seeds[r.index]}): {r.error}")
+            res, setup_cpu_s = r.value
+            yield seeds[r.index], res, setup_cpu_s, r.worker or ""
+
+
+def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]:
+    """``cdpr servo sim --measure render``: the runs of every seed; the JSON object."""
+    from cdpr_servo import plots
+    from cdpr_servo.closed_loop import nominal_convergence_time_s, save_result
+    from cdpr_servo.closed_loop import table3_statistics as stats_of
 
     cfg = render_config(args, cfg)
     results, runs = [], []
     setup = []
-    for s in progress_bar(range(args.first_seed, args.first_seed + args.seeds),
-                          desc="servo sim (render)", enabled=args.seeds >= 2):
-        sensor = rendered_sensor(args, robot, s, cfg.period_s, task_poses(robot, cfg)[0])
-        setup.append(sensor.setup_cpu_s)
-        try:
-            res = run(replace(cfg, seed=s), robot, sensor)
-        except (InfeasiblePoseError, PlantLimitError) as exc:
-            raise _error(f"cannot start the simulation of {args.robot}: {exc}") from None
-        finally:
-            sensor.close()
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    workers = []
+    for s, res, setup_cpu_s, worker in _seed_runs(args, cfg, robot, seeds):
+        setup.append(setup_cpu_s)
+        workers.append(worker)
         results.append(res)
         runs.append(res.summary)
         if args.out is not None:
@@ -215,7 +260,8 @@ def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]
                  max_lost_measurements=cfg.max_lost_measurements, faults=list(args.fault),
                  motion_blur_samples=args.motion_blur, roi_margin_px=args.roi_margin,
                  roi_supersample=getattr(args, "roi_supersample", "adaptive"),
-                 render_setup_cpu_s=float(setup[0]) if setup else None)
+                 render_setup_cpu_s=float(setup[0]) if setup else None,
+                 run_workers=workers)
     stats.update(perception_figures(results))
     return stats
 

@@ -4,6 +4,7 @@ plus perception's figures, plots, clear errors (quarter resolution, a few period
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -37,6 +38,29 @@ def test_sim_render_prints_the_noise_run_keys_and_perception(
     assert 0 < eq["translation_max_mm"] < 10 and 0 < eq["tangent_max_deg"] < 1
     for name in ("seed0_errors.png", "seed0_sensor.png", "seed0_history.npz", "summary.json"):
         assert (tmp_path / name).exists(), name
+
+
+def test_sim_render_seeds_run_in_parallel_workers_with_the_same_results(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """``--jobs 2`` runs the seeds in the executor's worker processes (it used to run them one
+    after the other in this process, whatever ``--jobs`` said); each seed's run is the one
+    ``--jobs 1`` makes here."""
+    argv = ["servo", "sim", "--measure", "render", "--plant", "catenary", "--duration", "0.3",
+            "--gain", "0.5", "--resolution-scale", "0.25", "--seeds", "2", "--json", "--quiet"]
+    serial = _json(capsys, [*argv, "--jobs", "1"])
+    parallel = _json(capsys, [*argv, "--jobs", "2", "--out", str(tmp_path)])
+    assert parallel["runs"] == 2 and parallel["statuses"] == serial["statuses"]
+    here = f"{os.getpid()}@{os.uname().nodename}"
+    assert serial["run_workers"] == [here, here]
+    assert len(set(parallel["run_workers"])) == 2 and here not in parallel["run_workers"]
+    for key in ("final_translation_error_mm_mean", "final_rotation_error_deg_mean",
+                "perception_pose_err_mm_mean", "perception_tangent_err_deg_mean"):
+        assert parallel[key] == pytest.approx(serial[key], rel=1e-9, abs=1e-12), key
+    for name in ("seed0_history.npz", "seed1_history.npz", "seed0_sensor.png"):
+        assert (tmp_path / name).exists(), name
+    # a bad option inside the workers is still the CLI's error, naming the seed
+    assert main([*argv, "--jobs", "2", "--robot", "paper-10.8x14x5.5"]) == 2
+    assert "no rendered site" in capsys.readouterr().err
 
 
 def test_sim_render_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

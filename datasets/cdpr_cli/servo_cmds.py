@@ -181,7 +181,7 @@ def _sim(args: argparse.Namespace) -> int:
     stats["messages"] = [r["message"] for r in runs if r["message"]]
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "summary.json").write_text(json.dumps(stats, indent=2))
+        write_text_atomic(args.out / "summary.json", json.dumps(stats, indent=2))
     _print(stats, args.json)
     return 0
 

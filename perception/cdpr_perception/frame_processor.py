@@ -213,14 +213,9 @@ class FrameProcessor:
             raise ValueError("the rig has no camera with role 'pose'")
         self.target = PlatformTarget.from_targets(targets)
         self.detector = PlatformTargetDetector(self.target)
-        self.gpnp = GeneralizedPnP(self.pose_cams)
         self.rig_covariance = rig_covariance
-        self.fusion = PoseFusion(self.pose_cams, sigma_px=self.cfg.sigma_px,
-                                 estimate_sigma=self.cfg.estimate_sigma,
-                                 rig_covariance=rig_covariance,
-                                 rig_uncertainty=self.cfg.rig_uncertainty)
         self.monitor: Any = None
-        self._start_monitor()
+        self._build_pose(self.pose_cams, rig_covariance)
         self.online: Any = None
         self._rig_version = 0
         if self.cfg.online_refine_every > 0:
@@ -258,18 +253,23 @@ class FrameProcessor:
             self.monitor = monitor_for(self.pose_cams, [c.name for c in self.pose_cams],
                                        self.cfg.sigma_px, self.cfg.health)
 
+    def _build_pose(self, pose_cams: list[Any], rig_covariance: RigCovariance | None) -> None:
+        """The pose's estimators around ``pose_cams``: the generalized PnP, the fusion (with
+        ``rig_covariance``) and the health monitor."""
+        self.pose_cams = pose_cams
+        self.gpnp = GeneralizedPnP(pose_cams)
+        self.fusion = PoseFusion(pose_cams, sigma_px=self.cfg.sigma_px,
+                                 estimate_sigma=self.cfg.estimate_sigma,
+                                 rig_covariance=rig_covariance,
+                                 rig_uncertainty=self.cfg.rig_uncertainty)
+        self._start_monitor()
+
     def _use_rig(self, rig: Any) -> None:
         """Use the refined ``rig``'s pose cameras (same names and order) for the pose from
-        now on: the generalized PnP, the fusion (with the rig's joint covariance) and the
-        health monitor are rebuilt around them."""
-        self.pose_cams = [rig.camera(c.name) for c in self.pose_cams]
-        self.gpnp = GeneralizedPnP(self.pose_cams)
+        now on, with the rig's joint covariance (else the one given at construction)."""
         cov = rig.joint_covariance
-        self.fusion = PoseFusion(self.pose_cams, sigma_px=self.cfg.sigma_px,
-                                 estimate_sigma=self.cfg.estimate_sigma,
-                                 rig_covariance=cov if cov is not None else
-                                 self.rig_covariance, rig_uncertainty=self.cfg.rig_uncertainty)
-        self._start_monitor()
+        self._build_pose([rig.camera(c.name) for c in self.pose_cams],
+                         cov if cov is not None else self.rig_covariance)
 
     def reset(self) -> None:
         """Forget the previous pose (next frame is a cold start)."""

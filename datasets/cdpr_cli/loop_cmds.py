@@ -223,8 +223,11 @@ def _seed_runs(args: argparse.Namespace, cfg: Any, robot: Any, seeds: list[int]
         for r in progress_bar(ex.map(render_seed, seeds, shared=(args, cfg)), total=len(seeds),
                               desc="servo sim (render)"):  # fmt: skip
             if not r.ok:
+                error = r.error or ""
+                if error.startswith("CliError: "):  # the CLI's own error, raised in a worker
+                    raise _error(f"{error.removeprefix('CliError: ')} (seed {seeds[r.index]})")
                 raise _error(f"cannot run the simulation of {args.robot} (seed "
-                             f"{seeds[r.index]}): {r.error}")
+                             f"{seeds[r.index]}): {error}")
             res, setup_cpu_s = r.value
             yield seeds[r.index], res, setup_cpu_s, r.worker or ""
 

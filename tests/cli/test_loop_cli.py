@@ -60,7 +60,9 @@ def test_sim_render_seeds_run_in_parallel_workers_with_the_same_results(
         assert (tmp_path / name).exists(), name
     # a bad option inside the workers is still the CLI's error, naming the seed
     assert main([*argv, "--jobs", "2", "--robot", "paper-10.8x14x5.5"]) == 2
-    assert "no rendered site" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no rendered site" in err and "(seed 0)" in err
+    assert "CliError" not in err and "cannot run the simulation" not in err  # one prefix
 
 
 def test_sim_render_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

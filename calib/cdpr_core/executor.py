@@ -82,6 +82,10 @@ class TaskResult:
         internally, 1 for a task that succeeded).
     exec_s : wall time of ``fn`` in the worker, s (0 when it never completed).
     worker : ``"pid@host"`` of the worker that ran it.
+    start_s : when ``fn`` started, ``time.time()`` of the worker's host (s since the epoch;
+        0 when it never completed): with ``exec_s``, a timeline of the workers.
+    cpu_s : CPU time of the worker process while ``fn`` ran, s (``time.process_time``: all
+        its threads).
     """
 
     index: int
@@ -91,6 +95,8 @@ class TaskResult:
     attempts: int = 1
     exec_s: float = 0.0
     worker: str = ""
+    start_s: float = 0.0
+    cpu_s: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -155,15 +161,25 @@ def worker_cache_builds() -> int:
     return _BUILDS[0]
 
 
-def _run_task(fn: Callable[[Any, Any], Any], shared: Any, item: Any
-              ) -> tuple[Any, str | None, str | None, float, str]:  # fmt: skip
-    t0 = time.perf_counter()
+_Outcome = tuple[Any, str | None, str | None, float, str, float, float]
+"""What a worker sends back: value, error, traceback, exec_s, worker, start_s, cpu_s."""
+
+
+def _run_task(fn: Callable[[Any, Any], Any], shared: Any, item: Any) -> _Outcome:
+    t_epoch, c0, t0 = time.time(), time.process_time(), time.perf_counter()
     try:
         value = fn(shared, item)
     except Exception as exc:  # recorded, not raised: the job goes on
         return (None, f"{type(exc).__name__}: {exc}", tb_mod.format_exc(),
-                time.perf_counter() - t0, _worker_id())  # fmt: skip
-    return value, None, None, time.perf_counter() - t0, _worker_id()
+                time.perf_counter() - t0, _worker_id(), t_epoch,
+                time.process_time() - c0)  # fmt: skip
+    return (value, None, None, time.perf_counter() - t0, _worker_id(), t_epoch,
+            time.process_time() - c0)  # fmt: skip
+
+
+def _result(i: int, out: _Outcome, attempts: int = 1) -> TaskResult:
+    value, err, tb, dt, who, t_start, cpu = out
+    return TaskResult(i, value, err, tb, attempts, dt, who, t_start, cpu)
 
 
 def _pool_init() -> None:
@@ -176,7 +192,7 @@ def _pool_init() -> None:
 
 
 def _pool_task(fn: Callable[[Any, Any], Any], token: str, shared_path: str | None, item: Any
-               ) -> tuple[Any, str | None, str | None, float, str]:  # fmt: skip
+               ) -> _Outcome:  # fmt: skip
     # the map's shared context is read from its file once per worker, not per task
     if token not in _SHARED:
         _SHARED.clear()
@@ -189,7 +205,7 @@ def _pool_task(fn: Callable[[Any, Any], Any], token: str, shared_path: str | Non
 
 
 def _ray_task(fn: Callable[[Any, Any], Any], token: str, shared_box: list[Any], item: Any
-              ) -> tuple[Any, str | None, str | None, float, str]:  # fmt: skip
+              ) -> _Outcome:  # fmt: skip
     # the shared context is fetched from the object store once per worker, not per task
     if token not in _SHARED:
         import ray
@@ -292,8 +308,7 @@ class LocalExecutor:
         """See :meth:`Executor.map`."""
         if self.jobs == 1:
             for i, item in enumerate(items):
-                value, err, tb, dt, who = _run_task(fn, shared, item)
-                yield TaskResult(i, value, err, tb, 1, dt, who)
+                yield _result(i, _run_task(fn, shared, item))
             return
         yield from self._pool_map(fn, items, shared, ordered, _window(self.jobs, max_in_flight))
 
@@ -347,7 +362,7 @@ class LocalExecutor:
                 for fut in done:
                     i, item = pending.pop(fut)
                     try:
-                        value, err, tb, dt, who = fut.result()
+                        out = fut.result()
                     except BrokenProcessPool:
                         broken = True
                         if attempts[i] > self.retries:
@@ -359,13 +374,11 @@ class LocalExecutor:
                         yield from order.push(TaskResult(i, None, f"{type(exc).__name__}: {exc}",
                                                          tb_mod.format_exc(), attempts[i]))
                         continue
-                    yield from order.push(TaskResult(i, value, err, tb, attempts[i], dt, who))
+                    yield from order.push(_result(i, out, attempts[i]))
                 if broken:  # every task still in the broken pool is lost: run them again
                     for fut, (i, item) in list(pending.items()):
                         try:
-                            value, err, tb, dt, who = fut.result()
-                            yield from order.push(
-                                TaskResult(i, value, err, tb, attempts[i], dt, who))
+                            yield from order.push(_result(i, fut.result(), attempts[i]))
                         except BrokenProcessPool:
                             if attempts[i] > self.retries:
                                 yield from order.push(self._died(i, attempts[i]))
@@ -477,8 +490,7 @@ class RayExecutor:
                 for ref in done:
                     i = pending.pop(ref)
                     try:
-                        value, err, tb, dt, who = ray.get(ref)
-                        got.append(TaskResult(i, value, err, tb, 1, dt, who))
+                        got.append(_result(i, ray.get(ref)))
                     except Exception as exc:  # the worker died more than `retries` times
                         got.append(TaskResult(i, None, f"{type(exc).__name__}: "
                                               f"{_first_line(exc)}", None, self.retries + 1))

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from cdpr_core.executor import LocalExecutor, RayExecutor, TaskResult, worker_cache_builds
+from cdpr_datasets.bench_accounting import RecordingExecutor, accounting, loss_breakdown
 
 BARRIER_TIMEOUT_S = 600.0
 """How long a task of :func:`on_each_worker` waits for the other workers to start theirs."""
@@ -205,9 +206,11 @@ def timed_case(ex: Any, work: Callable[[Any, bool], Any], warm: Callable[[Any], 
     work(ex, True)
     load0 = list(os.getloadavg())
     before = _probe_all(ex, probe_ex)
-    c0, t0 = time.process_time(), time.perf_counter()
-    work(ex, False)
+    rec = RecordingExecutor(ex)
+    c0, t0, e0 = time.process_time(), time.perf_counter(), time.time()
+    work(rec, False)
     wall, cpu_driver = time.perf_counter() - t0, time.process_time() - c0
+    e1 = time.time()
     after = _probe_all(ex, probe_ex)
     in_process = isinstance(ex, LocalExecutor) and ex.jobs == 1
     keys = [k for k in next(iter(after.values())) if k != "cpu_s"]
@@ -216,9 +219,15 @@ def timed_case(ex: Any, work: Callable[[Any, bool], Any], warm: Callable[[Any], 
     grown["new_workers"] = sum(p not in before for p in after)
     cpu_workers = 0.0 if in_process else sum(
         a["cpu_s"] - before[p]["cpu_s"] for p, a in after.items() if p in before)
+    acc = accounting(rec, e0, e1, cpu_driver, in_process)
+    # the tasks' CPU against their processes' (the rest: the layer's plumbing in the worker,
+    # reading the shared context; in-process, the driver's own work around the tasks)
+    host_cpu = cpu_driver if in_process else cpu_workers
+    acc["task_cpu_fraction_of_process_cpu"] = acc["task_cpu_s"] / host_cpu if host_cpu else 0.0
     return {"wall_s": wall, "cpu_s": cpu_driver + cpu_workers, "cpu_s_driver": cpu_driver,
             "cpu_s_workers": cpu_workers, "first_time_work": grown,
-            "load_before": load0, "load_after": list(os.getloadavg())}  # fmt: skip
+            "load_before": load0, "load_after": list(os.getloadavg()),
+            "timeline": acc}  # fmt: skip
 
 
 def _ratios(cases: dict[str, dict[str, Any]], kinds: list[str]) -> dict[str, Any]:
@@ -227,6 +236,8 @@ def _ratios(cases: dict[str, dict[str, Any]], kinds: list[str]) -> dict[str, Any
         s = cases[f"{kind}_1"]["wall_s"] / cases[f"{kind}_2"]["wall_s"]
         out[f"speedup_{kind}_2_vs_1"] = s
         out[f"efficiency_{kind}_2_workers"] = s / 2.0
+        out[f"loss_{kind}_2_vs_1"] = loss_breakdown(cases[f"{kind}_1"]["timeline"],
+                                                    cases[f"{kind}_2"]["timeline"])
     if "ray" in kinds and "local" in kinds:
         out["ray_vs_local_1_worker"] = cases["ray_1"]["wall_s"] / cases["local_1"]["wall_s"]
     return out
@@ -264,7 +275,7 @@ def _full_res_render_task_s() -> dict[str, Any]:
     t_task = time.perf_counter() - t0
     return {"camera": cam, "resolution": list(rig[cam].resolution), "frames_per_task": n,
             "task_s": t_task, "setup_plus_one_frame_s": t_setup,
-            "png_bytes_per_task": int(sum(len(p) for _, _, p in out))}  # fmt: skip
+            "png_bytes_per_task": int(sum(len(p or b"") for _, _, p in out))}  # fmt: skip
 
 
 def _overhead(ray1: RayExecutor, ray2: RayExecutor, full: dict[str, Any] | None

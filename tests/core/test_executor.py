@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -29,6 +30,20 @@ def test_ordered_results_and_recorded_failure(jobs: int) -> None:
     assert not bad.ok and bad.value is None
     assert bad.error == "ValueError: item 3 is bad"
     assert bad.traceback is not None and "item 3 is bad" in bad.traceback
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_each_result_has_its_start_wall_and_cpu_time(jobs: int) -> None:
+    t0 = time.time()
+    res = list(LocalExecutor(jobs).map(tasks.scaled, range(4), shared={
+        "factor": 1, "sleep_first": 0.3, "fail_on_3": True}))  # fmt: skip
+    t1 = time.time()
+    for r in res:  # the failed one too
+        assert t0 <= r.start_s <= r.start_s + r.exec_s <= t1 + 1e-3
+        assert 0 <= r.cpu_s
+    # item 0 sleeps 0.3 s: wall time, hardly any CPU
+    assert res[0].exec_s >= 0.3 and res[0].cpu_s < 0.5 * res[0].exec_s
+    assert not res[3].ok and res[3].exec_s >= 0
 
 
 def test_unordered_streams_as_finished() -> None:

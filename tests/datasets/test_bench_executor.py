@@ -10,7 +10,10 @@ import os
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from cdpr_core.executor import LocalExecutor
+from cdpr_datasets.bench_accounting import LOSS_TERMS
 from cdpr_datasets.bench_executor import _probe, bench_executor, on_each_worker, timed_case
 from cdpr_datasets.make_sets import SetSpec, make_set
 
@@ -31,7 +34,19 @@ def test_bench_reports_warm_cases_side_by_side() -> None:
             # the warm-up did the one-off work: nothing is imported, compiled or built from
             # scratch while the clock runs
             assert all(c["first_time_work"][k] == 0 for k in FIRST_TIME), c["first_time_work"]
+            # the timeline: every task seen, its CPU that of the processes that ran it
+            t = c["timeline"]
+            assert t["tasks"] == (12 if part == "render" else 2)
+            assert t["serial_s"] + t["window_s"] == pytest.approx(t["wall_s"])
+            assert t["wall_s"] == pytest.approx(c["wall_s"], abs=0.05)
+            assert sum(w["busy_s"] for w in t["workers"]) == pytest.approx(t["task_busy_s"])
+            assert sum(w["tasks"] for w in t["workers"]) == t["tasks"]
+            assert 0 < t["task_cpu_fraction_of_process_cpu"] <= 1 + 1e-3
+            assert 1.0 - 1e-9 <= t["load_balance_bound"] <= len(t["workers"]) + 1e-9
         one, two = r["cases"]["local_1"], r["cases"]["local_2"]
+        loss = r["loss_local_2_vs_1"]
+        assert sum(loss[f"{k}_s"] for k in LOSS_TERMS) == pytest.approx(loss["loss_s"])
+        assert len(two["timeline"]["workers"]) == 2 and len(one["timeline"]["workers"]) == 1
         assert r["speedup_local_2_vs_1"] == one["wall_s"] / two["wall_s"]
         assert r["efficiency_local_2_workers"] == r["speedup_local_2_vs_1"] / 2
         assert one["cpu_s_workers"] == 0.0 and two["cpu_s_workers"] > 0  # pool's CPU counted

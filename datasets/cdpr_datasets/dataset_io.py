@@ -15,6 +15,7 @@ import io
 import os
 import shutil
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,20 @@ def _fmt(x: float) -> str:
 
 
 # ---- writer -----------------------------------------------------------------------------
+FINISH_THREADS = 8
+"""Files the writer syncs to the disk at the same time when it closes a set."""
+
+
+def _yaml_text(data: Any) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
+
+
+def image_file(root: str | Path, camera: str, frame_id: int) -> Path:
+    """Where a set's image goes below the set's folder ``root``: ``camNN/data/<frame_id>.png``
+    (a worker process writing into :attr:`DatasetWriter.root` uses it)."""
+    return Path(root) / camera / "data" / f"{int(frame_id):06d}.png"
+
+
 class DatasetWriter:
     """Write a set into a temporary folder beside ``out``, then rename it to ``out``.
 
@@ -133,8 +148,7 @@ class DatasetWriter:
     # -- metadata files
     def write_yaml(self, name: str, data: Any) -> None:
         """Write a YAML file at the set root (``manifest.yaml`` is written at the end)."""
-        text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
-        write_text_atomic(self.root / name, text)
+        write_text_atomic(self.root / name, _yaml_text(data))
 
     def write_rig(self, rig: Rig) -> None:
         """Write the ground-truth ``rig.yaml``."""
@@ -153,7 +167,7 @@ class DatasetWriter:
         """Where the image of ``camera`` at ``frame_id`` goes (``camNN/data/<frame_id>.png``)."""
         if camera not in self._images:
             raise DatasetError(f"unknown camera '{camera}'")
-        return self.root / camera / "data" / f"{int(frame_id):06d}.png"
+        return image_file(self.root, camera, frame_id)
 
     def record_image(self, camera: str, frame_id: int, timestamp_ns: int) -> None:
         """Record an image already written at :meth:`image_path`."""
@@ -214,6 +228,7 @@ class DatasetWriter:
     def _finish(self) -> None:
         root = self.root
         frames: set[int] = set()
+        files: list[tuple[Path, str]] = []  # written at the end, each synced to the disk
         for cam, img_rows in self._images.items():
             img_rows.sort()
             ids = [r[0] for r in img_rows]
@@ -221,24 +236,28 @@ class DatasetWriter:
                 raise DatasetError(f"camera {cam} has duplicate frame ids")
             frames.update(ids)
             text = self._csv_text(DATA_CSV_HEADER, [[str(a), str(b), c] for a, b, c in img_rows])
-            write_text_atomic(root / cam / "data.csv", text)
+            files.append((root / cam / "data.csv", text))
         gt = root / "groundtruth"
         if self._platform:
             rows = sorted(self._platform, key=lambda r: int(r[0]))
-            write_text_atomic(gt / "platform.csv", self._csv_text(PLATFORM_HEADER, rows))
+            files.append((gt / "platform.csv", self._csv_text(PLATFORM_HEADER, rows)))
         if self._cables:
             rows = sorted(self._cables, key=lambda r: (int(r[0]), int(r[1])))
-            write_text_atomic(gt / "cables.csv", self._csv_text(CABLES_HEADER, rows))
+            files.append((gt / "cables.csv", self._csv_text(CABLES_HEADER, rows)))
         if self._boards:
             rows = sorted(self._boards, key=lambda r: (int(r[0]), r[1]))
-            write_text_atomic(gt / "boards.csv", self._csv_text(BOARDS_HEADER, rows))
+            files.append((gt / "boards.csv", self._csv_text(BOARDS_HEADER, rows)))
         manifest = {
             "kind": self.kind,
             "cameras": self.cameras,
             "frame_count": len(frames),
             **self.manifest,
         }
-        self.write_yaml("manifest.yaml", manifest)
+        files.append((root / "manifest.yaml", _yaml_text(manifest)))
+        # synced side by side (one after the other: ~5-10 ms each, the serial tail of a set
+        # rendered in parallel); the set appears only with the rename of its folder, after
+        with ThreadPoolExecutor(min(FINISH_THREADS, len(files))) as pool:
+            list(pool.map(lambda f: write_text_atomic(*f), files))
         if self.out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
             os.replace(self.out, old / "set")

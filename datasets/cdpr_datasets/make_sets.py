@@ -28,8 +28,10 @@ tasks finish, which is renamed when complete.
 
 from __future__ import annotations
 
+import os
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -43,7 +45,7 @@ from cdpr_calib.targets import Targets, targets_to_dict
 from cdpr_core.executor import Executor, chunks, executor_scope, worker_cache
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
-from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
+from cdpr_datasets.dataset_io import DatasetError, DatasetWriter, image_file
 from cdpr_datasets.moving_board import BoardTrajectory
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.rolling_shutter import band_times, render_rolling
@@ -481,6 +483,11 @@ class _RenderContext:
     extra_quads: tuple[Any, ...] = ()
     """Survey marker plates (:func:`cdpr_datasets.survey_plates.plate_quad`)."""
     bow_m: dict[str, float] = field(default_factory=dict)  # bowed carried boards
+    out_root: str | None = None
+    """The set's folder being written (:attr:`DatasetWriter.root`): a worker on ``out_host``
+    writes its PNG images there itself instead of sending their bytes to the driver."""
+    out_host: str = ""
+    """The host of ``out_root`` (``os.uname().nodename`` of the driver)."""
 
 
 @dataclass
@@ -502,17 +509,23 @@ def _camera_renderer(ctx: _RenderContext, camera: str) -> Any:
     return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera]).renderers[camera]
 
 
-def _render_chunk(ctx: _RenderContext, task: _RenderTask) -> list[tuple[int, int, bytes]]:
+def _render_chunk(ctx: _RenderContext, task: _RenderTask
+                  ) -> list[tuple[int, int, bytes | None]]:  # fmt: skip
     """Render ``task``'s frames of its camera: ``(frame_id, timestamp_ns, PNG bytes)`` each.
 
-    The camera's renderer (ray map, static layer) is cached in the worker for the next task
-    of the same camera. Noise is seeded by ``(seed, frame, camera index)``, so the bytes do
-    not depend on how frames are split into tasks or which worker runs them.
+    On the host of ``ctx.out_root`` (the set being written) the worker writes each PNG to its
+    :func:`image_file` there and returns None for its bytes: the images do not travel back to
+    the driver (the set's folder is renamed into place only when complete, so a failed set
+    leaves nothing behind). The camera's renderer (ray map, static layer) is cached in the
+    worker for the next task of the same camera. Noise is seeded by ``(seed, frame, camera
+    index)``, so the bytes do not depend on how frames are split into tasks, in which order
+    they run, on which worker, or on who writes them.
     """
     cv2.setNumThreads(1)
+    here = ctx.out_root is not None and ctx.out_host == os.uname().nodename
     r = worker_cache("cdpr_datasets.renderer", f"{ctx.key}/{task.camera}",
                      lambda: _camera_renderer(ctx, task.camera))  # fmt: skip
-    out: list[tuple[int, int, bytes]] = []
+    out: list[tuple[int, int, bytes | None]] = []
     cache: dict[bytes, CableState] = {}
     for frame in task.plans:
         pl = frame.camera_plans.get(task.camera, frame)  # as this camera captured it
@@ -536,17 +549,26 @@ def _render_chunk(ctx: _RenderContext, task: _RenderTask) -> list[tuple[int, int
         ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if not ok:
             raise OSError(f"cannot encode frame {pl.frame_id} of {task.camera} as PNG")
-        out.append((pl.frame_id, pl.timestamp_ns, png.tobytes()))
+        if here:
+            assert ctx.out_root is not None
+            with open(image_file(ctx.out_root, task.camera, pl.frame_id), "wb") as fh:
+                fh.write(png.data)
+            out.append((pl.frame_id, pl.timestamp_ns, None))
+        else:
+            out.append((pl.frame_id, pl.timestamp_ns, png.tobytes()))
     return out
 
 
 def render_tasks(rig: Rig, names: list[str], plans: list[FramePlan], jobs: int
                  ) -> list[_RenderTask]:  # fmt: skip
-    """The set's frames cut into tasks of consecutive frames of one camera, camera after camera.
+    """The set's frames cut into tasks of consecutive frames of one camera, longest first.
 
     Each camera gets at least ``ceil(jobs / cameras)`` tasks (so every worker has work) and
     at most :data:`RESULT_BUDGET_PX` pixels per task. A camera split over several tasks may
-    have its renderer built by several workers (its set-up is ~8 frames' worth).
+    have its renderer built by several workers (its set-up is ~8 frames' worth). The tasks
+    are ordered by their pixel count, largest first (longest-processing-time-first: the
+    short tasks fill the last wave, so no worker waits long at the end for the last large
+    one); ties keep the camera order.
     """
     tasks: list[_RenderTask] = []
     per_cam_min = -(-max(jobs, 1) // max(len(names), 1))
@@ -554,7 +576,8 @@ def render_tasks(rig: Rig, names: list[str], plans: list[FramePlan], jobs: int
         px = rig[n].width * rig[n].height
         size = max(1, min(RESULT_BUDGET_PX // px, -(-len(plans) // per_cam_min)))
         tasks.extend(_RenderTask(n, c) for c in chunks(plans, size))
-    return tasks
+    return sorted(tasks, key=lambda t: -rig[t.camera].width * rig[t.camera].height
+                  * len(t.plans))  # fmt: skip
 
 
 def set_plans(spec: SetSpec, robot: RobotModel, rig: Rig, targets: Targets, site: SiteGeometry,
@@ -631,54 +654,46 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
     plates = site_survey_plates(site, rig, spec.survey_plates, spec.survey_plate_m,
                                 seed=spec.seed) if spec.survey_plates else []
     t0 = time.perf_counter()
-    with DatasetWriter(out, spec.kind, names, overwrite=overwrite) as w:
-        w.write_rig(rig)
-        w.write_targets(shipped)  # rendered at the true poses, shipped as surveyed
-        if errors.any:
-            w.write_yaml("groundtruth/targets.yaml", targets_to_dict(targets))
-        w.write_robot(robot_to_dict(robot))
-        w.write_yaml("site.yaml", site_to_dict(site))
-        if plates:
-            w.write_yaml("survey.yaml", survey_document(
-                plates, spec.survey_sigma_mm, np.random.default_rng([spec.seed, 17])))
-            w.write_yaml("survey_truth.yaml", survey_document(plates, spec.survey_sigma_mm))
+    with DatasetWriter(out, spec.kind, names, overwrite=overwrite) as w, \
+            ThreadPoolExecutor(1, thread_name_prefix="set-metadata") as side:
+        # the metadata files and the ground truth are written by a thread while the workers
+        # render: the driver has little else to do then, and its file syncs would otherwise
+        # be a serial part of the job (rendering cannot start before them)
+        meta = side.submit(_write_metadata, w, spec, plans, rig, shipped, targets, errors, robot,
+                           site, plates)  # fmt: skip
         ctx = _RenderContext(uuid.uuid4().hex, rig, scaled_carried_board(targets, spec.board_scale),
                              site, robot, sensor, spec.seed, cam_index,
                              tuple(plate_quad(p, site.light_dir_base) for p in plates),
-                             errors.bow_m(targets))  # fmt: skip
+                             errors.bow_m(targets), str(w.root), os.uname().nodename)  # fmt: skip
         bar = progress_bar(total=len(plans) * len(names), desc="rendering", unit="img",
                            enabled=progress)  # fmt: skip
         try:
             with executor_scope(jobs, executor) as ex:
                 tasks = render_tasks(rig, names, plans, ex.jobs)
-                for res in ex.map(_render_chunk, tasks, shared=ctx, ordered=False):
-                    task = tasks[res.index]
-                    if not res.ok:
-                        raise DatasetError(f"rendering failed ({task.camera}, frames "
-                                           f"{task.plans[0].frame_id}-{task.plans[-1].frame_id}"
-                                           f"): {res.error}")  # fmt: skip
-                    for fid, ts, png in res.value:  # streamed to disk as tasks finish
-                        path = w.image_path(task.camera, fid)
-                        with open(path, "wb") as fh:
-                            fh.write(png)
-                        w.record_image(task.camera, fid, ts)
-                        bar.update(1)
+                results = ex.map(_render_chunk, tasks, shared=ctx, ordered=False)
+                try:
+                    for res in results:
+                        task = tasks[res.index]
+                        if not res.ok:
+                            raise DatasetError(
+                                f"rendering failed ({task.camera}, frames "
+                                f"{task.plans[0].frame_id}-{task.plans[-1].frame_id}): "
+                                f"{res.error}")  # fmt: skip
+                        # streamed to disk as tasks finish: by the worker itself on this
+                        # host, else here from the bytes it sent
+                        for fid, ts, png in res.value:
+                            if png is not None:
+                                with open(w.image_path(task.camera, fid), "wb") as fh:
+                                    fh.write(png)
+                            w.record_image(task.camera, fid, ts)
+                            bar.update(1)
+                finally:  # on an error, the tasks still running stop before the folder goes
+                    close = getattr(results, "close", None)
+                    if close is not None:
+                        close()
         finally:
             bar.close()
-        # ground truth
-        cache: dict[bytes, CableState] = {}
-        for pl in plans:
-            key = pl.T_base_platform.tobytes()
-            if key not in cache:
-                cache = {key: cable_truth(robot, pl.T_base_platform)}
-            st = cache[key]
-            w.add_platform(pl.frame_id, pl.T_base_platform)
-            w.add_cables(pl.frame_id, st.u_A_base, st.tension_A_N, st.tension_B_N, st.length_m)
-            if spec.kind == "calibration":
-                for name, T in pl.boards:
-                    w.add_board(pl.frame_id, name, T)
-                for pb in targets.platform:
-                    w.add_board(pl.frame_id, pb.board, pl.T_base_platform @ pb.T_platform_board)
+        meta.result()
         w.set_manifest(
             generator={
                 "name": GENERATOR,
@@ -711,6 +726,36 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
     return Path(out)
 
 
+
+
+def _write_metadata(w: DatasetWriter, spec: SetSpec, plans: list[FramePlan], rig: Rig,
+                    shipped: Targets, targets: Targets, errors: SiteErrors, robot: RobotModel,
+                    site: SiteGeometry, plates: list[Any]) -> None:  # fmt: skip
+    """The set's metadata files (rig, targets as surveyed and as true, robot, site, survey)
+    and its ground truth (platform, cables, boards per frame), into ``w``."""
+    w.write_rig(rig)
+    w.write_targets(shipped)  # rendered at the true poses, shipped as surveyed
+    if errors.any:
+        w.write_yaml("groundtruth/targets.yaml", targets_to_dict(targets))
+    w.write_robot(robot_to_dict(robot))
+    w.write_yaml("site.yaml", site_to_dict(site))
+    if plates:
+        w.write_yaml("survey.yaml", survey_document(
+            plates, spec.survey_sigma_mm, np.random.default_rng([spec.seed, 17])))
+        w.write_yaml("survey_truth.yaml", survey_document(plates, spec.survey_sigma_mm))
+    cache: dict[bytes, CableState] = {}
+    for pl in plans:
+        key = pl.T_base_platform.tobytes()
+        if key not in cache:
+            cache = {key: cable_truth(robot, pl.T_base_platform)}
+        st = cache[key]
+        w.add_platform(pl.frame_id, pl.T_base_platform)
+        w.add_cables(pl.frame_id, st.u_A_base, st.tension_A_N, st.tension_B_N, st.length_m)
+        if spec.kind == "calibration":
+            for name, T in pl.boards:
+                w.add_board(pl.frame_id, name, T)
+            for pb in targets.platform:
+                w.add_board(pl.frame_id, pb.board, pl.T_base_platform @ pb.T_platform_board)
 
 
 def sync_truth(spec: SetSpec, names: list[str], cam_index: dict[str, int],

@@ -109,7 +109,8 @@ def accounting(rec: RecordingExecutor, t0: float, t1: float, cpu_driver_s: float
     dict
         ``wall_s``; ``serial_s`` (outside every map: the driver alone, no task can run) and
         ``window_s`` (inside the maps), adding up to ``wall_s``; ``tasks``, ``task_busy_s``
-        (sum of the tasks' wall times) and ``task_cpu_s`` (their CPU); per worker
+        (sum of the tasks' wall times) and ``task_cpu_s`` (their CPU; ``task_cpu_s_min`` /
+        ``_max``: the cheapest and the costliest task, the spread of the work); per worker
         (``workers``, busiest first): tasks, ``busy_s``, ``cpu_s``, ``busy_fraction``
         (``busy_s / window_s``) and its idle time in the window, split into ``idle_head_s``
         (before its first task), ``idle_gap_s`` (between tasks) and ``idle_tail_s`` (after
@@ -147,6 +148,8 @@ def accounting(rec: RecordingExecutor, t0: float, t1: float, cpu_driver_s: float
     return {
         "wall_s": wall, "serial_s": wall - window, "window_s": window,
         "tasks": len(rec.tasks), "task_busy_s": busy_sum, "task_cpu_s": task_cpu,
+        "task_cpu_s_min": min((t.cpu_s for t in rec.tasks), default=0.0),
+        "task_cpu_s_max": max((t.cpu_s for t in rec.tasks), default=0.0),
         "workers": workers, "max_worker_busy_s": max_busy,
         "load_balance_bound": busy_sum / max_busy if max_busy > 0 else 0.0,
         "driver_cpu_s_serial": cpu_driver_s - cpu_window,

@@ -21,9 +21,19 @@ Measured in one run, side by side:
   (modules imported, kernels compiled, ray maps, static layers, :func:`worker_cache`
   entries): ``first_time_work`` is the growth of those counts during the timed run, zero
   but for the per-set camera renderers that ``make_set`` builds from the memoised ray maps
-  (the same number with 1 and 2 workers). Per case: wall time, CPU time (driver, workers),
-  speedup, parallel efficiency (speedup / workers) and the load average before and after;
+  (the same number with 1 and 2 workers) and the set's static scene (once per worker).
+  Per case: wall time, CPU time (driver, workers), speedup, parallel efficiency
+  (speedup / workers) and the load average before and after;
   the sets are compared byte for byte, the sweep tables too;
+- **where the 2-worker time goes** (``timeline`` per case, ``loss_<layer>_2_vs_1`` per job,
+  :mod:`cdpr_datasets.bench_accounting`): the timed run goes through a
+  :class:`~cdpr_datasets.bench_accounting.RecordingExecutor`, which records each task's
+  worker, start, wall and CPU time and the driver's time inside and outside the maps; from
+  them the driver's serial part, each worker's busy fraction and idle time (before its first
+  task, between tasks, after its last), the load-balance bound, the driver's CPU share while
+  the workers run, and what 2 workers lose against half the 1-worker time, split into terms
+  that add up to it. These are CPU and timeline figures: they say why a ratio is what it is
+  even on a loaded machine, where the ratio itself means little;
 - **bytes per task**: pickled item and result of a render task and of a sweep run, and the
   shared context each worker receives once.
 
@@ -342,6 +352,9 @@ def _render_part(execs: dict[str, Any], probe: dict[str, Any], tmp: Path, frames
                                             for n in execs),
         "bytes_per_task_in": float(np.mean([len(pickle.dumps(t)) for t in tasks])),
         "bytes_per_task_out": png / len(tasks),
+        # what a task sends back on the set's host, where it writes its images itself
+        "bytes_per_task_back_same_host": float(np.mean([len(pickle.dumps(
+            [(p.frame_id, p.timestamp_ns, None) for p in t.plans])) for t in tasks])),
         "shared_context_bytes_once_per_worker": len(pickle.dumps(ctx)),
     }  # fmt: skip
 

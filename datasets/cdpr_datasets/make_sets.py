@@ -504,8 +504,9 @@ travel back to the writer together, so this bounds what one task holds in memory
 
 
 def _camera_renderer(ctx: _RenderContext, camera: str) -> Any:
-    scene = build_static_scene(ctx.site, ctx.targets, extra_quads=ctx.extra_quads,
-                               bow_m=ctx.bow_m)
+    # the set's static scene is built once per worker, not once per camera (~16 ms each)
+    scene = worker_cache("cdpr_datasets.scene", ctx.key, lambda: build_static_scene(
+        ctx.site, ctx.targets, extra_quads=ctx.extra_quads, bow_m=ctx.bow_m))
     return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera]).renderers[camera]
 
 

@@ -53,6 +53,7 @@ def test_accounting_of_a_timeline_built_by_hand() -> None:
     for w in (a, b):  # a worker's window is busy or idle
         assert w["busy_s"] + w["idle_head_s"] + w["idle_gap_s"] + w["idle_tail_s"] == \
             pytest.approx(two["window_s"])  # fmt: skip
+    assert (two["task_cpu_s_min"], two["task_cpu_s_max"]) == (0.9, 2.2)
     assert two["max_worker_busy_s"] == pytest.approx(4.4)
     assert two["load_balance_bound"] == pytest.approx(7.4 / 4.4)
     assert two["driver_cpu_s_window"] == pytest.approx(0.4)

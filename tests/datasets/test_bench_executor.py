@@ -50,9 +50,10 @@ def test_bench_reports_warm_cases_side_by_side() -> None:
         assert r["speedup_local_2_vs_1"] == one["wall_s"] / two["wall_s"]
         assert r["efficiency_local_2_workers"] == r["speedup_local_2_vs_1"] / 2
         assert one["cpu_s_workers"] == 0.0 and two["cpu_s_workers"] > 0  # pool's CPU counted
-        # the same work in both: as many per-set renderers built from the memoised ray maps
-        assert one["first_time_work"]["worker_cache_builds"] == \
-            two["first_time_work"]["worker_cache_builds"]  # fmt: skip
+        # the same work in both: as many per-set renderers built from the memoised ray maps;
+        # the set's static scene once per worker (one more with 2 workers)
+        assert two["first_time_work"]["worker_cache_builds"] == \
+            one["first_time_work"]["worker_cache_builds"] + (part == "render")  # fmt: skip
     assert res["render"]["identical_bytes_across_cases"]
     assert res["sweep"]["identical_results_across_cases"]
     assert res["sweep"]["steps_per_run"] == 5 and "5 control periods" in res["sweep"]["work"]

@@ -62,6 +62,8 @@ ExecutorKind = Literal["local", "ray"]
 EXECUTOR_KINDS: tuple[str, ...] = ("local", "ray")
 DEFAULT_RETRIES = 2
 """Times a task whose worker died is run again."""
+CANCEL_WAIT_S = 10.0
+"""How long a Ray map left before its end waits for its cancelled tasks to stop."""
 
 
 class ExecutorError(RuntimeError):
@@ -502,6 +504,10 @@ class RayExecutor:
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
+            if pending:  # the cancelled tasks stop (their workers killed) before the caller
+                # goes on, e.g. removes the folder they were writing into
+                with contextlib.suppress(Exception):
+                    ray.wait(list(pending), num_returns=len(pending), timeout=CANCEL_WAIT_S)
 
 
 def _check_reachable(address: str, timeout_s: float = 5.0) -> None:

@@ -37,3 +37,12 @@ def marks_start(shared: Any, item: int) -> int:
     """Writes ``started-<item>`` in the folder ``shared`` when it starts; returns ``item``."""
     (Path(shared) / f"started-{item}").write_text("x")
     return item
+
+
+def pid_then_sleep(shared: Any, item: int) -> int:
+    """Writes its process id to ``pid-<item>`` in the folder ``shared``, then sleeps 30 s
+    (item 0 returns at once)."""
+    (Path(shared) / f"pid-{item}").write_text(str(os.getpid()))
+    if item:
+        time.sleep(30.0)
+    return item

@@ -180,3 +180,27 @@ def test_cli_servo_sim_on_ray_equals_local(ray_ex: RayExecutor,
         got.append(out)
     assert got[0] == got[1] and got[0]["runs"] == 3
     assert ray.is_initialized()  # the CLI joined the running Ray and left it up
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:  # a zombie (killed, not reaped) is not alive
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_ray_map_left_early_stops_its_tasks_before_returning(ray_ex: RayExecutor,
+                                                               tmp_path: Path) -> None:
+    # what make_set relies on when a render task fails: the other tasks, which write into the
+    # set's temporary folder, have stopped before that folder is removed (the last test of
+    # the module: it kills a Ray worker, which Ray replaces)
+    res = ray_ex.map(tasks.pid_then_sleep, [0, 1], shared=str(tmp_path), ordered=False)
+    assert next(res).index == 0
+    t_end = time.monotonic() + 20
+    while not (tmp_path / "pid-1").exists() and time.monotonic() < t_end:
+        time.sleep(0.05)
+    pid = int((tmp_path / "pid-1").read_text())
+    assert _alive(pid)
+    res.close()  # type: ignore[attr-defined]
+    assert not _alive(pid)

@@ -116,7 +116,9 @@ def accounting(rec: RecordingExecutor, t0: float, t1: float, cpu_driver_s: float
         (before its first task), ``idle_gap_s`` (between tasks) and ``idle_tail_s`` (after
         its last task: nothing left to run, the load imbalance); ``max_worker_busy_s``;
         ``load_balance_bound`` (``task_busy_s / max_worker_busy_s``: the speedup this split
-        of the work allows, at most the number of workers); ``driver_cpu_s_serial``,
+        of the work allows, at most the number of workers) and ``cpu_balance_bound`` (the
+        same from the workers' task CPU: what the split allows on an otherwise idle machine,
+        whatever the load was); ``driver_cpu_s_serial``,
         ``driver_cpu_s_window`` (the driver's CPU in the maps, the tasks' own CPU excluded
         in-process) and ``driver_cpu_share_window`` (``driver_cpu_s_window / window_s``: the
         share of a core the driver takes while the workers run).
@@ -144,6 +146,7 @@ def accounting(rec: RecordingExecutor, t0: float, t1: float, cpu_driver_s: float
     workers.sort(key=lambda w: -w["busy_s"])
     busy_sum = sum(t.exec_s for t in rec.tasks)
     max_busy = workers[0]["busy_s"] if workers else 0.0
+    max_cpu = max((w["cpu_s"] for w in workers), default=0.0)
     driver_window = cpu_window - (task_cpu if in_process else 0.0)
     return {
         "wall_s": wall, "serial_s": wall - window, "window_s": window,
@@ -152,6 +155,7 @@ def accounting(rec: RecordingExecutor, t0: float, t1: float, cpu_driver_s: float
         "task_cpu_s_max": max((t.cpu_s for t in rec.tasks), default=0.0),
         "workers": workers, "max_worker_busy_s": max_busy,
         "load_balance_bound": busy_sum / max_busy if max_busy > 0 else 0.0,
+        "cpu_balance_bound": task_cpu / max_cpu if max_cpu > 0 else 0.0,
         "driver_cpu_s_serial": cpu_driver_s - cpu_window,
         "driver_cpu_s_window": driver_window,
         "driver_cpu_share_window": driver_window / window if window > 0 else 0.0,

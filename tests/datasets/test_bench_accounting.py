@@ -56,6 +56,7 @@ def test_accounting_of_a_timeline_built_by_hand() -> None:
     assert (two["task_cpu_s_min"], two["task_cpu_s_max"]) == (0.9, 2.2)
     assert two["max_worker_busy_s"] == pytest.approx(4.4)
     assert two["load_balance_bound"] == pytest.approx(7.4 / 4.4)
+    assert two["cpu_balance_bound"] == pytest.approx(7.0 / 4.1)
     assert two["driver_cpu_s_window"] == pytest.approx(0.4)
     assert two["driver_cpu_s_serial"] == pytest.approx(0.2)
     assert two["driver_cpu_share_window"] == pytest.approx(0.4 / 5.0)

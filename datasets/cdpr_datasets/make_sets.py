@@ -523,7 +523,8 @@ def _render_chunk(ctx: _RenderContext, task: _RenderTask
     they run, on which worker, or on who writes them.
     """
     cv2.setNumThreads(1)
-    here = ctx.out_root is not None and ctx.out_host == os.uname().nodename
+    here = (ctx.out_root is not None and ctx.out_host == os.uname().nodename
+            and image_file(ctx.out_root, task.camera, 0).parent.is_dir())  # the same disk
     r = worker_cache("cdpr_datasets.renderer", f"{ctx.key}/{task.camera}",
                      lambda: _camera_renderer(ctx, task.camera))  # fmt: skip
     out: list[tuple[int, int, bytes | None]] = []

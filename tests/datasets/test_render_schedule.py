@@ -89,6 +89,8 @@ def test_a_worker_on_the_sets_host_writes_its_images(tmp_path: Path) -> None:
     far = replace(here, out_host="another-node")
     assert _render_chunk(far, task) == sent
     assert not list(tmp_path.rglob("*.png"))
+    # and so does one that does not see the set's folder (the same name, another disk)
+    assert _render_chunk(replace(here, out_root=str(tmp_path / "elsewhere")), task) == sent
 
 
 def test_set_rendered_by_pool_workers_equals_the_in_process_set(tmp_path: Path) -> None:

@@ -3,7 +3,8 @@
     PYTHONPATH=... python scripts/plan_vs_rendered.py [--site cogiro|hall|SITE.yaml]
         [--scale 1.0] [--seeds 24] [--grid 3 3 3] [--poses 0 1 2] [--no-cables]
         [--jitter-mm 10] [--jitter-deg 0.5]
-        [--cache DIR] [--out RESULT.json] [--merge A.json B.json ...] [--md TABLE.md]
+        [--check pose|tangent] [--cache DIR] [--out RESULT.json] [--md TABLE.md] [--png P.png]
+        [--merge A.json B.json ...] [--plot A.json B.json --png P.png]
 
 At the corners and the centre of the site's workspace (a 3 x 3 x 3 grid of the plan), the
 site's pose cameras (true rig, ``nominal`` sensor noise) render the platform box's tiles
@@ -62,21 +63,25 @@ def table_md(res: dict[str, Any]) -> str:
     lines = [f"**{res['site']}** (scale {res['resolution_scale']:g}, {res['seeds']} seeds, "
              f"σ = {res['pose_px']} px)", "",
              "| pose (grid) | corners plan / fused | predicted mm / deg | measured mm / deg | "
-             "ratio t [95 %] | ratio r [95 %] | bias / spread mm | corner px all / repeated |",
-             "|---|---|---|---|---|---|---|---|"]
+             "ratio t [95 %] | ratio r [95 %] | ratio t / r, fused corners | bias / spread mm "
+             "| corner px all / repeated |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in res["poses"]:
         if "ratio_translation" not in r:
-            lines.append(f"| {r['grid_index']} | lost | | | | | | |")
+            lines.append(f"| {r['grid_index']} | lost | | | | | | | |")
             continue
         npl = sum(r["predicted_corners"].values())
         nfu = sum(r["fused_corners_mean"].values())
         ct, cr = r["ratio_translation_ci95"], r["ratio_rotation_ci95"]
+        dt = r["measured_translation_mm"] / r["predicted_with_detected_corners_translation_mm"]
+        dr = r["measured_rotation_deg"] / r["predicted_with_detected_corners_rotation_deg"]
         lines.append(
             f"| {tuple(r['grid_index'])} | {npl} / {nfu:.0f} | "
             f"{r['predicted_translation_mm']:.3f} / {r['predicted_rotation_deg']:.4f} | "
             f"{r['measured_translation_mm']:.3f} / {r['measured_rotation_deg']:.4f} | "
             f"{r['ratio_translation']:.2f} [{ct[0]:.2f}, {ct[1]:.2f}] | "
             f"{r['ratio_rotation']:.2f} [{cr[0]:.2f}, {cr[1]:.2f}] | "
+            f"{dt:.2f} / {dr:.2f} | "
             f"{r['bias_translation_mm']:.3f} / {r['spread_translation_mm']:.3f} | "
             f"{r['corner_rms_px']:.3f} / {r['corner_repeated_rms_px']:.3f} |")
     p = res["pooled"]
@@ -84,8 +89,58 @@ def table_md(res: dict[str, Any]) -> str:
         lines += ["", f"pooled ratio: translation {p['ratio_translation']:.2f} "
                   f"[{p['ratio_translation_ci95'][0]:.2f}, {p['ratio_translation_ci95'][1]:.2f}]"
                   f", rotation {p['ratio_rotation']:.2f} [{p['ratio_rotation_ci95'][0]:.2f}, "
-                  f"{p['ratio_rotation_ci95'][1]:.2f}]"]
+                  f"{p['ratio_rotation_ci95'][1]:.2f}]; against the bound on the fused corners: "
+                  f"{p['ratio_detected_translation']:.2f} / {p['ratio_detected_rotation']:.2f}"]
     return "\n".join(lines) + "\n"
+
+
+def plot_png(results: list[dict[str, Any]], path: Path) -> None:
+    """Measured against predicted per pose (translation, rotation; tangents when given), with
+    the 95 % intervals, the line of equality and the 1.3 band; one colour per result."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("translation", "mm"), ("rotation", "deg")]
+    if any("cables" in r and "poses" not in r for r in results):
+        panels.append(("tangent", "deg"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.4))
+    for ax, (key, unit) in zip(np.atleast_1d(axes), panels, strict=True):
+        hi = 0.0
+        for k, res in enumerate(results):
+            if key == "tangent":
+                rows = [r for r in res.get("cables", []) if "ratio" in r] \
+                    if "poses" not in res else []
+                x = np.array([r["predicted_deg"] for r in rows])
+                y = np.array([r["measured_deg"] for r in rows])
+                ci = np.array([r["ratio_ci95"] for r in rows]).reshape(-1, 2)
+            else:
+                rows = [r for r in res.get("poses", []) if f"ratio_{key}" in r]
+                x = np.array([r[f"predicted_{key}_{unit}"] for r in rows])
+                y = np.array([r[f"measured_{key}_{unit}"] for r in rows])
+                ci = np.array([r[f"ratio_{key}_ci95"] for r in rows]).reshape(-1, 2)
+            if not len(rows):
+                continue
+            err = np.abs(np.stack([ci[:, 0] * x, ci[:, 1] * x]) - y)
+            ax.errorbar(x, y, yerr=err, fmt="o", ms=4, capsize=2, color=f"C{k}",
+                        label=f"{res['site']} (scale {res['resolution_scale']:g})")
+            hi = max(hi, float(np.max(x)), float(np.max(ci[:, 1] * x)))
+        t = np.array([0.0, 1.1 * hi])
+        ax.plot(t, t, "k-", lw=0.8)
+        ax.fill_between(t, t / 1.3, t * 1.3, color="0.85", zorder=0, label="within 1.3")
+        ax.set_xlim(0, t[1])
+        ax.set_ylim(0, t[1] * 1.3)
+        ax.set_xlabel(f"predicted σ ({unit})")
+        ax.set_ylabel(f"measured RMS ({unit})")
+        ax.set_title(key)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
 
 
 def tangent_md(res: dict[str, Any]) -> str:
@@ -140,6 +195,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="also write the JSON here (default: no)")
     p.add_argument("--md", type=Path, default=None,
                    help="write the markdown table here (default: no)")
+    p.add_argument("--png", type=Path, default=None,
+                   help="plot measured against predicted here (default: no)")
+    p.add_argument("--plot", type=Path, nargs="*", default=None,
+                   help="with --png: plot these results' JSON together, nothing else "
+                        "(default: the run's)")
     p.add_argument("--merge", type=Path, nargs="*", default=None,
                    help="join these pieces' JSON (same site and settings) instead of running")
     p.add_argument("--quiet", action="store_true", help="no progress bar (default: shown)")
@@ -147,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg = RenderedCheckConfig(resolution_scale=a.scale, seeds=a.seeds, cables=not a.no_cables,
                               jitter_m=1e-3 * a.jitter_mm,
                               jitter_rad=float(np.radians(a.jitter_deg)), seed=a.seed)
+    if a.plot:
+        if a.png is None:
+            p.error("--plot needs --png")
+        plot_png([json.loads(f.read_text()) for f in a.plot], a.png)
+        return 0
     if a.merge:
         parts = [json.loads(f.read_text()) for f in a.merge]
         res = dict(parts[0])
@@ -174,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
         write_text_atomic(a.out, text + "\n")
     if a.md is not None:
         write_text_atomic(a.md, table_md(res) if "poses" in res else tangent_md(res))
+    if a.png is not None:
+        plot_png([res], a.png)
     return 0
 
 

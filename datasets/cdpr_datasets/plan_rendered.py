@@ -354,7 +354,8 @@ def _corner_stats(corners: Sequence[dict[tuple[int, int], FloatArray]]) -> dict[
 
 def pooled(rows: Sequence[dict[str, Any]], cfg: RenderedCheckConfig) -> dict[str, Any]:
     """Over the poses: ``sqrt(mean e^2 / sigma^2)`` pooled over poses and seeds with its
-    bootstrap interval (seeds resampled within each pose), and the per-pose ratios' range."""
+    bootstrap interval (seeds resampled within each pose), and the per-pose ratios' range;
+    ``*_detected_*``: the same against the bound on the corners the detector fused."""
     rng = np.random.default_rng([cfg.seed, 31])
     out: dict[str, Any] = {"poses": len([r for r in rows if "ratio_translation" in r])}
     for key, unit in (("translation", 1e-3), ("rotation", float(np.radians(1.0)))):
@@ -377,6 +378,14 @@ def pooled(rows: Sequence[dict[str, Any]], cfg: RenderedCheckConfig) -> dict[str
         out[f"spread_ratio_{key}_min_median_max"] = [float(np.min(s)), float(np.median(s)),
                                                      float(np.max(s))]
         out[f"within_1.3_{key}"] = int(sum(1 / 1.3 <= v <= 1.3 for v in r))
+        # the same against the bound on the corners the detector fused (the proxy aside)
+        det = f"predicted_with_detected_corners_{key}_{suffix}"
+        rd = [u[f"ratio_{key}"] * u[f"predicted_{key}_{suffix}"] / u[det] for u in use]
+        zd = [np.asarray(u[f"e2_{key}"]) / (unit * u[det]) ** 2 for u in use]
+        out[f"ratio_detected_{key}"] = float(np.sqrt(np.mean(np.concatenate(zd))))
+        out[f"ratio_detected_{key}_min_median_max"] = [float(np.min(rd)), float(np.median(rd)),
+                                                       float(np.max(rd))]
+        out[f"within_1.3_detected_{key}"] = int(sum(1 / 1.3 <= v <= 1.3 for v in rd))
     return out
 
 

@@ -3,7 +3,8 @@
     PYTHONPATH=... python scripts/plan_vs_rendered.py [--site cogiro|hall|SITE.yaml]
         [--scale 1.0] [--seeds 24] [--grid 3 3 3] [--poses 0 1 2] [--no-cables]
         [--jitter-mm 10] [--jitter-deg 0.5]
-        [--check pose|tangent] [--cache DIR] [--out RESULT.json] [--md TABLE.md] [--png P.png]
+        [--check pose|tangent|calibration [--calibrated RIG --set SET]] [--cache DIR]
+        [--out RESULT.json] [--md TABLE.md] [--png P.png]
         [--merge A.json B.json ...] [--plot A.json B.json --png P.png]
 
 At the corners and the centre of the site's workspace (a 3 x 3 x 3 grid of the plan), the
@@ -34,6 +35,7 @@ from cdpr_core.atomic_io import write_text_atomic  # noqa: E402
 from cdpr_core.progress import progress_bar  # noqa: E402
 from cdpr_datasets.plan_rendered import (  # noqa: E402
     RenderedCheckConfig,
+    calibration_vs_rig,
     check_poses,
     pooled,
     rendered_pose_check,
@@ -172,9 +174,15 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--site", default="cogiro",
                    help="cogiro, hall or a site file (default: cogiro)")
-    p.add_argument("--check", choices=("pose", "tangent"), default="pose",
-                   help="pose (pose cameras) or tangent (stereo cameras, per cable) "
-                        "(default: pose)")
+    p.add_argument("--check", choices=("pose", "tangent", "calibration"), default="pose",
+                   help="pose (pose cameras), tangent (stereo cameras, per cable) or "
+                        "calibration (a calibrated rig of a rendered set against the set's "
+                        "rig: --calibrated, --set) (default: pose)")
+    p.add_argument("--calibrated", type=Path, default=None,
+                   help="calibration check: the calibrated rig.yaml (default: none)")
+    p.add_argument("--set", type=Path, default=None,
+                   help="calibration check: the rendered calibration set (its rig.yaml and "
+                        "manifest.yaml: frames, seed, resolution scale) (default: none)")
     p.add_argument("--scale", type=float, default=1.0,
                    help="resolution scale of the pose cameras, rendered and planned (default: 1)")
     p.add_argument("--seeds", type=int, default=24, help="image-noise draws per pose (default: 24)")
@@ -212,6 +220,15 @@ def main(argv: list[str] | None = None) -> int:
             p.error("--plot needs --png")
         plot_png([json.loads(f.read_text()) for f in a.plot], a.png)
         return 0
+    if a.check == "calibration":
+        if a.calibrated is None or a.set is None:
+            p.error("--check calibration needs --calibrated and --set")
+        res = calibration_check_of_set(a)
+        text = json.dumps(res, indent=1)
+        print(text)
+        if a.out is not None:
+            write_text_atomic(a.out, text + "\n")
+        return 0
     if a.merge:
         parts = [json.loads(f.read_text()) for f in a.merge]
         res = dict(parts[0])
@@ -242,6 +259,20 @@ def main(argv: list[str] | None = None) -> int:
     if a.png is not None:
         plot_png([res], a.png)
     return 0
+
+
+def calibration_check_of_set(a: argparse.Namespace) -> dict[str, Any]:
+    """:func:`calibration_vs_rig` of ``--calibrated`` on the set ``--set``."""
+    import yaml
+
+    from cdpr_calib.rig_io import load_rig
+
+    gen = yaml.safe_load((a.set / "manifest.yaml").read_text())["generator"]
+    with tempfile.TemporaryDirectory() as tmp:
+        plan = site_of(a.site, Path(tmp))
+        return calibration_vs_rig(plan, load_rig(a.calibrated), load_rig(a.set / "rig.yaml"),
+                                  int(gen["frames"]), int(gen["seed"]),
+                                  float(gen.get("resolution_scale", 1.0)))
 
 
 def replace_seed(cfg: RenderedCheckConfig, part: dict[str, Any]) -> RenderedCheckConfig:

@@ -533,3 +533,49 @@ def tangent_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             summary[f"{key}_pooled"] = float(np.sqrt(z.mean()))
             summary[f"within_1.3_{key}"] = int(sum(1 / 1.3 <= x <= 1.3 for x in v))
     return summary
+
+
+def calibration_vs_rig(plan: SitePlan, calibrated: Rig, truth: Rig, frames: int, seed: int,
+                       resolution_scale: float = 1.0, bootstrap: int = 2000
+                       ) -> dict[str, Any]:  # fmt: skip
+    """The plan's per-camera calibration sigma against the errors of a calibration of a
+    rendered set (``calibrated`` against the set's ``truth`` rig,
+    :func:`cdpr_calib.ba_problem.pose_error`): the plan with the set's view plan
+    (``frames``, ``seed`` of ``cdpr dataset make --kind calibration``) at its resolution
+    (every camera scaled by ``resolution_scale``). One calibration is one draw per camera:
+    the per-camera ratios scatter like ``sqrt(chi2_3 / 3)``; the pooled ratio
+    ``sqrt(mean |e|^2 / sigma^2)`` over the cameras has its 95 % interval by a bootstrap
+    over the cameras (the cameras' errors are correlated through the gauge: a rough one)."""
+    from cdpr_calib.ba_problem import pose_error
+    from cdpr_datasets.plan_calib import calibration_bound, calibration_scene
+
+    sp = scaled_plan(plan, resolution_scale, role="all")
+    sp.calibration = replace(sp.calibration, frames=frames, seed=seed)
+    bound = calibration_bound(calibration_scene(sp))
+    rows, zr, zt = [], [], []
+    for cam in truth.cameras:
+        n = cam.name
+        if n not in calibrated.names or n in bound.singular:
+            rows.append({"camera": n, "missing": True})
+            continue
+        e = pose_error(calibrated[n].T_base_cam, cam.T_base_cam)
+        sr, st = bound.rotation_sigma_rad(n), bound.translation_sigma_m(n)
+        er, et = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+        zr.append((er / sr) ** 2)
+        zt.append((et / st) ** 2)
+        rows.append({"camera": n, "predicted_rotation_deg": float(np.degrees(sr)),
+                     "predicted_translation_mm": 1e3 * st,
+                     "measured_rotation_deg": float(np.degrees(er)),
+                     "measured_translation_mm": 1e3 * et,
+                     "ratio_rotation": er / sr, "ratio_translation": et / st})
+    rng = np.random.default_rng([seed, 43])
+    out: dict[str, Any] = {"site": plan.name, "resolution_scale": resolution_scale,
+                           "frames": frames, "seed": seed, "cameras": rows}
+    for key, z in (("rotation", np.asarray(zr)), ("translation", np.asarray(zt))):
+        if len(z):
+            k = rng.integers(0, len(z), size=(bootstrap, len(z)))
+            out[f"pooled_ratio_{key}"] = float(np.sqrt(z.mean()))
+            out[f"pooled_ratio_{key}_ci95"] = [float(v) for v in
+                                               np.sqrt(np.percentile(z[k].mean(axis=1),
+                                                                     [2.5, 97.5]))]
+    return out

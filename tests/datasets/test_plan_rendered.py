@@ -11,6 +11,7 @@ checked pose of both sites with 24 frame sets each.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -104,3 +105,33 @@ def test_rendered_pose_error_matches_the_plan_every_pose(site: str, tmp_path: Pa
         for key in ("translation", "rotation"):
             lo, hi = r[f"ratio_{key}_ci95"]
             assert lo <= FACTOR and hi >= 1 / FACTOR, (r["grid_index"], key, lo, hi)
+
+
+def test_calibration_vs_rig_measures_each_cameras_error_against_its_sigma() -> None:
+    """A 'calibrated' rig whose cameras are off by 2 of their predicted sigmas in rotation
+    and 0.5 in centre: ratios 2 and 0.5 per camera and pooled; a missing camera is listed."""
+    import gtsam
+
+    from cdpr_calib.rig_io import Rig
+    from cdpr_datasets.plan_calib import calibration_bound, calibration_scene
+    from cdpr_datasets.plan_rendered import calibration_vs_rig
+
+    plan = preset_site_plan("cogiro")
+    plan.calibration = replace(plan.calibration, frames=40, seed=2)
+    bound = calibration_bound(calibration_scene(plan))
+    moved = []
+    for cam in plan.rig.cameras[:-1]:
+        sr, st = bound.rotation_sigma_rad(cam.name), bound.translation_sigma_m(cam.name)
+        xi = np.array([2 * sr, 0.0, 0.0, 0.0, 0.5 * st, 0.0])
+        T = np.asarray(gtsam.Pose3(cam.T_base_cam).retract(xi).matrix(), float)
+        moved.append(replace(cam, T_base_cam=T))
+    res = calibration_vs_rig(plan, Rig(moved, {}), plan.rig, frames=40, seed=2)
+    rows = [r for r in res["cameras"] if "missing" not in r]
+    assert len(rows) == len(plan.rig.cameras) - 1
+    assert res["cameras"][-1] == {"camera": plan.rig.cameras[-1].name, "missing": True}
+    for r in rows:
+        assert abs(r["ratio_rotation"] - 2.0) < 0.02, r
+        assert abs(r["ratio_translation"] - 0.5) < 0.02, r
+    assert abs(res["pooled_ratio_rotation"] - 2.0) < 0.02
+    lo, hi = res["pooled_ratio_translation_ci95"]
+    assert lo <= res["pooled_ratio_translation"] <= hi

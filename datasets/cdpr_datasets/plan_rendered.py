@@ -29,6 +29,13 @@ measured / predicted, its 95 % interval by a bootstrap over the seeds. The measu
 split into its mean over the seeds (``bias``: what does not average out around this pose)
 and the seed-to-seed part (``spread``); the detected corners' error against the projected
 truth is split the same way (per image axis, px).
+
+:func:`rendered_tangent_check` does the same for the cables: the stereo cameras render the
+bands of the cables' first metres (the loop's ROI bands) at the same jittered poses and the
+frame processor measures every tangent at the true pose, against the plan's
+:func:`~cdpr_datasets.plan_pose.tangent_bound`. :func:`calibration_vs_rig` compares the
+plan's per-camera calibration bound, for the view plan of a rendered calibration set, with
+the errors of that set's calibrated rig.
 """
 
 from __future__ import annotations
@@ -68,13 +75,13 @@ from cdpr_servo.statics import InfeasiblePoseError, tension_distribution
 
 @dataclass(frozen=True)
 class RenderedCheckConfig:
-    """Settings of :func:`rendered_pose_check`.
+    """Settings of :func:`rendered_pose_check` and :func:`rendered_tangent_check`.
 
     Attributes
     ----------
-    resolution_scale : the pose cameras rendered, and planned, at this scale of their
-        resolution (the plan's ``resolution_scale`` what-if on every pose camera: the
-        detectability thresholds scale, the corner noise in px stays the plan's).
+    resolution_scale : the cameras rendered, and planned, at this scale of their resolution
+        (the plan's ``resolution_scale`` what-if on every checked camera: the detectability
+        thresholds scale, the corner and ridge noise in px stay the plan's).
     seeds : image-noise draws per pose.
     noise : the renderer's sensor preset.
     roi_margin_px : margin of the rendered platform-box tiles at full resolution (scaled
@@ -107,7 +114,7 @@ def scaled_plan(plan: SitePlan, scale: float, role: str = "pose") -> SitePlan:
     if scale == 1.0:
         return plan
     names = [c.name for c in plan.rig.cameras if role in ("all", c.role)]
-    return apply_variant(plan, {"name": f"pose cameras at {scale:g} resolution",
+    return apply_variant(plan, {"name": f"{role} cameras at {scale:g} resolution",
                                 "cameras": names, "resolution_scale": scale},
                          f"{plan.name}: resolution scale")
 

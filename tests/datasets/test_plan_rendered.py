@@ -107,6 +107,28 @@ def test_rendered_pose_error_matches_the_plan_every_pose(site: str, tmp_path: Pa
             assert lo <= FACTOR and hi >= 1 / FACTOR, (r["grid_index"], key, lo, hi)
 
 
+def test_rendered_tangents_hall_half_resolution(tmp_path: Path) -> None:
+    """The second site's two stereo pairs at half resolution, the centre pose, 6 seeds: the
+    plan's cables (those of the two corners with a pair) are the ones perception measures, in
+    every frame set; the ratio to the plan's sigma is not within 1.3 per cable (heavy-tailed
+    errors, ``docs/planning.md``): its median within the measured 0.5-2.5."""
+    from cdpr_datasets.plan_rendered import rendered_tangent_check
+
+    plan = _hall(tmp_path)
+    cfg = RenderedCheckConfig(resolution_scale=0.5, seeds=6, bootstrap=200)
+    idx = [i for i, (g, _) in enumerate(check_poses(scaled_plan(plan, 0.5, "all")))
+           if g == (1, 1, 1)]
+    res = rendered_tangent_check(plan, cfg, pose_indices=idx)
+    assert res["resolution"]["st0"] == [734, 614]
+    sm = res["summary"]
+    assert sm["plan_only"] == 0 and sm["measured_only"] == 0
+    measured = [r for r in res["cables"] if "ratio" in r]
+    assert [r["cable"] for r in measured] == [1, 2, 3, 4]
+    assert all(r["measured_seeds"] == 6 for r in measured)
+    assert all(0.005 < r["predicted_deg"] < 0.02 for r in measured)
+    assert 0.5 < sm["ratio_min_median_max"][1] < 2.5, sm
+
+
 def test_calibration_vs_rig_measures_each_cameras_error_against_its_sigma() -> None:
     """A 'calibrated' rig whose cameras are off by 2 of their predicted sigmas in rotation
     and 0.5 in centre: ratios 2 and 0.5 per camera and pooled; a missing camera is listed."""

@@ -103,6 +103,7 @@ def plot_png(results: list[dict[str, Any]], path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     panels = [("translation", "mm"), ("rotation", "deg")]
     if any("cables" in r and "poses" not in r for r in results):
@@ -128,11 +129,19 @@ def plot_png(results: list[dict[str, Any]], path: Path) -> None:
             ax.errorbar(x, y, yerr=err, fmt="o", ms=4, capsize=2, color=f"C{k}",
                         label=f"{res['site']} (scale {res['resolution_scale']:g})")
             hi = max(hi, float(np.max(x)), float(np.max(ci[:, 1] * x)))
-        t = np.array([0.0, 1.1 * hi])
+        if key == "tangent":  # heavy-tailed: log axes
+            t = np.geomspace(1e-3, 0.2, 50)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlim(2e-3, 2e-2)
+            ax.set_ylim(1e-3, 0.2)
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        else:
+            t = np.array([0.0, 1.1 * hi])
+            ax.set_xlim(0, t[1])
+            ax.set_ylim(0, t[1] * 1.3)
         ax.plot(t, t, "k-", lw=0.8)
         ax.fill_between(t, t / 1.3, t * 1.3, color="0.85", zorder=0, label="within 1.3")
-        ax.set_xlim(0, t[1])
-        ax.set_ylim(0, t[1] * 1.3)
         ax.set_xlabel(f"predicted σ ({unit})")
         ax.set_ylabel(f"measured RMS ({unit})")
         ax.set_title(key)

@@ -17,7 +17,8 @@ exactly at a fixed pose). Only the platform box's tiles are rendered
 the rest of each image is black). Each frame set goes through
 :class:`~cdpr_perception.frame_processor.FrameProcessor` (what ``cdpr perceive`` runs, per
 frame, no smoother, no cables): marker detection in the tracking ROI of the previous pose
-(here the true pose, which only places the +40 px search box), point-symmetry corners,
+(here the true pose: it places the +40 px search box and seeds the marker-free corner
+refinement in a camera whose markers are not decoded), point-symmetry corners,
 generalized PnP, the GTSAM fusion and its densification. The error of each fused pose
 against its truth (:func:`cdpr_core.geometry.pose_error_base`, rotation first) is compared
 with :func:`cdpr_datasets.plan_pose.pose_bound` at the same poses (the RMS of the bound over

@@ -270,12 +270,15 @@ def rendered_pose_check(plan: SitePlan, cfg: RenderedCheckConfig | None = None,
             obs = platform_observations(cams, target, T, scale)
             jit = np.random.default_rng([cfg.seed, 37, pi])
             errs, corners, n_fused, lost = [], [], [], 0
+            mode_count: dict[str, int] = {}
             pred_cov, detected_cov = np.zeros((6, 6)), np.zeros((6, 6))
             for s in range(cfg.seeds):
                 Ts = jittered(T, cfg.jitter_m, cfg.jitter_rad, jit)
                 pred_cov += pose_bound(cams, platform_observations(cams, target, Ts, scale), Ts,
                                        sigma) / cfg.seeds
-                T_est, fused, _modes = rend.measure(rend.state(Ts), [cfg.seed, pi, s])
+                T_est, fused, modes = rend.measure(rend.state(Ts), [cfg.seed, pi, s])
+                for mode in modes.values():
+                    mode_count[mode] = mode_count.get(mode, 0) + 1
                 if progress is not None:
                     progress(1)
                 if T_est is None:
@@ -294,6 +297,7 @@ def rendered_pose_check(plan: SitePlan, cfg: RenderedCheckConfig | None = None,
                 "predicted_rotation_deg": float(np.degrees(sr)),
                 "predicted_corners": {cams[o.cam_index].name: int(o.n) for o in obs},
                 "seeds": cfg.seeds, "lost": lost,
+                "detection_modes": mode_count,
             }
             if errs:
                 row.update(_measured(np.array(errs), st, sr, cfg, rng))

@@ -5,7 +5,7 @@
         [--stage all|render|measure] [--md TABLE.md] [--png RATIOS.png]
 
 Renders one small calibration set and one short sequence once, runs every variant's sensor
-chain on the same radiance (``clean``; sensor noise; each knob of the ``realistic`` preset
+chain on the same radiance (``clean``; sensor noise; each knob of the ``nominal`` preset
 alone; all together), calibrates and perceives each, and prints one JSON object: per
 variant the camera rotation / centre errors, the RMS reprojection residual, the platform
 pose and cable tangent errors, each with its ratio to ``clean``

@@ -118,9 +118,10 @@ def _make(args: argparse.Namespace) -> int:
 def _bench_render(args: argparse.Namespace) -> int:
     from cdpr_datasets.bench import bench_render
     from cdpr_datasets.render import NOISE_PRESETS
+    from cdpr_datasets.sensor_model import unknown_preset_message
 
     if args.noise not in NOISE_PRESETS:
-        raise _error(f"unknown noise preset '{args.noise}'; known: {sorted(NOISE_PRESETS)}")
+        raise _error(unknown_preset_message(args.noise))
     if not 0.02 <= args.resolution_scale <= 1.0 or args.frames < 1:
         raise _error("--resolution-scale must be in [0.02, 1] and --frames >= 1")
     bar = progress_bar(total=args.frames, desc="bench render", enabled=not args.quiet, leave=True)
@@ -135,6 +136,7 @@ def _bench_dataset(args: argparse.Namespace) -> int:
     from cdpr_datasets.bench import bench_corners, corners_of_set
     from cdpr_datasets.dataset_io import DatasetError
     from cdpr_datasets.render import NOISE_PRESETS
+    from cdpr_datasets.sensor_model import unknown_preset_message
 
     if args.set is not None:
         try:
@@ -146,7 +148,7 @@ def _bench_dataset(args: argparse.Namespace) -> int:
     noises = args.noise.split(",")
     bad = [n for n in noises if n not in NOISE_PRESETS]
     if bad:
-        raise _error(f"unknown noise preset(s) {bad}; known: {sorted(NOISE_PRESETS)}")
+        raise _error("; ".join(unknown_preset_message(n) for n in bad))
     bar = progress_bar(
         total=args.frames * len(noises), desc="bench dataset", enabled=not args.quiet, leave=True
     )
@@ -184,7 +186,10 @@ def register(commands: Any, bench: Any) -> None:
         default=1.0,
         help="scale of every camera's resolution (small sets for tests)",
     )
-    mk.add_argument("--noise", default="nominal", help="clean | nominal | harsh | realistic")
+    mk.add_argument("--noise", default="nominal",
+                    help="clean | ideal (sensor noise only) | nominal (a site that errs like a "
+                         "real one: defocus, illumination, JPEG, surveyed boards, bowed board) "
+                         "| harsh")
     mk.add_argument("--supersample", type=int, default=None, help="rays per pixel per axis")
     mk.add_argument("--cameras", default=None, help="comma-separated subset (default: all 12)")
     mk.add_argument("--survey-plates", type=int, default=0, metavar="N",
@@ -223,7 +228,7 @@ def register(commands: Any, bench: Any) -> None:
     br = bench.add_parser("render", help="renderer speed: 12-camera frame set, one core")
     br.add_argument("--resolution-scale", type=float, default=1.0,
                     help="image size relative to the real cameras")
-    br.add_argument("--noise", default="nominal", help="clean | nominal | harsh | realistic")
+    br.add_argument("--noise", default="nominal", help="clean | ideal | nominal | harsh")
     br.add_argument("--frames", type=int, default=3, help="frame sets to render")
     br.add_argument("--quiet", action="store_true", help="no progress bar")
     br.add_argument("--json", action="store_true", help="print one JSON object")
@@ -237,7 +242,7 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="measure this calibration set instead of rendering new views",
     )
-    bd.add_argument("--noise", default="clean,nominal,harsh",
+    bd.add_argument("--noise", default="clean,ideal,nominal,harsh",
                     help="comma-separated noise presets to compare")
     bd.add_argument("--frames", type=int, default=24, help="frame sets per noise preset")
     bd.add_argument("--resolution-scale", type=float, default=0.5,

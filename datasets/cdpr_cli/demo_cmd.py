@@ -51,6 +51,11 @@ def register(commands: Any, bench: Any) -> None:
         help="image resolution relative to the real cameras (at 0.25 the pose cameras see too "
         "few board views to calibrate their intrinsics)",
     )
+    p.add_argument("--noise", default="nominal",
+                   help="noise preset of the synthetic site: nominal (a site that errs like a "
+                        "real one), ideal (sensor noise only), clean or harsh (default: "
+                        "nominal; the vision-in-the-loop stage renders ideal, see "
+                        "docs/vision_loop.md)")
     p.add_argument("--calib-frames", type=int, default=96, help="calibration frame sets")
     p.add_argument("--sequence-frames", type=int, default=40, help="sequence frame sets")
     p.add_argument("--servo-seeds", type=int, default=3, help="noise seeds of the servo runs")
@@ -87,13 +92,18 @@ def _pngs(folder: Path, limit: int = 8) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     """Run the demo; returns the exit status."""
     from cdpr_cli.main import CliError
+    from cdpr_datasets.render import NOISE_PRESETS
+    from cdpr_datasets.sensor_model import unknown_preset_message
 
+    if args.noise not in NOISE_PRESETS:
+        raise CliError(unknown_preset_message(args.noise))
     out: Path = args.out
     if out.exists() and any(out.iterdir()) and not args.overwrite:
         raise CliError(f"output folder {out} exists and is not empty (use --overwrite)")
     out.mkdir(parents=True, exist_ok=True)
     stages: list[StageReport] = []
-    summary: dict[str, Any] = {"seed": args.seed, "resolution_scale": args.resolution_scale}
+    summary: dict[str, Any] = {"seed": args.seed, "resolution_scale": args.resolution_scale,
+                               "noise": args.noise}
     sets: dict[str, Path] = {}
     rig_calibrated = out / "calib" / "rig.yaml"
 
@@ -106,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             resolution_scale=args.resolution_scale,
             calibration_frames=args.calib_frames,
             sequence_frames=args.sequence_frames,
+            noise=args.noise,
             jobs=args.jobs,
             progress=True,
         )
@@ -115,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
             Figure("calibration frame sets", args.calib_frames),
             Figure("sequence frame sets", args.sequence_frames),
             Figure("resolution scale", args.resolution_scale),
+            Figure("noise preset", args.noise),
         ]
         summary["sets"] = {k: str(v) for k, v in sets.items()}
 
@@ -136,9 +148,9 @@ def run(args: argparse.Namespace) -> int:
         summary["calibration"] = {"summary": _jsonable(res), "bench": _jsonable(bench)}
         ours = bench.get("ours", bench)
         for key, unit, target in [
-            ("rot_err_deg_median", "deg", "≤ 0.003 (full-res nominal set)"),
+            ("rot_err_deg_median", "deg", "≤ 0.003 (full-res ideal set)"),
             ("rot_err_deg_max", "deg", "≤ 3× median"),
-            ("trans_err_mm_median", "mm", "≤ 0.3 (full-res nominal set)"),
+            ("trans_err_mm_median", "mm", "≤ 0.3 (full-res ideal set)"),
             ("trans_err_mm_max", "mm", "≤ 3× median"),
             ("focal_err_rel_max", "", "≤ 2e-4"),
             ("rms_px_median", "px", ""),

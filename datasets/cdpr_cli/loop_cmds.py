@@ -54,7 +54,11 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                    help="with --roi-margin: supersample the platform box only along its edges "
                         "(adaptive) or every pixel of its tiles as full frames do (full) "
                         "(default adaptive)")
-    g.add_argument("--render-noise", default="nominal", help="renderer noise preset")
+    g.add_argument("--render-noise", default="ideal",
+                   help="renderer noise preset: clean | ideal (sensor noise only) | nominal "
+                        "(adds defocus, illumination changes and JPEG; full frames only, as ROI "
+                        "rendering cannot apply them) | harsh (default ideal: the loop's "
+                        "figures are measured on it)")
     g.add_argument("--no-rig-uncertainty", dest="rig_uncertainty", action="store_false",
                    help="leave the calibrated rig's uncertainty (its joint covariance file) out "
                         "of the pose covariance")
@@ -67,7 +71,7 @@ def render_options(resolution_scale: float, rig: Path | None = None, latency: in
                    faults: list[str] | None = None) -> argparse.Namespace:
     """The options of :func:`add_render_options` with their defaults, for callers that do not
     parse a command line (``cdpr demo``, scripts)."""
-    return argparse.Namespace(resolution_scale=resolution_scale, render_noise="nominal",
+    return argparse.Namespace(resolution_scale=resolution_scale, render_noise="ideal",
                               latency=latency, motion_blur=1, roi_margin=None,
                               roi_supersample="adaptive",
                               fault=list(faults or []), robot="cogiro", rig=rig,

@@ -182,7 +182,7 @@ def _summary(err: FloatArray) -> dict[str, Any]:
             "p95_px": float(np.percentile(err, 95)), "mean_px": float(np.mean(err))}  # fmt: skip
 
 
-def bench_corners(noises: Iterable[str] = ("clean", "nominal", "harsh"), frames: int = 24,
+def bench_corners(noises: Iterable[str] = ("clean", "ideal", "nominal", "harsh"), frames: int = 24,
                   resolution_scale: float = 0.5, seed: int = 0, preset: str = "cogiro",
                   progress: Any = None) -> dict[str, Any]:  # fmt: skip
     """Render a small calibration plan per noise preset in memory and measure the corners."""

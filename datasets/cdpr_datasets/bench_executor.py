@@ -177,7 +177,7 @@ def _render_context(scale: float, key: str) -> Any:
 
     rig_full, targets, site = load_site_preset("cogiro-12")
     rig = rig_full.scaled(scale)
-    return _RenderContext(key, rig, targets, site, _robot(), NOISE_PRESETS["nominal"], 0,
+    return _RenderContext(key, rig, targets, site, _robot(), NOISE_PRESETS["ideal"], 0,
                           {c: i for i, c in enumerate(rig.names)})  # fmt: skip
 
 
@@ -254,7 +254,7 @@ def _full_res_render_task_s() -> dict[str, Any]:
     px = rig[cam].width * rig[cam].height
     n = max(1, RESULT_BUDGET_PX // px)
     plans = sequence_plan(robot, n + 1)
-    ctx = _RenderContext("bench", rig, targets, site, robot, NOISE_PRESETS["nominal"], 0,
+    ctx = _RenderContext("bench", rig, targets, site, robot, NOISE_PRESETS["ideal"], 0,
                          {c: i for i, c in enumerate(rig.names)})  # fmt: skip
     t0 = time.perf_counter()
     _render_chunk(ctx, _RenderTask(cam, plans[:1]))  # set-up (ray map, static layer) + 1 frame
@@ -306,8 +306,10 @@ def _render_part(execs: dict[str, Any], probe: dict[str, Any], tmp: Path, frames
                  scale: float) -> dict[str, Any]:  # fmt: skip
     from cdpr_datasets.make_sets import SetSpec, make_set, render_tasks, sequence_plan
 
-    spec = SetSpec("cogiro", "sequence", 0, frames, scale, "nominal")
-    small = SetSpec("cogiro", "sequence", 0, 1, scale, "nominal")
+    # the executor's timings are of the sensor-noise-only renderer (its figures predate the
+    # site errors of `nominal`)
+    spec = SetSpec("cogiro", "sequence", 0, frames, scale, "ideal")
+    small = SetSpec("cogiro", "sequence", 0, 1, scale, "ideal")
     cases: dict[str, dict[str, Any]] = {}
     for name, ex in execs.items():
         out = tmp / f"render_{name}"

@@ -48,6 +48,7 @@ from cdpr_datasets.moving_board import BoardTrajectory
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.rolling_shutter import band_times, render_rolling
 from cdpr_datasets.scene import FrameState, build_static_scene
+from cdpr_datasets.sensor_model import unknown_preset_message
 from cdpr_datasets.site_errors import SiteErrors, site_errors_for, surveyed_targets
 from cdpr_datasets.site_presets import (
     CARRIED_BOARD,
@@ -139,7 +140,7 @@ class SetSpec:
         if self.kind not in ("calibration", "sequence"):
             raise ValueError(f"kind must be calibration or sequence, got '{self.kind}'")
         if self.noise not in NOISE_PRESETS:
-            raise ValueError(f"unknown noise preset '{self.noise}'; known: {sorted(NOISE_PRESETS)}")
+            raise ValueError(unknown_preset_message(self.noise))
         if self.frames is not None and not 1 <= self.frames <= 100000:
             raise ValueError(f"--frames must be in 1..100000, got {self.frames}")
         if not 0.02 <= self.resolution_scale <= 1.0:

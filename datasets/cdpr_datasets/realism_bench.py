@@ -6,14 +6,14 @@ resolution, the 4 pose cameras and stereo pair 0) are rendered *once* per board 
 radiances with its own knobs and ships its own ``targets.yaml``:
 
 - ``clean``: no noise (the reference of every ratio);
-- ``noise``: the ``nominal`` sensor's shot and read noise and vignetting;
-- one variant per knob of the ``realistic`` preset, alone on top of ``clean``: ``defocus``
+- ``noise``: the ``ideal`` sensor's shot and read noise and vignetting;
+- one variant per knob of the ``nominal`` preset, alone on top of ``clean``: ``defocus``
   (thin-lens depth of field), ``illumination`` (gain and gradient changes between frames),
   ``jpeg``, ``survey`` (the fixed boards' surveyed poses, their sigma stated in
   ``targets.yaml``), ``survey_exact`` (the same poses without a sigma: the calibration takes
   them as exact), ``bow`` (the hand-held board bowed; rendered separately);
-- ``realistic``: everything together;
-- sources the ``realistic`` preset leaves out (they are properties of the recording, not of
+- ``nominal``: everything together;
+- sources the ``nominal`` preset leaves out (they are properties of the recording, not of
   the site's images), each alone on top of ``clean``: ``time_offset`` (free-running cameras
   whose clocks are a few ms apart, while the carried board moves), ``jitter`` (each camera's
   capture delay drawn per frame, :mod:`cdpr_datasets.trigger_jitter`) and ``board_scale``
@@ -145,18 +145,18 @@ def moved_board(T_base_board: FloatArray, twist: tuple[FloatArray, FloatArray], 
     return T
 
 
-def variants(base: str = "clean", full: str = "realistic") -> list[Variant]:
+def variants(base: str = "clean", full: str = "nominal") -> list[Variant]:
     """The benchmark's variants: ``base``, sensor noise, each knob of ``full`` alone, all."""
     b = NOISE_PRESETS[base]
     f = NOISE_PRESETS[full]
-    nom = NOISE_PRESETS["nominal"]
+    nom = NOISE_PRESETS["ideal"]
     site = SITE_ERROR_PRESETS[full]
     none = SiteErrors()
     noise = replace(b, shot_noise=nom.shot_noise, read_noise_e=nom.read_noise_e,
                     vignetting=nom.vignetting)  # fmt: skip
     return [
         Variant(base, b, none, "no noise, lens PSF 0.8 px, 8 bits"),
-        Variant("noise", noise, none, "shot + read noise, vignetting (the nominal sensor)"),
+        Variant("noise", noise, none, "shot + read noise, vignetting (the ideal sensor)"),
         Variant("defocus", replace(b, f_number=f.f_number, focus_pose_m=f.focus_pose_m,
                                    focus_stereo_m=f.focus_stereo_m, focus_m=f.focus_m),
                 none, f"thin lens f/{f.f_number:g}, focus {f.focus_pose_m:g} m (pose), "

@@ -635,6 +635,8 @@ class CameraRenderer:
         reads. The noise-free content of every written pixel equals the full-frame render's
         (the same rays, the same segments per pixel, the PSF from a margin that covers its
         support); the noise is drawn per written block (the same distribution, another draw).
+        A sensor with occluders, per-frame effects (defocus, illumination) or JPEG renders the
+        full frame instead and copies the tiles (the pixels of :meth:`render`, same cost).
 
         Parameters
         ----------
@@ -659,7 +661,9 @@ class CameraRenderer:
         rects = self.tile_rects(roi_t)
         if not rects:
             return rects
-        if self.sensor.occluders:  # occluders need the whole moving area: full frame
+        if self.sensor.occluders or self.sensor.frame_effects or self.sensor.jpeg_quality:
+            # occluders need the whole moving area, defocus and illumination the full-frame
+            # sensor, JPEG its 8 x 8 blocks: render the full frame and copy the tiles
             img = self.render(states, rng)
             for x0, y0, x1, y1 in rects:
                 out[y0:y1, x0:x1] = img[y0:y1, x0:x1]

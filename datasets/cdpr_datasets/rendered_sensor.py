@@ -56,6 +56,7 @@ from cdpr_core.types import FloatArray
 from cdpr_core.types import ImageU8 as Image
 from cdpr_datasets.render import NOISE_PRESETS, Roi, SiteRenderer
 from cdpr_datasets.scene import FrameState, build_static_scene
+from cdpr_datasets.sensor_model import unknown_preset_message
 from cdpr_datasets.site_presets import SiteGeometry, load_site_preset
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import Measurement, tangent_basis
@@ -171,7 +172,9 @@ class RenderedSensorConfig:
     Attributes
     ----------
     resolution_scale : the site's cameras scaled by this (0.5: half resolution).
-    noise : sensor noise preset of the renderer (``clean``, ``nominal``, ``harsh``).
+    noise : sensor noise preset of the renderer (``clean``, ``ideal``, ``nominal``,
+        ``harsh``; default ``ideal``, sensor noise only: ``nominal``'s defocus, illumination
+        and JPEG need full frames, which ROI mode then renders).
     deadline_s : images arriving later than this after their capture are dropped (the loop's
         latency: ``latency_periods * period_s``).
     blur_samples : sub-exposure states averaged for motion blur (1: none); the sub-poses
@@ -193,7 +196,7 @@ class RenderedSensorConfig:
     """
 
     resolution_scale: float = 0.5
-    noise: str = "nominal"
+    noise: str = "ideal"
     deadline_s: float = 0.1
     blur_samples: int = 1
     exposure_s: float = 0.02
@@ -227,8 +230,7 @@ class RenderedSensor:
                  processor: ProcessorConfig | None = None) -> None:
         self.cfg = config or RenderedSensorConfig()
         if self.cfg.noise not in NOISE_PRESETS:
-            raise ValueError(f"unknown noise preset '{self.cfg.noise}'; known: "
-                             f"{sorted(NOISE_PRESETS)}")
+            raise ValueError(unknown_preset_message(self.cfg.noise))
         if self.cfg.blur_samples < 1:
             raise ValueError("blur_samples must be >= 1")
         if self.cfg.roi_supersample not in ("adaptive", "full"):

@@ -21,7 +21,7 @@ F32 = NDArray[np.float32]
 
 @dataclass(frozen=True)
 class SensorParams:
-    """Image formation parameters (defaults: the ``nominal`` preset).
+    """Image formation parameters (defaults: the ``ideal`` preset, sensor noise only).
 
     Attributes
     ----------
@@ -112,7 +112,15 @@ class SensorParams:
 
 NOISE_PRESETS: dict[str, SensorParams] = {
     "clean": SensorParams(read_noise_e=0.0, shot_noise=False, vignetting=0.0),
-    "nominal": SensorParams(),
+    "ideal": SensorParams(),
+    "nominal": SensorParams(
+        f_number=4.0,
+        focus_pose_m=9.0,
+        focus_stereo_m=2.3,
+        illum_gain_sigma=0.02,
+        illum_gradient=0.05,
+        jpeg_quality=90,
+    ),  # fmt: skip
     "harsh": SensorParams(
         psf_sigma_px=1.5,
         white_level=0.25,
@@ -121,30 +129,35 @@ NOISE_PRESETS: dict[str, SensorParams] = {
         motion_blur_samples=4,
         occluders=2,
     ),  # fmt: skip
-    "realistic": SensorParams(
-        f_number=4.0,
-        focus_pose_m=9.0,
-        focus_stereo_m=2.3,
-        illum_gain_sigma=0.02,
-        illum_gradient=0.05,
-        jpeg_quality=90,
-    ),  # fmt: skip
 }
 """``clean``: no noise, no vignetting (lens PSF 0.8 px and 8-bit quantisation only).
-``nominal``: a global-shutter industrial camera, PSF 0.8 px, 10 ke- full well, white at 80 %
-(mid-grey ~ 40 %), 3 e- read noise, 15 % vignetting. ``harsh``: defocus (PSF 1.5 px), low
-light (white at 25 %), 6 e- read noise, 35 % vignetting, motion blur over 4 sub-exposures,
-2 random occluders over the moving targets. ``realistic``: ``nominal`` plus what a real site
-adds (sources in ``docs/datasets.md``, "Realistic site"): f/4 lenses focused at 9 m (pose
+``ideal`` (the former ``nominal``: sensor noise only): a global-shutter industrial camera,
+PSF 0.8 px, 10 ke- full well, white at 80 % (mid-grey ~ 40 %), 3 e- read noise, 15 %
+vignetting. ``nominal`` (the default; a site that errs like a real one, sources in
+``docs/datasets.md``, "Nominal site"): ``ideal`` plus f/4 lenses focused at 9 m (pose
 cameras) and 2.3 m (stereo pairs), 2 % illumination gain and 5 % gradient changes between
-frames, JPEG at quality 90; the set-level errors (surveyed board poses) that go with it are in
-:data:`cdpr_datasets.site_errors.SITE_ERROR_PRESETS`."""
+frames, JPEG at quality 90; the set-level errors (surveyed board poses, a bowed hand-held
+board) that go with it are in :data:`cdpr_datasets.site_errors.SITE_ERROR_PRESETS`.
+``harsh``: defocus (PSF 1.5 px), low light (white at 25 %), 6 e- read noise, 35 % vignetting,
+motion blur over 4 sub-exposures, 2 random occluders over the moving targets."""
+
+RENAMED_PRESETS: dict[str, str] = {"realistic": "nominal"}
+"""Former preset names and what they are called now (``realistic`` became ``nominal``; the
+former ``nominal`` is ``ideal``)."""
+
+
+def unknown_preset_message(name: str) -> str:
+    """The error message for a noise preset name that is not in :data:`NOISE_PRESETS`."""
+    if name in RENAMED_PRESETS:
+        return (f"noise preset '{name}' is now called '{RENAMED_PRESETS[name]}' (the former "
+                f"'nominal', sensor noise only, is 'ideal')")
+    return f"unknown noise preset '{name}'; known: {sorted(NOISE_PRESETS)}"
 
 
 def sensor_preset(name: str) -> SensorParams:
     """The sensor parameters of a noise preset (ValueError naming the known presets)."""
     if name not in NOISE_PRESETS:
-        raise ValueError(f"unknown noise preset '{name}'; known: {sorted(NOISE_PRESETS)}")
+        raise ValueError(unknown_preset_message(name))
     return NOISE_PRESETS[name]
 
 

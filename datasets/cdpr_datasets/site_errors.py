@@ -64,11 +64,11 @@ class SiteErrors:
 
 
 SITE_ERROR_PRESETS: dict[str, SiteErrors] = {
-    "realistic": SiteErrors(survey_sigma_mm=1.0, board_bow_mm=1.0),
+    "nominal": SiteErrors(survey_sigma_mm=1.0, board_bow_mm=1.0),
 }
-"""Site errors of a noise preset (absent: none). ``realistic``: a total-station survey of the
-board corners, 1 mm; a 1 mm bow of the 1.0 x 0.8 m hand-held board (``docs/datasets.md``,
-"Realistic site")."""
+"""Site errors of a noise preset (absent: none; ``clean`` and ``ideal`` ship the exact site).
+``nominal``: a total-station survey of the board corners, 1 mm; a 1 mm bow of the 1.0 x 0.8 m
+hand-held board (``docs/datasets.md``, "Nominal site")."""
 
 
 def site_errors_for(noise: str) -> SiteErrors:

@@ -88,7 +88,7 @@ CHOICES = {
     "control_law": ("sagging", "massless"),
     "feature": ("paper", "straight"),
     "translation_sampling": ("ball", "cube"),
-    "render_noise": ("clean", "nominal", "harsh"),
+    "render_noise": ("clean", "ideal", "nominal", "harsh"),
 }
 MEASURES = ("noise", "none", "render")
 DEFAULT_FIGURES = ("final_translation_error_mm", "final_rotation_error_deg")

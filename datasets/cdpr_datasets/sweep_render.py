@@ -36,12 +36,12 @@ RENDER_PARAMETERS: dict[str, type] = {
     "max_lost": int,
 }
 """Sweep parameters of ``measure: render``: cameras at ``resolution_scale`` of the site's
-resolution (default 0.5), the renderer's noise preset (``render_noise``: clean | nominal |
-harsh), ``latency_periods`` between capture and use (default 1), ROI rendering with
-``roi_margin_px`` (default: full frames), readings without a pose the smoother predicts
-through (``max_lost``, default 5 with the smoother, else 0)."""
+resolution (default 0.5), the renderer's noise preset (``render_noise``: clean | ideal |
+nominal | harsh; default ideal, as the loop's), ``latency_periods`` between capture and use
+(default 1), ROI rendering with ``roi_margin_px`` (default: full frames), readings without a
+pose the smoother predicts through (``max_lost``, default 5 with the smoother, else 0)."""
 
-RENDER_DEFAULTS: dict[str, Any] = {"resolution_scale": 0.5, "render_noise": "nominal",
+RENDER_DEFAULTS: dict[str, Any] = {"resolution_scale": 0.5, "render_noise": "ideal",
                                    "latency_periods": 1, "roi_margin_px": None}  # fmt: skip
 
 

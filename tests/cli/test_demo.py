@@ -23,6 +23,7 @@ def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
     assert status == 1  # calibration cannot succeed on such a set, and says so
     summary = json.loads((out / "summary.json").read_text())
     assert {"sets", "servo"} <= set(summary)
+    assert summary["noise"] == "nominal"  # the default site errs like a real one
     assert summary["servo"]["none"]["steps"] == 50
     report = (out / "report.md").read_text()
     assert "2. rig calibration [FAILED]" in report
@@ -38,3 +39,6 @@ def test_tiny_demo_reports_every_stage(tmp_path: Path) -> None:
     assert (out / "index.html").exists()
     # an existing, non-empty output folder is refused without --overwrite
     assert main(["demo", "--out", str(out)]) == 2
+    # the former name of the nominal site is refused with the new one named
+    assert main(["demo", "--out", str(tmp_path / "x"), "--noise", "realistic"]) == 2
+    assert not (tmp_path / "x").exists()

@@ -65,7 +65,7 @@ def test_adaptive_box_matches_full_supersampling(site: Site, view: str) -> None:
     targets, geo, scene = site
     center = {"oblique": [2.1, -1.3, 3.4], "steep": [0.6, 0.9, 5.2]}[view]
     cam = _camera(np.array(center))
-    r = CameraRenderer(cam, scene, NOISE_PRESETS["nominal"])
+    r = CameraRenderer(cam, scene, NOISE_PRESETS["ideal"])  # sensor noise, no frame effects
     st = _state()
     rois = _rois(geo, cam, st)
     ref = np.zeros((480, 640), np.uint8)

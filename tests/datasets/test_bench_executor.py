@@ -49,7 +49,7 @@ def _nothing(_: Any) -> None:
 
 def test_probe_sees_first_time_work_of_a_cold_worker(tmp_path: Path) -> None:
     # without a warm-up, the timed run builds the cameras' ray maps: the probe must see it
-    spec = SetSpec("cogiro", "sequence", 0, 1, 0.06, "nominal", cameras=["cam00", "cam04"])
+    spec = SetSpec("cogiro", "sequence", 0, 1, 0.06, "ideal", cameras=["cam00", "cam04"])
 
     def work(ex: Any, warm_up: bool) -> None:
         if not warm_up:

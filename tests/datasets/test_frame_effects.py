@@ -174,7 +174,9 @@ def test_surveyed_targets_error_statistics() -> None:
     assert surveyed_targets(targets, SiteErrors(board_bow_mm=1.0), rng) is targets
 
 
-def test_realistic_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -> None:
+def test_nominal_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -> None:
+    """The default ``nominal`` site: surveyed fixed boards shipped, the truth kept apart, the
+    image knobs (JPEG) in the manifest; ``ideal`` (the former nominal) ships the exact site."""
     from pathlib import Path
 
     import yaml
@@ -183,7 +185,8 @@ def test_realistic_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -
     from cdpr_calib.targets import load_targets
     from cdpr_datasets.make_sets import SetSpec, make_set
 
-    out = make_set(SetSpec("cogiro", "calibration", 1, 2, 0.05, "realistic",
+    assert SetSpec().noise == "nominal"
+    out = make_set(SetSpec("cogiro", "calibration", 1, 2, 0.05, "nominal",
                            cameras=["cam04"]), Path(str(tmp_path)) / "s", progress=False,
                    jobs=1)  # fmt: skip
     shipped = load_targets(out / "targets.yaml")
@@ -197,6 +200,29 @@ def test_realistic_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -
     assert man["sensor"]["pixel_pitch_um"] == pytest.approx(3.45 / 0.05)
     assert man["sensor"]["jpeg_quality"] == 90
     assert len(DatasetReader(out).camera_frames("cam04")) == 2
+    ideal = make_set(SetSpec("cogiro", "calibration", 1, 1, 0.05, "ideal", cameras=["cam04"]),
+                     Path(str(tmp_path)) / "i", progress=False, jobs=1)  # fmt: skip
+    assert not (ideal / "groundtruth" / "targets.yaml").exists()
+    exact = load_targets(ideal / "targets.yaml")
+    for a, b in zip(exact.fixed, truth.fixed, strict=True):
+        np.testing.assert_array_equal(a.T_base_board, b.T_base_board)
+    man = yaml.safe_load((ideal / "manifest.yaml").read_text())["generator"]
+    assert man["sensor"]["jpeg_quality"] == 0 and man["sensor"]["f_number"] == 0
+
+
+def test_former_preset_names_point_to_the_new_ones() -> None:
+    from cdpr_datasets.make_sets import SetSpec
+    from cdpr_datasets.sensor_model import SensorParams, sensor_preset
+
+    assert sensor_preset("ideal") == SensorParams()  # the former nominal: sensor noise only
+    nominal = sensor_preset("nominal")
+    assert nominal.frame_effects and nominal.jpeg_quality == 90
+    with pytest.raises(ValueError, match="'realistic' is now called 'nominal'"):
+        sensor_preset("realistic")
+    with pytest.raises(ValueError, match="'realistic' is now called 'nominal'"):
+        SetSpec(noise="realistic").validate()
+    with pytest.raises(ValueError, match="unknown noise preset 'loud'"):
+        sensor_preset("loud")
 
 
 def test_bowed_board_corners_match_bowed_truth() -> None:
@@ -248,7 +274,8 @@ def test_realism_bench_variants_isolate_one_knob() -> None:
     assert changed["survey"] == changed["bow"] == set()
     assert vs["survey"].errors.survey_sigma_mm > 0 and vs["survey"].errors.board_bow_mm == 0
     assert vs["bow"].errors.board_bow_mm > 0 and vs["bow"].errors.survey_sigma_mm == 0
-    assert vs["realistic"].sensor == NOISE_PRESETS["realistic"]
+    assert vs["nominal"].sensor == NOISE_PRESETS["nominal"]
+    assert changed["noise"] == {"shot_noise", "read_noise_e", "vignetting"}
     rows = [{"variant": "clean", "what": "x", "rms_px_median": 0.02, "rms_px_median_ratio": 1.0},
             {"variant": "jpeg", "what": "y", "error": "CalibrationError: boom"}]
     md = markdown_table({"rows": rows})

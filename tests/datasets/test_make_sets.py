@@ -68,6 +68,9 @@ def test_cli_make_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["dataset", "make", "--preset", "mars", str(tmp_path / "x")]) == 2
     assert "unknown preset" in capsys.readouterr().err
     assert main(["dataset", "make", "--noise", "loud", str(tmp_path / "x")]) == 2
+    capsys.readouterr()
+    assert main(["dataset", "make", "--noise", "realistic", str(tmp_path / "x")]) == 2
+    assert "'realistic' is now called 'nominal'" in capsys.readouterr().err
     assert main(["dataset", "make", "--frames", "0", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
     with pytest.raises(DatasetError):

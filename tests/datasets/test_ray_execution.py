@@ -81,7 +81,7 @@ def test_ray_refills_a_finished_slot_before_handing_back_its_result(
 def test_set_rendered_and_detected_through_ray_is_identical(
         ray_ex: RayExecutor, tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
 ) -> None:  # fmt: skip
-    spec = SetSpec("cogiro", "calibration", 5, 4, 0.2, "nominal", cameras=["cam00", "cam04"])
+    spec = SetSpec("cogiro", "calibration", 5, 4, 0.2, "ideal", cameras=["cam00", "cam04"])
     local = make_set(spec, tmp_path / "local", jobs=1, progress=False,
                      executor=LocalExecutor(1))  # fmt: skip
     remote = make_set(spec, tmp_path / "ray", progress=False, executor=ray_ex)

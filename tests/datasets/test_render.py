@@ -135,10 +135,29 @@ def test_roi_mode_matches_full_render() -> None:
     assert np.any(full[mask] > 0)
 
 
+def test_render_into_applies_the_nominal_frame_effects() -> None:
+    """ROI mode with the ``nominal`` sensor (defocus, illumination, JPEG): the written tiles
+    are the full render's pixels (same noise draws). Before, ROI mode left those effects out:
+    its tiles were the ``ideal`` sensor's image."""
+    r0, state = _cable_and_carried_board()
+    r = CameraRenderer(r0.cam, r0.scene, NOISE_PRESETS["nominal"])
+    full = r.render(state, np.random.default_rng(7))
+    out = np.zeros_like(full)
+    written = r.render_into(state, np.random.default_rng(7), [(100, 80, 300, 260)], out)
+    assert written
+    for x0, y0, x1, y1 in written:
+        np.testing.assert_array_equal(out[y0:y1, x0:x1], full[y0:y1, x0:x1])
+    plain = CameraRenderer(r0.cam, r0.scene, NOISE_PRESETS["ideal"])
+    ideal = np.zeros_like(full)
+    plain.render_into(state, np.random.default_rng(7), [(100, 80, 300, 260)], ideal)
+    x0, y0, x1, y1 = written[0]
+    assert np.mean(np.abs(ideal[y0:y1, x0:x1].astype(int) - out[y0:y1, x0:x1])) > 0.5
+
+
 def test_sensor_noise_statistics() -> None:
     scene = build_static_scene(_site(), Targets([BOARD]))
     cam = _camera(np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 1.0]), res=(400, 300))
-    sensor = replace(NOISE_PRESETS["nominal"], psf_sigma_px=0.0, vignetting=0.0)
+    sensor = replace(NOISE_PRESETS["ideal"], psf_sigma_px=0.0, vignetting=0.0)
     r = CameraRenderer(cam, scene, sensor)
     rad = np.full((300, 400), 0.5, dtype=np.float32)
     img = r.sensor_image(rad, np.random.default_rng(3)).astype(float)

@@ -99,14 +99,19 @@ def _rerun_ba(
     bodies: dict[BodyKey, FloatArray],
 ) -> BAResult:
     from .camera_graph import bodies_from_cameras, pnp_edges
+    from .gauge import survey_priors
 
+    # the boards surveyed with an uncertainty are variables held by their survey prior, as in
+    # the pipeline's problem (without them such a problem has no gauge), started at the survey
+    priors = survey_priors(out.layout)
+    bodies = {**{b: T_b.copy() for b, (T_b, _) in priors.items()}, **bodies}
     groups = out.result.groups
     missing = {g.body for g in groups if g.body != BASE_BODY and g.body not in bodies}
     if missing:
         extra = bodies_from_cameras(T, pnp_edges(groups, intr))
         bodies = {**bodies, **{b: extra[b] for b in missing if b in extra}}
     groups = [g for g in groups if g.body == BASE_BODY or g.body in bodies]
-    return bundle_adjust(BAProblem(out.cameras, intr, T, bodies, groups))
+    return bundle_adjust(BAProblem(out.cameras, intr, T, bodies, groups, body_prior=priors))
 
 
 def bench_calib(

@@ -148,6 +148,14 @@ def relative_layout(layout: TargetLayout) -> TargetLayout:
                         dict.fromkeys(layout.fixed), dict(layout.survey_corners))  # fmt: skip
 
 
+def survey_priors(layout: TargetLayout) -> dict[BodyKey, tuple[FloatArray, FloatArray]]:
+    """The prior of each fixed board surveyed with an uncertainty (``layout.survey_sigma``
+    not ``None``): its body ``(SURVEYED, board)`` -> (surveyed ``T_base_board`` (4, 4), 6 x 6
+    covariance of :func:`survey_pose_cov`). Empty when every survey is exact."""
+    return {(SURVEYED, b): (layout.fixed[b], survey_pose_cov(_surveyed_points(layout, b), s))
+            for b, s in layout.survey_sigma.items() if s is not None}
+
+
 def setup_gauge(
     cameras: list[str],
     edges: list[PnPEdge],
@@ -204,10 +212,7 @@ def setup_gauge(
         bodies = {**bodies_from_cameras(T_c, edges), **seeds}
     else:
         T_c, bodies, _ = initialise_extrinsics(cameras, edges, seeds=seeds)
-    priors: dict[BodyKey, tuple[FloatArray, FloatArray]] = {
-        (SURVEYED, b): (layout.fixed[b], survey_pose_cov(_surveyed_points(layout, b), s))
-        for b, s in surveyed.items()
-    }
+    priors = survey_priors(layout)
     if surveyed:
         names = ", ".join(f"{b} ({1e3 * s:g} mm)" for b, s in surveyed.items())
         return Gauge("surveyed", f"base (surveyed boards with their uncertainty: {names})", None,

@@ -341,6 +341,15 @@ def test_surveyed_board_sigma_and_cli_reference_camera(image_set, tmp_path, shar
         assert s_sv >= 0.99 * s_ex
         grow.append(s_sv / s_ex)
     assert max(grow) > 1.05, grow  # the survey's uncertainty shows in the covariance
+    # the benchmark's re-runs (from the truth, from a perturbed start) keep the survey prior:
+    # without it their problem had no gauge ("no camera sees a fixed surveyed board")
+    from cdpr_calib.bench import bench_calib
+
+    b = bench_calib(root, targets=p, peer=False, cache_dir=shared_cache)
+    assert b["ba_from_truth"]["same_optimum_rot_diff_deg_max"] < 1e-3
+    assert b["ba_from_truth"]["same_optimum_trans_diff_mm_max"] < 0.05
+    assert b["ours"]["rot_err_deg_max"] < 1.0
+    assert b["perturbed"]["rot_diff_deg_max"] < 0.01
     out = tmp_path / "rig.yaml"
     rc = main(["calibrate", str(root), "--targets", str(root / "targets.yaml"), "--out",
                str(out), "--reference-camera", "cam01", "--json"])  # fmt: skip

@@ -31,6 +31,9 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=1.0, help="resolution scale (default: 1.0)")
     ap.add_argument("--seed", type=int, default=3, help="seed of the noise (default: 3)")
     ap.add_argument("--jobs", type=int, default=1, help="render workers (default: 1)")
+    ap.add_argument("--noise", default="ideal",
+                    help="noise preset (default: ideal, the sensor-noise-only site the speed "
+                         "figures of docs/perception.md were measured on)")
     args = ap.parse_args()
     site_dir = Path(args.out).resolve().parent / (Path(args.out).name + "_site")
     hall_site(site_dir)
@@ -42,7 +45,8 @@ def main() -> None:
 
     make_sets.load_site_preset = hall_files  # the site in place of the shipped preset
     spec = make_sets.SetSpec(preset="hall", kind="sequence", seed=args.seed,
-                             frames=args.frames, resolution_scale=args.scale)
+                             frames=args.frames, resolution_scale=args.scale,
+                             noise=args.noise)
     print(make_sets.make_set(spec, args.out, overwrite=True, jobs=args.jobs))
 
 

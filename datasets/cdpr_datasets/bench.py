@@ -33,6 +33,7 @@ from cdpr_datasets.make_sets import (
 )
 from cdpr_datasets.render import NOISE_PRESETS, CameraRenderer, Roi, SiteRenderer
 from cdpr_datasets.scene import build_static_scene
+from cdpr_datasets.sensor_model import at_resolution
 from cdpr_datasets.site_presets import load_site_preset
 from cdpr_servo.cable_parabolic import cable_profile_base
 from cdpr_servo.robot import load_robot
@@ -87,7 +88,7 @@ def bench_render(resolution_scale: float = 1.0, noise: str = "nominal", frames: 
     rig = rig.scaled(resolution_scale) if resolution_scale != 1.0 else rig
     scene = build_static_scene(site, targets)
     c0, w0 = time.process_time(), time.perf_counter()
-    sr = SiteRenderer(rig, scene, NOISE_PRESETS[noise])
+    sr = SiteRenderer(rig, scene, at_resolution(NOISE_PRESETS[noise], resolution_scale))
     setup_cpu, setup_wall = time.process_time() - c0, time.perf_counter() - w0
     poses = paper_task_poses(robot, 150)[:: max(1, 150 // frames)][:frames]
     cpu, wall, roi_cpu = [], [], []
@@ -196,7 +197,9 @@ def bench_corners(noises: Iterable[str] = ("clean", "ideal", "nominal", "harsh")
     res: dict[str, Any] = {"resolution_scale": resolution_scale, "frames": frames}
     for noise in noises:
         errs: dict[str, list[FloatArray]] = {"pose": [], "stereo": []}
-        renderers = {c.name: CameraRenderer(c, scene, NOISE_PRESETS[noise]) for c in rig.cameras}
+        # the pixels of a scaled rig are wider (the thin lens's blur in px follows them)
+        sensor = at_resolution(NOISE_PRESETS[noise], resolution_scale)
+        renderers = {c.name: CameraRenderer(c, scene, sensor) for c in rig.cameras}
         for pl in plans:
             st = frame_state(robot, pl.T_base_platform, pl.boards)
             poses = list(pl.boards)
@@ -212,7 +215,7 @@ def bench_corners(noises: Iterable[str] = ("clean", "ideal", "nominal", "harsh")
             **_summary(allerr),
             "pose_cameras": _summary(np.concatenate(errs["pose"])),
             "stereo_cameras": _summary(np.concatenate(errs["stereo"])),
-            "sensor": replace(NOISE_PRESETS[noise]).__dict__,
+            "sensor": replace(sensor).__dict__,
         }
     return res
 

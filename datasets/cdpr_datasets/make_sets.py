@@ -48,7 +48,7 @@ from cdpr_datasets.moving_board import BoardTrajectory
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.rolling_shutter import band_times, render_rolling
 from cdpr_datasets.scene import FrameState, build_static_scene
-from cdpr_datasets.sensor_model import unknown_preset_message
+from cdpr_datasets.sensor_model import at_resolution, unknown_preset_message
 from cdpr_datasets.site_errors import SiteErrors, site_errors_for, surveyed_targets
 from cdpr_datasets.site_presets import (
     CARRIED_BOARD,
@@ -623,7 +623,7 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
     if spec.supersample is not None:
         sensor = replace(sensor, supersample=spec.supersample)
     # pixels of a set rendered at scale k are 1/k as many, k times wider (same lens)
-    sensor = replace(sensor, pixel_pitch_um=sensor.pixel_pitch_um / spec.resolution_scale)
+    sensor = at_resolution(sensor, spec.resolution_scale)
     errors = spec.site_errors if spec.site_errors is not None else site_errors_for(spec.noise)
     shipped = surveyed_targets(targets, errors, np.random.default_rng([spec.seed, 0x5E5]))
     plans = set_plans(spec, robot, rig, targets, site, poses,

@@ -56,7 +56,7 @@ from cdpr_core.types import FloatArray
 from cdpr_core.types import ImageU8 as Image
 from cdpr_datasets.render import NOISE_PRESETS, Roi, SiteRenderer
 from cdpr_datasets.scene import FrameState, build_static_scene
-from cdpr_datasets.sensor_model import unknown_preset_message
+from cdpr_datasets.sensor_model import at_resolution, unknown_preset_message
 from cdpr_datasets.site_presets import SiteGeometry, load_site_preset
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
 from cdpr_perception.measurement import Measurement, tangent_basis
@@ -242,8 +242,8 @@ class RenderedSensor:
         self.render_rig = render_rig
         self.site = site
         cv2.setNumThreads(1)
-        sensor = replace(NOISE_PRESETS[self.cfg.noise], motion_blur_samples=self.cfg.blur_samples,
-                         occluders=0)
+        sensor = replace(at_resolution(NOISE_PRESETS[self.cfg.noise], self.cfg.resolution_scale),
+                         motion_blur_samples=self.cfg.blur_samples, occluders=0)
         c0 = time.process_time()
         self.renderer = SiteRenderer(render_rig, build_static_scene(site, targets), sensor)
         self._static: dict[str, Image] = {}

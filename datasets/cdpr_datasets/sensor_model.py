@@ -168,6 +168,13 @@ def sensor_to_dict(s: SensorParams) -> dict[str, Any]:
     return d
 
 
+def at_resolution(s: SensorParams, resolution_scale: float) -> SensorParams:
+    """The sensor of cameras rendered at ``resolution_scale`` of their resolution: pixels
+    ``1 / resolution_scale`` times wider (same lens, so the thin lens's blur in px scales
+    with the image)."""
+    return replace(s, pixel_pitch_um=s.pixel_pitch_um / resolution_scale)
+
+
 def with_supersample(s: SensorParams, ss: int) -> SensorParams:
     """A copy with another supersampling factor."""
     return replace(s, supersample=ss)

@@ -57,6 +57,28 @@ def test_thin_lens_formula() -> None:
     assert float(blur_circle_px(d, fx, f, 0.0, s)) == 0.0  # f_number 0: pinhole
 
 
+def test_scaled_cameras_keep_the_lens_blur_in_proportion() -> None:
+    """A camera rendered at half resolution with the sensor of :func:`at_resolution` has the
+    same physical lens: its blur circle in px is half the full-resolution one. The corner
+    benchmark (and the closed loop's renderer) used the full-resolution pitch on scaled rigs:
+    half the focal length in metres at half scale, a quarter of the full-resolution defocus in
+    px instead of half; they now use the scaled one."""
+    from cdpr_datasets.bench import bench_corners
+    from cdpr_datasets.depth_of_field import defocus_sigma_px
+    from cdpr_datasets.sensor_model import at_resolution
+
+    nominal = NOISE_PRESETS["nominal"]
+    K = np.array([[1739.0, 0, 2047.5], [0, 1739.0, 1499.5], [0, 0, 1]])
+    full = CameraModel("cam00", "pose", None, "opencv", (4096, 3000), K, np.zeros(5), np.eye(4))
+    half = full.scaled(0.5)
+    no_psf = replace(nominal, psf_sigma_px=0.0)
+    s_full = float(defocus_sigma_px(3.0, full, no_psf))
+    s_half = float(defocus_sigma_px(3.0, half, at_resolution(no_psf, 0.5)))
+    assert s_half == pytest.approx(0.5 * s_full, rel=1e-5)
+    res = bench_corners(["nominal"], frames=1, resolution_scale=0.1)
+    assert res["nominal"]["sensor"]["pixel_pitch_um"] == pytest.approx(34.5)
+
+
 def test_defocus_blur_matches_thin_lens_on_rendered_edges() -> None:
     """A board turned 50 deg (depth 0.35-0.65 m), camera focused at 3 m: the blur sigma fitted
     on the rendered edges in a near and a far window matches the thin-lens prediction at the

@@ -57,6 +57,28 @@ def test_thin_lens_formula() -> None:
     assert float(blur_circle_px(d, fx, f, 0.0, s)) == 0.0  # f_number 0: pinhole
 
 
+def test_scaled_cameras_keep_the_lens_blur_in_proportion() -> None:
+    """A camera rendered at half resolution with the sensor of :func:`at_resolution` has the
+    same physical lens: its blur circle in px is half the full-resolution one. The corner
+    benchmark (and the closed loop's renderer) used the full-resolution pitch on scaled rigs:
+    half the focal length in metres at half scale, a quarter of the full-resolution defocus in
+    px instead of half; they now use the scaled one."""
+    from cdpr_datasets.bench import bench_corners
+    from cdpr_datasets.depth_of_field import defocus_sigma_px
+    from cdpr_datasets.sensor_model import at_resolution
+
+    nominal = NOISE_PRESETS["nominal"]
+    K = np.array([[1739.0, 0, 2047.5], [0, 1739.0, 1499.5], [0, 0, 1]])
+    full = CameraModel("cam00", "pose", None, "opencv", (4096, 3000), K, np.zeros(5), np.eye(4))
+    half = full.scaled(0.5)
+    no_psf = replace(nominal, psf_sigma_px=0.0)
+    s_full = float(defocus_sigma_px(3.0, full, no_psf))
+    s_half = float(defocus_sigma_px(3.0, half, at_resolution(no_psf, 0.5)))
+    assert s_half == pytest.approx(0.5 * s_full, rel=1e-5)
+    res = bench_corners(["nominal"], frames=1, resolution_scale=0.1)
+    assert res["nominal"]["sensor"]["pixel_pitch_um"] == pytest.approx(34.5)
+
+
 def test_defocus_blur_matches_thin_lens_on_rendered_edges() -> None:
     """A board turned 50 deg (depth 0.35-0.65 m), camera focused at 3 m: the blur sigma fitted
     on the rendered edges in a near and a far window matches the thin-lens prediction at the
@@ -174,7 +196,9 @@ def test_surveyed_targets_error_statistics() -> None:
     assert surveyed_targets(targets, SiteErrors(board_bow_mm=1.0), rng) is targets
 
 
-def test_realistic_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -> None:
+def test_nominal_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -> None:
+    """The default ``nominal`` site: surveyed fixed boards shipped, the truth kept apart, the
+    image knobs (JPEG) in the manifest; ``ideal`` (the former nominal) ships the exact site."""
     from pathlib import Path
 
     import yaml
@@ -183,7 +207,8 @@ def test_realistic_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -
     from cdpr_calib.targets import load_targets
     from cdpr_datasets.make_sets import SetSpec, make_set
 
-    out = make_set(SetSpec("cogiro", "calibration", 1, 2, 0.05, "realistic",
+    assert SetSpec().noise == "nominal"
+    out = make_set(SetSpec("cogiro", "calibration", 1, 2, 0.05, "nominal",
                            cameras=["cam04"]), Path(str(tmp_path)) / "s", progress=False,
                    jobs=1)  # fmt: skip
     shipped = load_targets(out / "targets.yaml")
@@ -197,6 +222,29 @@ def test_realistic_set_ships_surveyed_boards_and_keeps_truth(tmp_path: object) -
     assert man["sensor"]["pixel_pitch_um"] == pytest.approx(3.45 / 0.05)
     assert man["sensor"]["jpeg_quality"] == 90
     assert len(DatasetReader(out).camera_frames("cam04")) == 2
+    ideal = make_set(SetSpec("cogiro", "calibration", 1, 1, 0.05, "ideal", cameras=["cam04"]),
+                     Path(str(tmp_path)) / "i", progress=False, jobs=1)  # fmt: skip
+    assert not (ideal / "groundtruth" / "targets.yaml").exists()
+    exact = load_targets(ideal / "targets.yaml")
+    for a, b in zip(exact.fixed, truth.fixed, strict=True):
+        np.testing.assert_array_equal(a.T_base_board, b.T_base_board)
+    man = yaml.safe_load((ideal / "manifest.yaml").read_text())["generator"]
+    assert man["sensor"]["jpeg_quality"] == 0 and man["sensor"]["f_number"] == 0
+
+
+def test_former_preset_names_point_to_the_new_ones() -> None:
+    from cdpr_datasets.make_sets import SetSpec
+    from cdpr_datasets.sensor_model import SensorParams, sensor_preset
+
+    assert sensor_preset("ideal") == SensorParams()  # the former nominal: sensor noise only
+    nominal = sensor_preset("nominal")
+    assert nominal.frame_effects and nominal.jpeg_quality == 90
+    with pytest.raises(ValueError, match="'realistic' is now called 'nominal'"):
+        sensor_preset("realistic")
+    with pytest.raises(ValueError, match="'realistic' is now called 'nominal'"):
+        SetSpec(noise="realistic").validate()
+    with pytest.raises(ValueError, match="unknown noise preset 'loud'"):
+        sensor_preset("loud")
 
 
 def test_bowed_board_corners_match_bowed_truth() -> None:
@@ -248,7 +296,8 @@ def test_realism_bench_variants_isolate_one_knob() -> None:
     assert changed["survey"] == changed["bow"] == set()
     assert vs["survey"].errors.survey_sigma_mm > 0 and vs["survey"].errors.board_bow_mm == 0
     assert vs["bow"].errors.board_bow_mm > 0 and vs["bow"].errors.survey_sigma_mm == 0
-    assert vs["realistic"].sensor == NOISE_PRESETS["realistic"]
+    assert vs["nominal"].sensor == NOISE_PRESETS["nominal"]
+    assert changed["noise"] == {"shot_noise", "read_noise_e", "vignetting"}
     rows = [{"variant": "clean", "what": "x", "rms_px_median": 0.02, "rms_px_median_ratio": 1.0},
             {"variant": "jpeg", "what": "y", "error": "CalibrationError: boom"}]
     md = markdown_table({"rows": rows})

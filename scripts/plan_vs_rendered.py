@@ -8,7 +8,8 @@
         [--merge A.json B.json ...] [--plot A.json B.json --png P.png]
 
 At the corners and the centre of the site's workspace (a 3 x 3 x 3 grid of the plan), the
-site's pose cameras (true rig, ``nominal`` sensor noise) render the platform box's tiles
+site's pose cameras (true rig, the ``ideal`` sensor preset: the camera's own image noise)
+render the platform box's tiles
 ``--seeds`` times, each at the pose moved by a small random jitter, ``cdpr perceive``'s
 frame processor measures the pose from each frame set,
 and the RMS error is compared with the plan's bound at that pose

@@ -100,7 +100,7 @@ class RenderedCheckConfig:
 
     resolution_scale: float = 1.0
     seeds: int = 24
-    noise: str = "nominal"
+    noise: str = "ideal"
     roi_margin_px: float = 64.0
     cables: bool = True
     jitter_m: float = 0.01

@@ -1,5 +1,5 @@
 """``cdpr plan``'s pose sigma against the errors of ``cdpr perceive``'s frame processor on
-rendered images (the site's true rig, ``nominal`` sensor noise, the pose cameras' platform
+rendered images (the site's true rig, ``ideal`` sensor preset, the pose cameras' platform
 tiles only), on the cogiro preset and on the planning tests' second site.
 
 The default test renders half-resolution frames at two poses (the plan predicts at the same

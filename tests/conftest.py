@@ -11,6 +11,7 @@
   thread per core would oversubscribe the cores, and OpenBLAS's threads spin while they wait.
 - The sets that :func:`tests.shared_sets.shared_set` renders once per run must come out of the
   run as they went in.
+- The renderer's set-up cache (``CDPR_RENDER_CACHE``) is the run's temporary folder.
 """
 
 from __future__ import annotations
@@ -63,3 +64,17 @@ def _shared_sets_stay_unchanged() -> Iterator[None]:
     yield
     changed = check_unchanged()
     assert not changed, f"tests modified shared sets (copy them before writing): {changed}"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _render_cache_in_a_temporary_folder(tmp_path_factory: pytest.TempPathFactory
+                                        ) -> Iterator[None]:  # fmt: skip
+    """Commands run by the tests keep the renderer's set-up cache in the run's temporary
+    folder, not in the user's ``$XDG_CACHE_HOME`` (unless the environment names one)."""
+    var = "CDPR_RENDER_CACHE"
+    before = os.environ.get(var)
+    if before is None:
+        os.environ[var] = str(tmp_path_factory.mktemp("render-cache"))
+    yield
+    if before is None:
+        os.environ.pop(var, None)

@@ -55,6 +55,11 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                         "(adaptive) or every pixel of its tiles as full frames do (full) "
                         "(default adaptive)")
     g.add_argument("--render-noise", default="nominal", help="renderer noise preset")
+    g.add_argument("--render-cache", type=Path, default=None, metavar="DIR",
+                   help="folder of the renderer's set-up cache (ray maps, static layers) "
+                        "(default $CDPR_RENDER_CACHE, else $XDG_CACHE_HOME/cdpr-vision/render)")
+    g.add_argument("--no-render-cache", action="store_true",
+                   help="build the renderer's set-up without the disk cache (default: cached)")
     g.add_argument("--no-rig-uncertainty", dest="rig_uncertainty", action="store_false",
                    help="leave the calibrated rig's uncertainty (its joint covariance file) out "
                         "of the pose covariance")
@@ -69,8 +74,9 @@ def render_options(resolution_scale: float, rig: Path | None = None, latency: in
     parse a command line (``cdpr demo``, scripts)."""
     return argparse.Namespace(resolution_scale=resolution_scale, render_noise="nominal",
                               latency=latency, motion_blur=1, roi_margin=None,
-                              roi_supersample="adaptive",
-                              fault=list(faults or []), robot="cogiro", rig=rig,
+                              roi_supersample="adaptive", render_cache=None,
+                              no_render_cache=False, fault=list(faults or []),
+                              robot="cogiro", rig=rig,
                               rig_uncertainty=True)
 
 
@@ -81,6 +87,7 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
     ``parked_T_base_platform``: (4, 4) the pose the robot starts from (where it was parked),
     perception's tracking prior for the first frame; None: the robot's home pose.
     """
+    from cdpr_datasets.render_cache import resolve_cache_dir
     from cdpr_datasets.rendered_sensor import (
         RenderedSensorConfig,
         faults_of,
@@ -93,7 +100,9 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
             resolution_scale=args.resolution_scale, noise=args.render_noise,
             deadline_s=max(args.latency, 0) * period_s, blur_samples=args.motion_blur,
             roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault),
-            roi_supersample=getattr(args, "roi_supersample", "adaptive"))
+            roi_supersample=getattr(args, "roi_supersample", "adaptive"),
+            render_cache=resolve_cache_dir(getattr(args, "render_cache", None),
+                                           disabled=getattr(args, "no_render_cache", False)))
         processor = ProcessorConfig(initial_pose=None if parked_T_base_platform is None else
                                     np.asarray(parked_T_base_platform, dtype=float),
                                     rig_uncertainty=None if getattr(args, "rig_uncertainty", True)
@@ -261,6 +270,7 @@ def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]
                  motion_blur_samples=args.motion_blur, roi_margin_px=args.roi_margin,
                  roi_supersample=getattr(args, "roi_supersample", "adaptive"),
                  render_setup_cpu_s=float(setup[0]) if setup else None,
+                 render_setup_cpu_s_per_seed=[float(x) for x in setup],
                  run_workers=workers)
     stats.update(perception_figures(results))
     return stats
@@ -368,6 +378,9 @@ def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
         "perception_tangent_err_deg_mean_roi": mean("roi_tangent_err_deg_mean"),
         "roi_vs_full_pose_diff_mm_mean": mean("roi_vs_full_pose_mm"),
         "setup_cpu_s": sensor.setup_cpu_s,
+        "render_cache_dir": (None if sensor.cfg.render_cache is None
+                             else str(sensor.cfg.render_cache)),
+        "setup_cameras_from_cache": sensor.setup_cache_hits,
         "process_cpu_s": cpu_run,
         "note": "thread CPU of one process with OpenCV on one thread; the comparison's "
                 "renders (the other mode) are not in cpu_per_period_s",

@@ -2,23 +2,21 @@
 
 Every pixel's viewing ray goes through the full camera model (its lens model, distortion
 included, :mod:`cdpr_calib.lens`): :func:`ray_map` evaluates
-:meth:`CameraModel.undistort_normalized` on the pixel grid once per camera (kept in memory,
-optionally on disk), and :func:`sample_offsets` gives the sub-pixel sample pattern of the
-supersampled rays.
+:meth:`CameraModel.undistort_normalized` on the pixel grid once per camera (kept in memory;
+on disk with the renderer's set-up, :mod:`cdpr_datasets.render_cache`), and
+:func:`sample_offsets` gives the sub-pixel sample pattern of the supersampled rays.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.rig_io import camera_to_dict
-from cdpr_core.atomic_io import atomic_path
 from cdpr_core.types import FloatArray
 
 F32 = NDArray[np.float32]
@@ -61,8 +59,21 @@ def _remember(key: str, arr: F32) -> None:
     _RAY_MAPS[key] = arr
 
 
-def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
-    """Undistorted normalised coordinates of the pixel grid with a 1-px border.
+def _intrinsics_key(cam: CameraModel) -> str:
+    return json.dumps({"model": cam.model, "K": cam.K.tolist(), "dist": cam.dist.tolist(),
+                       "res": list(cam.resolution)})
+
+
+def remember_ray_map(cam: CameraModel, rays: F32) -> F32:
+    """Keep ``rays`` (read from the disk cache, :mod:`cdpr_datasets.render_cache`) as the
+    in-memory ray map of ``cam``'s intrinsics; returns it."""
+    _remember(_intrinsics_key(cam), rays)
+    return rays
+
+
+def ray_map(cam: CameraModel) -> F32:
+    """Undistorted normalised coordinates of the pixel grid with a 1-px border (kept in memory
+    per intrinsics; on disk with the renderer's set-up, :mod:`cdpr_datasets.render_cache`).
 
     Returns
     -------
@@ -70,19 +81,9 @@ def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
     for ``u in [-1, w]``, ``v in [-1, h]``.
     """
     w, h = cam.resolution
-    mkey = json.dumps({"K": cam.K.tolist(), "dist": cam.dist.tolist(), "res": list(cam.resolution)})
+    mkey = _intrinsics_key(cam)
     if mkey in _RAY_MAPS:
         return _RAY_MAPS[mkey]
-    path = None
-    if cache_dir is not None:
-        intr = {"K": cam.K.tolist(), "dist": cam.dist.tolist(), "res": list(cam.resolution)}
-        key = hashlib.sha1((json.dumps(intr) + RENDER_VERSION).encode()).hexdigest()[:20]
-        path = Path(cache_dir) / f"raymap-{key}.npy"
-        if path.is_file():
-            arr = np.load(path, allow_pickle=False)
-            if arr.shape == (h + 2, w + 2, 2) and arr.dtype == np.float32:
-                _remember(mkey, np.asarray(arr))
-                return np.asarray(arr)
     out = np.empty((h + 2, w + 2, 2), dtype=np.float32)
     us = np.arange(-1, w + 1, dtype=float)
     rows_per_chunk = max(1, 400_000 // (w + 2))
@@ -92,7 +93,4 @@ def ray_map(cam: CameraModel, cache_dir: Path | None = None) -> F32:
         xy = cam.undistort_normalized(np.stack([uu.ravel(), vv.ravel()], axis=1))
         out[v0 + 1 : v0 + 1 + len(vs)] = xy.reshape(len(vs), w + 2, 2)
     _remember(mkey, out)
-    if path is not None:
-        with atomic_path(path) as tmp:  # suffix .npy: np.save adds none
-            np.save(tmp, out, allow_pickle=False)
     return out

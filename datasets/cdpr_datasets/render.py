@@ -54,8 +54,10 @@ from cdpr_datasets.ray_map import (
     RENDER_VERSION,
     _camera_key,
     ray_map,
+    remember_ray_map,
     sample_offsets,
 )
+from cdpr_datasets.render_cache import CameraSetup, load_setup, save_setup, setup_key
 from cdpr_datasets.scene import (
     AMBIENT,
     BoxPrim,
@@ -136,7 +138,8 @@ class CameraRenderer:
     scene : the static scene.
     sensor : image formation parameters.
     tile : tile size in pixels for culling and supersampling.
-    cache_dir : folder for the ray map cache (``None``: no disk cache).
+    cache_dir : folder of the disk cache of the set-up (ray map, tile bounds, static layers;
+        :mod:`cdpr_datasets.render_cache`); ``None``: no disk cache.
     """
 
     def __init__(
@@ -150,11 +153,24 @@ class CameraRenderer:
         self.w, self.h = cam.resolution
         self.R = np.asarray(cam.T_base_cam[:3, :3], dtype=float)
         self.C = cam.center_base
-        self.rays = ray_map(cam, cache_dir)
         T = self.tile
         self.nty = -(-self.h // T)
         self.ntx = -(-self.w // T)
-        self._tile_bounds()
+        skey = (_camera_key(cam), scene.key, self.sensor.supersample, self.tile)
+        disk_key = None if cache_dir is None else setup_key(cam, scene.key,
+                                                            self.sensor.supersample, T)
+        entry = None
+        if cache_dir is not None and disk_key is not None:
+            entry = load_setup(Path(cache_dir), disk_key, cam, T)
+        self.cache_hit = entry is not None
+        """Whether the set-up came from the disk cache (:mod:`cdpr_datasets.render_cache`)."""
+        if entry is not None:
+            self.rays = remember_ray_map(cam, entry.rays)
+            self.tile_xy, self.tile_pitch = entry.tile_xy, entry.tile_pitch
+            self.norm_step, self.r_valid = entry.norm_step, entry.r_valid
+        else:
+            self.rays = ray_map(cam)
+            self._tile_bounds()
         self.cable_view = CableView(cam, self.rays, self.R, self.C, self.r_valid,
                                     self.tile_pitch, self.tile, self.tile_xy, self.norm_step)
         self.gain = gain_map(sensor, self.w, self.h)
@@ -162,12 +178,19 @@ class CameraRenderer:
         self._static_quads = [
             self._prepare(q, cull_back=q.name.startswith("post")) for q in scene.quads
         ]
-        skey = (_camera_key(cam), scene.key, self.sensor.supersample, self.tile)
         if skey not in _STATIC:
             if len(_STATIC) >= MEMORY_CACHE_ITEMS:
                 _STATIC.pop(next(iter(_STATIC)))
-            _STATIC[skey] = self._render_static()
+            if entry is not None and entry.static_rad is not None \
+                    and entry.static_depth is not None:
+                _STATIC[skey] = (entry.static_rad, entry.static_depth)
+            else:
+                _STATIC[skey] = self._render_static()
         self.static_rad, self.static_depth = _STATIC[skey]
+        if cache_dir is not None and disk_key is not None and entry is None:
+            save_setup(Path(cache_dir), disk_key, cam, CameraSetup(
+                self.rays, self.tile_xy, self.tile_pitch, self.norm_step, self.r_valid,
+                self.static_rad, self.static_depth))
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._work: tuple[F32, F32] | None = None  # ROI mode's radiance and depth buffers
         self._work_drawn = np.zeros((self.nty, self.ntx), dtype=bool)  # tiles not static there

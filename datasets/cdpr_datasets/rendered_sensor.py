@@ -190,6 +190,8 @@ class RenderedSensorConfig:
         edges (:mod:`cdpr_datasets.adaptive_box`: equivalent to the full render, not
         identical), ``"full"`` every pixel of its tiles (each written pixel equals the full
         frame's).
+    render_cache : folder of the renderer's set-up cache (ray maps, static layers:
+        :mod:`cdpr_datasets.render_cache`; the same images with and without it); None: none.
     """
 
     resolution_scale: float = 0.5
@@ -204,6 +206,7 @@ class RenderedSensorConfig:
     cable_samples: int = 400
     roi_cable_reach_m: float | None = None
     roi_supersample: Literal["adaptive", "full"] = "adaptive"
+    render_cache: Path | None = None
 
 
 class RenderedSensor:
@@ -243,7 +246,10 @@ class RenderedSensor:
         sensor = replace(NOISE_PRESETS[self.cfg.noise], motion_blur_samples=self.cfg.blur_samples,
                          occluders=0)
         c0 = time.process_time()
-        self.renderer = SiteRenderer(render_rig, build_static_scene(site, targets), sensor)
+        self.renderer = SiteRenderer(render_rig, build_static_scene(site, targets), sensor,
+                                     cache_dir=self.cfg.render_cache)
+        self.setup_cache_hits = sum(r.cache_hit for r in self.renderer.renderers.values())
+        """Cameras whose set-up came from the disk cache."""
         self._static: dict[str, Image] = {}
         self._canvas: dict[str, tuple[Image, list[Roi]]] = {}
         if self.cfg.roi_margin_px is not None:

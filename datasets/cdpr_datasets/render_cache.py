@@ -15,7 +15,8 @@ entry) and the versions of numpy, OpenCV and numba. An entry is written atomical
 (:func:`cdpr_core.atomic_io.atomic_path`: several processes may build the same entry at once,
 each rename leaves a complete file) and checked on load: its key, every array's shape and
 dtype and a SHA-256 of its bytes. A damaged, foreign or stale entry is never used: it is
-rebuilt, with a :class:`RenderCacheWarning`.
+rebuilt, with a :class:`RenderCacheWarning`. The folder is kept under a size limit
+(:data:`MAX_SIZE_ENV`, default 8 GB: the least recently used entries go first).
 
 Where: ``--render-cache DIR``, else ``$CDPR_RENDER_CACHE`` (a folder, or ``off``), else
 ``$XDG_CACHE_HOME/cdpr-vision/render`` (``~/.cache/cdpr-vision/render``);
@@ -48,6 +49,10 @@ CACHE_FORMAT = 1
 """Layout of an entry (bump when the arrays stored change)."""
 CACHE_ENV = "CDPR_RENDER_CACHE"
 """Environment variable naming the cache folder (``off``: no disk cache)."""
+MAX_SIZE_ENV = "CDPR_RENDER_CACHE_MAX_GB"
+"""Environment variable: the most the folder's entries may hold, GB (default
+:data:`DEFAULT_MAX_GB`); the least recently used entries beyond it are removed."""
+DEFAULT_MAX_GB = 8.0
 CODE_MODULES = (
     "cdpr_datasets.render",
     "cdpr_datasets.ray_map",
@@ -153,14 +158,18 @@ def load_setup(cache_dir: Path, key: str, cam: CameraModel, tile: int) -> Camera
     check out (unreadable, another key, a wrong shape, dtype or digest) gives a
     :class:`RenderCacheWarning` naming the camera and the reason, and None (rebuilt)."""
     path = entry_path(cache_dir, key)
-    if not path.is_file():
-        return None
     try:
         arrays = _read_checked(path, key, cam, tile)
+    except FileNotFoundError:  # absent (or removed by another process's clean-up just now)
+        return None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         warnings.warn(f"render cache: entry {path} of camera {cam.name} not used ({exc}); "
                       "rebuilt", RenderCacheWarning, stacklevel=3)
         return None
+    try:
+        os.utime(path)  # recently used: the size limit removes the others first
+    except OSError:
+        pass
     sc = arrays["scalars"]
     return CameraSetup(arrays["rays"], arrays["tile_xy"], arrays["tile_pitch"], float(sc[0]),
                        float(sc[1]), arrays["static_rad"], arrays["static_depth"])
@@ -203,4 +212,44 @@ def save_setup(cache_dir: Path, key: str, cam: CameraModel, setup: CameraSetup) 
         warnings.warn(f"render cache: cannot write {path} for camera {cam.name} ({exc})",
                       RenderCacheWarning, stacklevel=3)
         return None
+    prune(cache_dir, keep=path)
     return path
+
+
+def max_cache_bytes() -> int:
+    """The size limit of the cache folder, bytes (:data:`MAX_SIZE_ENV`)."""
+    text = os.environ.get(MAX_SIZE_ENV)
+    try:
+        gb = float(text) if text else DEFAULT_MAX_GB
+    except ValueError:
+        gb = DEFAULT_MAX_GB
+    return int(max(gb, 0.0) * 1e9)
+
+
+def prune(cache_dir: Path, keep: Path | None = None, limit_bytes: int | None = None) -> list[Path]:
+    """Remove the least recently used entries of ``cache_dir`` until the rest fit in
+    ``limit_bytes`` (default :func:`max_cache_bytes`); ``keep`` is never removed. Returns the
+    files removed. Safe beside other processes: a reader holding an entry open keeps reading
+    it (POSIX), and one that finds it gone builds it again."""
+    limit = max_cache_bytes() if limit_bytes is None else limit_bytes
+    entries = []
+    for p in Path(cache_dir).glob("setup-*.npz"):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        entries.append((st.st_mtime, st.st_size, p))
+    total = sum(e[1] for e in entries)
+    removed = []
+    for _, size, p in sorted(entries, key=lambda e: e[0]):
+        if total <= limit:
+            break
+        if keep is not None and p == keep:
+            continue
+        try:
+            p.unlink()
+        except OSError:
+            continue
+        total -= size
+        removed.append(p)
+    return removed

@@ -23,6 +23,7 @@ from cdpr_datasets.render_cache import (
     RenderCacheWarning,
     entry_path,
     load_setup,
+    prune,
     resolve_cache_dir,
     setup_key,
 )
@@ -219,3 +220,17 @@ def test_cache_folder_resolution(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     assert resolve_cache_dir(tmp_path / "opt", disabled=True) is None
     monkeypatch.setenv(CACHE_ENV, "off")
     assert resolve_cache_dir() is None
+
+
+def test_size_limit_removes_the_least_recently_used_entries(tmp_path: Path) -> None:
+    import os
+
+    files = []
+    for k in range(4):
+        p = tmp_path / f"setup-{k:040d}.npz"
+        p.write_bytes(b"x" * 1000)
+        os.utime(p, (1000.0 + k, 1000.0 + k))
+        files.append(p)
+    removed = prune(tmp_path, keep=files[0], limit_bytes=2500)
+    assert removed == [files[1], files[2]]
+    assert sorted(tmp_path.iterdir()) == [files[0], files[3]]

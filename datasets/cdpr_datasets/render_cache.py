@@ -59,12 +59,12 @@ CODE_MODULES = (
     "cdpr_datasets.trace_kernel",
     "cdpr_datasets.textures",
     "cdpr_datasets.scene",
-    "cdpr_datasets.render_cache",
     "cdpr_calib.lens",
     "cdpr_calib.camera_model",
     "cdpr_calib.targets",
 )
-"""Modules whose source is part of every key (they compute what an entry holds)."""
+"""Modules whose source is part of every key (they compute what an entry holds; this
+module's layout is :data:`CACHE_FORMAT`)."""
 _CAMERA_KEYS_IGNORED = ("name", "role", "pair", "cov_T_base_cam", "cov_intrinsics")
 """Camera fields that do not change its pixels' rays or what it sees."""
 

@@ -25,6 +25,23 @@ def _print(obj: Any, as_json: bool) -> None:
             print(f"{key}: {val}")
 
 
+def add_render_cache_args(g: Any) -> None:
+    """``--render-cache DIR`` and ``--no-render-cache`` (the renderer's set-up on disk)."""
+    g.add_argument("--render-cache", type=Path, default=None, metavar="DIR",
+                   help="folder of the renderer's set-up cache (ray maps, static layers) "
+                        "(default $CDPR_RENDER_CACHE, else $XDG_CACHE_HOME/cdpr-vision/render)")
+    g.add_argument("--no-render-cache", action="store_true",
+                   help="build the renderer's set-up without the disk cache (default: cached)")
+
+
+def render_cache_dir(args: argparse.Namespace) -> Path | None:
+    """The cache folder the options of :func:`add_render_cache_args` name (None: off)."""
+    from cdpr_datasets.render_cache import resolve_cache_dir
+
+    return resolve_cache_dir(getattr(args, "render_cache", None),
+                             disabled=getattr(args, "no_render_cache", False))
+
+
 # ---- dataset make ------------------------------------------------------------------------
 def _read_poses(path: Path) -> list[Any]:
     """Poses from a CSV ``x,y,z,qw,qx,qy,qz`` (T_base_platform, header optional)."""
@@ -101,7 +118,8 @@ def _make(args: argparse.Namespace) -> int:
         spec.validate()
         with cli_executor(args) as ex:
             out = make_set(spec, args.out, overwrite=args.overwrite, jobs=args.jobs,
-                           poses=poses, progress=not args.quiet, executor=ex)  # fmt: skip
+                           poses=poses, progress=not args.quiet, executor=ex,
+                           render_cache=render_cache_dir(args))  # fmt: skip
     except (ValueError, DatasetError) as exc:
         raise _error(str(exc)) from None
     except OSError as exc:
@@ -212,6 +230,7 @@ def register(commands: Any, bench: Any) -> None:
         default=None,
         help="sequence poses CSV x,y,z,qw,qx,qy,qz (default: the paper's task)",
     )
+    add_render_cache_args(mk)
     add_jobs_option(mk, "render workers (tasks: consecutive frames of one camera)")
     add_executor_args(mk)
     mk.add_argument("--overwrite", action="store_true", help="replace an existing OUT")

@@ -36,6 +36,8 @@ def _error(msg: str) -> Exception:
 
 def add_render_options(p: argparse.ArgumentParser) -> None:
     """The options of ``--measure render`` on ``cdpr servo sim`` (and ``bench loop``)."""
+    from cdpr_cli.dataset_cmds import add_render_cache_args
+
     g = p.add_argument_group("rendered cameras (--measure render)")
     g.add_argument("--rig", type=Path, default=None,
                    help="rig.yaml perception uses (default: the site's true rig)")
@@ -55,11 +57,7 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                         "(adaptive) or every pixel of its tiles as full frames do (full) "
                         "(default adaptive)")
     g.add_argument("--render-noise", default="nominal", help="renderer noise preset")
-    g.add_argument("--render-cache", type=Path, default=None, metavar="DIR",
-                   help="folder of the renderer's set-up cache (ray maps, static layers) "
-                        "(default $CDPR_RENDER_CACHE, else $XDG_CACHE_HOME/cdpr-vision/render)")
-    g.add_argument("--no-render-cache", action="store_true",
-                   help="build the renderer's set-up without the disk cache (default: cached)")
+    add_render_cache_args(g)
     g.add_argument("--no-rig-uncertainty", dest="rig_uncertainty", action="store_false",
                    help="leave the calibrated rig's uncertainty (its joint covariance file) out "
                         "of the pose covariance")
@@ -87,7 +85,7 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
     ``parked_T_base_platform``: (4, 4) the pose the robot starts from (where it was parked),
     perception's tracking prior for the first frame; None: the robot's home pose.
     """
-    from cdpr_datasets.render_cache import resolve_cache_dir
+    from cdpr_cli.dataset_cmds import render_cache_dir
     from cdpr_datasets.rendered_sensor import (
         RenderedSensorConfig,
         faults_of,
@@ -101,8 +99,7 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
             deadline_s=max(args.latency, 0) * period_s, blur_samples=args.motion_blur,
             roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault),
             roi_supersample=getattr(args, "roi_supersample", "adaptive"),
-            render_cache=resolve_cache_dir(getattr(args, "render_cache", None),
-                                           disabled=getattr(args, "no_render_cache", False)))
+            render_cache=render_cache_dir(args))
         processor = ProcessorConfig(initial_pose=None if parked_T_base_platform is None else
                                     np.asarray(parked_T_base_platform, dtype=float),
                                     rig_uncertainty=None if getattr(args, "rig_uncertainty", True)

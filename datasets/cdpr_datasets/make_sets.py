@@ -481,6 +481,8 @@ class _RenderContext:
     extra_quads: tuple[Any, ...] = ()
     """Survey marker plates (:func:`cdpr_datasets.survey_plates.plate_quad`)."""
     bow_m: dict[str, float] = field(default_factory=dict)  # bowed carried boards
+    cache_dir: Path | None = None
+    """The renderer's set-up cache (:mod:`cdpr_datasets.render_cache`); None: none."""
 
 
 @dataclass
@@ -499,7 +501,8 @@ travel back to the writer together, so this bounds what one task holds in memory
 def _camera_renderer(ctx: _RenderContext, camera: str) -> Any:
     scene = build_static_scene(ctx.site, ctx.targets, extra_quads=ctx.extra_quads,
                                bow_m=ctx.bow_m)
-    return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera]).renderers[camera]
+    return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera],
+                        cache_dir=ctx.cache_dir).renderers[camera]
 
 
 def _render_chunk(ctx: _RenderContext, task: _RenderTask) -> list[tuple[int, int, bytes]]:
@@ -596,11 +599,14 @@ def set_plans(spec: SetSpec, robot: RobotModel, rig: Rig, targets: Targets, site
 
 def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: int = 2,
              poses: list[FloatArray] | None = None, progress: bool = True,
-             executor: Executor | None = None) -> Path:  # fmt: skip
+             executor: Executor | None = None, render_cache: str | Path | None = None
+             ) -> Path:  # fmt: skip
     """Generate a set; returns the output folder.
 
     ``executor``: where the render tasks run (default: the one installed by
     :func:`cdpr_core.executor.default_executor`, else ``jobs`` local processes).
+    ``render_cache``: folder of the renderer's set-up cache (ray maps, static layers;
+    :mod:`cdpr_datasets.render_cache`: the same images with or without it); None: none.
 
     Raises
     ------
@@ -645,7 +651,8 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
         ctx = _RenderContext(uuid.uuid4().hex, rig, scaled_carried_board(targets, spec.board_scale),
                              site, robot, sensor, spec.seed, cam_index,
                              tuple(plate_quad(p, site.light_dir_base) for p in plates),
-                             errors.bow_m(targets))  # fmt: skip
+                             errors.bow_m(targets),
+                             None if render_cache is None else Path(render_cache))  # fmt: skip
         bar = progress_bar(total=len(plans) * len(names), desc="rendering", unit="img",
                            enabled=progress)  # fmt: skip
         try:

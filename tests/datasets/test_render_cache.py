@@ -234,3 +234,21 @@ def test_size_limit_removes_the_least_recently_used_entries(tmp_path: Path) -> N
     removed = prune(tmp_path, keep=files[0], limit_bytes=2500)
     assert removed == [files[1], files[2]]
     assert sorted(tmp_path.iterdir()) == [files[0], files[3]]
+
+
+def test_dataset_images_are_the_same_with_the_cache(tmp_path: Path) -> None:
+    """``make_set`` with the set-up cache (cold, then warm) writes the same image bytes as
+    without it."""
+    from cdpr_datasets.make_sets import SetSpec, make_set
+
+    spec = SetSpec("cogiro", "sequence", 0, 2, 0.05, "nominal", cameras=["cam00", "cam04"])
+    outs = []
+    for k, cache in enumerate((None, tmp_path / "cache", tmp_path / "cache")):
+        _forget_memory()
+        outs.append(make_set(spec, tmp_path / f"set{k}", jobs=1, progress=False,
+                             render_cache=cache))
+    assert len(list((tmp_path / "cache").glob("setup-*.npz"))) == 2
+    pngs = [sorted(o.rglob("*.png")) for o in outs]
+    assert len(pngs[0]) == 4
+    for a, b, c in zip(*pngs, strict=True):
+        assert a.read_bytes() == b.read_bytes() == c.read_bytes(), a.name

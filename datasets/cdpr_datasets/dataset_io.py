@@ -41,6 +41,21 @@ from cdpr_calib.rig_io import Rig, rig_to_dict
 from cdpr_calib.targets import Targets, targets_to_dict
 from cdpr_core.types import FloatArray
 
+PNG_PARAMS = (cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB,
+              cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY)
+"""How the sets' PNG images are encoded: the "sub" row filter and Huffman coding only, zlib
+level 1. Lossless like any PNG; on the rendered images (sensor noise in every pixel) 2.5x
+faster to encode than zlib level 1 with the adaptive filters and ~13 % smaller (a
+full-resolution pose camera: 0.10 s and 5.0 MB against 0.26 s and 5.8 MB)."""
+
+
+def encode_png(image: NDArray[Any], what: str = "image") -> bytes:
+    """PNG bytes of an 8-bit image with :data:`PNG_PARAMS`; OSError naming ``what``."""
+    ok, buf = cv2.imencode(".png", image, list(PNG_PARAMS))
+    if not ok:
+        raise OSError(f"cannot encode {what} as PNG")
+    return bytes(buf.tobytes())
+
 __all__ = [
     "BOARDS_HEADER",
     "CABLES_HEADER",
@@ -168,7 +183,7 @@ class DatasetWriter:
         if img.dtype != np.uint8:
             raise DatasetError(f"image of {camera} frame {frame_id} must be uint8")
         path = self.image_path(camera, frame_id)
-        if not cv2.imwrite(str(path), img):
+        if not cv2.imwrite(str(path), img, list(PNG_PARAMS)):
             raise DatasetError(f"cannot write {path}")
         self.record_image(camera, frame_id, timestamp_ns)
 

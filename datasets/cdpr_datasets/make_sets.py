@@ -43,7 +43,7 @@ from cdpr_calib.targets import Targets, targets_to_dict
 from cdpr_core.executor import Executor, chunks, executor_scope, worker_cache
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
-from cdpr_datasets.dataset_io import DatasetError, DatasetWriter
+from cdpr_datasets.dataset_io import DatasetError, DatasetWriter, encode_png
 from cdpr_datasets.moving_board import BoardTrajectory
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.rolling_shutter import band_times, render_rolling
@@ -536,10 +536,8 @@ def _render_chunk(ctx: _RenderContext, task: _RenderTask) -> list[tuple[int, int
                                      for T in pl.readout_poses], rng)  # fmt: skip
         else:
             img = r.render(states, rng)
-        ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        if not ok:
-            raise OSError(f"cannot encode frame {pl.frame_id} of {task.camera} as PNG")
-        out.append((pl.frame_id, pl.timestamp_ns, png.tobytes()))
+        png = encode_png(img, f"frame {pl.frame_id} of {task.camera}")
+        out.append((pl.frame_id, pl.timestamp_ns, png))
     return out
 
 

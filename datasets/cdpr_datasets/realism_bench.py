@@ -42,14 +42,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cdpr_calib.rig_io import save_rig
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
-from cdpr_datasets.dataset_io import DatasetWriter
+from cdpr_datasets.dataset_io import DatasetWriter, encode_png
 from cdpr_datasets.frame_effects import frame_sensor_image, jpeg_roundtrip
 from cdpr_datasets.make_sets import (
     FramePlan,
@@ -242,11 +241,9 @@ def _write_sets(kind: str, rig: Any, targets: Any, site: Any, robot: Any,
                     rng = np.random.default_rng([seed, pl.frame_id, cam_index[cam.name]])
                     img = frame_sensor_image(v.sensor, cam, rad, depth, gains[v.name], rng)
                     img = jpeg_roundtrip(img, v.sensor.jpeg_quality)
-                    ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-                    if not ok:
-                        raise OSError(f"cannot encode frame {pl.frame_id} of {cam.name}")
+                    png = encode_png(img, f"frame {pl.frame_id} of {cam.name}")
                     w = writers[v.name]
-                    w.image_path(cam.name, pl.frame_id).write_bytes(png.tobytes())
+                    w.image_path(cam.name, pl.frame_id).write_bytes(png)
                     w.record_image(cam.name, pl.frame_id, pl.timestamp_ns)
                 bar.update(1)
         bar.close()

@@ -131,3 +131,23 @@ def test_malformed_files_are_named(tmp_path: Path) -> None:
     (out / "manifest.yaml").write_text("kind: movie\n")
     with pytest.raises(DatasetError, match="kind"):
         DatasetReader(out)
+
+
+def test_png_encoding_is_lossless_and_smaller_than_zlib_level_1_on_noisy_images() -> None:
+    """The sets' PNG settings on a noisy rendered-like image: the same pixels back, and no
+    larger than OpenCV's level-1 encoding with its adaptive filters."""
+    import cv2
+
+    from cdpr_datasets.dataset_io import encode_png
+
+    rng = np.random.default_rng(3)
+    yy, xx = np.mgrid[0:240, 0:320]
+    img = np.clip(90 + 60 * np.sin(xx / 17.0) * np.cos(yy / 23.0) + rng.normal(0, 2.5, xx.shape),
+                  0, 255).astype(np.uint8)
+    img[60:120, 80:200] = np.where((xx[60:120, 80:200] // 12 + yy[60:120, 80:200] // 12) % 2,
+                                   230, 12)  # a checker patch: sharp edges
+    png = encode_png(img)
+    np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(png, np.uint8),
+                                               cv2.IMREAD_UNCHANGED), img)
+    ok, old = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    assert ok and len(png) <= len(old)

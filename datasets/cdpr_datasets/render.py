@@ -34,6 +34,7 @@ Pixel convention: OpenCV (centre of the top-left pixel at (0, 0)).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,6 +110,23 @@ Roi = tuple[int, int, int, int]
 _STATIC: dict[tuple[str, str, int, int], tuple[F32, F32]] = {}
 """Static layers (radiance, depth) per camera, scene, supersampling and tile (in memory, at
 most :data:`MEMORY_CACHE_ITEMS`)."""
+
+
+_SCRATCH = threading.local()
+"""Per thread: the full-frame float32 work arrays of the sensor model, per image shape."""
+
+
+def _frame_scratch(h: int, w: int) -> tuple[F32, F32, F32]:
+    """Three (h, w) float32 work arrays (electrons, noise sigma, noise), kept per thread and
+    shape: frame after frame the sensor model writes into the same memory instead of
+    allocating a full frame's arrays again (whose page faults cost more than the arithmetic;
+    one set per resolution, shared by the cameras rendered one after the other)."""
+    pool: dict[tuple[int, int], tuple[F32, F32, F32]] = getattr(_SCRATCH, "pool", None) or {}
+    _SCRATCH.pool = pool
+    if (h, w) not in pool:
+        pool[(h, w)] = (np.empty((h, w), dtype=np.float32), np.empty((h, w), dtype=np.float32),
+                        np.empty((h, w), dtype=np.float32))
+    return pool[(h, w)]
 
 
 @dataclass
@@ -741,8 +759,12 @@ class CameraRenderer:
         """
         s = self.sensor
         e0, sd0 = self._static_sensor()
-        e = e0.copy()
-        sd = None if sd0 is None else sd0.copy()
+        e, sd_buf, work = _frame_scratch(self.h, self.w)
+        np.copyto(e, e0)
+        sd = None
+        if sd0 is not None:
+            np.copyto(sd_buf, sd0)
+            sd = sd_buf
         T = self.tile
         pad = int(np.ceil(4 * s.psf_sigma_px)) + 2 if s.psf_sigma_px > 0 else 0
         if pad:  # the PSF spreads a changed pixel into the neighbouring tiles
@@ -767,7 +789,7 @@ class CameraRenderer:
                     sig = noise_sigma(self.sensor, np.ascontiguousarray(inner))
                     assert sig is not None
                     sd[y0:y1, x0:x1] = sig
-        return quantise(self.sensor, e, sd, rng)
+        return quantise(self.sensor, e, sd, rng, work)
 
     def _occlude(self, rad: F32, state: FrameState, rng: np.random.Generator
                  ) -> NDArray[np.bool_]:  # fmt: skip

@@ -184,14 +184,23 @@ def noise_sigma(s: SensorParams, e: F32) -> F32 | None:
     return np.asarray(cv2.sqrt(var), dtype=np.float32)
 
 
-def quantise(s: SensorParams, e: F32, sd: F32 | None, rng: np.random.Generator
-             ) -> NDArray[np.uint8]:  # fmt: skip
-    """Electrons plus Gaussian noise of sigma ``sd`` (seeded from ``rng``) -> 8-bit codes."""
+def quantise(s: SensorParams, e: F32, sd: F32 | None, rng: np.random.Generator,
+             work: F32 | None = None) -> NDArray[np.uint8]:  # fmt: skip
+    """Electrons plus Gaussian noise of sigma ``sd`` (seeded from ``rng``) -> 8-bit codes.
+
+    ``work``: a float32 array of ``e``'s shape to draw the noise and sum in (overwritten;
+    the same codes as without it, but a full frame's three fresh arrays are not allocated:
+    their page faults cost more than the arithmetic)."""
     if sd is not None:
-        noise = np.empty_like(e)
+        noise = np.empty_like(e) if work is None else work
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
         cv2.randn(noise, np.zeros(1), np.ones(1))
-        e = f32(cv2.add(e, cv2.multiply(noise, sd)))
+        if work is None:
+            e = f32(cv2.add(e, cv2.multiply(noise, sd)))
+        else:
+            cv2.multiply(noise, sd, dst=noise)
+            cv2.add(e, noise, dst=noise)
+            e = noise
     scale = (2**s.bits - 1) / s.full_well_e
     return np.asarray(cv2.convertScaleAbs(e, alpha=scale), dtype=np.uint8)
 

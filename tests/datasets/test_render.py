@@ -210,3 +210,19 @@ def test_cable_cut_before_projection_keeps_every_pixel() -> None:
     assert 0 < near.sum() < 0.5 * len(near)  # the cut drops most segments
     np.testing.assert_array_equal(out[0][1], out[1][1])
     np.testing.assert_array_equal(out[0][2], out[1][2])
+
+
+def test_cameras_sharing_the_sensor_scratch_render_as_alone() -> None:
+    """Two cameras of one resolution share the sensor model's work arrays: rendering one
+    between two frames of the other changes nothing (nominal noise, full frames)."""
+    r, state = _cable_and_carried_board()
+    r = CameraRenderer(r.cam, r.scene, NOISE_PRESETS["nominal"])
+    other = CameraRenderer(_camera(np.array([0.8, -1.0, 2.0]), _board_pose()[:3, 3]), r.scene,
+                           NOISE_PRESETS["nominal"])
+    first = r.render(state, np.random.default_rng(4))
+    between = other.render(state, np.random.default_rng(5))
+    again = r.render(state, np.random.default_rng(4))
+    np.testing.assert_array_equal(first, again)
+    rad, _ = r.radiance(state)
+    np.testing.assert_array_equal(first, r.sensor_image(rad, np.random.default_rng(4)))
+    assert not np.array_equal(first, between)

@@ -165,13 +165,27 @@ def f32(a: Any) -> F32:
     return np.asarray(a, dtype=np.float32)
 
 
+_GAIN_MAPS: dict[tuple[float, float, float, int, int], F32] = {}
+
+
 def gain_map(s: SensorParams, w: int, h: int) -> F32:
-    """Electrons per unit radiance of each pixel (exposure x vignetting), (h, w) float32."""
-    u = (np.arange(w, dtype=np.float32) - (w - 1) / 2) / ((w - 1) / 2)
-    v = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / ((h - 1) / 2)
-    r2 = (u[None, :] ** 2 + v[:, None] ** 2) / 2.0
-    V = 1.0 - s.vignetting * r2
-    return np.asarray(s.full_well_e * s.white_level * V, dtype=np.float32)
+    """Electrons per unit radiance of each pixel (exposure x vignetting), (h, w) float32,
+    read-only: one array per process for every camera of the same resolution and sensor
+    (``full_well_e * white_level * (1 - vignetting r²)``, computed in place)."""
+    key = (float(s.full_well_e), float(s.white_level), float(s.vignetting), int(w), int(h))
+    if key not in _GAIN_MAPS:
+        u = (np.arange(w, dtype=np.float32) - (w - 1) / 2) / ((w - 1) / 2)
+        v = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / ((h - 1) / 2)
+        g = np.add(u[None, :] ** 2, v[:, None] ** 2)
+        g /= 2.0
+        g *= s.vignetting
+        np.subtract(1.0, g, out=g)
+        g *= s.full_well_e * s.white_level
+        g.setflags(write=False)
+        if len(_GAIN_MAPS) >= 8:
+            _GAIN_MAPS.pop(next(iter(_GAIN_MAPS)))
+        _GAIN_MAPS[key] = g
+    return _GAIN_MAPS[key]
 
 
 def noise_sigma(s: SensorParams, e: F32) -> F32 | None:

@@ -36,6 +36,8 @@ def _error(msg: str) -> Exception:
 
 def add_render_options(p: argparse.ArgumentParser) -> None:
     """The options of ``--measure render`` on ``cdpr servo sim`` (and ``bench loop``)."""
+    from cdpr_cli.dataset_cmds import add_render_cache_args
+
     g = p.add_argument_group("rendered cameras (--measure render)")
     g.add_argument("--rig", type=Path, default=None,
                    help="rig.yaml perception uses (default: the site's true rig)")
@@ -59,6 +61,7 @@ def add_render_options(p: argparse.ArgumentParser) -> None:
                         "(adds defocus, illumination changes and JPEG; full frames only, as ROI "
                         "rendering cannot apply them) | harsh (default ideal: the loop's "
                         "figures are measured on it)")
+    add_render_cache_args(g)
     g.add_argument("--no-rig-uncertainty", dest="rig_uncertainty", action="store_false",
                    help="leave the calibrated rig's uncertainty (its joint covariance file) out "
                         "of the pose covariance")
@@ -73,8 +76,9 @@ def render_options(resolution_scale: float, rig: Path | None = None, latency: in
     parse a command line (``cdpr demo``, scripts)."""
     return argparse.Namespace(resolution_scale=resolution_scale, render_noise="ideal",
                               latency=latency, motion_blur=1, roi_margin=None,
-                              roi_supersample="adaptive",
-                              fault=list(faults or []), robot="cogiro", rig=rig,
+                              roi_supersample="adaptive", render_cache=None,
+                              no_render_cache=False, fault=list(faults or []),
+                              robot="cogiro", rig=rig,
                               rig_uncertainty=True)
 
 
@@ -85,6 +89,7 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
     ``parked_T_base_platform``: (4, 4) the pose the robot starts from (where it was parked),
     perception's tracking prior for the first frame; None: the robot's home pose.
     """
+    from cdpr_cli.dataset_cmds import render_cache_dir
     from cdpr_datasets.rendered_sensor import (
         RenderedSensorConfig,
         faults_of,
@@ -97,7 +102,8 @@ def rendered_sensor(args: argparse.Namespace, robot: Any, seed: int, period_s: f
             resolution_scale=args.resolution_scale, noise=args.render_noise,
             deadline_s=max(args.latency, 0) * period_s, blur_samples=args.motion_blur,
             roi_margin_px=args.roi_margin, seed=seed, faults=faults_of(args.fault),
-            roi_supersample=getattr(args, "roi_supersample", "adaptive"))
+            roi_supersample=getattr(args, "roi_supersample", "adaptive"),
+            render_cache=render_cache_dir(args))
         processor = ProcessorConfig(initial_pose=None if parked_T_base_platform is None else
                                     np.asarray(parked_T_base_platform, dtype=float),
                                     rig_uncertainty=None if getattr(args, "rig_uncertainty", True)
@@ -268,6 +274,7 @@ def sim_render(args: argparse.Namespace, cfg: Any, robot: Any) -> dict[str, Any]
                  motion_blur_samples=args.motion_blur, roi_margin_px=args.roi_margin,
                  roi_supersample=getattr(args, "roi_supersample", "adaptive"),
                  render_setup_cpu_s=float(setup[0]) if setup else None,
+                 render_setup_cpu_s_per_seed=[float(x) for x in setup],
                  run_workers=workers)
     stats.update(perception_figures(results))
     return stats
@@ -375,6 +382,9 @@ def bench_loop(args: argparse.Namespace) -> dict[str, Any]:
         "perception_tangent_err_deg_mean_roi": mean("roi_tangent_err_deg_mean"),
         "roi_vs_full_pose_diff_mm_mean": mean("roi_vs_full_pose_mm"),
         "setup_cpu_s": sensor.setup_cpu_s,
+        "render_cache_dir": (None if sensor.cfg.render_cache is None
+                             else str(sensor.cfg.render_cache)),
+        "setup_cameras_from_cache": sensor.setup_cache_hits,
         "process_cpu_s": cpu_run,
         "note": "thread CPU of one process with OpenCV on one thread; the comparison's "
                 "renders (the other mode) are not in cpu_per_period_s",

@@ -45,7 +45,7 @@ from cdpr_calib.targets import Targets, targets_to_dict
 from cdpr_core.executor import Executor, chunks, executor_scope, worker_cache
 from cdpr_core.progress import progress_bar
 from cdpr_core.types import FloatArray
-from cdpr_datasets.dataset_io import DatasetError, DatasetWriter, image_file
+from cdpr_datasets.dataset_io import DatasetError, DatasetWriter, encode_png, image_file
 from cdpr_datasets.moving_board import BoardTrajectory
 from cdpr_datasets.render import NOISE_PRESETS, SensorParams, SiteRenderer, sensor_to_dict
 from cdpr_datasets.rolling_shutter import band_times, render_rolling
@@ -489,6 +489,8 @@ class _RenderContext:
     writes its PNG images there itself instead of sending their bytes to the driver."""
     out_host: str = ""
     """The host of ``out_root`` (``os.uname().nodename`` of the driver)."""
+    cache_dir: Path | None = None
+    """The renderer's set-up cache (:mod:`cdpr_datasets.render_cache`); None: none."""
 
 
 @dataclass
@@ -508,7 +510,8 @@ def _camera_renderer(ctx: _RenderContext, camera: str) -> Any:
     # the set's static scene is built once per worker, not once per camera (~16 ms each)
     scene = worker_cache("cdpr_datasets.scene", ctx.key, lambda: build_static_scene(
         ctx.site, ctx.targets, extra_quads=ctx.extra_quads, bow_m=ctx.bow_m))
-    return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera]).renderers[camera]
+    return SiteRenderer(ctx.rig, scene, ctx.sensor, cameras=[camera],
+                        cache_dir=ctx.cache_dir).renderers[camera]
 
 
 def _render_chunk(ctx: _RenderContext, task: _RenderTask
@@ -549,16 +552,14 @@ def _render_chunk(ctx: _RenderContext, task: _RenderTask
                                      for T in pl.readout_poses], rng)  # fmt: skip
         else:
             img = r.render(states, rng)
-        ok, png = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        if not ok:
-            raise OSError(f"cannot encode frame {pl.frame_id} of {task.camera} as PNG")
+        png = encode_png(img, f"frame {pl.frame_id} of {task.camera}")
         if here:
             assert ctx.out_root is not None
             with open(image_file(ctx.out_root, task.camera, pl.frame_id), "wb") as fh:
-                fh.write(png.data)
+                fh.write(png)
             out.append((pl.frame_id, pl.timestamp_ns, None))
         else:
-            out.append((pl.frame_id, pl.timestamp_ns, png.tobytes()))
+            out.append((pl.frame_id, pl.timestamp_ns, png))
     return out
 
 
@@ -622,11 +623,14 @@ def set_plans(spec: SetSpec, robot: RobotModel, rig: Rig, targets: Targets, site
 
 def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: int = 2,
              poses: list[FloatArray] | None = None, progress: bool = True,
-             executor: Executor | None = None) -> Path:  # fmt: skip
+             executor: Executor | None = None, render_cache: str | Path | None = None
+             ) -> Path:  # fmt: skip
     """Generate a set; returns the output folder.
 
     ``executor``: where the render tasks run (default: the one installed by
     :func:`cdpr_core.executor.default_executor`, else ``jobs`` local processes).
+    ``render_cache``: folder of the renderer's set-up cache (ray maps, static layers;
+    :mod:`cdpr_datasets.render_cache`: the same images with or without it); None: none.
 
     Raises
     ------
@@ -667,7 +671,8 @@ def make_set(spec: SetSpec, out: str | Path, *, overwrite: bool = False, jobs: i
         ctx = _RenderContext(uuid.uuid4().hex, rig, scaled_carried_board(targets, spec.board_scale),
                              site, robot, sensor, spec.seed, cam_index,
                              tuple(plate_quad(p, site.light_dir_base) for p in plates),
-                             errors.bow_m(targets), str(w.root), os.uname().nodename)  # fmt: skip
+                             errors.bow_m(targets), str(w.root), os.uname().nodename,
+                             None if render_cache is None else Path(render_cache))  # fmt: skip
         bar = progress_bar(total=len(plans) * len(names), desc="rendering", unit="img",
                            enabled=progress)  # fmt: skip
         try:

@@ -34,6 +34,7 @@ Pixel convention: OpenCV (centre of the top-left pixel at (0, 0)).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,8 +55,10 @@ from cdpr_datasets.ray_map import (
     RENDER_VERSION,
     _camera_key,
     ray_map,
+    remember_ray_map,
     sample_offsets,
 )
+from cdpr_datasets.render_cache import CameraSetup, load_setup, save_setup, setup_key
 from cdpr_datasets.scene import (
     AMBIENT,
     BoxPrim,
@@ -109,6 +112,23 @@ _STATIC: dict[tuple[str, str, int, int], tuple[F32, F32]] = {}
 most :data:`MEMORY_CACHE_ITEMS`)."""
 
 
+_SCRATCH = threading.local()
+"""Per thread: the full-frame float32 work arrays of the sensor model, per image shape."""
+
+
+def _frame_scratch(h: int, w: int) -> tuple[F32, F32, F32]:
+    """Three (h, w) float32 work arrays (electrons, noise sigma, noise), kept per thread and
+    shape: frame after frame the sensor model writes into the same memory instead of
+    allocating a full frame's arrays again (whose page faults cost more than the arithmetic;
+    one set per resolution, shared by the cameras rendered one after the other)."""
+    pool: dict[tuple[int, int], tuple[F32, F32, F32]] = getattr(_SCRATCH, "pool", None) or {}
+    _SCRATCH.pool = pool
+    if (h, w) not in pool:
+        pool[(h, w)] = (np.empty((h, w), dtype=np.float32), np.empty((h, w), dtype=np.float32),
+                        np.empty((h, w), dtype=np.float32))
+    return pool[(h, w)]
+
+
 @dataclass
 class _Prepared:
     quad: Quad
@@ -136,7 +156,8 @@ class CameraRenderer:
     scene : the static scene.
     sensor : image formation parameters.
     tile : tile size in pixels for culling and supersampling.
-    cache_dir : folder for the ray map cache (``None``: no disk cache).
+    cache_dir : folder of the disk cache of the set-up (ray map, tile bounds, static layers;
+        :mod:`cdpr_datasets.render_cache`); ``None``: no disk cache.
     """
 
     def __init__(
@@ -150,11 +171,24 @@ class CameraRenderer:
         self.w, self.h = cam.resolution
         self.R = np.asarray(cam.T_base_cam[:3, :3], dtype=float)
         self.C = cam.center_base
-        self.rays = ray_map(cam, cache_dir)
         T = self.tile
         self.nty = -(-self.h // T)
         self.ntx = -(-self.w // T)
-        self._tile_bounds()
+        skey = (_camera_key(cam), scene.key, self.sensor.supersample, self.tile)
+        disk_key = None if cache_dir is None else setup_key(cam, scene.key,
+                                                            self.sensor.supersample, T)
+        entry = None
+        if cache_dir is not None and disk_key is not None:
+            entry = load_setup(Path(cache_dir), disk_key, cam, T)
+        self.cache_hit = entry is not None
+        """Whether the set-up came from the disk cache (:mod:`cdpr_datasets.render_cache`)."""
+        if entry is not None:
+            self.rays = remember_ray_map(cam, entry.rays)
+            self.tile_xy, self.tile_pitch = entry.tile_xy, entry.tile_pitch
+            self.norm_step, self.r_valid = entry.norm_step, entry.r_valid
+        else:
+            self.rays = ray_map(cam)
+            self._tile_bounds()
         self.cable_view = CableView(cam, self.rays, self.R, self.C, self.r_valid,
                                     self.tile_pitch, self.tile, self.tile_xy, self.norm_step)
         self.gain = gain_map(sensor, self.w, self.h)
@@ -162,12 +196,19 @@ class CameraRenderer:
         self._static_quads = [
             self._prepare(q, cull_back=q.name.startswith("post")) for q in scene.quads
         ]
-        skey = (_camera_key(cam), scene.key, self.sensor.supersample, self.tile)
         if skey not in _STATIC:
             if len(_STATIC) >= MEMORY_CACHE_ITEMS:
                 _STATIC.pop(next(iter(_STATIC)))
-            _STATIC[skey] = self._render_static()
+            if entry is not None and entry.static_rad is not None \
+                    and entry.static_depth is not None:
+                _STATIC[skey] = (entry.static_rad, entry.static_depth)
+            else:
+                _STATIC[skey] = self._render_static()
         self.static_rad, self.static_depth = _STATIC[skey]
+        if cache_dir is not None and disk_key is not None and entry is None:
+            save_setup(Path(cache_dir), disk_key, cam, CameraSetup(
+                self.rays, self.tile_xy, self.tile_pitch, self.norm_step, self.r_valid,
+                self.static_rad, self.static_depth))
         self.touched = np.zeros((self.nty, self.ntx), dtype=bool)
         self._work: tuple[F32, F32] | None = None  # ROI mode's radiance and depth buffers
         self._work_drawn = np.zeros((self.nty, self.ntx), dtype=bool)  # tiles not static there
@@ -722,8 +763,12 @@ class CameraRenderer:
         """
         s = self.sensor
         e0, sd0 = self._static_sensor()
-        e = e0.copy()
-        sd = None if sd0 is None else sd0.copy()
+        e, sd_buf, work = _frame_scratch(self.h, self.w)
+        np.copyto(e, e0)
+        sd = None
+        if sd0 is not None:
+            np.copyto(sd_buf, sd0)
+            sd = sd_buf
         T = self.tile
         pad = int(np.ceil(4 * s.psf_sigma_px)) + 2 if s.psf_sigma_px > 0 else 0
         if pad:  # the PSF spreads a changed pixel into the neighbouring tiles
@@ -748,7 +793,7 @@ class CameraRenderer:
                     sig = noise_sigma(self.sensor, np.ascontiguousarray(inner))
                     assert sig is not None
                     sd[y0:y1, x0:x1] = sig
-        return quantise(self.sensor, e, sd, rng)
+        return quantise(self.sensor, e, sd, rng, work)
 
     def _occlude(self, rad: F32, state: FrameState, rng: np.random.Generator
                  ) -> NDArray[np.bool_]:  # fmt: skip

@@ -185,13 +185,27 @@ def f32(a: Any) -> F32:
     return np.asarray(a, dtype=np.float32)
 
 
+_GAIN_MAPS: dict[tuple[float, float, float, int, int], F32] = {}
+
+
 def gain_map(s: SensorParams, w: int, h: int) -> F32:
-    """Electrons per unit radiance of each pixel (exposure x vignetting), (h, w) float32."""
-    u = (np.arange(w, dtype=np.float32) - (w - 1) / 2) / ((w - 1) / 2)
-    v = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / ((h - 1) / 2)
-    r2 = (u[None, :] ** 2 + v[:, None] ** 2) / 2.0
-    V = 1.0 - s.vignetting * r2
-    return np.asarray(s.full_well_e * s.white_level * V, dtype=np.float32)
+    """Electrons per unit radiance of each pixel (exposure x vignetting), (h, w) float32,
+    read-only: one array per process for every camera of the same resolution and sensor
+    (``full_well_e * white_level * (1 - vignetting r²)``, computed in place)."""
+    key = (float(s.full_well_e), float(s.white_level), float(s.vignetting), int(w), int(h))
+    if key not in _GAIN_MAPS:
+        u = (np.arange(w, dtype=np.float32) - (w - 1) / 2) / ((w - 1) / 2)
+        v = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / ((h - 1) / 2)
+        g = np.add(u[None, :] ** 2, v[:, None] ** 2)
+        g /= 2.0
+        g *= s.vignetting
+        np.subtract(1.0, g, out=g)
+        g *= s.full_well_e * s.white_level
+        g.setflags(write=False)
+        if len(_GAIN_MAPS) >= 8:
+            _GAIN_MAPS.pop(next(iter(_GAIN_MAPS)))
+        _GAIN_MAPS[key] = g
+    return _GAIN_MAPS[key]
 
 
 def noise_sigma(s: SensorParams, e: F32) -> F32 | None:
@@ -204,14 +218,23 @@ def noise_sigma(s: SensorParams, e: F32) -> F32 | None:
     return np.asarray(cv2.sqrt(var), dtype=np.float32)
 
 
-def quantise(s: SensorParams, e: F32, sd: F32 | None, rng: np.random.Generator
-             ) -> NDArray[np.uint8]:  # fmt: skip
-    """Electrons plus Gaussian noise of sigma ``sd`` (seeded from ``rng``) -> 8-bit codes."""
+def quantise(s: SensorParams, e: F32, sd: F32 | None, rng: np.random.Generator,
+             work: F32 | None = None) -> NDArray[np.uint8]:  # fmt: skip
+    """Electrons plus Gaussian noise of sigma ``sd`` (seeded from ``rng``) -> 8-bit codes.
+
+    ``work``: a float32 array of ``e``'s shape to draw the noise and sum in (overwritten;
+    the same codes as without it, but a full frame's three fresh arrays are not allocated:
+    their page faults cost more than the arithmetic)."""
     if sd is not None:
-        noise = np.empty_like(e)
+        noise = np.empty_like(e) if work is None else work
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
         cv2.randn(noise, np.zeros(1), np.ones(1))
-        e = f32(cv2.add(e, cv2.multiply(noise, sd)))
+        if work is None:
+            e = f32(cv2.add(e, cv2.multiply(noise, sd)))
+        else:
+            cv2.multiply(noise, sd, dst=noise)
+            cv2.add(e, noise, dst=noise)
+            e = noise
     scale = (2**s.bits - 1) / s.full_well_e
     return np.asarray(cv2.convertScaleAbs(e, alpha=scale), dtype=np.uint8)
 

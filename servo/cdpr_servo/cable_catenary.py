@@ -21,6 +21,7 @@ Relation to the parabolic model of :mod:`cdpr_servo.cable_parabolic` (frame at A
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,14 +44,16 @@ class CatenarySolution:
 
 
 def catenary_span(
-    H: float, V: float, L0: float, w: float, EA: float
+    H: float | FloatArray, V: float | FloatArray, L0: float | FloatArray, w: float, EA: float
 ) -> tuple[FloatArray, FloatArray]:
     """Span (x, z) of A relative to B and its Jacobian with respect to (H, V).
 
+    ``H``, ``V``, ``L0`` are floats, or (k,) arrays for k cables at once.
+
     Returns
     -------
-    xz : (2,) m.
-    J : (2, 2) ∂(x, z)/∂(H, V), m/N.
+    xz : (2,) m; (2, k) for arrays.
+    J : (2, 2) ∂(x, z)/∂(H, V), m/N; (2, 2, k) for arrays.
     """
     a, b = V / H, (V - w * L0) / H
     sa, sb = np.sqrt(1 + a * a), np.sqrt(1 + b * b)
@@ -115,11 +118,14 @@ def solve_catenary(
     """
     if x <= 0 or L0 <= 0 or w <= 0 or EA <= 0:
         raise CatenaryError(f"need x > 0, L0 > 0, w > 0, EA > 0; got {x=}, {L0=}, {w=}, {EA=}")
-    seeds = [seed] if seed is not None else []
-    seeds.append(parabolic_seed(x, z, L0, w, EA))  # the fallback, always tried last
+    def seeds() -> Iterator[tuple[float, float]]:
+        if seed is not None:
+            yield seed
+        yield parabolic_seed(x, z, L0, w, EA)  # the fallback, always tried last
+
     target = np.array([x, z])
     res = float("inf")
-    for H0, V0 in seeds:
+    for H0, V0 in seeds():
         if not (np.isfinite(H0) and H0 > 0 and np.isfinite(V0)):
             continue
         scale = max(H0, 1.0)
@@ -139,6 +145,105 @@ def solve_catenary(
         f"elastic catenary did not converge (span x={x:.4f} m, z={z:.4f} m, L0={L0:.4f} m): "
         f"residual {res:.3g} m"
     )
+
+
+@dataclass(frozen=True)
+class CatenarySolutions:
+    """Forces at A of k elastic catenaries solved together (:func:`solve_catenaries`).
+
+    Attributes
+    ----------
+    H_N, V_N : (k,) horizontal (> 0) and vertical force components at A, N.
+    J_span : (k, 2, 2) ∂(x, z)/∂(H, V) at the solution, m/N (:func:`catenary_span`): the
+        sensitivity of the forces to the spans is its inverse.
+    residual_m : (k,) span residuals, m.
+    """
+
+    H_N: FloatArray
+    V_N: FloatArray
+    J_span: FloatArray
+    residual_m: FloatArray
+
+
+BATCH_NEWTON_ITER = 25
+"""Newton iterations of :func:`solve_catenaries` before a cable falls back on
+:func:`solve_catenary`."""
+
+
+def solve_catenaries(
+    x: FloatArray,
+    z: FloatArray,
+    L0: FloatArray,
+    w: float,
+    EA: float,
+    seed_H: FloatArray,
+    seed_V: FloatArray,
+    tol_m: float = 1e-10,
+) -> CatenarySolutions:
+    """:func:`solve_catenary` for k cables at once, warm-started from (``seed_H``, ``seed_V``).
+
+    Newton's method on ``(log H, V)`` with the analytic Jacobian, vectorised over the cables
+    (the plant solves eight catenaries per wrench evaluation: one ``scipy.optimize.root`` per
+    cable costs more in call overhead than the arithmetic). Each cable is iterated until its
+    span residual is below 1e-3 of :func:`solve_catenary`'s tolerance ``max(tol_m, 1e-9 L0)``;
+    a cable that does not get there in :data:`BATCH_NEWTON_ITER` iterations (a poor seed) is
+    solved by :func:`solve_catenary`, seeded the same way, so the two give the same forces to
+    that tolerance.
+
+    Parameters
+    ----------
+    x, z : (k,) spans of A relative to B, m (``x > 0``).
+    L0 : (k,) unstretched lengths, m.
+    w, EA : weight per unstretched length (N/m) and axial stiffness (N).
+    seed_H, seed_V : (k,) first guesses of the forces at A, N (``seed_H > 0``).
+    tol_m : absolute span tolerance, m.
+
+    Raises
+    ------
+    CatenaryError
+        When a cable has no solution (:func:`solve_catenary`).
+    """
+    x, z, L0 = (np.asarray(a, dtype=float) for a in (x, z, L0))
+    if np.any(x <= 0) or np.any(L0 <= 0) or w <= 0 or EA <= 0:
+        bad = np.flatnonzero((x <= 0) | (L0 <= 0))
+        i = int(bad[0]) if bad.size else 0
+        raise CatenaryError(f"need x > 0, L0 > 0, w > 0, EA > 0; got cable {i + 1}: "
+                            f"x={x[i]}, L0={L0[i]}, {w=}, {EA=}")
+    tol = np.maximum(tol_m, 1e-9 * L0)
+    H = np.array(seed_H, dtype=float)
+    V = np.array(seed_V, dtype=float)
+    bad_seed = ~(np.isfinite(H) & (H > 0) & np.isfinite(V))
+    H[bad_seed], V[bad_seed] = 1.0, 0.0  # solved by the fallback below
+    target = np.stack([x, z], axis=-1)
+    active = ~bad_seed
+    with np.errstate(all="ignore"):
+        xz, J = catenary_span(H, V, L0, w, EA)
+        r = xz.T - target
+        for _ in range(BATCH_NEWTON_ITER):
+            res = np.hypot(r[:, 0], r[:, 1])
+            active &= ~(res <= 1e-3 * tol) & np.isfinite(res)
+            if not np.any(active):
+                break
+            # Newton step in (u = log H, V): ∂(x, z)/∂u = H ∂(x, z)/∂H
+            a, b = J[0, 0] * H, J[0, 1]
+            c, d = J[1, 0] * H, J[1, 1]
+            det = a * d - b * c
+            du = -(d * r[:, 0] - b * r[:, 1]) / det
+            dV = -(-c * r[:, 0] + a * r[:, 1]) / det
+            du = np.clip(du, -1.0, 1.0)  # at most a factor e on H per step
+            H = np.where(active, H * np.exp(du), H)
+            V = np.where(active, V + dV, V)
+            xz, J = catenary_span(H, V, L0, w, EA)
+            r = xz.T - target
+        res = np.hypot(r[:, 0], r[:, 1])
+    J = np.moveaxis(np.asarray(J, dtype=float), -1, 0)  # (k, 2, 2)
+    for j in np.flatnonzero(~(res <= tol)):  # not converged (or a bad seed): one by one
+        seed = (float(seed_H[j]), float(seed_V[j]))
+        sol = solve_catenary(float(x[j]), float(z[j]), float(L0[j]), w, EA,
+                             seed=seed if not bad_seed[j] else None, tol_m=tol_m)
+        H[j], V[j], res[j] = sol.H_N, sol.V_N, sol.residual_m
+        J[j] = catenary_span(sol.H_N, sol.V_N, float(L0[j]), w, EA)[1]
+    return CatenarySolutions(H_N=H, V_N=V, J_span=J, residual_m=res)
 
 
 def unstretched_length(
@@ -167,11 +272,13 @@ def unstretched_length(
 
 
 def catenary_profile(
-    H: float, V: float, L0: float, w: float, EA: float, s: FloatArray
+    H: float | FloatArray, V: float | FloatArray, L0: float | FloatArray, w: float, EA: float,
+    s: FloatArray,
 ) -> FloatArray:
     """Points of the catenary at unstretched arc coordinates ``s`` (n,) measured from B.
 
     Returns (n, 2): horizontal and vertical coordinates from B, m (A is at ``s = L0``).
+    ``H``, ``V``, ``L0`` (k, 1) with ``s`` (k, n) give k cables at once, (k, n, 2).
     """
     s = np.asarray(s, dtype=float)
     Vs = V - w * (L0 - s)  # vertical force component at s

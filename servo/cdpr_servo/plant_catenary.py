@@ -5,8 +5,16 @@ with heavy, elastic cables does. The winches set each cable's *unstretched* leng
 ``L0_i`` (``L̇0 = r_c q̇``). At every step the pose is the static equilibrium of the platform
 hanging on eight elastic catenaries (:mod:`cdpr_servo.cable_catenary`): for a trial pose each
 cable's end forces (H_i, V_i) follow from its span and L0_i, and the pose solves the wrench
-balance (eq. 20) by chord-Newton iterations from the previous pose (one finite-difference
-Jacobian per step), falling back on ``scipy.optimize.root``.
+balance (eq. 20) by Newton's method from the previous pose.
+
+Each Newton iteration solves the eight catenaries together (:func:`solve_catenaries`,
+warm-started from the last forces) and differentiates the wrench analytically: the spans move
+with the attachment points, the forces follow through the inverse of each catenary's span
+Jacobian (implicit function theorem), and the wrench through the forces, the cable planes and
+the lever arms (:meth:`CatenaryPlant.balance`). It converges in two or three iterations per
+control period. ``equilibrium="reference"`` keeps the first implementation (one
+``scipy.optimize.root`` per cable, chord-Newton on a central-difference Jacobian): the same
+equilibria to the stated tolerances, ~20 times slower; the tests compare the two.
 
 The public interface matches :class:`cdpr_servo.plant.ModelPlant` (``T``, ``state``,
 ``time_s``, ``tension_min_N``, ``tension_max_N``, ``step``), so the closed loop can use either.
@@ -17,16 +25,18 @@ forces, tensions and tangents are the catenary's; ``length_m`` is the stretched 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import root
 from scipy.spatial.transform import Rotation
 
-from cdpr_core.geometry import move_by_twist
+from cdpr_core.geometry import move_by_twist, skew
 from cdpr_core.types import FloatArray
 from cdpr_servo.cable_catenary import (
     CatenaryError,
     catenary_profile,
+    solve_catenaries,
     solve_catenary,
     unstretched_length,
 )
@@ -42,7 +52,9 @@ catenary solves resolve the spans to ~1e-9 of the length, i.e. the forces to ~1e
 EA = 1e6 N, so a tighter tolerance would only chase round-off."""
 
 CHORD_NEWTON_ITER = 12
-"""Chord-Newton iterations before falling back on ``scipy.optimize.root``."""
+"""Newton iterations before falling back on ``scipy.optimize.root``."""
+
+Equilibrium = Literal["newton", "reference"]
 
 
 class CatenaryPlant:
@@ -57,6 +69,9 @@ class CatenaryPlant:
         state is within the parabolic model's error of a catenary equilibrium; the plant then
         settles to the exact one (the pose moves by a fraction of a millimetre).
     check_limits : raise :class:`PlantLimitError` when a tension leaves the limits.
+    equilibrium : ``"newton"`` (analytic Jacobian, all cables together) or ``"reference"``
+        (the first implementation, per-cable ``scipy.optimize.root`` and a finite-difference
+        Jacobian; kept to check the fast one against).
     """
 
     def __init__(
@@ -66,10 +81,14 @@ class CatenaryPlant:
         theta_bx_N: FloatArray,
         *,
         check_limits: bool = True,
+        equilibrium: Equilibrium = "newton",
     ) -> None:
         if robot.cable.rho0_kg_per_m <= 0:
             raise ValueError("the catenary plant needs a cable density rho0_kg_per_m > 0")
+        if equilibrium not in ("newton", "reference"):
+            raise ValueError(f"equilibrium must be 'newton' or 'reference', got {equilibrium!r}")
         self.robot = robot
+        self.equilibrium = equilibrium
         self.check_limits = check_limits
         self.time_s = 0.0
         self.T = np.array(T_base_platform, dtype=float)
@@ -86,13 +105,94 @@ class CatenaryPlant:
         self.tension_min_N = np.inf
         self.tension_max_N = -np.inf
         # the parabolic distribution is not exactly a catenary equilibrium: settle first
-        self.initial_wrench_residual_N = float(np.max(np.abs(self._wrench(self.T))))
+        self.initial_wrench_residual_N = float(np.max(np.abs(
+            self.balance(self.T)[0] if equilibrium == "newton" else self._wrench(self.T))))
         self.equilibrate()
         self._check()
 
     # ---- statics ----------------------------------------------------------------------
+    def balance(self, T: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Wrench on the platform at pose T and its Jacobian, with the cables' end forces.
+
+        The catenaries are solved together from the current forces (the warm start, left
+        unchanged). With ``B_i`` moved by the twist ``(δp, δθ)`` (base frame, about the
+        platform origin E) as ``δB_i = δp + δθ × (B_i − E)``, the spans ``(B_x, −B_z)`` move
+        with ``B_i``, the forces by ``δ(H, V) = J_span⁻¹ δ(span)``, and the force of cable i
+        on the platform ``f_i = −H x_A + (V − w L0) e_z`` through H, V and the horizontal
+        direction ``x_A`` of the cable plane; the moments ``(B_i − E) × f_i`` also through
+        the lever arm, and the weight's moment through the turned centre of mass.
+
+        Parameters
+        ----------
+        T : (4, 4) ``T_base_platform``.
+
+        Returns
+        -------
+        W : (6,) sum of the cable wrenches and the weight at E, base frame, (N, N m).
+        J : (6, 6) ∂W/∂(δp, δθ) for a base-frame twist applied to T
+            (:func:`cdpr_core.geometry.move_by_twist`), N/m and N/rad (N m/m, N m/rad below).
+        H, V : (k,) forces at A of the catenaries, N.
+        """
+        robot = self.robot
+        g = chord_geometry(robot, T)
+        w, EA = robot.w_N_per_m, robot.cable.EA_N
+        sol = solve_catenaries(g.Bx, -g.Bz, self.L0, w, EA, self.H, self.V)
+        H, V = sol.H_N, sol.V_N
+        xA = g.x_cable_base  # (k, 3): horizontal, from A toward B
+        f = -H[:, None] * xA
+        f[:, 2] += V - w * self.L0
+        r = g.B_base - T[:3, 3]
+        Wg = gravity_wrench(robot, T)
+        W = np.concatenate([f.sum(axis=0), np.cross(r, f).sum(axis=0)]) + Wg
+        k = robot.n_cables
+        G = np.zeros((k, 3, 6))  # ∂B_i/∂(δp, δθ)
+        G[:, :, :3] = np.eye(3)
+        G[:, :, 3:] = -skew(r)
+        d_span = np.stack([np.einsum("ki,kij->kj", xA, G), -G[:, 2, :]], axis=1)  # (k, 2, 6)
+        dHV = np.linalg.solve(sol.J_span, d_span)  # (k, 2, 6)
+        P = np.zeros((k, 3, 3))  # ∂x_A/∂B: horizontal, normal to x_A, over the span
+        P[:, :2, :2] = np.eye(2) - xA[:, :2, None] * xA[:, None, :2]
+        dxA = P @ G / g.Bx[:, None, None]
+        df = -xA[:, :, None] * dHV[:, None, 0, :] - H[:, None, None] * dxA
+        df[:, 2, :] += dHV[:, 1, :]
+        dm = skew(r) @ df
+        dm[:, :, 3:] += skew(f) @ skew(r)
+        J = np.concatenate([df.sum(axis=0), dm.sum(axis=0)])
+        c = T[:3, :3] @ robot.com_platform
+        J[3:, 3:] += skew(Wg[:3]) @ skew(c)
+        return W, J, H, V
+
+    def _newton_equilibrium(
+        self, T0: FloatArray, x0: FloatArray
+    ) -> tuple[FloatArray, float] | None:
+        """Damped Newton on the wrench balance from ``move_by_twist(T0, x0)``: the pose and
+        its residual (N), or None when it stalls. Keeps the forces of the accepted iterates
+        (the warm start)."""
+        T = move_by_twist(T0, x0)
+        W, J, H, V = self.balance(T)
+        for _ in range(CHORD_NEWTON_ITER):
+            if np.max(np.abs(W)) < WRENCH_TOL_N:
+                self.H, self.V = H, V
+                return T, float(np.max(np.abs(W)))
+            dx = np.linalg.solve(J, W)
+            for _halving in range(12):
+                try:
+                    T_new = move_by_twist(T, -dx)
+                    W_new, J_new, H_new, V_new = self.balance(T_new)
+                except (CatenaryError, CableModelError):
+                    dx = dx / 2
+                    continue
+                if np.linalg.norm(W_new) < np.linalg.norm(W):
+                    break
+                dx = dx / 2
+            else:
+                return None
+            T, W, J, H, V = T_new, W_new, J_new, H_new, V_new
+            self.H, self.V = H, V
+        return (T, float(np.max(np.abs(W)))) if np.max(np.abs(W)) < WRENCH_TOL_N else None
+
     def _forces(self, T: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Solve every catenary at pose T; returns (H, V) (k,), updating the warm start."""
+        """Solve every catenary at pose T one by one (the reference); returns (H, V) (k,)."""
         g = chord_geometry(self.robot, T)
         w, EA = self.robot.w_N_per_m, self.robot.cable.EA_N
         H, V = np.empty(self.robot.n_cables), np.empty(self.robot.n_cables)
@@ -116,8 +216,7 @@ class CatenaryPlant:
         )
 
     def _cable_state(self, T: FloatArray) -> CableState:
-        H, V = self._forces(T)
-        self.H, self.V = H, V
+        H, V = self.H, self.V  # the forces of the equilibrium at T
         g = chord_geometry(self.robot, T)
         w, EA = self.robot.w_N_per_m, self.robot.cable.EA_N
         k = self.robot.n_cables
@@ -126,11 +225,9 @@ class CatenaryPlant:
         theta_B = H[:, None] * g.x_cable_base
         theta_B[:, 2] += w * self.L0 - V
         tA, tB = np.linalg.norm(theta_A, axis=1), np.linalg.norm(theta_B, axis=1)
-        arc = np.empty(k)
-        for i in range(k):
-            s = np.linspace(0.0, self.L0[i], 201)
-            p = catenary_profile(H[i], V[i], self.L0[i], w, EA, s)
-            arc[i] = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+        s = np.linspace(0.0, self.L0, 201, axis=1)  # (k, 201)
+        p = catenary_profile(H[:, None], V[:, None], self.L0[:, None], w, EA, s)
+        arc = np.sum(np.linalg.norm(np.diff(p, axis=1), axis=2), axis=1)
         t = g.Bz / g.Bx
         return CableState(
             A_base=g.A_base,
@@ -238,10 +335,17 @@ class CatenaryPlant:
             return self._wrench(move_by_twist(T0, x)) / 1000.0
 
         try:
-            x = self._chord_newton(fun, x0)
-            if x is None:  # fall back on scipy's hybrid Powell method
-                x = root(fun, np.zeros(6), method="hybr", options={"xtol": 1e-13}).x
-            res = float(np.max(np.abs(fun(x)))) * 1000.0
+            found = self._newton_equilibrium(T0, x0) if self.equilibrium == "newton" else None
+            if found is not None:
+                T, res = found
+            else:
+                x = self._chord_newton(fun, x0) if self.equilibrium == "reference" else None
+                if x is None:  # fall back on scipy's hybrid Powell method
+                    x = root(fun, np.zeros(6), method="hybr", options={"xtol": 1e-13}).x
+                T = move_by_twist(T0, x)
+                H, V = self._forces(T)  # the forces of the solution, not of the last trial
+                res = float(np.max(np.abs(fun(x)))) * 1000.0
+                self.H, self.V = H, V
         except (CatenaryError, CableModelError) as exc:
             raise PlantLimitError(
                 f"catenary plant: no equilibrium at t = {self.time_s:.2f} s: {exc}"
@@ -251,7 +355,7 @@ class CatenaryPlant:
                 f"catenary plant: equilibrium not found at t = {self.time_s:.2f} s "
                 f"(residual {res:.3g} N)"
             )
-        self.T = move_by_twist(T0, x)
+        self.T = T
         self.state = self._cable_state(self.T)
         return res
 

@@ -10,6 +10,7 @@ from cdpr_servo.cable_catenary import (
     catenary_profile,
     catenary_span,
     catenary_span_dL0,
+    solve_catenaries,
     solve_catenary,
     unstretched_length,
 )
@@ -69,3 +70,35 @@ def test_spurious_negative_root_is_avoided() -> None:
     assert sol.H_N == pytest.approx(H, rel=1e-8)
     with pytest.raises(CatenaryError, match="need x > 0"):
         solve_catenary(-1.0, 3.7, L0, W, EA)
+
+
+def _random_cables(rng: np.random.Generator, k: int) -> tuple[np.ndarray, ...]:
+    """k catenaries of known forces: spans, unstretched lengths and (H, V) from the inverse."""
+    x = rng.uniform(2.0, 14.0, k)
+    z = rng.uniform(-1.0, 5.0, k)
+    H = rng.uniform(100.0, 3000.0, k)
+    L0, V = np.array([unstretched_length(x[i], z[i], H[i], W, EA) for i in range(k)]).T
+    return x, z, L0, H, V
+
+
+def test_batched_solve_matches_the_one_by_one_solve_and_the_inverse() -> None:
+    """All cables together from warm starts (a few % off) give the forces of the closed-form
+    inverse and of solve_catenary; a seed that is no use falls back on the latter."""
+    rng = np.random.default_rng(3)
+    x, z, L0, H, V = _random_cables(rng, 40)
+    seed_H = H * rng.uniform(0.9, 1.1, H.size)
+    seed_V = V + rng.uniform(-30.0, 30.0, V.size)
+    seed_H[:3] = [np.nan, -5.0, 1e-3 * H[2]]  # not finite, negative, far off
+    seed_V[3] = -400.0  # the wrong sign of sag
+    sol = solve_catenaries(x, z, L0, W, EA, seed_H, seed_V)
+    np.testing.assert_allclose(sol.H_N, H, rtol=1e-8)
+    np.testing.assert_allclose(sol.V_N, V, rtol=1e-8, atol=1e-6)
+    assert np.all(sol.residual_m <= 1e-9 * L0)
+    for i in range(x.size):
+        one = solve_catenary(x[i], z[i], L0[i], W, EA, seed=(H[i], V[i]))
+        assert sol.H_N[i] == pytest.approx(one.H_N, rel=1e-9)
+        assert sol.V_N[i] == pytest.approx(one.V_N, rel=1e-9, abs=1e-6)
+        np.testing.assert_allclose(sol.J_span[i], catenary_span(one.H_N, one.V_N, L0[i], W, EA)[1],
+                                   rtol=1e-6)
+    with pytest.raises(CatenaryError, match="cable 2"):
+        solve_catenaries(np.array([1.0, -1.0]), z[:2], L0[:2], W, EA, H[:2], V[:2])

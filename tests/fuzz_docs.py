@@ -11,6 +11,7 @@ the file, never anything else.
 from __future__ import annotations
 
 import copy
+import functools
 import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -28,6 +29,9 @@ FUZZ_SETTINGS = settings(
 """Bounded runs: 150 documents, a few seconds a reader (``CDPR_FUZZ_EXAMPLES=5000`` for a
 deeper search)."""
 
+_DUMPER: type[yaml.SafeDumper] = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+"""libyaml's safe dumper where PyYAML has it: the same documents, several times faster."""
+
 SCALARS = (
     st.none()
     | st.booleans()
@@ -41,6 +45,13 @@ SCALARS = (
 
 def yaml_values(keys: list[str]) -> st.SearchStrategy[Any]:
     """Random nested YAML values whose mapping keys mostly come from ``keys``."""
+    return _yaml_values(tuple(keys))
+
+
+@functools.cache
+def _yaml_values(keys: tuple[str, ...]) -> st.SearchStrategy[Any]:
+    # built once per vocabulary: mutated_documents asks for it in every example, and building
+    # a recursive strategy costs more than drawing from it
     key = st.sampled_from(keys) | st.text(max_size=5)
     return st.recursive(
         SCALARS,
@@ -126,7 +137,7 @@ def assert_reader_error(
 ) -> None:
     """Write ``doc`` to ``path`` and read it: it loads, or raises ``error`` whose message
     contains ``names`` (default: the file's name)."""
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    path.write_text(yaml.dump(doc, Dumper=_DUMPER, sort_keys=False))
     try:
         read(path)
     except error as exc:

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
+import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cdpr_core.yaml_io import load_yaml_file, parse_yaml_text, top_level_mapping
+from cdpr_core.yaml_io import SAFE_LOADER, load_yaml_file, parse_yaml_text, top_level_mapping
+from tests.fuzz_docs import random_documents
 
 
 class _KindError(ValueError):
@@ -57,3 +61,29 @@ def test_deep_nesting_and_binary_are_the_kind_error(tmp_path) -> None:
     path.write_bytes(b"\xff\xfe\x00a: 1")
     with pytest.raises(_KindError, match=r"cannot read thing file .*deep\.yaml"):
         load_yaml_file(path, "thing file", _KindError)
+
+
+def _load_or_error(text: str, loader: type) -> str:
+    try:
+        return repr(yaml.load(text, Loader=loader))  # repr: NaN equals NaN
+    except yaml.YAMLError:
+        return "YAMLError"
+    except RecursionError:
+        return "YAMLError"  # both are "not valid YAML" to the readers
+
+
+def test_the_fast_loader_reads_the_project_files_as_the_python_loader_does():
+    root = Path(__file__).resolve().parents[2]
+    files = [p for d in ("calib", "perception", "servo", "datasets") for p in
+             sorted((root / d).rglob("*.yaml"))]
+    assert len(files) >= 10
+    for p in files:
+        text = p.read_text()
+        assert _load_or_error(text, SAFE_LOADER) == _load_or_error(text, yaml.SafeLoader), p
+
+
+@settings(max_examples=60, deadline=None)  # the readers' fuzz tests go through it as well
+@given(text=st.text(max_size=64) | random_documents(["a", "b", "cameras", "K"]).map(
+    lambda d: yaml.safe_dump(d, sort_keys=False)))
+def test_the_fast_loader_parses_or_rejects_as_the_python_loader_does(text: str) -> None:
+    assert _load_or_error(text, SAFE_LOADER) == _load_or_error(text, yaml.SafeLoader)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cdpr_servo import plots
-from cdpr_servo.closed_loop import SimConfig, run, run_seeds, save_result
+from cdpr_servo.closed_loop import SimConfig, SimResult, run, run_seeds, save_result
 from cdpr_servo.measurement_noise import NoiseModel
 from cdpr_servo.pbvs import PBVSOptions
 from cdpr_servo.robot import RobotModel
@@ -24,6 +24,12 @@ FAST = SimConfig(
 )
 
 
+@pytest.fixture(scope="module")
+def fast_run(cogiro: RobotModel) -> SimResult:
+    """The noise-free FAST run (deterministic; read, never modified, by the tests using it)."""
+    return run(FAST, cogiro)
+
+
 def test_paper_law_alone_converges_noise_free(cogiro: RobotModel) -> None:
     """The paper's law without the internal-force loop, Table III gain and period."""
     res = run(SimConfig(duration_s=60.0, noise=NoiseModel.none(), tension_gain_per_s=0.0), cogiro)
@@ -32,8 +38,8 @@ def test_paper_law_alone_converges_noise_free(cogiro: RobotModel) -> None:
     assert res.summary["final_rotation_error_rad"] < 1e-5
 
 
-def test_noise_free_loop_converges_below_0_1_mm(cogiro: RobotModel) -> None:
-    res = run(FAST, cogiro)
+def test_noise_free_loop_converges_below_0_1_mm(cogiro: RobotModel, fast_run: SimResult) -> None:
+    res = fast_run
     s = res.summary
     assert s["status"] == "completed"
     assert s["final_translation_error_m"] < 1e-4
@@ -48,9 +54,11 @@ def test_noise_free_loop_converges_below_0_1_mm(cogiro: RobotModel) -> None:
     assert res.history["cond_D_a"].shape == (300,)
 
 
-def test_straight_feature_follows_the_line_and_paper_feature_curves(cogiro: RobotModel) -> None:
+def test_straight_feature_follows_the_line_and_paper_feature_curves(
+    cogiro: RobotModel, fast_run: SimResult
+) -> None:
     straight = run(replace(FAST, pbvs=PBVSOptions(gain=0.5, feature="straight")), cogiro)
-    paper = run(FAST, cogiro)
+    paper = fast_run
     assert straight.summary["final_translation_error_m"] < 1e-4
     assert straight.summary["path_deviation_m"] < 1e-2  # zero-order hold at 0.5 m/s, 10 Hz
     assert paper.summary["path_deviation_m"] > 0.05

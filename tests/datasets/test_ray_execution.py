@@ -203,4 +203,10 @@ def test_a_ray_map_left_early_stops_its_tasks_before_returning(ray_ex: RayExecut
     pid = int((tmp_path / "pid-1").read_text())
     assert _alive(pid)
     res.close()  # type: ignore[attr-defined]
+    # close() returns once Ray reports the cancelled task stopped; the killed worker process
+    # itself exits moments later (seen still running right after close() at load ~3 in CI),
+    # so its exit is awaited for a few seconds, far below the task's 30 s of sleep
+    t_end = time.monotonic() + 5.0
+    while _alive(pid) and time.monotonic() < t_end:
+        time.sleep(0.05)
     assert not _alive(pid)

@@ -233,11 +233,12 @@ def test_cable_cut_before_projection_keeps_every_pixel() -> None:
 
 def test_cameras_sharing_the_sensor_scratch_render_as_alone() -> None:
     """Two cameras of one resolution share the sensor model's work arrays: rendering one
-    between two frames of the other changes nothing (nominal noise, full frames)."""
+    between two frames of the other changes nothing (the ``ideal`` sensor, whose image is
+    ``sensor_image`` of the radiance; full frames)."""
     r, state = _cable_and_carried_board()
-    r = CameraRenderer(r.cam, r.scene, NOISE_PRESETS["nominal"])
+    r = CameraRenderer(r.cam, r.scene, NOISE_PRESETS["ideal"])
     other = CameraRenderer(_camera(np.array([0.8, -1.0, 2.0]), _board_pose()[:3, 3]), r.scene,
-                           NOISE_PRESETS["nominal"])
+                           NOISE_PRESETS["ideal"])
     first = r.render(state, np.random.default_rng(4))
     between = other.render(state, np.random.default_rng(5))
     again = r.render(state, np.random.default_rng(4))

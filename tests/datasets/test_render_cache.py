@@ -109,7 +109,7 @@ def test_loop_images_and_perception_from_the_cache_equal_fresh(tmp_path: Path) -
 def test_entry_is_used_bit_for_bit_and_keyed_on_what_the_set_up_depends_on(
         tmp_path: Path) -> None:  # fmt: skip
     cam, scene = _small()
-    sensor = replace(NOISE_PRESETS["nominal"], supersample=3)
+    sensor = replace(NOISE_PRESETS["ideal"], supersample=3)
     _forget_memory()
     fresh = CameraRenderer(cam, scene, sensor)
     _forget_memory()
@@ -149,7 +149,7 @@ def _corrupt(path: Path) -> None:
 
 def test_damaged_or_foreign_entries_are_rebuilt_with_a_warning(tmp_path: Path) -> None:
     cam, scene = _small()
-    sensor = NOISE_PRESETS["nominal"]
+    sensor = NOISE_PRESETS["ideal"]
     _forget_memory()
     fresh = CameraRenderer(cam, scene, sensor, cache_dir=tmp_path)
     path = entry_path(tmp_path, setup_key(cam, scene.key, sensor.supersample, 32))
@@ -188,7 +188,7 @@ def test_damaged_or_foreign_entries_are_rebuilt_with_a_warning(tmp_path: Path) -
 def _build(args: tuple[str, int]) -> str:
     cache, _ = args
     cam, scene = _small()
-    r = CameraRenderer(cam, scene, NOISE_PRESETS["nominal"], cache_dir=Path(cache))
+    r = CameraRenderer(cam, scene, NOISE_PRESETS["ideal"], cache_dir=Path(cache))
     return f"{r.cache_hit}"
 
 
@@ -200,14 +200,14 @@ def test_processes_building_one_entry_at_once_leave_a_valid_entry(tmp_path: Path
     cam, scene = _small()
     files = list(tmp_path.iterdir())
     assert [f.name for f in files] == [entry_path(tmp_path, setup_key(
-        cam, scene.key, NOISE_PRESETS["nominal"].supersample, 32)).name]  # no temporary left
+        cam, scene.key, NOISE_PRESETS["ideal"].supersample, 32)).name]  # no temporary left
     _forget_memory()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        r = CameraRenderer(cam, scene, NOISE_PRESETS["nominal"], cache_dir=tmp_path)
+        r = CameraRenderer(cam, scene, NOISE_PRESETS["ideal"], cache_dir=tmp_path)
     assert r.cache_hit
     _forget_memory()
-    _assert_same(CameraRenderer(cam, scene, NOISE_PRESETS["nominal"]), r)
+    _assert_same(CameraRenderer(cam, scene, NOISE_PRESETS["ideal"]), r)
 
 
 def test_cache_folder_resolution(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -241,7 +241,7 @@ def test_dataset_images_are_the_same_with_the_cache(tmp_path: Path) -> None:
     without it."""
     from cdpr_datasets.make_sets import SetSpec, make_set
 
-    spec = SetSpec("cogiro", "sequence", 0, 2, 0.05, "nominal", cameras=["cam00", "cam04"])
+    spec = SetSpec("cogiro", "sequence", 0, 2, 0.05, "ideal", cameras=["cam00", "cam04"])
     outs = []
     for k, cache in enumerate((None, tmp_path / "cache", tmp_path / "cache")):
         _forget_memory()

@@ -64,7 +64,7 @@ from cdpr_datasets.plan_pose import (
 )
 from cdpr_datasets.plan_whatif import apply_variant
 from cdpr_datasets.render import NOISE_PRESETS, SiteRenderer
-from cdpr_datasets.rendered_sensor import _rois_of_points, _rois_of_polyline
+from cdpr_datasets.rendered_sensor import rois_of_points, rois_of_polyline
 from cdpr_datasets.scene import FrameState, build_static_scene
 from cdpr_datasets.site_plan import SitePlan
 from cdpr_perception.frame_processor import FrameProcessor, ProcessorConfig
@@ -233,7 +233,7 @@ class PoseRenderer:
         for k, (name, r) in enumerate(self.renderer.renderers.items()):
             canvas = self._canvas[name]
             canvas[:] = 0
-            rois = _rois_of_points(r.cam, box, self.margin_px)
+            rois = rois_of_points(r.cam, box, self.margin_px)
             r.render_into(state, np.random.default_rng([*seed, k]), rois, canvas,
                           adaptive=True)
             imgs[name] = canvas
@@ -447,7 +447,7 @@ class CableRenderer:
             canvas = self._canvas[name]
             canvas[:] = 0
             rois = [b for p in near if len(p) >= 2
-                    for b in _rois_of_polyline(r.cam, p, self.margin_px, piece_px=32.0)]
+                    for b in rois_of_polyline(r.cam, p, self.margin_px, piece_px=32.0)]
             r.render_into(state, np.random.default_rng([*seed, 100 + k]), rois, canvas)
             imgs[name] = canvas
         obs, _ = self.processor.measure_cables(imgs, T)

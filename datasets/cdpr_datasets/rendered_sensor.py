@@ -301,11 +301,11 @@ class RenderedSensor:
         for cam in self.render_rig.cameras:
             rois: list[Roi] = []
             if cam.role == "pose":
-                rois = _rois_of_points(cam, box_base, margin_px)
+                rois = rois_of_points(cam, box_base, margin_px)
             else:
                 for p in near:
                     if len(p) >= 2:
-                        rois += _rois_of_polyline(cam, p, margin_px, piece_px=32.0)
+                        rois += rois_of_polyline(cam, p, margin_px, piece_px=32.0)
             out[cam.name] = rois
         return out
 
@@ -500,7 +500,10 @@ def _clip_roi(cam: CameraModel, uv: FloatArray, margin: float) -> list[Roi]:
     return [(int(x0), int(y0), int(x1), int(y1))] if x1 > x0 and y1 > y0 else []
 
 
-def _rois_of_points(cam: CameraModel, pts: FloatArray, margin: float) -> list[Roi]:
+def rois_of_points(cam: CameraModel, pts: FloatArray, margin: float) -> list[Roi]:
+    """The image rectangle (x0, y0, x1, y1), px, bounding base-frame points ``pts`` (n, 3), m,
+    grown by ``margin`` px and clipped to the image (none if outside it); the whole image when
+    some are behind the camera, none when all are."""
     front = cam.points_in_front(pts)
     if not np.any(front):
         return []
@@ -511,8 +514,8 @@ def _rois_of_points(cam: CameraModel, pts: FloatArray, margin: float) -> list[Ro
     return _clip_roi(cam, uv, margin)
 
 
-def _rois_of_polyline(cam: CameraModel, poly: FloatArray, margin: float,
-                      piece_px: float = 64.0) -> list[Roi]:
+def rois_of_polyline(cam: CameraModel, poly: FloatArray, margin: float,
+                     piece_px: float = 64.0) -> list[Roi]:
     """Rectangles covering a projected polyline in pieces of ~``piece_px`` px."""
     front = cam.points_in_front(poly)
     if not np.any(front):
@@ -531,7 +534,7 @@ def _rois_of_polyline(cam: CameraModel, poly: FloatArray, margin: float,
 @numba.njit(cache=True, nogil=True)
 def _polyline_pieces(uv: FloatArray, ins: NDArray[np.bool_], piece_px: float, margin: float,
                      w: int, h: int) -> NDArray[np.int64]:  # pragma: no cover - compiled
-    """The pieces of :func:`_rois_of_polyline`: from each piece's first point, the next
+    """The pieces of :func:`rois_of_polyline`: from each piece's first point, the next
     point at least ``piece_px`` away along u or v (or the last point) ends it; each piece with
     a point inside the image (``ins``) gives its bounding box with ``margin``, clipped
     (:func:`_clip_roi`'s arithmetic). Returns (k, 4) ``x0, y0, x1, y1``."""

@@ -15,7 +15,7 @@ from cdpr_calib.camera_model import CameraModel
 from cdpr_calib.targets import Targets
 from cdpr_datasets.corner_check import detect_charuco
 from cdpr_datasets.render import NOISE_PRESETS, CameraRenderer
-from cdpr_datasets.rendered_sensor import _rois_of_points
+from cdpr_datasets.rendered_sensor import rois_of_points
 from cdpr_datasets.scene import (
     AMBIENT,
     FrameState,
@@ -57,7 +57,7 @@ def _rois(geo: SiteGeometry, cam: CameraModel, st: FrameState) -> list[tuple[int
     box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                     for z in (lo[2], hi[2])])
     T = np.asarray(st.T_base_platform)
-    return _rois_of_points(cam, box @ T[:3, :3].T + T[:3, 3], 24)
+    return rois_of_points(cam, box @ T[:3, :3].T + T[:3, 3], 24)
 
 
 @pytest.mark.parametrize("view", ["oblique", "steep"])

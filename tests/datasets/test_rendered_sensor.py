@@ -290,7 +290,7 @@ def test_cable_band_pieces_follow_the_projected_polyline(robot: RobotModel) -> N
     piece's first point to the next point >= piece_px away along u or v, the piece's box with
     the margin, clipped, kept when a point of it is in the image."""
     from cdpr_datasets.make_sets import cable_polylines, cable_truth
-    from cdpr_datasets.rendered_sensor import _clip_roi, _rois_of_polyline
+    from cdpr_datasets.rendered_sensor import _clip_roi, rois_of_polyline
     from cdpr_datasets.site_presets import load_site_preset
 
     def plain(cam, poly, margin, piece_px):  # type: ignore[no-untyped-def]
@@ -319,6 +319,6 @@ def test_cable_band_pieces_follow_the_projected_polyline(robot: RobotModel) -> N
             for cam in rig.cameras:
                 for piece in (8.0, 32.0):
                     want = plain(cam, poly, 6.0, piece)
-                    assert _rois_of_polyline(cam, poly, 6.0, piece) == want
+                    assert rois_of_polyline(cam, poly, 6.0, piece) == want
                     n += len(want)
     assert n > 100

@@ -332,6 +332,7 @@ class LocalExecutor:
         pending: dict[Future[Any], tuple[int, Any]] = {}
         order = _Reorder(ordered)
         exhausted = False
+        completed = False
         try:
             while True:
                 pool = self._get_pool()
@@ -393,8 +394,11 @@ class LocalExecutor:
                     pending.clear()
                     retry.sort(key=lambda t: t[0])
                     self._drop_pool(wait=False)
+            completed = True
         finally:
-            if pending:  # left before the end: the pool still runs this map's tasks
+            # left before the end (also when every task in flight had finished, the results
+            # held for ordering): the pool is stopped, and still runs this map's tasks if any
+            if not completed:
                 self._drop_pool(wait=True)
             if shared_path is not None:
                 with contextlib.suppress(OSError):

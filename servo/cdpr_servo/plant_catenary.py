@@ -25,7 +25,7 @@ forces, tensions and tangents are the catenary's; ``length_m`` is the stretched 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.optimize import root
@@ -174,20 +174,16 @@ class CatenaryPlant:
             if np.max(np.abs(W)) < WRENCH_TOL_N:
                 self.H, self.V = H, V
                 return T, float(np.max(np.abs(W)))
-            dx = np.linalg.solve(J, W)
-            for _halving in range(12):
-                try:
-                    T_new = move_by_twist(T, -dx)
-                    W_new, J_new, H_new, V_new = self.balance(T_new)
-                except (CatenaryError, CableModelError):
-                    dx = dx / 2
-                    continue
-                if np.linalg.norm(W_new) < np.linalg.norm(W):
-                    break
-                dx = dx / 2
-            else:
+
+            def balance_at(dx: FloatArray, T_now: FloatArray = T) -> tuple[FloatArray, Any]:
+                T_new = move_by_twist(T_now, -dx)
+                W_new, J_new, H_new, V_new = self.balance(T_new)
+                return W_new, (T_new, J_new, H_new, V_new)
+
+            step = _halving_step(balance_at, np.linalg.solve(J, W), float(np.linalg.norm(W)))
+            if step is None:
                 return None
-            T, W, J, H, V = T_new, W_new, J_new, H_new, V_new
+            W, (T, J, H, V) = step
             self.H, self.V = H, V
         return (T, float(np.max(np.abs(W)))) if np.max(np.abs(W)) < WRENCH_TOL_N else None
 
@@ -293,19 +289,14 @@ class CatenaryPlant:
         for _ in range(CHORD_NEWTON_ITER):
             if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N:
                 return x
-            dx = np.linalg.solve(J, F)
-            for _halving in range(12):
-                try:
-                    F_new = fun(x - dx)
-                except (CatenaryError, CableModelError):
-                    dx = dx / 2
-                    continue
-                if np.linalg.norm(F_new) < np.linalg.norm(F):
-                    break
-                dx = dx / 2
-            else:
+
+            def residual_at(dx: FloatArray, x_now: FloatArray = x) -> tuple[FloatArray, Any]:
+                return fun(x_now - dx), x_now - dx
+
+            step = _halving_step(residual_at, np.linalg.solve(J, F), float(np.linalg.norm(F)))
+            if step is None:
                 return None
-            x, F = x - dx, F_new
+            F, x = step
         return x if np.max(np.abs(F)) * 1000.0 < WRENCH_TOL_N else None
 
     def _chord_newton(
@@ -380,3 +371,20 @@ class CatenaryPlant:
             ]
         )
         return PlantStepInfo(twist_true=tw, projection_residual_m=0.0, projection_residual_N=res)
+
+
+def _halving_step(evaluate: Callable[[Any], tuple[Any, Any]], dx: Any, residual_norm: float
+                  ) -> tuple[Any, Any] | None:  # fmt: skip
+    """The damped Newton step of both solvers: ``evaluate(dx)`` (the new residual and what
+    goes with it) for ``dx`` halved up to 12 times until the model can be evaluated there and
+    the residual's norm drops below ``residual_norm``; None when it never does."""
+    for _halving in range(12):
+        try:
+            residual, rest = evaluate(dx)
+        except (CatenaryError, CableModelError):
+            dx = dx / 2
+            continue
+        if np.linalg.norm(residual) < residual_norm:
+            return residual, rest
+        dx = dx / 2
+    return None
